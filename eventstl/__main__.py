@@ -1,0 +1,5 @@
+import sys
+
+from eventstl.cli import main
+
+sys.exit(main())

@@ -1,0 +1,65 @@
+"""The `eventstl` command: one subcommand module per job, each with add_parser() and run().
+
+Every command returns an exit code: 0 success, 1 mission violated or stopped with feedback,
+2 bad input. Bad input is a MissionError, printed as FILE:LINE:COL: error: message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from eventstl import __version__
+from eventstl.spec.errors import MissionError
+
+# Subcommand modules in the order `--help` lists them; each defines add_parser(subparsers).
+COMMAND_MODULES = (
+    "eventstl.cli.check",
+    "eventstl.cli.sim",
+    "eventstl.cli.fleet",
+    "eventstl.cli.runs",
+    "eventstl.cli.fake_create",
+    "eventstl.cli.bench",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as `error:` lines with exit code 2, like all bad input."""
+
+    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+        self.print_usage(sys.stderr)
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="eventstl",
+        description="Run Event-based STL missions on teams of iRobot Create 2 robots.",
+        epilog="Exit codes: 0 success, 1 mission violated or stopped with feedback, 2 bad input.",
+    )
+    parser.add_argument("--version", action="version", version=f"eventstl {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for module_name in COMMAND_MODULES:
+        importlib.import_module(module_name).add_parser(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args.run(args))
+    except MissionError as error:
+        sys.stderr.write(f"{error}\n")
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

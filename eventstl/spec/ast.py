@@ -1,0 +1,289 @@
+"""The mission and its spec as plain data.
+
+The parser and the mission loader produce these; every later stage (abstraction, automaton,
+planner, CBFs, monitor, plot) consumes them. Frozen so a compiled mission can be shared
+between threads and hashed for caching.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Union
+
+
+@dataclass(frozen=True)
+class Pos:
+    """A 1-based line and column in the mission file (not in the spec block)."""
+
+    line: int
+    col: int
+
+
+# --- expressions -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Num:
+    value: float
+
+
+@dataclass(frozen=True)
+class StateVar:
+    """`ROBOT.x` (m), `ROBOT.y` (m) or `ROBOT.theta` (rad)."""
+
+    robot: str
+    field: str
+
+
+@dataclass(frozen=True)
+class Point:
+    """A fixed point `[x, y]` in the world frame, m."""
+
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class RobotPos:
+    """A robot's position (x, y) used as a point argument of `dist`."""
+
+    robot: str
+
+
+@dataclass(frozen=True)
+class Dist:
+    """Euclidean distance between two points, m."""
+
+    a: Point | RobotPos
+    b: Point | RobotPos
+
+
+@dataclass(frozen=True)
+class Call:
+    """`abs`, `sqrt`, `sin`, `cos` (one argument) or `min`, `max` (two)."""
+
+    fn: str
+    args: tuple[Expr, ...]
+
+
+@dataclass(frozen=True)
+class BinOp:
+    """`+ - * / ^`."""
+
+    op: str
+    left: Expr
+    right: Expr
+
+
+@dataclass(frozen=True)
+class Neg:
+    operand: Expr
+
+
+Expr = Union[Num, StateVar, Dist, Call, BinOp, Neg]
+
+
+# --- predicates and their conjunctions ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Predicate:
+    """`lhs op rhs`, possibly negated; holds iff h(x) >= 0.
+
+    h = rhs - lhs for `<`/`<=`, lhs - rhs for `>`/`>=`, and the sign flips when negated.
+    Strict and non-strict comparisons share h: the boundary has measure zero.
+    """
+
+    lhs: Expr
+    op: str
+    rhs: Expr
+    negated: bool
+    text: str
+    pos: Pos
+
+
+@dataclass(frozen=True)
+class Conj:
+    """A conjunction of predicates (phi in the grammar)."""
+
+    preds: tuple[Predicate, ...]
+
+
+# --- environment-event conditions ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EventRef:
+    name: str
+
+
+@dataclass(frozen=True)
+class EventNot:
+    arg: EventExpr
+
+
+@dataclass(frozen=True)
+class EventAnd:
+    left: EventExpr
+    right: EventExpr
+
+
+@dataclass(frozen=True)
+class EventOr:
+    left: EventExpr
+    right: EventExpr
+
+
+EventExpr = Union[EventRef, EventNot, EventAnd, EventOr]
+
+
+# --- temporal formulas --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Eventually:
+    """`F[a,b] phi`; a, b in s relative to the item's activation."""
+
+    phi: Conj
+    a: float
+    b: float
+    pos: Pos
+
+
+@dataclass(frozen=True)
+class Always:
+    """`G[a,b] phi`; b may be math.inf (plain `G phi`)."""
+
+    phi: Conj
+    a: float
+    b: float
+    pos: Pos
+
+
+@dataclass(frozen=True)
+class Until:
+    """`hold U[a,b] goal`."""
+
+    hold: Conj
+    goal: Conj
+    a: float
+    b: float
+    pos: Pos
+
+
+@dataclass(frozen=True)
+class Implies:
+    """`G(cond -> body)`: whenever cond holds, body must hold from that instant."""
+
+    cond: EventExpr | Conj
+    body: Temporal
+    pos: Pos
+
+
+@dataclass(frozen=True)
+class And:
+    left: Temporal
+    right: Temporal
+
+
+@dataclass(frozen=True)
+class Or:
+    left: Temporal
+    right: Temporal
+
+
+Temporal = Union[Eventually, Always, Until, Implies, And, Or]
+
+
+@dataclass(frozen=True)
+class Item:
+    """One line of the spec: a named conjunct of the mission."""
+
+    name: str
+    formula: Temporal
+    text: str
+    pos: Pos
+
+
+@dataclass(frozen=True)
+class Spec:
+    items: tuple[Item, ...]
+
+    def item(self, name: str) -> Item:
+        for item in self.items:
+            if item.name == name:
+                return item
+        raise KeyError(name)
+
+
+# --- the mission file ---------------------------------------------------------------------
+
+CREATE2_WHEELBASE_M = 0.235
+CREATE2_MAX_WHEEL_SPEED_M_S = 0.5
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A robot of the mission; its state is (x m, y m, theta rad).
+
+    `max_speed` bounds |vx| m/s, |vy| m/s, |omega| rad/s of a holonomic robot; a create2 is
+    bounded by its wheels (each at most CREATE2_MAX_WHEEL_SPEED_M_S) and has max_speed None.
+    """
+
+    name: str
+    model: str
+    start: tuple[float, float, float]
+    max_speed: tuple[float, float, float] | None
+
+    def max_linear_speed_m_s(self) -> float:
+        """The fastest the robot's centre can move, for reachability checks."""
+        if self.max_speed is None:
+            return CREATE2_MAX_WHEEL_SPEED_M_S
+        return math.hypot(self.max_speed[0], self.max_speed[1])
+
+    def max_turn_rate_rad_s(self) -> float:
+        if self.max_speed is None:
+            return 2.0 * CREATE2_MAX_WHEEL_SPEED_M_S / CREATE2_WHEELBASE_M
+        return self.max_speed[2]
+
+
+@dataclass(frozen=True)
+class ScheduledEvent:
+    """At mission time `t` (s) the simulated environment sets these events."""
+
+    t: float
+    values: tuple[tuple[str, bool], ...]
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    duration_s: float
+    rate_hz: float
+    events: tuple[ScheduledEvent, ...]
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A validated mission file. Robot order is file order: robot i owns x[3i:3i+3]."""
+
+    name: str
+    events: tuple[str, ...]
+    robots: tuple[RobotSpec, ...]
+    spec: Spec
+    sim: SimSettings
+    source_path: str
+    source_text: str
+
+    def robot_index(self, name: str) -> int:
+        for index, robot in enumerate(self.robots):
+            if robot.name == name:
+                return index
+        raise KeyError(name)
+
+    def robot(self, name: str) -> RobotSpec:
+        return self.robots[self.robot_index(name)]
+
+    @property
+    def robot_names(self) -> tuple[str, ...]:
+        return tuple(robot.name for robot in self.robots)
