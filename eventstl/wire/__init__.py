@@ -1,0 +1,79 @@
+"""The wire between the base station, the robots and the CLI: Zenoh keys and JSON payloads.
+
+`keys` names every key of DESIGN.md's wire table, `messages` builds and checks the payloads,
+`session` opens Zenoh sessions and puts/subscribes JSON on them.
+"""
+
+from __future__ import annotations
+
+from eventstl.wire.keys import (
+    DEFAULT_ENDPOINT,
+    DEFAULT_FLEET,
+    ROLE_BASE,
+    ROLE_ROBOT,
+    FleetKeys,
+    check_chunk,
+)
+from eventstl.wire.messages import (
+    KINDS,
+    SCHEMAS,
+    WIRE_VERSION,
+    BadPayload,
+    DropCounter,
+    DropRecord,
+    activation_from_payload,
+    activation_to_payload,
+    decode,
+    encode,
+    estop_payload,
+    event_payload,
+    events_payload,
+    feedback_payload,
+    mission_payload,
+    mocap_payload,
+    plan_activations,
+    plan_payload,
+    robot_state_payload,
+    validate,
+)
+from eventstl.wire.session import (
+    ZenohUnavailable,
+    declare_json_subscriber,
+    open_session,
+    put_json,
+    session_config,
+)
+
+__all__ = [
+    "DEFAULT_ENDPOINT",
+    "DEFAULT_FLEET",
+    "KINDS",
+    "ROLE_BASE",
+    "ROLE_ROBOT",
+    "SCHEMAS",
+    "WIRE_VERSION",
+    "BadPayload",
+    "DropCounter",
+    "DropRecord",
+    "FleetKeys",
+    "ZenohUnavailable",
+    "activation_from_payload",
+    "activation_to_payload",
+    "check_chunk",
+    "declare_json_subscriber",
+    "decode",
+    "encode",
+    "estop_payload",
+    "event_payload",
+    "events_payload",
+    "feedback_payload",
+    "mission_payload",
+    "mocap_payload",
+    "open_session",
+    "plan_activations",
+    "plan_payload",
+    "put_json",
+    "robot_state_payload",
+    "session_config",
+    "validate",
+]

@@ -1,0 +1,118 @@
+"""Zenoh key expressions of the wire table (DESIGN.md "Wire"), one place for every process.
+
+Every key lives under `eventstl/{fleet}/`, so several fleets can share one Zenoh network.
+Ids (fleet, robot, event, role) become single key chunks and are checked here, because a `/`
+or `*` in a robot name would silently make a key match other robots' traffic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from eventstl.spec.errors import MissionError
+
+ROOT = "eventstl"
+DEFAULT_FLEET = "default"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+# Characters Zenoh gives a meaning to inside key expressions (or reserves).
+FORBIDDEN_CHUNK_CHARACTERS = "/*?#$"
+
+ROLE_ROBOT = "robot"
+ROLE_BASE = "base"
+
+
+def check_chunk(name: str, what: str = "id") -> str:
+    """Return `name` if it can be one key chunk, else raise MissionError saying why."""
+    if not isinstance(name, str) or name == "":
+        raise MissionError(f"{what} must be a non-empty string, got {name!r}")
+    bad = sorted({char for char in name if char in FORBIDDEN_CHUNK_CHARACTERS})
+    if bad:
+        shown = " ".join(repr(char) for char in bad)
+        raise MissionError(
+            f"{what} {name!r} cannot be used in a Zenoh key: it contains {shown} "
+            f"(none of {' '.join(FORBIDDEN_CHUNK_CHARACTERS)} is allowed)"
+        )
+    return name
+
+
+@dataclass(frozen=True)
+class FleetKeys:
+    """The keys of one fleet.
+
+    `FleetKeys("lab").robot_state("r1")` is `eventstl/lab/robot/r1/state`; the `any_*`
+    properties are the wildcard expressions a subscriber to a whole family uses.
+    """
+
+    fleet: str = DEFAULT_FLEET
+
+    def __post_init__(self) -> None:
+        check_chunk(self.fleet, "fleet name")
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.fleet}"
+
+    @property
+    def mission(self) -> str:
+        """The base station's queryable with the compiled mission."""
+        return f"{self.prefix}/mission"
+
+    def event(self, name: str) -> str:
+        """Where the CLI, sensors and the simulator set one environment event."""
+        return f"{self.prefix}/event/{check_chunk(name, 'event name')}"
+
+    @property
+    def any_event(self) -> str:
+        return f"{self.prefix}/event/*"
+
+    @property
+    def events(self) -> str:
+        """The base station's broadcast of every event's current value."""
+        return f"{self.prefix}/events"
+
+    @property
+    def plan(self) -> str:
+        return f"{self.prefix}/plan"
+
+    def robot_state(self, robot_id: str) -> str:
+        return f"{self.prefix}/robot/{check_chunk(robot_id, 'robot id')}/state"
+
+    @property
+    def any_robot_state(self) -> str:
+        return f"{self.prefix}/robot/*/state"
+
+    def mocap(self, robot_id: str) -> str:
+        return f"{self.prefix}/mocap/{check_chunk(robot_id, 'robot id')}"
+
+    @property
+    def any_mocap(self) -> str:
+        return f"{self.prefix}/mocap/*"
+
+    @property
+    def feedback(self) -> str:
+        return f"{self.prefix}/feedback"
+
+    @property
+    def estop(self) -> str:
+        return f"{self.prefix}/estop"
+
+    def alive(self, role: str, node_id: str) -> str:
+        """Liveliness token of one process, e.g. `alive("robot", "r1")`."""
+        return f"{self.prefix}/alive/{check_chunk(role, 'role')}/{check_chunk(node_id, 'node id')}"
+
+    def any_alive(self, role: str) -> str:
+        return f"{self.prefix}/alive/{check_chunk(role, 'role')}/*"
+
+    def chunk_after(self, key: str, section: str) -> str | None:
+        """The chunk right after `{prefix}/{section}/` in `key`, or None if `key` is elsewhere.
+
+        Names the robot of a `robot/{id}/state` sample (section "robot"), the event of an
+        `event/{name}` sample ("event"), the node of an `alive/{role}/{id}` token ("alive/robot").
+        """
+        head = f"{self.prefix}/{section}/"
+        if not key.startswith(head):
+            return None
+        rest = key[len(head):]
+        chunk = rest.split("/", 1)[0]
+        return chunk or None

@@ -1,0 +1,494 @@
+"""JSON payloads of the wire table: builders, one JSON Schema per kind, and strict decoding.
+
+The schemas are the single definition of each payload: `decode` checks incoming bytes against
+them, `encode` checks outgoing dicts, and the recorder stores them as the MCAP channel schemas,
+so a log always says exactly what its messages are. Only the JSON Schema keywords used below
+are interpreted (type, const, minimum, maximum, exclusiveMinimum, minItems, maxItems,
+properties, required, additionalProperties, items). Unknown fields are allowed, so a newer
+sender can add fields without breaking older receivers; a different `"v"` is refused.
+
+Infinite interval ends (plain `G phi` has b = inf) travel as `null`: JSON has no infinity.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from eventstl.spec.abstraction import Activation, Proposition
+from eventstl.spec.ast import Mission
+
+_log = logging.getLogger(__name__)
+
+WIRE_VERSION = 1
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+_NUMBER = {"type": "number"}
+_INTEGER = {"type": "integer"}
+_STRING = {"type": "string"}
+_BOOLEAN = {"type": "boolean"}
+_TIME_S = {"type": "number", "description": "mission time, s since t0"}
+_END_S = {"type": ["number", "null"], "description": "s after t_int; null means no end (inf)"}
+
+
+def _object(properties: dict[str, Any], required: Iterable[str] | None = None) -> dict[str, Any]:
+    return {
+        "type": "object",
+        "properties": properties,
+        "required": list(properties if required is None else required),
+    }
+
+
+def _payload_schema(kind: str, description: str, fields: dict[str, Any]) -> dict[str, Any]:
+    schema = _object({"v": {"const": WIRE_VERSION}, **fields})
+    return {"$schema": JSON_SCHEMA_DIALECT, "title": f"eventstl.{kind}", "description": description,
+            **schema}
+
+
+_ACTIVATION = _object(
+    {
+        "prop": _STRING,
+        "item": _STRING,
+        "robot": _STRING,
+        "t_int": {"type": "number", "description": "activation time, mission s"},
+        "a": {"type": "number", "description": "window start, s after t_int"},
+        "b": _END_S,
+        "h0": {"type": "number", "description": "the proposition's h at t_int"},
+    }
+)
+
+_TRIPLE = {"type": "array", "items": _NUMBER, "minItems": 3, "maxItems": 3}
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "event": _payload_schema(
+        "event", "Set one environment event (key event/{name}).", {"value": _BOOLEAN}
+    ),
+    "events": _payload_schema(
+        "events",
+        "The base station's current value of every event, on change and at 1 Hz.",
+        {"t": _TIME_S, "values": {"type": "object", "additionalProperties": _BOOLEAN}},
+    ),
+    "plan": _payload_schema(
+        "plan",
+        "The automaton transition the base station chose and the CBFs it switches on.",
+        {
+            "t": _TIME_S,
+            "seq": {"type": "integer", "minimum": 0},
+            "state": _INTEGER,
+            "next": _INTEGER,
+            "active": {"type": "array", "items": _ACTIVATION},
+        },
+    ),
+    "robot_state": _payload_schema(
+        "robot_state",
+        "One robot's pose and health at its control rate.",
+        {
+            "t": _TIME_S,
+            "x": {"type": "number", "description": "m"},
+            "y": {"type": "number", "description": "m"},
+            "theta": {"type": "number", "description": "rad"},
+            "mode": _STRING,
+            "battery": {
+                "type": ["number", "null"],
+                "minimum": 0,
+                "maximum": 1,
+                "description": "charge fraction; null when the robot cannot tell",
+            },
+            "feedback": {"type": "array", "items": {"type": "object"}},
+        },
+    ),
+    "mocap": _payload_schema(
+        "mocap",
+        "A pose from motion capture or the simulated world.",
+        {
+            "t": _TIME_S,
+            "x": {"type": "number", "description": "m"},
+            "y": {"type": "number", "description": "m"},
+            "theta": {"type": "number", "description": "rad"},
+        },
+    ),
+    "feedback": _payload_schema(
+        "feedback",
+        "A message to the user about items that cannot be, or were not, satisfied.",
+        {
+            "t": _TIME_S,
+            "kind": _STRING,
+            "items": {"type": "array", "items": _STRING, "description": "item names"},
+            "message": _STRING,
+        },
+    ),
+    "estop": _payload_schema("estop", "Stop every robot now, or release the stop.",
+                             {"stop": _BOOLEAN}),
+    "mission": _payload_schema(
+        "mission",
+        "The running mission; robots re-parse `source`, the rest is for people and tools.",
+        {
+            "name": _STRING,
+            "t0": {"type": "integer", "description": "mission start, Unix ns"},
+            "source": {"type": "string", "description": "the mission YAML text"},
+            "source_path": _STRING,
+            "robots": {
+                "type": "array",
+                "items": _object(
+                    {
+                        "id": _STRING,
+                        "model": _STRING,
+                        "start": _TRIPLE,
+                        "max_speed": {**_TRIPLE, "type": ["array", "null"]},
+                    }
+                ),
+            },
+            "events": {"type": "array", "items": _STRING},
+            "items": {"type": "array", "items": _object({"name": _STRING, "text": _STRING})},
+            "propositions": {
+                "type": "array",
+                "items": _object(
+                    {
+                        "name": _STRING,
+                        "item": _STRING,
+                        "kind": _STRING,
+                        "a": _NUMBER,
+                        "b": _END_S,
+                        "robots": {"type": "array", "items": _STRING},
+                    }
+                ),
+            },
+            "rate_hz": {"type": "number", "exclusiveMinimum": 0},
+        },
+    ),
+}
+
+KINDS: tuple[str, ...] = tuple(SCHEMAS)
+
+
+class BadPayload(ValueError):
+    """A payload that does not match its kind; `reason` says what is wrong, for the drop log."""
+
+    def __init__(self, kind: str, reason: str) -> None:
+        super().__init__(f"bad {kind} payload: {reason}")
+        self.kind = kind
+        self.reason = reason
+
+
+# --- validation ------------------------------------------------------------------------------
+
+_JSON_TYPES = {
+    "object": lambda value: isinstance(value, dict),
+    "array": lambda value: isinstance(value, list),
+    "string": lambda value: isinstance(value, str),
+    "boolean": lambda value: isinstance(value, bool),
+    "integer": lambda value: isinstance(value, int) and not isinstance(value, bool),
+    "number": lambda value: isinstance(value, (int, float)) and not isinstance(value, bool),
+    "null": lambda value: value is None,
+}
+
+
+def _json_type(value: Any) -> str:
+    for name in ("object", "array", "string", "boolean", "integer", "number", "null"):
+        if _JSON_TYPES[name](value):
+            return name
+    return type(value).__name__
+
+
+def _problem(value: Any, schema: Mapping[str, Any], where: str) -> str | None:
+    """The first way `value` breaks `schema` (a reason naming the field), or None."""
+    field = f"field {where!r}" if where else "payload"
+    if "const" in schema and not (
+        value == schema["const"] and _json_type(value) == _json_type(schema["const"])
+    ):
+        return f"{field} must be {schema['const']!r}, got {value!r}"
+    if "type" in schema:
+        allowed = schema["type"] if isinstance(schema["type"], list) else [schema["type"]]
+        if not any(_JSON_TYPES[name](value) for name in allowed):
+            return f"{field} must be {' or '.join(allowed)}, got {_json_type(value)}"
+    if _JSON_TYPES["number"](value):
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{field} must be finite, got {value!r}"
+        if "minimum" in schema and value < schema["minimum"]:
+            return f"{field} must be >= {schema['minimum']}, got {value!r}"
+        if "maximum" in schema and value > schema["maximum"]:
+            return f"{field} must be <= {schema['maximum']}, got {value!r}"
+        if "exclusiveMinimum" in schema and value <= schema["exclusiveMinimum"]:
+            return f"{field} must be > {schema['exclusiveMinimum']}, got {value!r}"
+    if isinstance(value, list):
+        if "minItems" in schema and len(value) < schema["minItems"]:
+            return f"{field} needs at least {schema['minItems']} entries, got {len(value)}"
+        if "maxItems" in schema and len(value) > schema["maxItems"]:
+            return f"{field} allows at most {schema['maxItems']} entries, got {len(value)}"
+        if "items" in schema:
+            for index, entry in enumerate(value):
+                problem = _problem(entry, schema["items"], f"{where}[{index}]")
+                if problem:
+                    return problem
+    if isinstance(value, dict):
+        prefix = f"{where}." if where else ""
+        for name in schema.get("required", ()):
+            if name not in value:
+                return f"missing field {prefix + name!r}"
+        properties = schema.get("properties", {})
+        extra_schema = schema.get("additionalProperties")
+        for name, entry in value.items():
+            entry_schema = properties.get(name, extra_schema)
+            if entry_schema is not None:
+                problem = _problem(entry, entry_schema, prefix + name)
+                if problem:
+                    return problem
+    return None
+
+
+def _schema(kind: str) -> dict[str, Any]:
+    try:
+        return SCHEMAS[kind]
+    except KeyError:
+        raise ValueError(f"unknown payload kind {kind!r} (known: {', '.join(KINDS)})") from None
+
+
+def validate(kind: str, payload: Any) -> dict[str, Any]:
+    """Return `payload` if it is a valid `kind` payload, else raise BadPayload."""
+    schema = _schema(kind)
+    if not isinstance(payload, dict):
+        raise BadPayload(kind, f"expected a JSON object, got {_json_type(payload)}")
+    if "v" not in payload:
+        raise BadPayload(kind, "missing field 'v' (the wire version)")
+    if payload["v"] != WIRE_VERSION or _json_type(payload["v"]) != "integer":
+        raise BadPayload(kind, f"unsupported version {payload['v']!r} (this build speaks "
+                               f"v{WIRE_VERSION})")
+    problem = _problem(payload, schema, "")
+    if problem:
+        raise BadPayload(kind, problem)
+    return payload
+
+
+def _refuse_constant(name: str) -> float:
+    raise ValueError(f"non-standard JSON number {name}")
+
+
+def decode(kind: str, data: bytes | bytearray | memoryview | str) -> dict[str, Any]:
+    """Parse and validate one `kind` payload from the wire; raise BadPayload saying why not.
+
+    Accepts anything `bytes()` accepts, including a `zenoh.ZBytes`.
+    """
+    _schema(kind)
+    if isinstance(data, str):
+        text = data
+    else:
+        try:
+            text = bytes(data).decode("utf-8")
+        except UnicodeDecodeError as error:
+            raise BadPayload(kind, f"not UTF-8 text ({error.reason} at byte {error.start})") \
+                from None
+    try:
+        payload = json.loads(text, parse_constant=_refuse_constant)
+    except ValueError as error:
+        raise BadPayload(kind, f"not JSON ({error})") from None
+    return validate(kind, payload)
+
+
+def encode(kind: str, payload: Mapping[str, Any]) -> bytes:
+    """Validate and serialise a payload (compact UTF-8 JSON); raise BadPayload if it is wrong."""
+    validate(kind, dict(payload))
+    try:
+        return json.dumps(payload, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    except ValueError as error:
+        raise BadPayload(kind, str(error)) from None
+
+
+# --- builders --------------------------------------------------------------------------------
+
+
+def _end_to_wire(value: float) -> float | None:
+    return None if math.isinf(value) else float(value)
+
+
+def _end_from_wire(value: float | None) -> float:
+    return math.inf if value is None else float(value)
+
+
+def event_payload(value: bool) -> dict[str, Any]:
+    return {"v": WIRE_VERSION, "value": bool(value)}
+
+
+def events_payload(t_s: float, values: Mapping[str, bool]) -> dict[str, Any]:
+    return {"v": WIRE_VERSION, "t": float(t_s),
+            "values": {name: bool(value) for name, value in values.items()}}
+
+
+def activation_to_payload(activation: Activation) -> dict[str, Any]:
+    return {
+        "prop": activation.prop,
+        "item": activation.item,
+        "robot": activation.robot,
+        "t_int": float(activation.t_int),
+        "a": float(activation.a),
+        "b": _end_to_wire(activation.b),
+        "h0": float(activation.h0),
+    }
+
+
+def activation_from_payload(entry: Mapping[str, Any]) -> Activation:
+    return Activation(
+        prop=entry["prop"],
+        item=entry["item"],
+        robot=entry["robot"],
+        t_int=float(entry["t_int"]),
+        a=float(entry["a"]),
+        b=_end_from_wire(entry["b"]),
+        h0=float(entry["h0"]),
+    )
+
+
+def plan_payload(
+    t_s: float, seq: int, state: int, next_state: int, active: Sequence[Activation]
+) -> dict[str, Any]:
+    """The plan broadcast: automaton `state`, the chosen `next_state`, and the active CBFs."""
+    return {
+        "v": WIRE_VERSION,
+        "t": float(t_s),
+        "seq": int(seq),
+        "state": int(state),
+        "next": int(next_state),
+        "active": [activation_to_payload(activation) for activation in active],
+    }
+
+
+def plan_activations(payload: Mapping[str, Any]) -> tuple[Activation, ...]:
+    """The activations of a (decoded) plan payload."""
+    return tuple(activation_from_payload(entry) for entry in payload["active"])
+
+
+def robot_state_payload(
+    t_s: float,
+    x_m: float,
+    y_m: float,
+    theta_rad: float,
+    mode: str,
+    battery: float | None,
+    feedback: Sequence[Mapping[str, Any]] = (),
+) -> dict[str, Any]:
+    """A robot's state; `battery` is the charge fraction 0..1, None if unknown."""
+    return {
+        "v": WIRE_VERSION,
+        "t": float(t_s),
+        "x": float(x_m),
+        "y": float(y_m),
+        "theta": float(theta_rad),
+        "mode": mode,
+        "battery": None if battery is None else float(battery),
+        "feedback": [dict(entry) for entry in feedback],
+    }
+
+
+def mocap_payload(t_s: float, x_m: float, y_m: float, theta_rad: float) -> dict[str, Any]:
+    return {"v": WIRE_VERSION, "t": float(t_s), "x": float(x_m), "y": float(y_m),
+            "theta": float(theta_rad)}
+
+
+def feedback_payload(t_s: float, kind: str, items: Sequence[str], message: str) -> dict[str, Any]:
+    return {"v": WIRE_VERSION, "t": float(t_s), "kind": kind, "items": list(items),
+            "message": message}
+
+
+def estop_payload(stop: bool) -> dict[str, Any]:
+    return {"v": WIRE_VERSION, "stop": bool(stop)}
+
+
+def mission_payload(
+    mission: Mission, propositions: Sequence[Proposition], t0_ns: int, rate_hz: float
+) -> dict[str, Any]:
+    """The mission as the base station serves it; `t0_ns` is mission start (Unix ns)."""
+    return {
+        "v": WIRE_VERSION,
+        "name": mission.name,
+        "t0": int(t0_ns),
+        "source": mission.source_text,
+        "source_path": mission.source_path,
+        "robots": [
+            {
+                "id": robot.name,
+                "model": robot.model,
+                "start": [float(value) for value in robot.start],
+                "max_speed": None if robot.max_speed is None
+                else [float(value) for value in robot.max_speed],
+            }
+            for robot in mission.robots
+        ],
+        "events": list(mission.events),
+        "items": [{"name": item.name, "text": item.text} for item in mission.spec.items],
+        "propositions": [
+            {
+                "name": proposition.name,
+                "item": proposition.item,
+                "kind": proposition.kind,
+                "a": float(proposition.a),
+                "b": _end_to_wire(proposition.b),
+                "robots": list(proposition.robots),
+            }
+            for proposition in propositions
+        ],
+        "rate_hz": float(rate_hz),
+    }
+
+
+# --- dropping bad payloads -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DropRecord:
+    """How many payloads on one key were dropped, and why the last one was."""
+
+    count: int
+    last_reason: str
+
+
+class DropCounter:
+    """Counts malformed payloads per key so subscribers drop them instead of dying.
+
+    The first drop on each key is logged as a warning; later ones are only counted, so a
+    misbehaving sender at 50 Hz cannot flood the log. Thread-safe: Zenoh calls subscriber
+    callbacks from its own threads.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._records: dict[str, DropRecord] = {}
+
+    def drop(self, key: str, reason: str) -> DropRecord:
+        """Count one dropped payload on `key`; returns the key's updated record."""
+        with self._lock:
+            previous = self._records.get(key)
+            record = DropRecord(count=1 if previous is None else previous.count + 1,
+                                last_reason=reason)
+            self._records[key] = record
+        if previous is None:
+            _log.warning("dropping malformed payload on %s: %s", key, reason)
+        return record
+
+    def decode(self, kind: str, key: str, data: bytes | bytearray | memoryview | str
+               ) -> dict[str, Any] | None:
+        """`decode(kind, data)`, or None after counting the drop if the payload is bad."""
+        try:
+            return decode(kind, data)
+        except BadPayload as error:
+            self.drop(key, error.reason)
+            return None
+
+    def snapshot(self) -> dict[str, DropRecord]:
+        with self._lock:
+            return dict(self._records)
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return sum(record.count for record in self._records.values())
+
+    def summary(self) -> str:
+        """One line per key, for status displays and shutdown reports; empty if none dropped."""
+        return "\n".join(
+            f"dropped {record.count} malformed payload(s) on {key}: last {record.last_reason}"
+            for key, record in sorted(self.snapshot().items())
+        )

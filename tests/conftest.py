@@ -1,0 +1,91 @@
+"""Shared fixtures for tests over real Zenoh on 127.0.0.1 (never on the default port 7447).
+
+- `free_port`: a TCP port on 127.0.0.1 that was free a moment ago (for subprocesses to listen on).
+- `zenoh_router`: a router session listening on a free port; `.endpoint` is what to connect to.
+- `zenoh_client`: call it to open a client session on that router; all are closed afterwards.
+- `wait_until`: poll a condition instead of sleeping a fixed time (no wall-clock asserts).
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import pytest
+import zenoh
+
+from eventstl.wire.session import ZenohUnavailable, open_session
+
+ROUTER_OPEN_ATTEMPTS = 5
+
+
+def free_tcp_port() -> int:
+    """A port the OS just handed out on 127.0.0.1; another process may take it before us."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@dataclass
+class Router:
+    endpoint: str
+    session: zenoh.Session
+
+
+@pytest.fixture
+def free_port() -> int:
+    return free_tcp_port()
+
+
+@pytest.fixture
+def zenoh_router() -> Iterator[Router]:
+    """A Zenoh router on tcp/127.0.0.1:<free port>, closed after the test."""
+    for attempt in range(ROUTER_OPEN_ATTEMPTS):
+        endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        try:
+            session = open_session("router", listen=endpoint)
+            break
+        except ZenohUnavailable:
+            if attempt == ROUTER_OPEN_ATTEMPTS - 1:
+                raise
+    try:
+        yield Router(endpoint=endpoint, session=session)
+    finally:
+        session.close()
+
+
+@pytest.fixture
+def zenoh_client(zenoh_router: Router) -> Iterator[Callable[[], zenoh.Session]]:
+    """A factory of client sessions connected to `zenoh_router`."""
+    sessions: list[zenoh.Session] = []
+
+    def open_client() -> zenoh.Session:
+        session = open_session("client", connect=zenoh_router.endpoint, connect_timeout_s=10.0)
+        sessions.append(session)
+        return session
+
+    try:
+        yield open_client
+    finally:
+        for session in reversed(sessions):
+            session.close()
+
+
+def _wait_until(condition: Callable[[], object], timeout_s: float = 10.0,
+                poll_s: float = 0.01) -> bool:
+    """True as soon as `condition()` is truthy, False if it is not within `timeout_s`."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if condition():
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(poll_s)
+
+
+@pytest.fixture
+def wait_until() -> Callable[..., bool]:
+    """`wait_until(condition, timeout_s=10.0)`: poll until condition() is truthy."""
+    return _wait_until
