@@ -394,9 +394,7 @@ def test_trace_validates_its_shapes():
 
 def test_resample_keeps_headings_on_their_branch_and_holds_events():
     times = np.array([0.0, 0.13, 0.31, 0.4])
-    states = np.array(
-        [[0.0, 0.0, 3.10], [1.3, 0.0, -3.12], [3.1, 0.0, -3.0], [4.0, 0.0, -2.9]]
-    )
+    states = np.array([[0.0, 0.0, 3.10], [1.3, 0.0, -3.12], [3.1, 0.0, -3.0], [4.0, 0.0, -2.9]])
     trace = Trace(times, states, {"alarm": [False, True, False, False]})
     assert trace.sample_period_s() is None
     grid = resample(trace, 0.1)

@@ -91,9 +91,7 @@ class Trace:
         for name, values in self.events.items():
             values = np.asarray(values, dtype=bool)
             if values.shape != times.shape:
-                raise ValueError(
-                    f"event {name!r} has shape {values.shape}, expected {times.shape}"
-                )
+                raise ValueError(f"event {name!r} has shape {values.shape}, expected {times.shape}")
             events[name] = values
         object.__setattr__(self, "times_s", times)
         object.__setattr__(self, "states", states)
