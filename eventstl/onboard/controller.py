@@ -1,0 +1,404 @@
+"""One robot's control step: active CBFs -> QP -> command, plus run-time feedback.
+
+The fast simulator (virtual time) and the onboard agent (wall clock) call `step` every control
+tick with the mission time, the stacked state of all robots and the plan's activations; there
+are no clocks and no I/O here. Each robot solves only for its own command, knowing the others'
+positions but not their commands (paper Sec. IV).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from eventstl.onboard.cbf import (
+    TemplateSettings,
+    compose_lse,
+    compose_rows,
+    hold_barrier,
+    reach_barrier,
+)
+from eventstl.onboard.models import make_model
+from eventstl.onboard.nominal import NominalController, NominalSettings
+from eventstl.onboard.qp import HOLD_SLACK_PENALTY, REACH_SLACK_PENALTY, SOLVED, CbfQp
+from eventstl.spec.abstraction import REACH, Activation
+from eventstl.spec.ast import Mission
+
+STATUS_OK = "ok"
+"""Every active CBF row is met."""
+STATUS_IDLE = "idle"
+"""No active CBF: the robot stands still."""
+STATUS_RELAXED = "relaxed"
+"""The CBF rows could not all be met; the command is the least-violating one."""
+STATUS_STOPPED = "stopped"
+"""The state was not finite or the solver failed: zero command."""
+
+COMPOSITIONS = ("rows", "lse")
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    templates: TemplateSettings = field(default_factory=TemplateSettings)
+    nominal: NominalSettings = field(default_factory=NominalSettings)
+    lse_sharpness: float = 10.0
+    """Sharpness of the log-sum-exp composition (the paper uses 1)."""
+    slack_tolerance: float = 1e-4
+    """A CBF row counts as violated when its slack (units of db/dt) exceeds this."""
+
+
+@dataclass
+class ControlResult:
+    """What one control tick decided for one robot.
+
+    u: the model command (holonomic (vx m/s, vy m/s, omega rad/s), create2 (v m/s, omega
+    rad/s)); wheel_mm_s: (right, left) for a Create 2's Drive Direct, else None; slack: the
+    largest CBF-row violation; feedback: records new this tick; active_items: items whose CBFs
+    were in the QP.
+    """
+
+    u: np.ndarray
+    wheel_mm_s: tuple[int, int] | None
+    status: str
+    slack: float
+    feedback: list[dict]
+    active_items: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class _Term:
+    """One predicate of one proposition, as this robot sees it."""
+
+    predicate: object
+    share: float
+    disk: tuple[tuple[float, float], float, bool] | None
+    """(centre, radius m, inside) when h is a disk around a point for this robot."""
+    robot_slices: tuple[slice, ...]
+
+
+def _own_disk(predicate: object, robot: str) -> tuple[tuple[float, float], float, bool] | None:
+    shape = predicate.shape
+    if shape is None or not hasattr(shape, "center") or shape.robot != robot:
+        return None
+    return (tuple(shape.center), float(shape.radius), bool(shape.inside))
+
+
+class RobotController:
+    """The CBF-QP controller of robot `robot_name` of `mission`."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        abstraction: object,
+        robot_name: str,
+        composition: str = "rows",
+        settings: ControllerSettings | None = None,
+    ) -> None:
+        if composition not in COMPOSITIONS:
+            raise ValueError(f"composition must be one of {COMPOSITIONS}, not {composition!r}")
+        self.robot_name = robot_name
+        self.composition = composition
+        self.settings = settings or ControllerSettings()
+        self._index = mission.robot_index(robot_name)
+        self._slice = slice(3 * self._index, 3 * self._index + 3)
+        self._state_size = 3 * len(mission.robots)
+        self.model = make_model(mission.robots[self._index])
+        self._models = {robot.name: make_model(robot) for robot in mission.robots}
+        self._slices = {
+            robot.name: slice(3 * k, 3 * k + 3) for k, robot in enumerate(mission.robots)
+        }
+        self._nominal = NominalController(self.model, self.settings.nominal)
+        self._qp = CbfQp(self.model)
+        self._terms: dict[str, tuple[_Term, ...]] = {}
+        self._kinds: dict[str, str] = {}
+        for prop in abstraction.propositions:
+            if robot_name not in prop.robots:
+                continue
+            terms = []
+            for index in prop.predicates:
+                predicate = abstraction.predicates[index]
+                if robot_name not in predicate.robots:
+                    continue
+                terms.append(
+                    _Term(
+                        predicate=predicate,
+                        share=1.0 / len(predicate.robots),
+                        disk=_own_disk(predicate, robot_name),
+                        robot_slices=tuple(self._slices[r] for r in predicate.robots),
+                    )
+                )
+            self._terms[prop.name] = tuple(terms)
+            self._kinds[prop.name] = prop.kind
+        self._capacity = 0
+        self._grow(max(sum(len(terms) for terms in self._terms.values()), 1))
+        self._lse_rows = np.zeros((1, self.model.input_size))
+        self._lse_lower = np.zeros(1)
+        self._lse_penalty = np.zeros(1)
+        self._control_state = np.zeros(self._state_size)
+        self._zero = np.zeros(self.model.input_size)
+        self._reported_deadlines: set[tuple[str, str, float]] = set()
+        self._violated_items: tuple[str, ...] = ()
+        self._stopped_reason: str | None = None
+
+    def _grow(self, capacity: int) -> None:
+        """(Re)allocate the per-row buffers, keeping rows already filled this tick."""
+        kept = self._capacity
+        n_u = self.model.input_size
+        values, rates = np.zeros(capacity), np.zeros(capacity)
+        shares, penalties = np.zeros(capacity), np.zeros(capacity)
+        gradients = np.zeros((capacity, n_u))
+        if kept:
+            values[:kept] = self._values
+            rates[:kept] = self._rates
+            shares[:kept] = self._shares
+            penalties[:kept] = self._penalties
+            gradients[:kept] = self._input_gradients
+            self._row_items.extend([""] * (capacity - kept))
+        else:
+            self._row_items = [""] * capacity
+        self._values, self._rates = values, rates
+        self._shares, self._penalties = shares, penalties
+        self._input_gradients = gradients
+        self._rows = np.zeros((capacity, n_u))
+        self._lower = np.zeros(capacity)
+        self._capacity = capacity
+
+    def step(self, t: float, x: np.ndarray, activations: Sequence[Activation]) -> ControlResult:
+        """The command for mission time t (s) and stacked state x (3N,) under `activations`.
+
+        Activations of other robots, and those whose window [t_int + a, t_int + b] does not
+        contain t, are ignored.
+        """
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self._state_size,):
+            raise ValueError(f"state has shape {x.shape}, expected ({self._state_size},)")
+        feedback: list[dict] = []
+        if not np.isfinite(x).all():
+            return self._stop(t, "state is not finite", feedback, ())
+        own = x[self._slice]
+        model = self.model
+        control_state = self._control_state
+        control_state[:] = x
+        control_state[self._slice] = model.control_point(own)
+        control_matrix = model.control_point_input_matrix(own)
+        lead = model.look_ahead_m
+        templates = self.settings.templates
+        nominal = self._nominal
+        nominal.begin()
+        count = 0
+        items: list[str] = []
+        for activation in activations:
+            if activation.robot != self.robot_name:
+                continue
+            if not activation.t_int + activation.a <= t <= activation.t_int + activation.b:
+                continue
+            terms = self._terms.get(activation.prop)
+            if terms is None:
+                raise ValueError(
+                    f"{self.robot_name}: activation of proposition {activation.prop!r}, "
+                    "which is not one of this robot's"
+                )
+            is_reach = self._kinds[activation.prop] == REACH
+            if activation.item not in items:
+                items.append(activation.item)
+            for term in terms:
+                h, gradient = term.predicate.value_and_gradient(control_state)
+                own_gradient = gradient[self._slice]
+                offset = lead * math.hypot(own_gradient[0], own_gradient[1])
+                if is_reach:
+                    value, rate = reach_barrier(
+                        h,
+                        t,
+                        activation.t_int,
+                        activation.a,
+                        activation.b,
+                        activation.h0,
+                        offset,
+                        templates,
+                    )
+                    self._add_goal(term, h, own_gradient, offset)
+                    self._check_deadline(t, x, activation, term, h, gradient, offset, feedback)
+                else:
+                    value, rate = hold_barrier(h, offset, templates)
+                    if len(term.predicate.robots) > 1:
+                        nominal.add_neighbour(value, own_gradient)
+                if count == self._capacity:
+                    self._grow(2 * self._capacity)
+                self._values[count] = value
+                self._rates[count] = rate
+                self._shares[count] = term.share
+                self._penalties[count] = REACH_SLACK_PENALTY if is_reach else HOLD_SLACK_PENALTY
+                self._input_gradients[count] = own_gradient @ control_matrix
+                self._row_items[count] = activation.item
+                count += 1
+        if count == 0:
+            self._violated_items = ()
+            self._stopped_reason = None
+            return ControlResult(
+                u=self._zero.copy(),
+                wheel_mm_s=model.wheel_mm_s(self._zero),
+                status=STATUS_IDLE,
+                slack=0.0,
+                feedback=feedback,
+                active_items=(),
+            )
+        u_nominal = nominal.command(own)
+        rows, lower, penalties = self._compose(count)
+        if not (np.isfinite(rows).all() and np.isfinite(lower).all()):
+            return self._stop(t, "a CBF row is not finite", feedback, tuple(items))
+        solution = self._qp.solve(u_nominal, rows, lower, penalties)
+        if solution.status != SOLVED or not np.isfinite(solution.u).all():
+            return self._stop(t, f"QP solver: {solution.status}", feedback, tuple(items))
+        self._stopped_reason = None
+        u = solution.u.copy()
+        slack = float(solution.slack.max())
+        status = STATUS_OK
+        if slack > self.settings.slack_tolerance:
+            status = STATUS_RELAXED
+            self._report_violation(t, solution.slack, count, feedback)
+        else:
+            self._violated_items = ()
+        return ControlResult(
+            u=u,
+            wheel_mm_s=model.wheel_mm_s(u),
+            status=status,
+            slack=max(slack, 0.0),
+            feedback=feedback,
+            active_items=tuple(items),
+        )
+
+    def _compose(self, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        gain = self.settings.templates.class_k_gain_per_s
+        values = self._values[:count]
+        rates = self._rates[:count]
+        gradients = self._input_gradients[:count]
+        shares = self._shares[:count]
+        if self.composition == "rows":
+            rows, lower = self._rows[:count], self._lower[:count]
+            compose_rows(values, rates, gradients, shares, gain, rows, lower)
+            return rows, lower, self._penalties[:count]
+        compose_lse(
+            values,
+            rates,
+            gradients,
+            shares,
+            gain,
+            self.settings.lse_sharpness,
+            self._lse_rows,
+            self._lse_lower,
+        )
+        self._lse_penalty[0] = self._penalties[:count].max()
+        return self._lse_rows, self._lse_lower, self._lse_penalty
+
+    def _add_goal(self, term: _Term, h: float, own_gradient: np.ndarray, offset: float) -> None:
+        margin = self.settings.templates.reach_margin
+        if term.disk is not None and term.disk[2]:
+            center, radius, _ = term.disk
+            self._nominal.add_disk(center, radius - margin - offset)
+        else:
+            self._nominal.add_gradient_goal(h, own_gradient, 2.0 * margin + offset)
+
+    def _check_deadline(
+        self,
+        t: float,
+        x: np.ndarray,
+        activation: Activation,
+        term: _Term,
+        h: float,
+        gradient: np.ndarray,
+        offset: float,
+        feedback: list[dict],
+    ) -> None:
+        """Feedback when the predicate's set is farther than the robot can go before t_int + b.
+
+        Disks use the geometric distance of the axle; other predicates the first-order
+        estimate |h| / (fastest rate of h the robots involved can produce).
+        """
+        key = (activation.item, activation.prop, activation.t_int)
+        if key in self._reported_deadlines:
+            return
+        remaining = activation.t_int + activation.b - t
+        if math.isinf(remaining):
+            return
+        if term.disk is not None:
+            center, radius, inside = term.disk
+            own = x[self._slice]
+            distance = math.hypot(own[0] - center[0], own[1] - center[1])
+            gap = max(distance - radius, 0.0) if inside else max(radius - distance, 0.0)
+            needed = gap / self.model.max_speed_m_s
+        else:
+            shortfall = -(h + offset)
+            if shortfall <= 0.0:
+                return
+            fastest = sum(
+                self._models[robot].max_rate(gradient[part], x[part])
+                for robot, part in zip(term.predicate.robots, term.robot_slices, strict=True)
+            )
+            needed = math.inf if fastest <= 0.0 else shortfall / fastest
+        if needed <= remaining:
+            return
+        self._reported_deadlines.add(key)
+        feedback.append(
+            {
+                "t": t,
+                "kind": "deadline_unreachable",
+                "items": [activation.item],
+                "robots": [self.robot_name],
+                "message": (
+                    f"{self.robot_name} needs at least {needed:.2f} s to satisfy "
+                    f"{activation.item} ({activation.prop}) but only {max(remaining, 0.0):.2f} s "
+                    "remain at its bounded speed"
+                ),
+            }
+        )
+
+    def _report_violation(
+        self, t: float, slack: np.ndarray, count: int, feedback: list[dict]
+    ) -> None:
+        tolerance = self.settings.slack_tolerance
+        if self.composition == "rows":
+            violated = sorted({self._row_items[k] for k in range(count) if slack[k] > tolerance})
+        else:
+            violated = sorted(set(self._row_items[:count]))
+        violated_items = tuple(violated)
+        if violated_items == self._violated_items:
+            return
+        self._violated_items = violated_items
+        feedback.append(
+            {
+                "t": t,
+                "kind": "qp_infeasible",
+                "items": list(violated_items),
+                "robots": [self.robot_name],
+                "message": (
+                    f"{self.robot_name} cannot satisfy the CBFs of {', '.join(violated_items)} "
+                    f"within its input bounds (largest violation {float(slack.max()):.3g}); "
+                    "using the least-violating command"
+                ),
+            }
+        )
+
+    def _stop(
+        self, t: float, reason: str, feedback: list[dict], items: tuple[str, ...]
+    ) -> ControlResult:
+        if reason != self._stopped_reason:
+            self._stopped_reason = reason
+            feedback.append(
+                {
+                    "t": t,
+                    "kind": "controller_stopped",
+                    "items": list(items),
+                    "robots": [self.robot_name],
+                    "message": f"{self.robot_name} stopped: {reason}",
+                }
+            )
+        return ControlResult(
+            u=self._zero.copy(),
+            wheel_mm_s=self.model.wheel_mm_s(self._zero),
+            status=STATUS_STOPPED,
+            slack=0.0,
+            feedback=feedback,
+            active_items=items,
+        )

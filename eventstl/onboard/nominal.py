@@ -1,0 +1,120 @@
+"""The nominal controller (paper Sec. V-C): where a robot would go if no CBF held it back.
+
+It heads at full speed for a goal point inside the active reach set(s), slowing down near it;
+the QP then bends that command as little as it can to satisfy the CBFs. Goals come in two
+kinds: disks around a point (`dist(r, [x, y]) < r`), which give a goal point, and any other
+predicate, for which the robot follows the gradient of h until h clears its goal level.
+The result is a desired velocity of the control point (x, y, theta); the robot model turns it
+into a command within its bounds.
+
+A CBF-QP alone deadlocks when two robots meet head-on: the separation row cancels exactly the
+part of the command that points at the other robot and nothing is left to go around it. So
+near a shared HOLD barrier (a separation) the nominal command also steers to the robot's
+right, in proportion to how hard it pushes into the barrier. Every robot follows the same rule,
+so two robots on a collision course pass each other left shoulder to left shoulder.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from eventstl.onboard.models import RobotModel
+
+
+@dataclass(frozen=True)
+class NominalSettings:
+    slow_radius_m: float = 0.3
+    """Within this distance of the goal point the speed falls linearly to zero."""
+    settle_time_s: float = 0.5
+    """Predicates without a goal point: close the gap to the goal level in about this time."""
+    intersection_rounds: int = 20
+    """Alternating projections used to find a point inside several goal disks at once."""
+    pass_distance_m: float = 1.0
+    """Within this barrier value of a shared HOLD the robot starts steering to its right."""
+
+
+def disk_goal_point(
+    centers: list[tuple[float, float]], radii: list[float], rounds: int
+) -> tuple[float, float]:
+    """A point inside every disk (centre, radius m) if they overlap, else a compromise.
+
+    One disk: its centre. Several: alternating projections from the mean of the centres onto
+    the disks shrunk to half their radius, so the point sits well inside the intersection.
+    """
+    if len(centers) == 1:
+        return centers[0]
+    px = sum(c[0] for c in centers) / len(centers)
+    py = sum(c[1] for c in centers) / len(centers)
+    for _ in range(rounds):
+        for (cx, cy), radius in zip(centers, radii, strict=True):
+            reach = max(radius, 0.0) / 2.0
+            dx, dy = px - cx, py - cy
+            distance = math.hypot(dx, dy)
+            if distance > reach:
+                px, py = cx + dx * reach / distance, cy + dy * reach / distance
+    return px, py
+
+
+class NominalController:
+    """Desired control-point velocity from the active reach goals, as a model command."""
+
+    def __init__(self, model: RobotModel, settings: NominalSettings) -> None:
+        self.model = model
+        self.settings = settings
+        self._velocity = np.zeros(3)
+        self._centers: list[tuple[float, float]] = []
+        self._radii: list[float] = []
+        self._neighbours: list[tuple[float, float, float]] = []
+
+    def begin(self) -> None:
+        """Forget the previous tick's goals."""
+        self._velocity[:] = 0.0
+        self._centers.clear()
+        self._radii.clear()
+        self._neighbours.clear()
+
+    def add_disk(self, center: tuple[float, float], radius_m: float) -> None:
+        """Reach a disk: the control point should end within radius_m of center."""
+        self._centers.append(center)
+        self._radii.append(radius_m)
+
+    def add_gradient_goal(self, h: float, gradient: np.ndarray, goal_level: float) -> None:
+        """Reach h >= goal_level along the gradient (over the control point) of h."""
+        shortfall = goal_level - h
+        norm_sq = float(gradient @ gradient)
+        if shortfall <= 0.0 or norm_sq < 1e-12:
+            return
+        self._velocity += (shortfall / self.settings.settle_time_s / norm_sq) * gradient
+
+    def add_neighbour(self, barrier: float, gradient: np.ndarray) -> None:
+        """A shared HOLD barrier of value `barrier` with this robot's gradient (x, y, theta)."""
+        closeness = 1.0 - barrier / self.settings.pass_distance_m
+        norm = math.hypot(gradient[0], gradient[1])
+        if closeness <= 0.0 or norm < 1e-9:
+            return
+        self._neighbours.append((min(closeness, 1.0), gradient[0] / norm, gradient[1] / norm))
+
+    def command(self, state: np.ndarray) -> np.ndarray:
+        """The nominal command for the robot at `state` (axle pose); zero with no goals."""
+        if self._centers:
+            goal_x, goal_y = disk_goal_point(
+                self._centers, self._radii, self.settings.intersection_rounds
+            )
+            point = self.model.control_point(state)
+            dx, dy = goal_x - point[0], goal_y - point[1]
+            distance = math.hypot(dx, dy)
+            if distance > 1e-9:
+                speed = self.model.max_speed_m_s * min(1.0, distance / self.settings.slow_radius_m)
+                self._velocity[0] += speed * dx / distance
+                self._velocity[1] += speed * dy / distance
+        velocity = self._velocity
+        for closeness, away_x, away_y in self._neighbours:
+            push = -(velocity[0] * away_x + velocity[1] * away_y)
+            if push > 0.0:
+                # The right-hand side of the direction (-away_x, -away_y) into the barrier.
+                velocity[0] -= closeness * push * away_y
+                velocity[1] += closeness * push * away_x
+        return self.model.command_from_velocity(state, self._velocity)

@@ -1,0 +1,127 @@
+"""The per-robot CBF quadratic program, solved with PIQP.
+
+    minimise   sum_k ((u_k - u_nom_k) / scale_k)^2 + sum_j (penalty_j * s_j + s_j^2)
+    subject to rows_j . u + s_j >= lower_j      (one slack s_j >= 0 per CBF row)
+               input box and the model's linear input rows (Create 2 wheels)
+
+The slacks make every instance feasible: with a large linear penalty (an exact penalty) they
+stay 0 whenever the CBF rows can be met and otherwise give the least-violating command, which
+the controller reports as feedback instead of stopping. Penalties are per row so that, when
+not everything can hold, safety (HOLD) rows give way last. One PIQP solver is kept per number
+of CBF rows and refreshed with `update()`, so a steady plan costs no setup or allocation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import piqp
+
+from eventstl.onboard.models import RobotModel
+
+REACH_SLACK_PENALTY = 1e4
+"""Cost per unit of violation (units of db/dt) of a REACH row; far above any row's multiplier."""
+HOLD_SLACK_PENALTY = 1e6
+"""The same for a HOLD row (a G: separations, keep-in areas), which yields after any REACH row."""
+
+SOLVED = "solved"
+
+
+@dataclass
+class QpSolution:
+    """The solver's answer; `u` and `slack` may share a buffer with the solver (copy to keep)."""
+
+    u: np.ndarray
+    slack: np.ndarray
+    status: str
+
+
+class _Problem:
+    """A PIQP solver and its matrices for a fixed number of CBF rows."""
+
+    def __init__(self, model: RobotModel, cbf_rows: int) -> None:
+        n_u = model.input_size
+        self.input_size = n_u
+        self.cbf_rows = cbf_rows
+        size = n_u + cbf_rows
+        self.weights = 1.0 / np.square(model.input_scale)
+        self.hessian = np.zeros((size, size), order="F")
+        self.hessian[np.arange(n_u), np.arange(n_u)] = 2.0 * self.weights
+        self.hessian[np.arange(n_u, size), np.arange(n_u, size)] = 2.0
+        self.linear_cost = np.zeros(size)
+        model_rows = model.input_rows.shape[0]
+        self.rows = np.zeros((cbf_rows + model_rows, size), order="F")
+        self.rows[cbf_rows:, :n_u] = model.input_rows
+        self.rows[np.arange(cbf_rows), n_u + np.arange(cbf_rows)] = 1.0
+        self.lower = np.concatenate([np.zeros(cbf_rows), model.input_rows_lower])
+        self.upper = np.concatenate([np.full(cbf_rows, np.inf), model.input_rows_upper])
+        self.lower_bounds = np.concatenate([model.input_lower, np.zeros(cbf_rows)])
+        self.upper_bounds = np.concatenate([model.input_upper, np.full(cbf_rows, np.inf)])
+        self.solver = piqp.DenseSolver()
+        self.solver.settings.verbose = False
+        self.set_up = False
+
+    def solve(
+        self,
+        u_nominal: np.ndarray,
+        cbf_rows: np.ndarray,
+        cbf_lower: np.ndarray,
+        penalties: np.ndarray,
+    ) -> str:
+        n_u = self.input_size
+        m = self.cbf_rows
+        self.linear_cost[:n_u] = -2.0 * self.weights * u_nominal
+        self.linear_cost[n_u:] = penalties
+        self.rows[:m, :n_u] = cbf_rows
+        self.lower[:m] = cbf_lower
+        has_rows = self.rows.shape[0] > 0
+        if self.set_up and has_rows:
+            self.solver.update(c=self.linear_cost, G=self.rows, h_l=self.lower)
+        elif self.set_up:
+            self.solver.update(c=self.linear_cost)
+        else:
+            self.solver.setup(
+                self.hessian,
+                self.linear_cost,
+                None,
+                None,
+                self.rows if has_rows else None,
+                self.lower if has_rows else None,
+                self.upper if has_rows else None,
+                self.lower_bounds,
+                self.upper_bounds,
+            )
+            self.set_up = True
+        status = self.solver.solve()
+        return SOLVED if status == piqp.PIQP_SOLVED else status.name
+
+
+class CbfQp:
+    """min ||u - u_nom||^2 subject to CBF rows (with slack) and the model's input bounds."""
+
+    def __init__(self, model: RobotModel) -> None:
+        self.model = model
+        self._problems: dict[int, _Problem] = {}
+
+    def solve(
+        self,
+        u_nominal: np.ndarray,
+        cbf_rows: np.ndarray,
+        cbf_lower: np.ndarray,
+        penalties: np.ndarray,
+    ) -> QpSolution:
+        """Solve for rows `cbf_rows` (m, input_size) . u >= `cbf_lower` (m,).
+
+        penalties (m,) price each row's slack. status is "solved" or PIQP's status name; on
+        anything but "solved" u and slack are whatever the solver left and must not be used.
+        """
+        m = cbf_rows.shape[0]
+        problem = self._problems.get(m)
+        if problem is None:
+            problem = _Problem(self.model, m)
+            self._problems[m] = problem
+        status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties)
+        solution = problem.solver.result.x
+        n_u = self.model.input_size
+        return QpSolution(u=solution[:n_u], slack=solution[n_u:], status=status)
