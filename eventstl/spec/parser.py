@@ -1,0 +1,663 @@
+"""Spec text -> `Spec`: parse each item with the lark grammar, then sort the tree into layers.
+
+The spec language (DESIGN.md):
+
+    psi   := G[a,b] phi | F[a,b] phi | phi U[a,b] phi | G phi
+           | G(cond -> psi) | psi & psi | psi | psi | (psi)
+    cond  := alpha | phi
+    alpha := EVENT | !alpha | alpha & alpha | alpha | alpha | (alpha)
+    phi   := pred | !pred | phi & phi | (phi)
+    pred  := expr (< | <= | > | >=) expr
+
+One item per line; `#` starts a comment; blank lines are skipped. `name: formula` names an
+item; the k-th item (counting every item, named or not) is called `psik` when it has no
+name, so in `reach: ...` / `G(alarm -> ...)` the second item is `psi2`. At most two
+implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused.
+Interval bounds are non-negative number literals (seconds) with a <= b; `G phi` without an
+interval means [0, inf).
+
+Every error is a MissionError whose line and column are in the mission file: the spec text's
+line k (0-based) is file line `first_line + k` and its column c is file column
+`c + first_col - 1` (the YAML block scalar's indentation). No user text is ever evaluated.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+from lark import Lark, Token, Tree
+from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken
+
+from eventstl.spec.ast import (
+    Always,
+    And,
+    BinOp,
+    Call,
+    Conj,
+    Dist,
+    EventAnd,
+    EventExpr,
+    EventNot,
+    EventOr,
+    EventRef,
+    Eventually,
+    Expr,
+    Implies,
+    Item,
+    Neg,
+    Num,
+    Or,
+    Point,
+    Pos,
+    Predicate,
+    RobotPos,
+    Spec,
+    StateVar,
+    Temporal,
+    Until,
+)
+from eventstl.spec.errors import MissionError
+from eventstl.spec.grammar import GRAMMAR, TEMPORAL_KEYWORDS
+
+STATE_FIELDS = ("x", "y", "theta")
+UNARY_FUNCTIONS = ("abs", "sqrt", "sin", "cos")
+BINARY_FUNCTIONS = ("min", "max")
+FUNCTIONS = ("abs", "cos", "dist", "max", "min", "sin", "sqrt")
+RESERVED_NAMES = frozenset(TEMPORAL_KEYWORDS + FUNCTIONS + ("pi",))
+MAX_IMPLICATION_DEPTH = 2
+MAX_NESTING = 100  # parse-tree levels per item; keeps every later recursion shallow
+
+IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+# YAML's line breaks (PyYAML turns \r\n, \r and \x85 into \n but keeps \u2028 and \u2029).
+_LINE_BREAK = re.compile("\r\n|[\n\r\x85\u2028\u2029]")
+_EXAMPLE_COMPARISON = "dist(r1, [0, 0]) < 0.5"
+_TEMPORAL_NODES = ("eventually", "always", "always_forever", "until", "implies")
+_BARE = ("compare", "not_", "and_")  # what a user may have meant to put under the operator
+
+_TERMINAL_TEXT = {
+    "F": "'F'",
+    "G": "'G'",
+    "U": "'U'",
+    "ARROW": "'->'",
+    "RELOP": "a comparison (<, <=, >, >=)",
+    "NUMBER": "a number",
+    "NAME": "a name",
+    "COLON": "':'",
+    "VBAR": "'|'",
+    "AMPERSAND": "'&'",
+    "BANG": "'!'",
+    "PLUS": "'+'",
+    "MINUS": "'-'",
+    "STAR": "'*'",
+    "SLASH": "'/'",
+    "CIRCUMFLEX": "'^'",
+    "COMMA": "','",
+    "DOT": "'.'",
+    "LPAR": "'('",
+    "RPAR": "')'",
+    "LSQB": "'['",
+    "RSQB": "']'",
+    "$END": "the end of the item",
+}
+_OPERAND_START = frozenset({"NUMBER", "NAME", "LPAR", "MINUS", "BANG", "F", "G"})
+_AFTER_INTERVAL = re.compile(r"[FGU]\s*\[[^\]]*\]\s*\Z")
+
+
+def split_lines(text: str) -> list[str]:
+    """Split text into lines the way YAML counts them, so line numbers agree with PyYAML's."""
+    return _LINE_BREAK.split(text)
+
+
+def is_identifier(name: str) -> bool:
+    return IDENTIFIER.match(name) is not None
+
+
+@lru_cache(maxsize=1)
+def _item_parser() -> Lark:
+    return Lark(
+        GRAMMAR,
+        start="item",
+        parser="lalr",
+        propagate_positions=True,
+        maybe_placeholders=False,
+    )
+
+
+def parse_spec(
+    text: str,
+    path: str = "<spec>",
+    first_line: int = 1,
+    first_col: int = 1,
+    robots: Sequence[str] = (),
+    events: Sequence[str] = (),
+) -> Spec:
+    """Parse a spec; `robots` and `events` are the names the spec may use (mission order)."""
+    names = _Names(tuple(robots), tuple(events))
+    parsed: list[tuple[Item, bool]] = []
+    for index, raw_line in enumerate(split_lines(text)):
+        content = raw_line.split("#", 1)[0].rstrip()
+        if not content.strip():
+            continue
+        line = _Line(content, path, first_line + index, first_col)
+        parsed.append(line.parse_item(f"psi{len(parsed) + 1}", names))
+    _check_item_names(parsed, names, path, first_col)
+    return Spec(items=tuple(item for item, _ in parsed))
+
+
+def _check_item_names(
+    parsed: list[tuple[Item, bool]], names: _Names, path: str, first_col: int
+) -> None:
+    seen: dict[str, Item] = {}
+    for item, automatic in parsed:
+        where = (path, item.pos.line, item.pos.col)
+        if automatic:
+            clash = names.kind_of(item.name)
+            if clash:
+                raise MissionError(
+                    f"this item's automatic name '{item.name}' is also {clash}; give the item a "
+                    "name, as in 'reach: F[0,10] ...'",
+                    *where,
+                )
+            if item.name in seen:
+                raise MissionError(
+                    f"this item's automatic name '{item.name}' is already used by the item at "
+                    f"line {seen[item.name].pos.line}; give the item a name",
+                    *where,
+                )
+        elif item.name in seen:
+            earlier = seen[item.name]
+            raise MissionError(
+                f"item name '{item.name}' is already used by the item at line {earlier.pos.line}",
+                *where,
+            )
+        seen[item.name] = item
+
+
+@dataclass(frozen=True)
+class _Names:
+    robots: tuple[str, ...]
+    events: tuple[str, ...]
+
+    def kind_of(self, name: str) -> str:
+        if name in self.robots:
+            return "a robot"
+        if name in self.events:
+            return "an event"
+        return ""
+
+    def robot_list(self) -> str:
+        return f"robots: {', '.join(self.robots)}" if self.robots else "the mission has no robots"
+
+    def event_list(self) -> str:
+        return f"events: {', '.join(self.events)}" if self.events else "the mission has no events"
+
+
+@dataclass(frozen=True)
+class _Line:
+    """One item's line: parses it and maps its positions into the mission file."""
+
+    content: str
+    path: str
+    line: int
+    first_col: int
+
+    # --- positions and errors --------------------------------------------------------------
+
+    def pos(self, node: Tree | Token) -> Pos:
+        column = node.column if isinstance(node, Token) else node.meta.column
+        return Pos(self.line, column + self.first_col - 1)
+
+    def source(self, node: Tree | Token) -> str:
+        if isinstance(node, Token):
+            return str(node)
+        return self.content[node.meta.start_pos : node.meta.end_pos]
+
+    def error(self, node: Tree | Token, message: str) -> MissionError:
+        pos = self.pos(node)
+        return MissionError(message, self.path, pos.line, pos.col)
+
+    def error_at_column(self, column: int, message: str) -> MissionError:
+        return MissionError(message, self.path, self.line, column + self.first_col - 1)
+
+    # --- the item ---------------------------------------------------------------------------
+
+    def parse_item(self, automatic_name: str, names: _Names) -> tuple[Item, bool]:
+        try:
+            tree = _item_parser().parse(self.content)
+        except UnexpectedInput as failure:
+            raise self.syntax_error(failure) from None
+        if _tree_depth(tree) > MAX_NESTING:
+            raise self.error(tree, f"this item is nested more than {MAX_NESTING} levels deep")
+        builder = _Builder(self, names)
+        if len(tree.children) == 2:
+            name_token, formula_node = tree.children
+            name = str(name_token)
+            clash = names.kind_of(name)
+            if clash:
+                raise self.error(
+                    name_token,
+                    f"item name '{name}' is also {clash}; item names must differ from robot "
+                    "and event names",
+                )
+            automatic = False
+        else:
+            (formula_node,) = tree.children
+            name, automatic = automatic_name, True
+        formula = builder.temporal(formula_node, implication_depth=0)
+        item = Item(name=name, formula=formula, text=self.content.strip(), pos=self.pos(tree))
+        return item, automatic
+
+    def syntax_error(self, failure: UnexpectedInput) -> MissionError:
+        column = failure.column if isinstance(failure.column, int) and failure.column > 0 else 1
+        if isinstance(failure, UnexpectedToken) and failure.token.type == "$END":
+            column = len(self.content) + 1
+        before = self.content[: column - 1].strip()
+        if isinstance(failure, UnexpectedCharacters):
+            char = self.content[column - 1] if column <= len(self.content) else ""
+            message = f"unexpected character '{char}'"
+            if char == "=":
+                message += "; compare with <, <=, > or >="
+            return self.error_at_column(column, message)
+        if isinstance(failure, UnexpectedToken):
+            found = failure.token
+            expected = set(failure.expected)
+            found_text = "end of the item" if found.type == "$END" else f"'{found}'"
+        else:
+            expected, found_text = set(), "input"
+        message = f"unexpected {found_text}"
+        if before:
+            message += f" after '{_shorten(before)}'"
+        hint = _expected_phrase(expected, before)
+        doubled = {"'&'": "write a single & for and", "'|'": "write a single | for or"}
+        if found_text in doubled and before.endswith(found_text[1]):
+            hint = doubled[found_text]
+        if hint:
+            message += f"; {hint}"
+        return self.error_at_column(column, message)
+
+
+def _shorten(text: str, limit: int = 40) -> str:
+    return text if len(text) <= limit else "..." + text[-limit:]
+
+
+def _expected_phrase(expected: set[str], before: str) -> str:
+    if expected & _OPERAND_START:
+        if _AFTER_INTERVAL.search(before):
+            return f"expected a comparison like {_EXAMPLE_COMPARISON}"
+        if "BANG" in expected:
+            return "expected a formula or an expression"
+        return "expected an expression"
+    if expected == {"LSQB"}:
+        return "expected an interval [a, b], as in F[0, 10]"
+    if "RELOP" in expected:
+        return "expected an operator such as <, <=, >, >=, +, & or the end of the item"
+    if expected:
+        listed = sorted(_TERMINAL_TEXT.get(name, name) for name in expected)
+        return "expected " + " or ".join(listed)
+    return ""
+
+
+def _tree_depth(tree: Tree) -> int:
+    deepest = 0
+    stack = [(tree, 1)]
+    while stack:
+        node, depth = stack.pop()
+        deepest = max(deepest, depth)
+        stack.extend((child, depth + 1) for child in node.children if isinstance(child, Tree))
+    return deepest
+
+
+def _unwrap(node: Tree) -> Tree:
+    while node.data == "paren":
+        node = node.children[0]
+    return node
+
+
+@dataclass(frozen=True)
+class _Builder:
+    """Sorts one item's parse tree into the AST's layers, refusing what a layer cannot hold."""
+
+    line: _Line
+    names: _Names
+
+    def fail(self, node: Tree | Token, message: str) -> MissionError:
+        return self.line.error(node, message)
+
+    def src(self, node: Tree | Token) -> str:
+        return _shorten(self.line.source(node), 60)
+
+    # --- psi ---------------------------------------------------------------------------------
+
+    def temporal(self, node: Tree, implication_depth: int) -> Temporal:
+        node = _unwrap(node)
+        kind = node.data
+        if kind == "or_":
+            return Or(
+                self.temporal(node.children[0], implication_depth),
+                self.temporal(node.children[1], implication_depth),
+            )
+        if kind == "and_":
+            left, right = node.children
+            if _unwrap(left).data in _TEMPORAL_NODES and _unwrap(right).data in _BARE:
+                raise self.fail(
+                    right,
+                    f"'{self.src(right)}' has no temporal operator: F, G and U bind tighter "
+                    "than '&', so put comparisons that belong together in parentheses, as in "
+                    "F[0,10] (p & q)",
+                )
+            return And(
+                self.temporal(left, implication_depth),
+                self.temporal(right, implication_depth),
+            )
+        if kind == "eventually":
+            keyword, interval, body = node.children
+            a, b = self.interval(interval)
+            context = f"after '{self.src(keyword)}{self.src(interval)}'"
+            return Eventually(self.conj(body, context), a, b, self.line.pos(keyword))
+        if kind == "always":
+            keyword, interval, body = node.children
+            if _unwrap(body).data == "implies":
+                raise self.fail(
+                    interval,
+                    "G(cond -> ...) takes no interval: it holds for all time; write "
+                    "G(cond -> ...) and put the interval on the inner formula",
+                )
+            a, b = self.interval(interval)
+            context = f"after '{self.src(keyword)}{self.src(interval)}'"
+            return Always(self.conj(body, context), a, b, self.line.pos(keyword))
+        if kind == "always_forever":
+            keyword, body = node.children
+            inner = _unwrap(body)
+            if inner.data == "implies":
+                return self.implication(keyword, inner, implication_depth)
+            return Always(
+                self.conj(body, f"after '{self.src(keyword)}'"),
+                0.0,
+                math.inf,
+                self.line.pos(keyword),
+            )
+        if kind == "until":
+            hold, keyword, interval, goal = node.children
+            a, b = self.interval(interval)
+            operator = f"{self.src(keyword)}{self.src(interval)}"
+            return Until(
+                self.conj(hold, f"before '{operator}'"),
+                self.conj(goal, f"after '{operator}'"),
+                a,
+                b,
+                self.line.pos(keyword),
+            )
+        if kind == "implies":
+            raise self.fail(
+                node.children[1],
+                "'->' is only allowed directly inside G( ... ), as in "
+                f"G(alarm -> F[0,10] {_EXAMPLE_COMPARISON})",
+            )
+        if kind == "not_":
+            inner = _unwrap(node.children[0])
+            if inner.data in _TEMPORAL_NODES or inner.data in ("and_", "or_"):
+                raise self.fail(node, "'!' applies to one comparison or event, not to a formula")
+        if kind in ("compare", "not_"):
+            text = self.src(node)
+            raise self.fail(
+                node,
+                f"'{text}' has no temporal operator; write F[a,b] {text}, G[a,b] {text} or "
+                "put it under G(cond -> ...)",
+            )
+        if kind == "name":
+            name = str(node.children[0])
+            if name in self.names.events:
+                raise self.fail(
+                    node,
+                    f"event '{name}' alone is not a requirement; use it as a condition, as in "
+                    f"G({name} -> F[0,10] {_EXAMPLE_COMPARISON})",
+                )
+        raise self.fail(
+            node,
+            f"expected a temporal formula such as F[0,10] {_EXAMPLE_COMPARISON}, "
+            f"got '{self.src(node)}'",
+        )
+
+    def implication(self, keyword: Token, node: Tree, implication_depth: int) -> Implies:
+        if implication_depth >= MAX_IMPLICATION_DEPTH:
+            raise self.fail(
+                keyword,
+                f"at most {MAX_IMPLICATION_DEPTH} nested G(cond -> ...) levels are supported",
+            )
+        condition, _arrow, body = node.children
+        return Implies(
+            cond=self.condition(condition),
+            body=self.temporal(body, implication_depth + 1),
+            pos=self.line.pos(keyword),
+        )
+
+    def interval(self, node: Tree) -> tuple[float, float]:
+        pair = node.children[0]
+        bounds = []
+        for bound in pair.children:
+            value = self.literal(bound, "interval bounds must be numbers (s)")
+            if value < 0:
+                raise self.fail(bound, f"interval bounds must be >= 0 s, got {self.src(bound)}")
+            bounds.append(value)
+        a, b = bounds
+        if a > b:
+            raise self.fail(
+                node,
+                f"interval {self.src(node)} is empty: its start {self.src(pair.children[0])} "
+                f"is after its end {self.src(pair.children[1])}",
+            )
+        return a, b
+
+    def literal(self, node: Tree, message: str) -> float:
+        inner = _unwrap(node)
+        sign = 1.0
+        if inner.data == "neg":
+            sign, inner = -1.0, _unwrap(inner.children[0])
+        if inner.data != "number":
+            raise self.fail(node, f"{message}, got '{self.src(node)}'")
+        return sign * self.number(inner)
+
+    def number(self, node: Tree) -> float:
+        value = float(node.children[0])
+        if not math.isfinite(value):
+            raise self.fail(node, f"number {self.src(node)} is too large")
+        return value
+
+    # --- cond, alpha, phi ------------------------------------------------------------------
+
+    def condition(self, node: Tree) -> EventExpr | Conj:
+        if _contains(node, "compare"):
+            return self.conj(node, "in the condition of G(cond -> ...)", in_condition=True)
+        return self.events(node)
+
+    def events(self, node: Tree) -> EventExpr:
+        node = _unwrap(node)
+        kind = node.data
+        if kind == "name":
+            name = str(node.children[0])
+            if name in self.names.events:
+                return EventRef(name)
+            if name in self.names.robots:
+                raise self.fail(node, f"robot '{name}' used where an event is expected")
+            raise self.fail(node, f"unknown event '{name}' ({self.names.event_list()})")
+        if kind == "not_":
+            return EventNot(self.events(node.children[0]))
+        if kind == "and_":
+            return EventAnd(self.events(node.children[0]), self.events(node.children[1]))
+        if kind == "or_":
+            return EventOr(self.events(node.children[0]), self.events(node.children[1]))
+        if kind in _TEMPORAL_NODES:
+            raise self.fail(
+                node, "a condition cannot contain temporal operators; it is events or comparisons"
+            )
+        raise self.fail(
+            node,
+            f"expected an event ({self.names.event_list()}) or a comparison like "
+            f"{_EXAMPLE_COMPARISON} in the condition, got '{self.src(node)}'",
+        )
+
+    def conj(self, node: Tree, context: str, in_condition: bool = False) -> Conj:
+        return Conj(tuple(self.predicates(node, context, in_condition)))
+
+    def predicates(self, node: Tree, context: str, in_condition: bool) -> list[Predicate]:
+        outer = node
+        node = _unwrap(node)
+        kind = node.data
+        if kind == "and_":
+            return self.predicates(node.children[0], context, in_condition) + self.predicates(
+                node.children[1], context, in_condition
+            )
+        if kind == "compare":
+            return [self.predicate(node, negated=False, text_node=outer)]
+        if kind == "not_":
+            inner = _unwrap(node.children[0])
+            if inner.data == "compare":
+                return [self.predicate(inner, negated=True, text_node=node)]
+            if inner.data != "name":
+                raise self.fail(
+                    node,
+                    "'!' applies to a single comparison here, as in !(dist(r1, r2) < 0.5)",
+                )
+            node = inner
+            kind = "name"
+        if kind == "or_":
+            raise self.fail(
+                node,
+                f"'|' cannot join comparisons {context}: only '&' can; split the formula into "
+                "items joined by '|' instead",
+            )
+        if kind in _TEMPORAL_NODES:
+            raise self.fail(
+                node,
+                f"temporal operators cannot be nested {context}: F, G and U apply to "
+                "comparisons joined by '&'",
+            )
+        if kind == "name":
+            name = str(node.children[0])
+            if name in self.names.events:
+                hint = (
+                    "; a condition is either events (alarm & !door) or comparisons, not both"
+                    if in_condition
+                    else ""
+                )
+                raise self.fail(
+                    node, f"event '{name}' used where a comparison is expected {context}{hint}"
+                )
+        raise self.fail(
+            node,
+            f"expected a comparison like {_EXAMPLE_COMPARISON} {context}, got '{self.src(node)}'",
+        )
+
+    def predicate(self, node: Tree, negated: bool, text_node: Tree) -> Predicate:
+        lhs, relop, rhs = node.children
+        return Predicate(
+            lhs=self.expr(lhs),
+            op=str(relop),
+            rhs=self.expr(rhs),
+            negated=negated,
+            text=self.line.source(text_node),
+            pos=self.line.pos(text_node),
+        )
+
+    # --- expr --------------------------------------------------------------------------------
+
+    def expr(self, node: Tree) -> Expr:
+        node = _unwrap(node)
+        kind = node.data
+        if kind == "number":
+            return Num(self.number(node))
+        if kind == "name":
+            return self.name_expr(node)
+        if kind == "field":
+            robot_token, field_token = node.children
+            robot = self.robot(robot_token)
+            field = str(field_token)
+            if field not in STATE_FIELDS:
+                raise self.fail(
+                    field_token,
+                    f"unknown field '{field}' of robot {robot} (fields: {', '.join(STATE_FIELDS)})",
+                )
+            return StateVar(robot, field)
+        if kind == "call":
+            return self.call(node)
+        if kind in ("add", "sub", "mul", "div", "pow"):
+            left, right = (self.expr(child) for child in node.children)
+            if kind == "div" and right == Num(0.0):
+                raise self.fail(node.children[1], "division by zero")
+            return BinOp(
+                {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^"}[kind], left, right
+            )
+        if kind == "neg":
+            operand = self.expr(node.children[0])
+            if isinstance(operand, Num):
+                return Num(-operand.value)
+            return Neg(operand)
+        if kind == "compare":
+            raise self.fail(node, f"a comparison cannot be used as a number: '{self.src(node)}'")
+        raise self.fail(node, f"expected an expression, got the formula '{self.src(node)}'")
+
+    def name_expr(self, node: Tree) -> Expr:
+        name = str(node.children[0])
+        if name == "pi":
+            return Num(math.pi)
+        if name in self.names.robots:
+            raise self.fail(
+                node,
+                f"robot '{name}' is not a number; use {name}.x, {name}.y, {name}.theta or "
+                f"dist({name}, ...)",
+            )
+        if name in self.names.events:
+            raise self.fail(node, f"event '{name}' used where a number is expected")
+        raise self.fail(
+            node,
+            f"unknown name '{name}'; numbers come from ROBOT.x, ROBOT.y, ROBOT.theta, "
+            f"dist(...) and pi ({self.names.robot_list()})",
+        )
+
+    def robot(self, token: Token | Tree) -> str:
+        name = str(token if isinstance(token, Token) else token.children[0])
+        if name not in self.names.robots:
+            if name in self.names.events:
+                raise self.fail(token, f"event '{name}' used where a robot is expected")
+            raise self.fail(token, f"unknown robot '{name}' ({self.names.robot_list()})")
+        return name
+
+    def call(self, node: Tree) -> Expr:
+        function_token, *arg_nodes = node.children
+        function = str(function_token)
+        args = [arg.children[0] for arg in arg_nodes]
+        if function not in FUNCTIONS:
+            raise self.fail(
+                function_token,
+                f"unknown function '{function}' (functions: {', '.join(FUNCTIONS)})",
+            )
+        arity = 1 if function in UNARY_FUNCTIONS else 2
+        if len(args) != arity:
+            plural = "argument" if arity == 1 else "arguments"
+            raise self.fail(node, f"{function} takes {arity} {plural}, got {len(args)}")
+        if function == "dist":
+            return Dist(self.point(args[0]), self.point(args[1]))
+        for arg in args:
+            if arg.data == "pair":
+                raise self.fail(arg, "a point [x, y] can only be an argument of dist")
+        return Call(function, tuple(self.expr(arg) for arg in args))
+
+    def point(self, node: Tree) -> Point | RobotPos:
+        if node.data == "pair":
+            x, y = (
+                self.literal(child, "point coordinates must be numbers (m)")
+                for child in node.children
+            )
+            return Point(x, y)
+        inner = _unwrap(node)
+        if inner.data == "name":
+            return RobotPos(self.robot(inner))
+        raise self.fail(node, f"dist takes robots or points [x, y], got '{self.src(node)}'")
+
+
+def _contains(node: Tree, kind: str) -> bool:
+    return any(sub.data == kind for sub in node.iter_subtrees())
