@@ -1,0 +1,230 @@
+"""`eventstl event|estop|resume|status` against a real Zenoh router on a free port.
+
+The base station is not part of these tests: where a command needs one, a small stand-in on
+the router session answers like it does (events broadcast on change and as a heartbeat).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+from collections.abc import Iterator
+
+import pytest
+
+from eventstl.cli import fleet
+from eventstl.spec.abstraction import Activation
+from eventstl.spec.errors import MissionError
+from eventstl.wire.keys import FleetKeys
+from eventstl.wire.messages import (
+    events_payload,
+    plan_payload,
+    robot_state_payload,
+)
+from eventstl.wire.session import put_json
+
+FLEET = "test"
+KEYS = FleetKeys(FLEET)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="eventstl")
+    fleet.add_parser(parser.add_subparsers(dest="command"))
+    return parser
+
+
+def _run(*argv: str) -> int:
+    args = _parser().parse_args(list(argv))
+    return args.run(args)
+
+
+class _Received:
+    """Payloads a router-side subscriber got, in order."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.payloads: list[tuple[str, dict]] = []
+
+    def __call__(self, sample) -> None:
+        with self.lock:
+            self.payloads.append((str(sample.key_expr), json.loads(sample.payload.to_bytes())))
+
+    def copy(self) -> list[tuple[str, dict]]:
+        with self.lock:
+            return list(self.payloads)
+
+
+@pytest.fixture
+def stand_in_base(zenoh_router) -> Iterator[dict[str, bool]]:
+    """Answers event puts on `event/*` with `events` broadcasts, like the base station."""
+    values = {"alarm": False, "door": False}
+    stop = threading.Event()
+    session = zenoh_router.session
+
+    def broadcast() -> None:
+        put_json(session, KEYS.events, "events", events_payload(1.0, values))
+
+    def on_event(sample) -> None:
+        name = KEYS.chunk_after(str(sample.key_expr), "event")
+        if name in values:
+            values[name] = json.loads(sample.payload.to_bytes())["value"]
+        broadcast()
+
+    def heartbeat() -> None:
+        while not stop.wait(0.2):
+            broadcast()
+
+    subscriber = session.declare_subscriber(KEYS.any_event, on_event)
+    thread = threading.Thread(target=heartbeat, daemon=True)
+    thread.start()
+    try:
+        yield values
+    finally:
+        stop.set()
+        thread.join()
+        subscriber.undeclare()
+
+
+def test_event_set_reaches_a_subscriber_but_without_a_base_exits_1(zenoh_router, capsys):
+    received = _Received()
+    zenoh_router.session.declare_subscriber(KEYS.any_event, received)
+    code = _run("event", "set", "alarm", "--connect", zenoh_router.endpoint, "--fleet", FLEET,
+                "--timeout", "0.5")
+    assert code == 1
+    assert f"no base station answered at {zenoh_router.endpoint}" in capsys.readouterr().err
+    assert received.copy() == [(KEYS.event("alarm"), {"v": 1, "value": True})]
+
+
+def test_event_set_and_clear_are_confirmed_by_the_base(zenoh_router, stand_in_base, capsys):
+    common = ("--connect", zenoh_router.endpoint, "--fleet", FLEET)
+    assert _run("event", "set", "alarm", *common) == 0
+    assert stand_in_base["alarm"] is True
+    assert "alarm=true (confirmed by the base station" in capsys.readouterr().out
+    assert _run("event", "clear", "alarm", *common) == 0
+    assert stand_in_base["alarm"] is False
+    assert "alarm=false (confirmed" in capsys.readouterr().out
+
+
+def test_event_unknown_to_the_base_exits_1_naming_its_events(zenoh_router, stand_in_base,
+                                                             capsys):
+    code = _run("event", "set", "fire", "--connect", zenoh_router.endpoint, "--fleet", FLEET)
+    assert code == 1
+    assert "has no event 'fire' (its events: alarm, door)" in capsys.readouterr().err
+
+
+def test_event_of_another_fleet_is_not_confirmed(zenoh_router, stand_in_base, capsys):
+    code = _run("event", "set", "alarm", "--connect", zenoh_router.endpoint, "--fleet", "other",
+                "--timeout", "0.5")
+    assert code == 1
+    assert "no base station answered" in capsys.readouterr().err
+    assert stand_in_base["alarm"] is False
+
+
+def test_no_router_means_nothing_sent_and_exit_1(free_port, capsys):
+    endpoint = f"tcp/127.0.0.1:{free_port}"
+    assert _run("event", "set", "alarm", "--connect", endpoint, "--timeout", "0.3") == 1
+    assert f"no base station answered at {endpoint} (no Zenoh router there)" in \
+        capsys.readouterr().err
+
+
+def test_estop_and_resume_payloads_arrive(zenoh_router, wait_until, capsys):
+    received = _Received()
+    zenoh_router.session.declare_subscriber(KEYS.estop, received)
+    common = ("--connect", zenoh_router.endpoint, "--fleet", FLEET)
+    assert _run("estop", *common) == 0
+    assert _run("resume", *common) == 0
+    assert wait_until(lambda: len(received.copy()) == 2)
+    assert received.copy() == [(KEYS.estop, {"v": 1, "stop": True}),
+                               (KEYS.estop, {"v": 1, "stop": False})]
+    out = capsys.readouterr().out
+    assert "estop sent to fleet 'test'" in out and "resume sent" in out
+
+
+def test_status_once_shows_a_robot_the_plan_and_the_events(zenoh_router, zenoh_client, capsys):
+    robot_session = zenoh_client()
+    token = robot_session.liveliness().declare_token(KEYS.alive("robot", "r7"))
+    stop = threading.Event()
+    plan = plan_payload(2.0, 4, 1, 3, [Activation("reach1", "reach1", "r7", 0.0, 0.0, 10.0, -2.0)])
+
+    def publish() -> None:
+        while not stop.wait(0.05):
+            put_json(robot_session, KEYS.robot_state("r7"), "robot_state",
+                     robot_state_payload(2.0, 1.25, -0.5, 0.75, "run", 0.8))
+            put_json(robot_session, KEYS.plan, "plan", plan)
+            put_json(robot_session, KEYS.events, "events", events_payload(2.0, {"alarm": True}))
+            robot_session.put(KEYS.robot_state("r8"), b"not json")
+
+    thread = threading.Thread(target=publish, daemon=True)
+    thread.start()
+    try:
+        code = _run("status", "--once", "--window", "1.0", "--connect", zenoh_router.endpoint,
+                    "--fleet", FLEET)
+    finally:
+        stop.set()
+        thread.join()
+        token.undeclare()
+    out = capsys.readouterr().out
+    assert code == 0
+    row = next(line for line in out.splitlines() if "r7" in line and "run" in line)
+    for cell in ("yes", "1.25", "-0.50", "0.75", "80%"):
+        assert cell in row
+    assert "automaton state 1 -> 3" in out
+    assert "reach1" in out and "[0.00, 10.00]" in out
+    assert "alarm=on" in out
+    assert "malformed payload(s) on eventstl/test/robot/r8/state" in out
+
+
+def test_status_once_shows_a_robot_known_only_by_liveliness(zenoh_router, zenoh_client,
+                                                            capsys):
+    token = zenoh_client().liveliness().declare_token(KEYS.alive("robot", "r2"))
+    code = _run("status", "--once", "--window", "0.5", "--connect", zenoh_router.endpoint,
+                "--fleet", FLEET)
+    token.undeclare()
+    out = capsys.readouterr().out
+    assert code == 0
+    row = next(line for line in out.splitlines() if "r2" in line)
+    assert "yes" in row and "never" in row
+    assert "plan: none received" in out
+
+
+def test_status_once_says_when_nothing_answers(zenoh_router, capsys):
+    code = _run("status", "--once", "--window", "0.3", "--connect", zenoh_router.endpoint,
+                "--fleet", FLEET)
+    assert code == 1
+    assert f"nothing answered at {zenoh_router.endpoint} (fleet 'test') within 0.3 s" in \
+        capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [
+    ("event", "set", "a/b"),
+    ("event", "clear", "*"),
+    ("estop", "--fleet", "x#y"),
+    ("status", "--fleet", ""),
+])
+def test_names_that_cannot_be_keys_are_bad_input(argv):
+    with pytest.raises(MissionError):
+        _run(*argv)
+
+
+@pytest.mark.parametrize("argv", [("event",), ("event", "set"), ("event", "toggle", "x"),
+                                  ("status", "--window", "soon")])
+def test_malformed_command_lines_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as caught:
+        _parser().parse_args(list(argv))
+    assert caught.value.code == 2
+
+
+@pytest.mark.parametrize(("argv", "phrase"), [
+    (("event", "set", "--help"), "wait for the base station to confirm"),
+    (("estop", "--help"), "stop every robot"),
+    (("resume", "--help"), "release an estop"),
+    (("status", "--help"), "refreshing until ctrl-c"),
+])
+def test_help_describes_each_command_and_its_options(argv, phrase, capsys):
+    with pytest.raises(SystemExit) as caught:
+        _parser().parse_args(list(argv))
+    assert caught.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert phrase in out.lower() and "--connect EP" in out and "--fleet NAME" in out
+    assert "tcp/127.0.0.1:7447" in out
