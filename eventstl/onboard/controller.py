@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,8 +25,12 @@ from eventstl.onboard.cbf import (
 from eventstl.onboard.models import make_model
 from eventstl.onboard.nominal import NominalController, NominalSettings
 from eventstl.onboard.qp import HOLD_SLACK_PENALTY, REACH_SLACK_PENALTY, SOLVED, CbfQp
-from eventstl.spec.abstraction import REACH, Activation
+from eventstl.spec.abstraction import HOLD, REACH, Activation
 from eventstl.spec.ast import Mission
+from eventstl.spec.predicates import CompiledPredicate, Disk
+
+if TYPE_CHECKING:
+    from eventstl.spec.abstraction import Abstraction
 
 STATUS_OK = "ok"
 """Every active CBF row is met."""
@@ -37,6 +42,11 @@ STATUS_STOPPED = "stopped"
 """The state was not finite or the solver failed: zero command."""
 
 COMPOSITIONS = ("rows", "lse")
+
+KINK_PROBE = 1e-6
+"""Where h has a kink the predicates report a zero subgradient (abs'(0) = 0: the paper's
+`abs(abs(r.theta) - pi)` at theta = 0, a robot exactly on a disk's centre). A zero gradient
+gives a CBF row that nothing can satisfy, so the gradient is taken this far (m, rad) off."""
 
 
 @dataclass(frozen=True)
@@ -71,18 +81,20 @@ class ControlResult:
 class _Term:
     """One predicate of one proposition, as this robot sees it."""
 
-    predicate: object
+    predicate: CompiledPredicate
     share: float
     disk: tuple[tuple[float, float], float, bool] | None
     """(centre, radius m, inside) when h is a disk around a point for this robot."""
     robot_slices: tuple[slice, ...]
 
 
-def _own_disk(predicate: object, robot: str) -> tuple[tuple[float, float], float, bool] | None:
+def _own_disk(
+    predicate: CompiledPredicate, robot: str
+) -> tuple[tuple[float, float], float, bool] | None:
     shape = predicate.shape
-    if shape is None or not hasattr(shape, "center") or shape.robot != robot:
+    if not isinstance(shape, Disk) or shape.robot != robot:
         return None
-    return (tuple(shape.center), float(shape.radius), bool(shape.inside))
+    return (shape.center, shape.radius, shape.inside)
 
 
 class RobotController:
@@ -91,7 +103,7 @@ class RobotController:
     def __init__(
         self,
         mission: Mission,
-        abstraction: object,
+        abstraction: Abstraction,
         robot_name: str,
         composition: str = "rows",
         settings: ControllerSettings | None = None,
@@ -114,7 +126,7 @@ class RobotController:
         self._terms: dict[str, tuple[_Term, ...]] = {}
         self._kinds: dict[str, str] = {}
         for prop in abstraction.propositions:
-            if robot_name not in prop.robots:
+            if prop.kind not in (REACH, HOLD) or robot_name not in prop.robots:
                 continue
             terms = []
             for index in prop.predicates:
@@ -137,6 +149,7 @@ class RobotController:
         self._lse_lower = np.zeros(1)
         self._lse_penalty = np.zeros(1)
         self._control_state = np.zeros(self._state_size)
+        self._probe_state = np.zeros(self._state_size)
         self._zero = np.zeros(self.model.input_size)
         self._reported_deadlines: set[tuple[str, str, float]] = set()
         self._violated_items: tuple[str, ...] = ()
@@ -206,6 +219,9 @@ class RobotController:
             for term in terms:
                 h, gradient = term.predicate.value_and_gradient(control_state)
                 own_gradient = gradient[self._slice]
+                if not own_gradient.any():
+                    gradient = self._probe_gradient(term.predicate, control_state)
+                    own_gradient = gradient[self._slice]
                 offset = lead * math.hypot(own_gradient[0], own_gradient[1])
                 if is_reach:
                     value, rate = reach_barrier(
@@ -268,6 +284,12 @@ class RobotController:
             feedback=feedback,
             active_items=tuple(items),
         )
+
+    def _probe_gradient(self, predicate: CompiledPredicate, state: np.ndarray) -> np.ndarray:
+        probe = self._probe_state
+        probe[:] = state
+        probe[self._slice] += KINK_PROBE
+        return predicate.value_and_gradient(probe)[1]
 
     def _compose(self, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         gain = self.settings.templates.class_k_gain_per_s
