@@ -1,0 +1,361 @@
+"""The spec language: every construct parses to the AST it means, every misuse is a
+MissionError at the exact line and column of the mission file."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from eventstl.spec.ast import (
+    Always,
+    And,
+    BinOp,
+    Call,
+    Conj,
+    Dist,
+    EventAnd,
+    EventNot,
+    EventOr,
+    EventRef,
+    Eventually,
+    Implies,
+    Neg,
+    Num,
+    Or,
+    Point,
+    Pos,
+    Predicate,
+    RobotPos,
+    StateVar,
+    Until,
+)
+from eventstl.spec.errors import MissionError
+from eventstl.spec.parser import parse_spec
+
+ROBOTS = ("r1", "r2")
+EVENTS = ("alarm", "door")
+X1, Y1, TH1 = StateVar("r1", "x"), StateVar("r1", "y"), StateVar("r1", "theta")
+X2 = StateVar("r2", "x")
+
+
+def spec(text: str, first_line: int = 1, first_col: int = 1):
+    return parse_spec(text, "m.yaml", first_line, first_col, ROBOTS, EVENTS)
+
+
+def formula(text: str):
+    (item,) = spec(text).items
+    return item.formula
+
+
+def shape(pred: Predicate) -> tuple:
+    """A predicate without its source text and position."""
+    return (pred.lhs, pred.op, pred.rhs, pred.negated)
+
+
+def conj_shape(conj: Conj) -> list[tuple]:
+    return [shape(pred) for pred in conj.preds]
+
+
+def expr(text: str):
+    """The left side of `F[0,1] TEXT < 0`."""
+    return formula(f"F[0,1] {text} < 0").phi.preds[0].lhs
+
+
+def error(text: str, first_line: int = 1, first_col: int = 1) -> tuple[int, int, str]:
+    with pytest.raises(MissionError) as caught:
+        spec(text, first_line, first_col)
+    assert caught.value.path == "m.yaml"
+    return caught.value.line, caught.value.col, caught.value.message
+
+
+# --- temporal operators -------------------------------------------------------------------
+
+
+def test_eventually_always_and_until_keep_interval_and_operator_position():
+    eventually = formula("F[2.5, 10] r1.x < 1")
+    assert isinstance(eventually, Eventually)
+    assert (eventually.a, eventually.b, eventually.pos) == (2.5, 10.0, Pos(1, 1))
+    assert conj_shape(eventually.phi) == [(X1, "<", Num(1.0), False)]
+
+    always = formula("G[0,25] dist(r1, r2) > 0.5")
+    assert isinstance(always, Always)
+    assert (always.a, always.b, always.pos) == (0.0, 25.0, Pos(1, 1))
+    assert conj_shape(always.phi) == [(Dist(RobotPos("r1"), RobotPos("r2")), ">", Num(0.5), False)]
+
+    until = formula("r1.x >= 0 U[1,5] r1.y <= 2")
+    assert isinstance(until, Until)
+    assert (until.a, until.b, until.pos) == (1.0, 5.0, Pos(1, 11))
+    assert conj_shape(until.hold) == [(X1, ">=", Num(0.0), False)]
+    assert conj_shape(until.goal) == [(Y1, "<=", Num(2.0), False)]
+
+
+def test_g_without_interval_means_zero_to_infinity():
+    always = formula("G dist(r1, r2) > 0.5")
+    assert isinstance(always, Always)
+    assert (always.a, always.b) == (0.0, math.inf)
+    assert formula("G(r1.x < 1)").b == math.inf
+
+
+def test_conjunction_under_one_operator_needs_parentheses():
+    always = formula("G[0,1] (r1.x < 1 & !(r1.y > 2) & (!r2.x <= 3 & r1.theta > 0))")
+    assert conj_shape(always.phi) == [
+        (X1, "<", Num(1.0), False),
+        (Y1, ">", Num(2.0), True),
+        (X2, "<=", Num(3.0), True),
+        (TH1, ">", Num(0.0), False),
+    ]
+
+
+def test_temporal_conjunction_disjunction_and_parentheses():
+    both = formula("F[0,1] r1.x < 1 & G[0,2] r1.y < 1")
+    assert isinstance(both, And)
+    assert isinstance(both.left, Eventually) and isinstance(both.right, Always)
+    either = formula("F[0,1] r1.x < 1 | F[0,2] r1.y < 1 & G[0,3] r2.x > 0")
+    assert isinstance(either, Or)  # & binds tighter than |
+    assert isinstance(either.right, And)
+    grouped = formula("(F[0,1] r1.x < 1 | F[0,2] r1.y < 1) & G[0,3] r2.x > 0")
+    assert isinstance(grouped, And) and isinstance(grouped.left, Or)
+
+
+def test_implication_with_event_conditions():
+    implies = formula("G(alarm -> F[0,10] dist(r1, [5, 5]) < 1)")
+    assert isinstance(implies, Implies)
+    assert implies.cond == EventRef("alarm")
+    assert implies.pos == Pos(1, 1)
+    assert isinstance(implies.body, Eventually) and implies.body.pos == Pos(1, 12)
+    cond = formula("G(!alarm & (door | !door) -> F[0,1] r1.x < 1)").cond
+    assert cond == EventAnd(
+        EventNot(EventRef("alarm")), EventOr(EventRef("door"), EventNot(EventRef("door")))
+    )
+    assert formula("G(alarm | door & alarm -> F[0,1] r1.x < 1)").cond == EventOr(
+        EventRef("alarm"), EventAnd(EventRef("door"), EventRef("alarm"))
+    )
+
+
+def test_implication_with_a_state_condition_and_a_compound_body():
+    implies = formula("G(dist(r1, r2) < 1 & !(r1.x > 0) -> F[0,5] r1.x < 1 & G[0,5] r2.x > 0)")
+    assert isinstance(implies.cond, Conj)
+    assert conj_shape(implies.cond) == [
+        (Dist(RobotPos("r1"), RobotPos("r2")), "<", Num(1.0), False),
+        (X1, ">", Num(0.0), True),
+    ]
+    assert isinstance(implies.body, And)
+
+
+def test_two_implication_levels_are_accepted():
+    outer = formula("G(alarm -> G(door -> F[0,1] r1.x < 1))")
+    assert isinstance(outer.body, Implies)
+    assert outer.body.cond == EventRef("door")
+    assert isinstance(outer.body.body, Eventually)
+    assert outer.body.pos == Pos(1, 12)
+
+
+# --- expressions ---------------------------------------------------------------------------
+
+
+def test_every_expression_form():
+    assert expr("2") == Num(2.0)
+    assert expr("1.5e-1") == Num(0.15)
+    assert expr(".5") == Num(0.5)
+    assert expr("pi") == Num(math.pi)
+    assert expr("r1.theta") == TH1
+    assert expr("dist(r1, [3, -1])") == Dist(RobotPos("r1"), Point(3.0, -1.0))
+    assert expr("dist([-2, 1.5], r2)") == Dist(Point(-2.0, 1.5), RobotPos("r2"))
+    for fn in ("abs", "sqrt", "sin", "cos"):
+        assert expr(f"{fn}(r1.x)") == Call(fn, (X1,))
+    for fn in ("min", "max"):
+        assert expr(f"{fn}(r1.x, 2)") == Call(fn, (X1, Num(2.0)))
+    for op in "+-*/^":
+        assert expr(f"r1.x {op} r1.y") == BinOp(op, X1, Y1)
+    assert expr("-r1.x") == Neg(X1)
+    assert expr("-3") == Num(-3.0)
+    assert expr("((r1.x))") == X1
+
+
+def test_arithmetic_precedence_and_associativity():
+    assert expr("r1.x + r1.y * 2") == BinOp("+", X1, BinOp("*", Y1, Num(2.0)))
+    assert expr("r1.x - r1.y - 2") == BinOp("-", BinOp("-", X1, Y1), Num(2.0))
+    assert expr("r1.x / r1.y / 2") == BinOp("/", BinOp("/", X1, Y1), Num(2.0))
+    assert expr("r1.x ^ r1.y ^ 2") == BinOp("^", X1, BinOp("^", Y1, Num(2.0)))
+    # -x^2 is -(x^2); an exponent may carry its own sign
+    assert expr("-r1.x ^ 2") == Neg(BinOp("^", X1, Num(2.0)))
+    assert expr("r1.x ^ -1") == BinOp("^", X1, Num(-1.0))
+    assert expr("(r1.x + 1) * 2") == BinOp("*", BinOp("+", X1, Num(1.0)), Num(2.0))
+
+
+def test_comparison_sides_are_full_expressions():
+    pred = formula("F[0,1] 0.5 > dist(r1, [0, 0]) - 1").phi.preds[0]
+    assert shape(pred) == (
+        Num(0.5),
+        ">",
+        BinOp("-", Dist(RobotPos("r1"), Point(0.0, 0.0)), Num(1.0)),
+        False,
+    )
+
+
+# --- items, names, comments and positions -------------------------------------------------
+
+
+def test_items_names_comments_and_blank_lines():
+    parsed = spec(
+        "# a comment line\n"
+        "\n"
+        "reach: F[0,10] dist(r1, [3, 1]) < 0.5   # trailing comment\n"
+        "   G(alarm -> F[0,10] dist(r1, [5, 5]) < 1)\n"
+        "psi_far: G[0,5] dist(r1, r2) > 0.3\n"
+        "F[0,1] r2.x < 1\n"
+    )
+    assert [item.name for item in parsed.items] == ["reach", "psi2", "psi_far", "psi4"]
+    assert [item.pos for item in parsed.items] == [Pos(3, 1), Pos(4, 4), Pos(5, 1), Pos(6, 1)]
+    assert parsed.items[0].text == "reach: F[0,10] dist(r1, [3, 1]) < 0.5"
+    assert parsed.items[1].text == "G(alarm -> F[0,10] dist(r1, [5, 5]) < 1)"
+    assert parsed.item("psi_far") is parsed.items[2]
+    with pytest.raises(KeyError):
+        parsed.item("nope")
+
+
+def test_empty_spec_has_no_items():
+    assert spec("").items == ()
+    assert spec("# only\n\n   \n").items == ()
+
+
+def test_positions_are_mapped_into_the_mission_file():
+    parsed = spec("a: F[0,1] r1.x < 1\n\nb: G(alarm -> F[0,2]  !(r1.y > 2))", 10, 3)
+    first, second = parsed.items
+    assert first.pos == Pos(10, 3)
+    assert first.formula.pos == Pos(10, 6)
+    assert first.formula.phi.preds[0].pos == Pos(10, 13)
+    assert second.pos == Pos(12, 3)
+    assert second.formula.pos == Pos(12, 6)
+    assert second.formula.body.pos == Pos(12, 17)
+    negated = second.formula.body.phi.preds[0]
+    assert negated.pos == Pos(12, 25)
+    assert negated.text == "!(r1.y > 2)"
+    assert negated.negated
+
+
+def test_predicate_text_is_the_source_text():
+    item = spec("apart: G[0,30] (dist(r1, r2) > 0.3 & dist(r1,[0,0])<=2)").items[0]
+    assert [pred.text for pred in item.formula.phi.preds] == [
+        "dist(r1, r2) > 0.3",
+        "dist(r1,[0,0])<=2",
+    ]
+
+
+def test_parser_never_evaluates_user_text():
+    # a would-be Python expression is just an unknown name / function to the grammar
+    line, col, message = error("F[0,1] __import__(r1.x) < 1")
+    assert (line, col) == (1, 8)
+    assert "unknown function '__import__'" in message
+
+
+# --- errors, each at its exact position ---------------------------------------------------
+
+ERRORS = [
+    # (spec text, line, col, part of the message)
+    ("F[0,10] dist(r3, [0, 0]) < 1", 1, 14, "unknown robot 'r3' (robots: r1, r2)"),
+    ("F[0,10] r3.x < 1", 1, 9, "unknown robot 'r3' (robots: r1, r2)"),
+    ("F[0,10] r1.z < 1", 1, 12, "unknown field 'z' of robot r1 (fields: x, y, theta)"),
+    ("G(fire -> F[0,1] r1.x < 1)", 1, 3, "unknown event 'fire' (events: alarm, door)"),
+    ("G(r1 -> F[0,1] r1.x < 1)", 1, 3, "robot 'r1' used where an event is expected"),
+    ("G(alarm -> F[0,1] alarm)", 1, 19, "event 'alarm' used where a comparison is expected"),
+    ("F[0,1] alarm + 1 < 2", 1, 8, "event 'alarm' used where a number is expected"),
+    ("F[0,1] r1 < 2", 1, 8, "robot 'r1' is not a number; use r1.x"),
+    ("F[0,1] dist(alarm, r1) < 2", 1, 13, "event 'alarm' used where a robot is expected"),
+    ("F[0,1] speed < 2", 1, 8, "unknown name 'speed'"),
+    ("F[0,10]", 1, 8, "expected a comparison like dist(r1, [0, 0]) < 0.5"),
+    (
+        "F[0,10] dist(r1, [0, 0])",
+        1,
+        9,
+        "expected a comparison like dist(r1, [0, 0]) < 0.5 after 'F[0,10]'",
+    ),
+    ("dist(r1, r2) > 0.5", 1, 1, "has no temporal operator"),
+    ("alarm", 1, 1, "event 'alarm' alone is not a requirement"),
+    ("F[0,1] r1.x < 1 & r1.y < 2", 1, 19, "F, G and U bind tighter than '&'"),
+    ("F[5,2] r1.x < 1", 1, 2, "interval [5,2] is empty"),
+    ("F[-1,2] r1.x < 1", 1, 3, "interval bounds must be >= 0 s, got -1"),
+    ("G[0,-3] r1.x < 1", 1, 5, "interval bounds must be >= 0 s"),
+    ("F[0,T] r1.x < 1", 1, 5, "interval bounds must be numbers (s), got 'T'"),
+    ("r1.x < 0 U[0,2*3] r1.x < 1", 1, 14, "interval bounds must be numbers"),
+    ("F(0,1) r1.x < 1", 1, 2, "expected an interval [a, b]"),
+    ("G[0,5](alarm -> F[0,1] r1.x < 1)", 1, 2, "G(cond -> ...) takes no interval"),
+    ("G alarm -> F[0,1] r1.x < 1", 1, 9, "'->' is only allowed directly inside G( ... )"),
+    ("G(alarm -> door -> F[0,1] r1.x < 1)", 1, 17, "'->' is only allowed directly inside"),
+    (
+        "G(alarm -> G(door -> G(alarm -> F[0,1] r1.x < 1)))",
+        1,
+        22,
+        "at most 2 nested G(cond -> ...) levels",
+    ),
+    ("F[0,1] (G[0,1] r1.x < 1)", 1, 9, "temporal operators cannot be nested after 'F[0,1]'"),
+    ("F[0,1] r1.x < 1 U[0,1] r1.y < 1", 1, 1, "temporal operators cannot be nested before"),
+    ("G(F[0,1] r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "temporal operators cannot be nested"),
+    ("G(alarm & r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "either events (alarm & !door) or"),
+    ("G(r1.x < 1 | r1.y < 1)", 1, 3, "'|' cannot join comparisons"),
+    ("F[0,1] !(r1.x < 1 & r1.y < 1)", 1, 8, "'!' applies to a single comparison"),
+    ("!F[0,1] r1.x < 1", 1, 1, "'!' applies to one comparison or event, not to a formula"),
+    ("F[0,1] r1.x = 1", 1, 13, "unexpected character '='; compare with <, <=, > or >="),
+    ("F[0,1] r1.x < 1 && r1.y < 2", 1, 18, "write a single & for and"),
+    ("F[0,1] r1.x < 1 < 2", 1, 17, "unexpected '<'"),
+    ("F[0,1] r1.x <", 1, 14, "unexpected end of the item after 'F[0,1] r1.x <'"),
+    ("F[0,1] (r1.x < 1", 1, 17, "expected ')'"),
+    ("F[0 1] r1.x < 1", 1, 5, "unexpected '1'"),
+    ("F[0,1] tan(r1.x) < 1", 1, 8, "unknown function 'tan' (functions: abs, cos, dist"),
+    ("F[0,1] sqrt(r1.x, 2) < 1", 1, 8, "sqrt takes 1 argument, got 2"),
+    ("F[0,1] max(r1.x) < 1", 1, 8, "max takes 2 arguments, got 1"),
+    ("F[0,1] dist(r1) < 1", 1, 8, "dist takes 2 arguments, got 1"),
+    ("F[0,1] dist(r1, r1.x) < 1", 1, 17, "dist takes robots or points [x, y]"),
+    ("F[0,1] dist(r1, [0, r1.x]) < 1", 1, 21, "point coordinates must be numbers"),
+    ("F[0,1] abs([1, 2]) < 1", 1, 12, "a point [x, y] can only be an argument of dist"),
+    ("F[0,1] r1.x / 0 < 1", 1, 15, "division by zero"),
+    ("F[0,1] (r1.x < 1) + 1 < 2", 1, 9, "a comparison cannot be used as a number"),
+    ("F[0,1] 1e999 < r1.x", 1, 8, "number 1e999 is too large"),
+    ("F[0,1] r1.x < 1 U[0,1] r1.y < 1 U[0,1] r1.x < 1", 1, 33, "unexpected 'U'"),
+    ("r1: F[0,1] r1.x < 1", 1, 1, "item name 'r1' is also a robot"),
+    ("alarm: F[0,1] r1.x < 1", 1, 1, "item name 'alarm' is also an event"),
+    ("F[0,1] r1.x < 1 $", 1, 17, "unexpected character '$'"),
+    ("(" * 120 + "r1.x" + ")" * 120 + " < 1", 1, 1, "nested more than 100 levels"),
+]
+
+
+@pytest.mark.parametrize(("text", "line", "col", "message"), ERRORS)
+def test_errors_name_the_exact_position(text: str, line: int, col: int, message: str):
+    assert error(text)[:2] == (line, col)
+    assert message in error(text)[2]
+
+
+@pytest.mark.parametrize(("text", "line", "col", "message"), ERRORS[:12])
+def test_error_positions_are_offset_by_the_block(text: str, line: int, col: int, message: str):
+    assert error("\n\n" + text, first_line=7, first_col=5)[:2] == (line + 8, col + 4)
+
+
+def test_duplicate_and_clashing_item_names():
+    assert error("a: F[0,1] r1.x < 1\n\n  a: F[0,2] r1.x < 1") == (
+        3,
+        3,
+        "item name 'a' is already used by the item at line 1",
+    )
+    # explicit name that an earlier unnamed item already has automatically
+    line, col, message = error("F[0,1] r1.x < 1\npsi1: F[0,2] r1.x < 1")
+    assert (line, col) == (2, 1)
+    assert "item name 'psi1' is already used by the item at line 1" in message
+    # an unnamed item whose automatic name an earlier item took explicitly
+    line, col, message = error("psi2: F[0,1] r1.x < 1\nF[0,2] r1.x < 1")
+    assert (line, col) == (2, 1)
+    assert "automatic name 'psi2' is already used by the item at line 1" in message
+
+
+def test_automatic_name_clashing_with_a_robot():
+    with pytest.raises(MissionError) as caught:
+        parse_spec("F[0,1] psi1.x < 1", "m.yaml", robots=("psi1",))
+    assert (caught.value.line, caught.value.col) == (1, 1)
+    assert "automatic name 'psi1' is also a robot" in caught.value.message
+
+
+def test_names_need_robots_and_events_to_be_known():
+    with pytest.raises(MissionError, match="unknown robot 'r1' \\(the mission has no robots\\)"):
+        parse_spec("F[0,1] r1.x < 1")
+    with pytest.raises(MissionError, match="unknown event 'alarm' \\(the mission has no events"):
+        parse_spec("G(alarm -> F[0,1] r1.x < 1)", robots=("r1",))
