@@ -1,0 +1,275 @@
+"""The run log: every wire payload the base station sees, in one MCAP file, and reading it back.
+
+Channels use JSON message encoding with the wire's JSON Schemas, so Foxglove and the `mcap`
+CLI can open a log, and the log alone is enough for `verify` and `plot` (DESIGN.md "Log").
+`read_run` turns a log into plain payload lists and, for the monitor, a uniformly sampled
+`Trace`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from eventstl import __version__
+from eventstl.spec.ast import Mission
+from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import parse_mission_text
+from eventstl.spec.monitor import Trace
+from eventstl.wire.keys import check_chunk
+from eventstl.wire.messages import SCHEMAS, BadPayload, decode, validate
+
+MISSION_TOPIC = "/mission"
+EVENTS_TOPIC = "/events"
+PLAN_TOPIC = "/plan"
+FEEDBACK_TOPIC = "/feedback"
+_ROBOTS_PREFIX = "/robots/"
+_STATE_SUFFIX = "/state"
+
+_FIXED_TOPIC_KINDS = {
+    MISSION_TOPIC: "mission",
+    EVENTS_TOPIC: "events",
+    PLAN_TOPIC: "plan",
+    FEEDBACK_TOPIC: "feedback",
+}
+
+# Written chunks survive a crash of the recording process; the one in progress does not.
+DEFAULT_FLUSH_INTERVAL_S = 1.0
+
+
+def robot_state_topic(robot_id: str) -> str:
+    return f"{_ROBOTS_PREFIX}{check_chunk(robot_id, 'robot id')}{_STATE_SUFFIX}"
+
+
+def _robot_of_topic(topic: str) -> str | None:
+    if topic.startswith(_ROBOTS_PREFIX) and topic.endswith(_STATE_SUFFIX):
+        robot_id = topic[len(_ROBOTS_PREFIX):-len(_STATE_SUFFIX)]
+        if robot_id and "/" not in robot_id:
+            return robot_id
+    return None
+
+
+def topic_kind(topic: str) -> str | None:
+    """The payload kind logged on `topic`, or None if the topic is not one of the run log's."""
+    if topic in _FIXED_TOPIC_KINDS:
+        return _FIXED_TOPIC_KINDS[topic]
+    return "robot_state" if _robot_of_topic(topic) is not None else None
+
+
+class RunRecorder:
+    """Writes one run's MCAP log; `write` may be called from any thread (Zenoh callbacks).
+
+    Payloads are validated before they are written, so a log never holds a message that
+    contradicts its channel's schema. Use as a context manager, or call `close`: the MCAP
+    summary is written on close.
+    """
+
+    def __init__(self, path: str | Path, flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S
+                 ) -> None:
+        self.path = Path(path)
+        self._flush_interval_s = flush_interval_s
+        self._lock = threading.Lock()
+        self._stream = self.path.open("wb")
+        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"eventstl {__version__}")
+        self._schema_ids: dict[str, int] = {}
+        self._channel_ids: dict[str, int] = {}
+        self._last_flush_s = time.monotonic()
+        self._closed = False
+
+    def _channel(self, topic: str, kind: str) -> int:
+        if topic not in self._channel_ids:
+            if kind not in self._schema_ids:
+                self._schema_ids[kind] = self._writer.register_schema(
+                    name=SCHEMAS[kind]["title"],
+                    encoding=SchemaEncoding.JSONSchema,
+                    data=json.dumps(SCHEMAS[kind]).encode("utf-8"),
+                )
+            self._channel_ids[topic] = self._writer.register_channel(
+                topic=topic, message_encoding=MessageEncoding.JSON,
+                schema_id=self._schema_ids[kind],
+            )
+        return self._channel_ids[topic]
+
+    def write(self, topic: str, payload: dict[str, Any], log_time_ns: int | None = None) -> None:
+        """Log `payload` on `topic` at `log_time_ns` (Unix ns, default now).
+
+        Raises ValueError for a topic that is not a run-log topic, BadPayload for a payload
+        that is not valid for the topic.
+        """
+        kind = topic_kind(topic)
+        if kind is None:
+            raise ValueError(f"{topic!r} is not a run-log topic")
+        validate(kind, payload)
+        data = json.dumps(payload, separators=(",", ":"), allow_nan=False).encode("utf-8")
+        log_time = time.time_ns() if log_time_ns is None else int(log_time_ns)
+        with self._lock:
+            if self._closed:
+                raise ValueError(f"the run log {self.path} is closed")
+            channel_id = self._channel(topic, kind)
+            self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
+                                     publish_time=log_time)
+            now_s = time.monotonic()
+            if now_s - self._last_flush_s >= self._flush_interval_s:
+                self._writer.flush()
+                self._last_flush_s = now_s
+
+    def close(self) -> None:
+        """Write the summary and close the file; closing twice is harmless."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._writer.finish()
+            finally:
+                self._stream.close()
+
+    def __enter__(self) -> RunRecorder:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        self.close()
+
+
+# --- reading -----------------------------------------------------------------------------------
+
+
+def _wrap_angle(theta_rad: np.ndarray) -> np.ndarray:
+    """Angles into (-pi, pi]."""
+    return np.arctan2(np.sin(theta_rad), np.cos(theta_rad))
+
+
+def _sorted_by_time(samples: list[dict[str, Any]]) -> tuple[np.ndarray, list[dict[str, Any]]]:
+    """Samples ordered by mission time; of samples with the same time the last logged wins."""
+    by_time: dict[float, dict[str, Any]] = {}
+    for sample in samples:
+        by_time[float(sample["t"])] = sample
+    times = sorted(by_time)
+    return np.asarray(times, dtype=float), [by_time[t] for t in times]
+
+
+@dataclass(frozen=True)
+class RunLog:
+    """One recorded run: the mission and every logged payload, each list in log-time order."""
+
+    path: str
+    mission: Mission
+    mission_payload: dict[str, Any]
+    states: dict[str, list[dict[str, Any]]]
+    events: list[dict[str, Any]]
+    plans: list[dict[str, Any]]
+    feedback: list[dict[str, Any]]
+
+    @property
+    def t0_ns(self) -> int:
+        """Mission start, Unix ns; payload times `t` are seconds after it."""
+        return int(self.mission_payload["t0"])
+
+    def trace(self, rate_hz: float | None = None) -> Trace:
+        """The run resampled on one grid k / rate_hz (mission s), k = 0, 1, ...
+
+        The grid starts at mission time 0 and ends at the last instant every robot has a
+        logged state, so no robot's pose is invented past its last report (a robot whose first
+        report comes after 0 holds that first pose back to 0). Poses are interpolated linearly,
+        theta along the shorter way round; events hold their last broadcast value (False before
+        the first). `rate_hz` defaults to the mission's rate.
+        """
+        rate = float(self.mission_payload["rate_hz"] if rate_hz is None else rate_hz)
+        if not (rate > 0.0 and math.isfinite(rate)):
+            raise MissionError(f"trace rate must be a positive number of Hz, got {rate_hz!r}")
+        robot_samples = []
+        for robot in self.mission.robot_names:
+            if not self.states.get(robot):
+                raise MissionError(f"the run log has no state of robot {robot}", self.path)
+            robot_samples.append(_sorted_by_time(self.states[robot]))
+        end_s = min(float(times[-1]) for times, _ in robot_samples)
+        count = max(int(math.floor(end_s * rate + 1e-9)) + 1, 1)
+        grid_s = np.arange(count, dtype=float) / rate
+        states = np.empty((count, 3 * len(robot_samples)))
+        for index, (times, samples) in enumerate(robot_samples):
+            columns = {name: np.array([sample[name] for sample in samples], dtype=float)
+                       for name in ("x", "y", "theta")}
+            states[:, 3 * index] = np.interp(grid_s, times, columns["x"])
+            states[:, 3 * index + 1] = np.interp(grid_s, times, columns["y"])
+            states[:, 3 * index + 2] = _wrap_angle(
+                np.interp(grid_s, times, np.unwrap(columns["theta"])))
+        return Trace(times_s=grid_s, states=states, events=self._event_samples(grid_s))
+
+    def _event_samples(self, grid_s: np.ndarray) -> dict[str, np.ndarray]:
+        times, broadcasts = _sorted_by_time(self.events)
+        sampled = {}
+        for name in self.mission.events:
+            known = [(t, message["values"][name])
+                     for t, message in zip(times, broadcasts, strict=True)
+                     if name in message["values"]]
+            change_times = np.array([t for t, _ in known], dtype=float)
+            held = np.array([False] + [value for _, value in known], dtype=bool)
+            # Index 0 of `held` is the value before the first broadcast.
+            sampled[name] = held[np.searchsorted(change_times, grid_s, side="right")]
+        return sampled
+
+
+def read_run(path: str | Path) -> RunLog:
+    """Read a run log written by RunRecorder; anything else is a MissionError naming the file."""
+    path_text = str(path)
+    try:
+        stream = Path(path).open("rb")
+    except OSError as error:
+        raise MissionError(f"cannot read the run log: {error.strerror}", path_text) from None
+    with stream:
+        try:
+            reader = make_reader(stream, validate_crcs=True)
+            records = list(reader.iter_messages(log_time_order=True))
+        # A cut or corrupted file fails inside mcap (and zstandard) in many ways: McapError,
+        # struct.error, ZstdError, UnicodeDecodeError, KeyError... all mean the same to a user.
+        except Exception as error:
+            detail = str(error) or type(error).__name__
+            raise MissionError(
+                f"not a complete MCAP run log ({detail}); was the recording cut short?",
+                path_text) from None
+    mission_payload: dict[str, Any] | None = None
+    states: dict[str, list[dict[str, Any]]] = {}
+    lists: dict[str, list[dict[str, Any]]] = {"events": [], "plan": [], "feedback": []}
+    for _, channel, message in records:
+        kind = topic_kind(channel.topic)
+        if kind is None:
+            continue
+        try:
+            payload = decode(kind, message.data)
+        except BadPayload as error:
+            raise MissionError(
+                f"{channel.topic} message logged at {message.log_time} ns is not a valid "
+                f"{kind} payload: {error.reason}", path_text) from None
+        if kind == "mission":
+            if mission_payload is None:
+                mission_payload = payload
+        elif kind == "robot_state":
+            states.setdefault(_robot_of_topic(channel.topic), []).append(payload)
+        else:
+            lists[kind].append(payload)
+    if mission_payload is None:
+        raise MissionError(f"the run log has no {MISSION_TOPIC} message; is it an eventstl "
+                           "run log?", path_text)
+    mission = parse_mission_text(mission_payload["source"], mission_payload["source_path"])
+    return RunLog(
+        path=path_text,
+        mission=mission,
+        mission_payload=mission_payload,
+        states=states,
+        events=lists["events"],
+        plans=lists["plan"],
+        feedback=lists["feedback"],
+    )

@@ -1,0 +1,322 @@
+"""The MCAP run log: written by RunRecorder, read by the official mcap reader and by read_run."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.writer import Writer
+
+from eventstl.base_station.recorder import (
+    EVENTS_TOPIC,
+    FEEDBACK_TOPIC,
+    MISSION_TOPIC,
+    PLAN_TOPIC,
+    RunRecorder,
+    read_run,
+    robot_state_topic,
+    topic_kind,
+)
+from eventstl.spec.abstraction import Activation, abstract
+from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import load_mission
+from eventstl.wire.messages import (
+    SCHEMAS,
+    BadPayload,
+    events_payload,
+    feedback_payload,
+    mission_payload,
+    plan_payload,
+    robot_state_payload,
+)
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paper_physical.yaml"
+T0_NS = 1_700_000_000_000_000_000
+STATE_RATE_HZ = 20.0
+DURATION_S = 5.0
+ALARM_ONSET_S = 2.03
+
+
+def _log_time(t_s: float) -> int:
+    return T0_NS + round(t_s * 1e9)
+
+
+def _r1_pose(t_s: float) -> tuple[float, float, float]:
+    """r1 drives a straight line at constant speed: linear interpolation is exact."""
+    return 0.1 * t_s, -0.2 * t_s, 0.3
+
+
+def _r2_theta(t_s: float) -> float:
+    """r2 turns at 1 rad/s through +-pi (from 2.5 rad), reported wrapped."""
+    return math.atan2(math.sin(2.5 + t_s), math.cos(2.5 + t_s))
+
+
+@pytest.fixture(scope="module")
+def mission():
+    return load_mission(EXAMPLE)
+
+
+def _write_run(path: Path, mission) -> None:
+    """A 5 s run: both robots at 20 Hz (r2 a little longer), the alarm raised at 2.03 s."""
+    propositions = abstract(mission).propositions
+    with RunRecorder(path) as recorder:
+        recorder.write(MISSION_TOPIC, mission_payload(mission, propositions, T0_NS, 10.0),
+                       T0_NS)
+        recorder.write(EVENTS_TOPIC, events_payload(0.0, {"alarm": False}), _log_time(0.0))
+        recorder.write(EVENTS_TOPIC, events_payload(ALARM_ONSET_S, {"alarm": True}),
+                       _log_time(ALARM_ONSET_S))
+        activation = Activation("psi1", "psi1", "r1", 0.0, 0.0, 15.0, -2.2)
+        recorder.write(PLAN_TOPIC, plan_payload(0.0, 0, 0, 1, [activation]), _log_time(0.0))
+        recorder.write(FEEDBACK_TOPIC, feedback_payload(1.0, "note", ["psi3"], "waiting"),
+                       _log_time(1.0))
+        for step in range(int(DURATION_S * STATE_RATE_HZ) + 3):
+            t_s = step / STATE_RATE_HZ
+            if t_s <= DURATION_S:
+                x, y, theta = _r1_pose(t_s)
+                recorder.write(robot_state_topic("r1"),
+                               robot_state_payload(t_s, x, y, theta, "run", 0.9), _log_time(t_s))
+            recorder.write(robot_state_topic("r2"),
+                           robot_state_payload(t_s, 1.0, -1.0, _r2_theta(t_s), "run", None),
+                           _log_time(t_s))
+
+
+@pytest.fixture(scope="module")
+def run_path(tmp_path_factory, mission) -> Path:
+    path = tmp_path_factory.mktemp("run") / "run.mcap"
+    _write_run(path, mission)
+    return path
+
+
+def test_official_reader_sees_the_topics_schemas_and_times(run_path):
+    with run_path.open("rb") as stream:
+        reader = make_reader(stream, validate_crcs=True)
+        summary = reader.get_summary()
+        records = list(reader.iter_messages())
+    topics = {channel.topic: channel for channel in summary.channels.values()}
+    assert set(topics) == {"/mission", "/events", "/plan", "/feedback", "/robots/r1/state",
+                           "/robots/r2/state"}
+    expected_kinds = {"/mission": "mission", "/events": "events", "/plan": "plan",
+                      "/feedback": "feedback", "/robots/r1/state": "robot_state",
+                      "/robots/r2/state": "robot_state"}
+    for topic, channel in topics.items():
+        assert channel.message_encoding == "json"
+        schema = summary.schemas[channel.schema_id]
+        assert schema.encoding == "jsonschema"
+        assert json.loads(schema.data) == SCHEMAS[expected_kinds[topic]]
+    counts = {topic: summary.statistics.channel_message_counts[channel.id]
+              for topic, channel in topics.items()}
+    assert counts["/robots/r1/state"] == 101 and counts["/robots/r2/state"] == 103
+    assert counts["/events"] == 2 and counts["/mission"] == 1
+    log_times = [message.log_time for _, _, message in records]
+    assert log_times == sorted(log_times) and log_times[0] == T0_NS
+    last = records[-1]
+    assert last[1].topic == "/robots/r2/state"
+    assert last[2].log_time == _log_time(102 / STATE_RATE_HZ)
+    assert json.loads(last[2].data)["t"] == pytest.approx(102 / STATE_RATE_HZ)
+
+
+def test_read_run_reconstructs_the_run(run_path, mission):
+    run = read_run(run_path)
+    assert run.mission == mission
+    assert run.t0_ns == T0_NS
+    assert run.mission_payload["source"] == EXAMPLE.read_text()
+    assert set(run.states) == {"r1", "r2"}
+    assert [state["t"] for state in run.states["r1"]] == pytest.approx(
+        [step / STATE_RATE_HZ for step in range(101)])
+    assert run.states["r2"][0]["battery"] is None
+    assert [event["values"]["alarm"] for event in run.events] == [False, True]
+    assert run.plans[0]["active"][0]["item"] == "psi1"
+    assert run.feedback == [feedback_payload(1.0, "note", ["psi3"], "waiting")]
+
+
+def test_trace_resamples_onto_the_mission_grid(run_path):
+    trace = read_run(run_path).trace()
+    # Grid period 1 / 10 Hz up to the last instant both robots reported (r1 stops at 5 s).
+    assert trace.times_s == pytest.approx(np.arange(51) / 10.0)
+    assert trace.states.shape == (51, 6)
+    expected_r1 = np.array([_r1_pose(t) for t in trace.times_s])
+    assert trace.states[:, 0:3] == pytest.approx(expected_r1, abs=1e-12)
+    expected_theta = np.array([_r2_theta(t) for t in trace.times_s])
+    assert trace.states[:, 5] == pytest.approx(expected_theta, abs=1e-9)
+    assert trace.states[:, 3:5] == pytest.approx(np.tile([1.0, -1.0], (51, 1)))
+    alarm = trace.events["alarm"]
+    assert not alarm[trace.times_s < ALARM_ONSET_S].any()
+    assert alarm[trace.times_s >= ALARM_ONSET_S].all()
+    assert set(trace.events) == {"alarm"}
+
+
+def test_trace_interpolates_theta_the_short_way_round(tmp_path, mission):
+    path = tmp_path / "turn.mcap"
+    with RunRecorder(path) as recorder:
+        recorder.write(MISSION_TOPIC, mission_payload(mission, (), T0_NS, 10.0), T0_NS)
+        for t_s, theta in ((0.0, 3.0), (0.2, -3.0)):
+            for robot in ("r1", "r2"):
+                recorder.write(robot_state_topic(robot),
+                               robot_state_payload(t_s, 0, 0, theta, "run", 1.0), _log_time(t_s))
+    trace = read_run(path).trace()
+    midpoint = trace.states[1, 2]
+    assert abs(abs(midpoint) - math.pi) < 1e-9
+    assert not trace.events["alarm"].any()
+
+
+def test_trace_at_another_rate_and_bad_rates(run_path):
+    run = read_run(run_path)
+    trace = run.trace(rate_hz=4.0)
+    assert trace.times_s == pytest.approx(np.arange(21) / 4.0)
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(MissionError, match="rate"):
+            run.trace(rate_hz=bad)
+
+
+def test_trace_without_a_robot_state_names_the_robot(tmp_path, mission):
+    path = tmp_path / "half.mcap"
+    with RunRecorder(path) as recorder:
+        recorder.write(MISSION_TOPIC, mission_payload(mission, (), T0_NS, 10.0), T0_NS)
+        recorder.write(robot_state_topic("r1"), robot_state_payload(0, 0, 0, 0, "run", 1.0),
+                       T0_NS)
+    with pytest.raises(MissionError, match="no state of robot r2") as caught:
+        read_run(path).trace()
+    assert caught.value.path == str(path)
+
+
+def test_concurrent_writers_lose_nothing(tmp_path, mission):
+    path = tmp_path / "threads.mcap"
+    per_thread = 300
+    with RunRecorder(path) as recorder:
+        recorder.write(MISSION_TOPIC, mission_payload(mission, (), T0_NS, 10.0), T0_NS)
+
+        def write_states(robot: str) -> None:
+            for step in range(per_thread):
+                recorder.write(robot_state_topic(robot),
+                               robot_state_payload(step * 0.01, step, 0, 0, "run", 1.0),
+                               _log_time(step * 0.01))
+
+        threads = [threading.Thread(target=write_states, args=(robot,))
+                   for robot in ("r1", "r2", "r3", "r4")]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    run = read_run(path)
+    assert {robot: len(states) for robot, states in run.states.items()} == {
+        "r1": per_thread, "r2": per_thread, "r3": per_thread, "r4": per_thread}
+    assert [state["x"] for state in run.states["r3"]] == list(range(per_thread))
+
+
+def test_write_refuses_bad_payloads_unknown_topics_and_a_closed_log(tmp_path):
+    recorder = RunRecorder(tmp_path / "x.mcap")
+    with pytest.raises(BadPayload):
+        recorder.write(EVENTS_TOPIC, {"v": 1, "t": 0.0}, T0_NS)
+    with pytest.raises(ValueError, match="not a run-log topic"):
+        recorder.write("/odometry", {"v": 1}, T0_NS)
+    with pytest.raises(MissionError):
+        robot_state_topic("r/1")
+    recorder.close()
+    recorder.close()
+    with pytest.raises(ValueError, match="closed"):
+        recorder.write(EVENTS_TOPIC, events_payload(0.0, {}), T0_NS)
+
+
+def test_topic_kinds():
+    assert topic_kind("/robots/r1/state") == "robot_state"
+    assert topic_kind("/plan") == "plan"
+    assert topic_kind("/robots//state") is None
+    assert topic_kind("/robots/a/b/state") is None
+    assert topic_kind("/foxglove/scene") is None
+
+
+def test_flushed_chunks_reach_the_disk_before_close(tmp_path, mission):
+    path = tmp_path / "live.mcap"
+    recorder = RunRecorder(path, flush_interval_s=0.0)
+    recorder.write(MISSION_TOPIC, mission_payload(mission, (), T0_NS, 10.0), T0_NS)
+    payload = robot_state_payload(0, 0, 0, 0, "flushed-marker", 1.0)
+    recorder.write(robot_state_topic("r1"), payload, T0_NS)
+    messages = []
+    with path.open("rb") as stream, pytest.raises(EndOfFile):
+        # Records are read in file order until the file ends where the summary will go.
+        for record in NonSeekingReader(stream).iter_messages(log_time_order=False):
+            messages.append(record)
+    recorder.close()
+    assert any(b"flushed-marker" in message.data for _, _, message in messages)
+
+
+# --- logs read_run refuses ---------------------------------------------------------------------
+
+
+def _assert_refused(path: Path, match: str) -> None:
+    with pytest.raises(MissionError, match=match) as caught:
+        read_run(path)
+    assert caught.value.path == str(path)
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.1, 0.5, 0.9, 0.999])
+def test_truncated_log_is_a_mission_error_naming_the_file(run_path, tmp_path, fraction):
+    data = run_path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * fraction)])
+    _assert_refused(cut, "not a complete MCAP run log")
+
+
+def test_foreign_files_are_mission_errors(tmp_path):
+    text = tmp_path / "notes.mcap"
+    text.write_text("these are not the logs you are looking for\n" * 10)
+    _assert_refused(text, "not a complete MCAP run log")
+    _assert_refused(tmp_path / "missing.mcap", "cannot read the run log")
+
+
+def test_corrupted_bytes_are_mission_errors(run_path, tmp_path):
+    data = bytearray(run_path.read_bytes())
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        damaged = bytearray(data)
+        for offset in rng.integers(16, len(data) - 16, size=4):
+            damaged[offset] ^= 0xFF
+        path = tmp_path / f"damaged{trial}.mcap"
+        path.write_bytes(bytes(damaged))
+        try:
+            read_run(path)
+        except MissionError as error:
+            assert error.path == str(path)
+
+
+def _foreign_mcap(path: Path, topic: str, data: bytes) -> None:
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        channel = writer.register_channel(topic, "json", 0)
+        writer.add_message(channel, T0_NS, data, T0_NS)
+        writer.finish()
+
+
+def test_mcap_of_something_else_is_refused_for_missing_mission(tmp_path):
+    path = tmp_path / "other.mcap"
+    _foreign_mcap(path, "/camera", b"{}")
+    _assert_refused(path, "no /mission message")
+
+
+def test_bad_payload_inside_a_log_names_topic_and_reason(tmp_path):
+    path = tmp_path / "bad.mcap"
+    _foreign_mcap(path, "/events", b'{"v": 1, "t": "soon", "values": {}}')
+    _assert_refused(path, r"/events message logged at \d+ ns is not a valid events payload: "
+                          r"field 't' must be number")
+
+
+def test_extra_foxglove_channels_are_ignored(tmp_path, mission):
+    path = tmp_path / "extra.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        extra = writer.register_channel("/foxglove/scene", "json", 0)
+        mission_channel = writer.register_channel("/mission", "json", 0)
+        writer.add_message(extra, T0_NS, b"not even json", T0_NS)
+        writer.add_message(mission_channel, T0_NS,
+                           json.dumps(mission_payload(mission, (), T0_NS, 10.0)).encode(), T0_NS)
+        writer.finish()
+    run = read_run(path)
+    assert run.mission == mission and run.states == {} and run.events == []
