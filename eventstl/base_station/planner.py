@@ -1,0 +1,291 @@
+"""Run-time transition choice (the paper's findTransition), made correct.
+
+Each tick the planner (1) values every proposition with window semantics (a REACH proposition
+is true only when mu holds inside its open window; a HOLD proposition is vacuously true outside
+its window), (2) advances the automaton on that valuation, and (3) picks the out-edge to aim
+for: consistent with the sensed events, requiring only propositions that can hold together,
+closest to an accepting cycle, then earliest deadline first, then fewest CBFs. The chosen
+edge's required propositions become per-robot `Activation`s that the onboard agents turn into
+CBFs. The same object runs inside the base station and the fast simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from eventstl.base_station.automaton import Automaton, Edge
+from eventstl.base_station.obligations import Obligations, Window
+from eventstl.spec.abstraction import COND, HOLD, REACH, Abstraction, Activation, Proposition
+from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The planner's decision at mission time t (s).
+
+    `state` is the automaton state the run is in, `next` the destination of the edge aimed for
+    (equal to `state` for a self-loop). `seq` increases whenever state, next or the activations
+    change, so listeners can tell a new plan from a heartbeat.
+    """
+
+    t: float
+    seq: int
+    state: int
+    next: int
+    active: tuple[Activation, ...]
+    feedback: tuple[dict, ...]
+
+
+def _event_condition(expr: EventExpr) -> Callable[[Mapping[str, bool]], bool]:
+    if isinstance(expr, EventRef):
+        name = expr.name
+        return lambda events: bool(events.get(name, False))
+    if isinstance(expr, EventNot):
+        inner = _event_condition(expr.arg)
+        return lambda events: not inner(events)
+    left, right = _event_condition(expr.left), _event_condition(expr.right)
+    if isinstance(expr, EventAnd):
+        return lambda events: left(events) and right(events)
+    if isinstance(expr, EventOr):
+        return lambda events: left(events) or right(events)
+    raise TypeError(f"not an event condition: {expr!r}")
+
+
+@dataclass
+class _CbfOn:
+    """When a proposition's CBF was switched on and what h was then."""
+
+    t_on: float
+    h0: float
+    window: Window
+
+
+class Planner:
+    """Transition choice over the Büchi automaton with window-aware valuations.
+
+    `compatible(prop_names)` decides whether a set of controllable propositions can hold
+    together (the a-priori conflict check); edges that need an incompatible set are never
+    aimed for, so conflicting obligations of one robot are sequenced instead of demanded at once.
+    """
+
+    def __init__(
+        self,
+        abstraction: Abstraction,
+        automaton: Automaton,
+        compatible: Callable[[frozenset[str]], bool],
+    ) -> None:
+        self.abstraction = abstraction
+        self.automaton = automaton
+        self._compatible = compatible
+        self._compatible_cache: dict[int, bool] = {}
+        self._props = abstraction.propositions
+        self._bits = [automaton.ap_bit[prop.name] for prop in self._props]
+        self._controllable_mask = automaton.controllable_mask
+        self._predicates = abstraction.predicates
+        self._obligations = [Obligations(prop) for prop in self._props]
+        self._triggers = [self._compile_trigger(prop) for prop in self._props]
+        distance = automaton.distance_to_accepting_cycle(usable=self._has_compatible_cube)
+        self._distance = [math.inf if steps is None else steps for steps in distance]
+        self._state = automaton.initial
+        self._target: tuple[int, int] | None = None
+        self._cbf_on: dict[str, _CbfOn] = {}
+        self._seq = 0
+        self._last_key: tuple | None = None
+
+    @property
+    def state(self) -> int:
+        return self._state
+
+    def _compile_trigger(self, prop: Proposition) -> Callable[[Mapping[str, bool], list], bool]:
+        trigger = prop.trigger
+        if trigger is None:
+            return lambda events, h: False
+        if isinstance(trigger, Conj):
+            indices = [self._predicate_index(pred) for pred in trigger.preds]
+            return lambda events, h: all(h[i] >= 0.0 for i in indices)
+        condition = _event_condition(trigger)
+        return lambda events, h: condition(events)
+
+    def _predicate_index(self, predicate) -> int:
+        for index, compiled in enumerate(self._predicates):
+            if compiled.predicate == predicate:
+                return index
+        raise KeyError(predicate.text)
+
+    def _has_compatible_cube(self, edge: Edge) -> bool:
+        return any(self._is_compatible(positive & self._controllable_mask)
+                   for positive, _ in edge.cubes)
+
+    def _prop_holds(self, index: int, t: float, h: list[float]) -> bool:
+        prop = self._props[index]
+        mu = all(h[i] >= 0.0 for i in prop.predicates)
+        if prop.kind == COND:
+            return mu
+        window = self._obligations[index].window()
+        if prop.kind == HOLD:
+            if window is None or not (window.start <= t <= window.end):
+                return True
+            return mu
+        if window is None:
+            if prop.trigger is None:
+                return mu and prop.a <= t <= prop.b
+            return mu
+        return mu and window.start <= t <= window.end
+
+    def _valuation(self, events: Mapping[str, bool], h: list[float], t: float) -> int:
+        mask = 0
+        for name, value in events.items():
+            bit = self.automaton.ap_bit.get(name)
+            if bit is not None and value:
+                mask |= 1 << bit
+        for index, bit in enumerate(self._bits):
+            if self._prop_holds(index, t, h):
+                mask |= 1 << bit
+        return mask
+
+    def _is_compatible(self, required: int) -> bool:
+        cached = self._compatible_cache.get(required)
+        if cached is None:
+            names = frozenset(
+                prop.name
+                for prop, bit in zip(self._props, self._bits, strict=True)
+                if required >> bit & 1
+            )
+            cached = self._compatible(names)
+            self._compatible_cache[required] = cached
+        return cached
+
+    def step(self, t: float, x: np.ndarray, events: Mapping[str, bool]) -> Plan:
+        """Advance to mission time t (s) with stacked state x and the sensed events."""
+        h = [compiled.value(x) for compiled in self._predicates]
+        feedback: list[dict] = []
+        for index, prop in enumerate(self._props):
+            if prop.kind == COND:
+                continue
+            trigger = self._triggers[index](events, h)
+            mu = all(h[i] >= 0.0 for i in prop.predicates)
+            missed = self._obligations[index].update(t, trigger, mu)
+            if missed:
+                feedback.append(self._missed_feedback(t, prop, missed))
+        valuation = self._valuation(events, h, t)
+        self._advance(valuation, t, feedback)
+        self._target = self._choose(valuation, t)
+        active = self._activations(t, h)
+        next_state = self._target[0] if self._target else self._state
+        key = (self._state, next_state, active)
+        if key != self._last_key:
+            self._seq += 1
+            self._last_key = key
+        return Plan(t, self._seq, self._state, next_state, active, tuple(feedback))
+
+    def _advance(self, valuation: int, t: float, feedback: list[dict]) -> None:
+        enabled = [
+            edge.dst
+            for edge in self.automaton.edges_from(self._state)
+            if self.automaton.edge_allows(edge, valuation)
+        ]
+        if not enabled:
+            feedback.append(
+                {
+                    "t": t,
+                    "kind": "spec_violated",
+                    "items": sorted({prop.item for prop in self._false_holds(valuation)}),
+                    "robots": [],
+                    "message": "no transition of the automaton allows the current valuation: "
+                    "the run has violated the spec",
+                }
+            )
+            return
+        if self._target is not None and self._target[0] in enabled:
+            self._state = self._target[0]
+            return
+        self._state = min(enabled, key=lambda dst: (self._distance[dst], dst != self._state))
+
+    def _false_holds(self, valuation: int) -> list[Proposition]:
+        return [
+            prop
+            for prop, bit in zip(self._props, self._bits, strict=True)
+            if prop.kind == HOLD and not valuation >> bit & 1
+        ]
+
+    def _choose(self, valuation: int, t: float) -> tuple[int, int] | None:
+        """The (destination, required mask) to aim for from the current state."""
+        uncontrollable = ~self._controllable_mask
+        best_key = None
+        best = None
+        for edge in self.automaton.edges_from(self._state):
+            for positive, negative in edge.cubes:
+                if positive & uncontrollable & ~valuation or negative & uncontrollable & valuation:
+                    continue
+                required = positive & self._controllable_mask
+                if not self._is_compatible(required):
+                    continue
+                deadlines = self._deadlines(required, t)
+                key = (1 + self._distance[edge.dst], deadlines, bin(required).count("1"))
+                if best_key is None or key < best_key:
+                    best_key, best = key, (edge.dst, required)
+        return best
+
+    def _deadlines(self, required: int, t: float) -> tuple[float, ...]:
+        """Absolute deadlines (s) of the open REACH obligations an edge would pursue."""
+        deadlines = []
+        for index, bit in enumerate(self._bits):
+            if not required >> bit & 1 or self._props[index].kind != REACH:
+                continue
+            window = self._obligations[index].window()
+            deadlines.append(window.end if window is not None else t + self._props[index].b)
+        return tuple(sorted(deadlines))
+
+    def _activations(self, t: float, h: list[float]) -> tuple[Activation, ...]:
+        required = self._target[1] if self._target else 0
+        active: list[Activation] = []
+        switched_on: dict[str, _CbfOn] = {}
+        for index, bit in enumerate(self._bits):
+            if not required >> bit & 1:
+                continue
+            prop = self._props[index]
+            window = self._window_now(index, t)
+            if window is None:
+                continue
+            h_now = min(h[i] for i in prop.predicates)
+            previous = self._cbf_on.get(prop.name)
+            if previous is None or previous.window != window:
+                previous = _CbfOn(t_on=min(t, window.start) if prop.kind == HOLD else t,
+                                  h0=h_now, window=window)
+            switched_on[prop.name] = previous
+            a = max(0.0, window.start - previous.t_on)
+            b = window.end - previous.t_on
+            for robot in prop.robots:
+                active.append(
+                    Activation(prop.name, prop.item, robot, previous.t_on, a, b, previous.h0)
+                )
+        self._cbf_on = switched_on
+        return tuple(active)
+
+    def _window_now(self, index: int, t: float) -> Window | None:
+        """The window a required proposition's CBF should serve at t, None if none is due."""
+        prop = self._props[index]
+        window = self._obligations[index].window()
+        if window is not None:
+            return window if window.end >= t else None
+        if prop.kind == HOLD:
+            return None
+        # A required REACH proposition with nothing open keeps mu holding for one more window.
+        return Window(t_int=t, start=t + prop.a, end=t + prop.b)
+
+    def _missed_feedback(self, t: float, prop: Proposition, missed: list[float]) -> dict:
+        when = ", ".join(f"{instant:.1f}" for instant in missed[:3])
+        more = "" if len(missed) <= 3 else f" and {len(missed) - 3} more"
+        return {
+            "t": t,
+            "kind": "deadline_missed",
+            "items": [prop.item],
+            "robots": list(prop.robots),
+            "message": f"{prop.item}: the obligation opened at t = {when}{more} s "
+            f"passed its deadline (+{prop.b:g} s) unmet",
+        }
+

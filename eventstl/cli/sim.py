@@ -1,0 +1,114 @@
+"""`eventstl sim MISSION`: run a mission in simulation and write run.mcap, report.json and
+trajectory.png. `--fast` runs in one process in virtual time; without it the full stack runs as
+separate processes over Zenoh with simulated Create 2s on ptys."""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from eventstl.base_station.core import compile_mission
+from eventstl.sim.fast import RunOutputs, run_fast
+from eventstl.spec.ast import Mission, ScheduledEvent
+from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import load_mission
+
+_EVENT_ARG = re.compile(
+    r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*)@(?P<t>[0-9]+(\.[0-9]*)?)(=(?P<value>on|off))?$"
+)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "sim",
+        help="run a mission in simulation (full stack, or --fast in virtual time)",
+        description="Run MISSION in simulation for its sim.duration and write DIR/run.mcap, "
+        "DIR/report.json and DIR/trajectory.png. Exit 0 if every item is satisfied, 1 if not.",
+    )
+    parser.add_argument("mission", metavar="MISSION", help="mission file (YAML)")
+    parser.add_argument("--fast", action="store_true",
+                        help="one process, virtual time, no Zenoh (seconds for a whole mission)")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="output folder (default: runs/MISSION_NAME)")
+    parser.add_argument("--speed", metavar="X", type=float, default=1.0,
+                        help="full stack only: run X times faster than real time (default 1)")
+    parser.add_argument(
+        "--event", metavar="NAME@T[=on|off]", action="append", default=[],
+        help="schedule an event change at mission time T s (default on); replaces the "
+        "mission's sim.events when given; repeatable, e.g. --event alarm@5",
+    )
+    parser.add_argument("--no-events", action="store_true",
+                        help="ignore the mission's sim.events: no event ever happens")
+    parser.add_argument("--listen", metavar="EP", default=None,
+                        help="full stack only: Zenoh endpoint of the base station "
+                        "(default tcp/127.0.0.1:7447)")
+    parser.set_defaults(run=run)
+
+
+def parse_schedule(args: argparse.Namespace, mission: Mission) -> tuple[ScheduledEvent, ...] | None:
+    """The event schedule the command line asks for, None to keep the mission's own."""
+    if args.no_events and args.event:
+        raise MissionError("--no-events and --event contradict each other")
+    if args.no_events:
+        return ()
+    if not args.event:
+        return None
+    schedule = []
+    for text in args.event:
+        match = _EVENT_ARG.match(text)
+        if match is None:
+            raise MissionError(f"--event {text!r}: expected NAME@T or NAME@T=on|off, e.g. alarm@5")
+        name = match["name"]
+        if name not in mission.events:
+            known = ", ".join(mission.events) or "none"
+            raise MissionError(f"--event {text!r}: unknown event {name!r} (events: {known})")
+        schedule.append(ScheduledEvent(float(match["t"]), ((name, match["value"] != "off"),)))
+    return tuple(schedule)
+
+
+def print_summary(outputs: RunOutputs, console: Console) -> None:
+    report = outputs.report
+    verdict = "satisfied" if report["satisfied"] else "NOT satisfied"
+    table = Table(title=f"{report['mission']}: {verdict}")
+    for column in ("item", "verdict", "robustness"):
+        table.add_column(column)
+    for name, item in report["items"].items():
+        table.add_row(name, item["verdict"], f"{item['robustness']:.3f}")
+    console.print(table)
+    for record in report["feedback"][:10]:
+        console.print(f"  feedback t={record['t']:.1f} s [{record['kind']}]: {record['message']}")
+    if len(report["feedback"]) > 10:
+        more = len(report["feedback"]) - 10
+        console.print(f"  ... and {more} more feedback records in report.json")
+    console.print(f"wrote {outputs.mcap_path}, {outputs.report_path}, {outputs.figure_path}")
+
+
+def run(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission)
+    schedule = parse_schedule(args, mission)
+    out_dir = Path(args.out) if args.out else Path("runs") / mission.name
+    if not args.speed > 0:
+        raise MissionError(f"--speed must be positive, got {args.speed}")
+    console = Console(stderr=True)
+    if args.fast:
+        compiled = compile_mission(mission)
+        columns = (TextColumn("[bold]sim --fast"), BarColumn(),
+                   TextColumn("t = {task.completed:.1f} / {task.total:.0f} s"), TimeElapsedColumn())
+        with Progress(*columns, console=console, transient=True,
+                      disable=not sys.stderr.isatty()) as bar:
+            task = bar.add_task("sim", total=mission.sim.duration_s)
+            outputs = run_fast(compiled, out_dir, schedule,
+                               progress=lambda t, _: bar.update(task, completed=t))
+    else:
+        from eventstl.sim.stack import run_stack
+
+        outputs = run_stack(args.mission, mission, out_dir, schedule, speed=args.speed,
+                            listen=args.listen, console=console)
+    print_summary(outputs, Console())
+    return 0 if outputs.report["satisfied"] else 1
