@@ -1,0 +1,503 @@
+"""The Create 2 adapter: how an onboard agent drives a real (or simulated) Create 2 through
+pycreate2.
+
+Layers, as in libcreate: pycreate2's serial port and command writers; our stream reader
+(`oi.StreamDecoder`: resync on header 19, checksum, the requested ids only); encoder odometry;
+a typed `Create2State`. Per control tick the agent calls `read_state()` (drains what the 15 ms
+sensor stream delivered, no request round trip, no sleep) and `drive()` (one 5-byte write).
+
+pycreate2 0.8.0 defects this module works around, where they bite:
+
+1. Bump bits decoded on the wrong sides: its `Sensors.bumps_wheeldrops.bump_left` holds bit 0,
+   which the OI defines as the right bump. We never use its decoder; packet 7 is decoded here
+   with the OI's bit layout (`oi.BUMP_LEFT`, `oi.BUMP_RIGHT`, ...).
+2. `drive_direct` packs with struct ">2h", so float speeds raise struct.error. We round and
+   clamp to integer mm/s before calling it.
+3. `start()`, `safe()`, `full()`, `stop()` each sleep 0.5 s, and `safe()`, `full()`, `stop()`
+   also write and play four songs. We write the mode opcodes through its
+   SerialCommandInterface ourselves and confirm the mode from the sensor stream instead.
+4. `Create2.__del__` drives, sleeps ~2 s, sets the LEDs and sends Stop (robot Off) whenever the
+   object is garbage-collected, and raises if the port is already closed. We use a subclass
+   whose `__del__` does nothing; `shutdown()` stops the wheels and leaves the robot in Passive
+   explicitly. Its constructor prints a banner to stdout; we silence it.
+5. `get_sensors()` asks for group 100, sleeps 15 ms and reads 80 bytes with no checksum and no
+   resynchronisation, so one stray byte (the firmware's unsolicited text) misaligns every later
+   read. We stream the packets we need and decode frames with resync and checksum, and re-request
+   the stream after a silence, as libcreate does.
+
+Not thread-safe: one agent thread owns a driver.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import math
+import select
+import signal
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+
+import pycreate2
+import serial
+
+from eventstl.drivers import oi
+from eventstl.drivers.odometry import WHEELBASE_M, EncoderOdometry, Pose
+from eventstl.drivers.oi import OIMode, Opcode
+
+log = logging.getLogger(__name__)
+
+# Bumps/drops, the four cliffs, charging state, voltage, current, charge, capacity, OI mode,
+# left and right encoders: a 35-byte frame every 15 ms (a slot holds 172 bytes at 115200 baud).
+STREAM_PACKETS: tuple[int, ...] = (7, 9, 10, 11, 12, 21, 22, 23, 25, 26, 35, 43, 44)
+MODES = {"safe": OIMode.SAFE, "full": OIMode.FULL}
+_MODE_OPCODES = {OIMode.SAFE: Opcode.SAFE, OIMode.FULL: Opcode.FULL}
+_MAX_WHEEL_SPEED_M_S = oi.MAX_WHEEL_SPEED_MM_S / 1000.0
+_ODOMETRY_SLACK_S = 0.05  # wheel travel allowed beyond the time between frames
+_RESEND_PERIOD_S = 0.25  # while connecting or recovering, resend the mode this often
+
+
+class Create2Error(Exception):
+    """Something the onboard agent has to act on: the robot is not doing what it was told."""
+
+
+class RobotTripped(Create2Error):
+    """The robot left the commanded mode (usually a Safe-mode trip to Passive: a cliff or a
+    wheel drop); its wheels are stopped and drive commands are ignored until recover()."""
+
+    def __init__(self, state: Create2State, reason: str) -> None:
+        super().__init__(f"robot dropped to {state.oi_mode.name} ({reason})")
+        self.state = state
+        self.reason = reason
+
+
+class RobotNotAnswering(Create2Error):
+    """No valid sensor frame for silent_s seconds (the robot hangs, is off, or is asleep)."""
+
+    def __init__(self, message: str, silent_s: float = math.inf) -> None:
+        super().__init__(message)
+        self.silent_s = silent_s
+
+
+class RobotDisconnected(RobotNotAnswering):
+    """The serial port failed (cable pulled, device gone); reconnect() reopens it."""
+
+
+class TerminationRequested(SystemExit):
+    """Raised by exit_on_termination_signals on SIGINT/SIGTERM; exit code 128 + signal."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(128 + signum)
+        self.signum = signum
+
+
+@dataclass(frozen=True)
+class Create2State:
+    """What the robot reported in its newest stream frame, with the odometry pose.
+
+    t is the monotonic time (s) that frame arrived and age_s how old it was when read.
+    """
+
+    t: float
+    age_s: float
+    x_m: float
+    y_m: float
+    theta_rad: float
+    bump_left: bool
+    bump_right: bool
+    wheel_drop_left: bool
+    wheel_drop_right: bool
+    cliff_left: bool
+    cliff_front_left: bool
+    cliff_front_right: bool
+    cliff_right: bool
+    oi_mode: OIMode
+    charging_state: int
+    voltage_mv: int
+    current_ma: int
+    charge_mah: int
+    capacity_mah: int
+    battery_fraction: float
+    encoder_left: int
+    encoder_right: int
+
+    @property
+    def pose(self) -> Pose:
+        return (self.x_m, self.y_m, self.theta_rad)
+
+    @property
+    def any_cliff(self) -> bool:
+        cliffs = (self.cliff_left, self.cliff_front_left, self.cliff_front_right, self.cliff_right)
+        return any(cliffs)
+
+    @property
+    def any_wheel_drop(self) -> bool:
+        return self.wheel_drop_left or self.wheel_drop_right
+
+
+@dataclass(frozen=True)
+class DriverStats:
+    """Counters of the sensor link, for logs and health reports."""
+
+    frames: int
+    checksum_errors: int
+    malformed_frames: int
+    skipped_bytes: int
+    stream_requests: int
+    odometry_rejects: int
+
+
+class _Create2WithoutDestructor(pycreate2.Create2):
+    """pycreate2.Create2 whose __del__ does nothing (defect 4 in the module docstring)."""
+
+    def __del__(self) -> None:
+        pass
+
+
+def wheel_speeds_mm_s(v_m_s: float, omega_rad_s: float) -> tuple[float, float]:
+    """(right, left) wheel speeds in mm/s for a unicycle command, both scaled down together when
+    one would exceed 500 mm/s, so the path's curvature is kept."""
+    right = v_m_s + 0.5 * WHEELBASE_M * omega_rad_s
+    left = v_m_s - 0.5 * WHEELBASE_M * omega_rad_s
+    fastest = max(abs(right), abs(left))
+    if fastest > _MAX_WHEEL_SPEED_M_S:
+        right, left = (w * _MAX_WHEEL_SPEED_M_S / fastest for w in (right, left))
+    return right * 1000.0, left * 1000.0
+
+
+class Create2Driver:
+    """One Create 2 on a serial port (a USB cable's /dev/ttyUSB0, or a simulated robot's pty).
+
+    mode is "safe" (default: the firmware stops at cliffs and wheel drops) or "full".
+    start_pose (x m, y m, theta rad) seeds the odometry. read_state() waits at most frame_wait_s
+    for a frame newer than the last one before returning the last state again (age_s tells);
+    after restream_after_s of silence it re-requests the stream, and after
+    not_answering_after_s it raises RobotNotAnswering.
+    """
+
+    def __init__(
+        self,
+        port: str,
+        mode: str = "safe",
+        *,
+        start_pose: Pose = (0.0, 0.0, 0.0),
+        frame_wait_s: float = 0.1,
+        restream_after_s: float = 0.25,
+        not_answering_after_s: float = 1.0,
+        connect_timeout_s: float = 3.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {sorted(MODES)}, not {mode!r}")
+        self.port = port
+        self.mode = MODES[mode]
+        self._frame_wait_s = frame_wait_s
+        self._restream_after_s = restream_after_s
+        self._not_answering_after_s = not_answering_after_s
+        self._connect_timeout_s = connect_timeout_s
+        self._clock = clock
+        self._odometry = EncoderOdometry(start_pose)
+        self._create: pycreate2.Create2 | None = None
+        self._serial: serial.Serial | None = None
+        self._decoder = oi.StreamDecoder(STREAM_PACKETS)
+        self._values: dict[int, int] = {}
+        self._last_frame_time = -math.inf
+        self._last_request_time = -math.inf
+        self._stream_requests = 0
+        self._frames_seen = 0  # frames since connect, to tell fresh ones from stale
+
+    # ---- lifecycle -------------------------------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        return self._serial is not None
+
+    def connect(self) -> Create2State:
+        """Open the port, Start, enter the mode, start the sensor stream, and wait (up to
+        connect_timeout_s) until a frame confirms the mode."""
+        self._open()
+        self._write(Opcode.START)
+        self._write(_MODE_OPCODES[self.mode])
+        self._request_stream()
+        return self._await_mode("connect")
+
+    def recover(self) -> Create2State:
+        """Re-enter the commanded mode after a trip, once the cause is cleared; raises
+        RobotTripped again if the robot will not stay there (a wheel still hangs)."""
+        self._require_open()
+        self._write(_MODE_OPCODES[self.mode])
+        return self._await_mode("recover")
+
+    def reconnect(self) -> Create2State:
+        """Close and reopen the port (after RobotDisconnected); the pose is kept."""
+        self._close_port()
+        return self.connect()
+
+    def shutdown(self) -> None:
+        """Stop the wheels, stop the stream, leave the robot in Passive and close the port.
+        Safe to call twice and on a dead link (the port is closed regardless)."""
+        if self._create is None:
+            return
+        try:
+            self._create.drive_direct(0, 0)
+            self._write(Opcode.PAUSE_RESUME_STREAM, 0)
+            self._write(Opcode.START)
+        except (Create2Error, serial.SerialException, OSError) as error:
+            log.warning("Create 2 on %s: shutdown could not reach the robot: %s", self.port, error)
+        finally:
+            self._close_port()
+
+    def __enter__(self) -> Create2Driver:
+        self.connect()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.shutdown()
+
+    # ---- per tick ----------------------------------------------------------------------------
+
+    def drive(self, v_m_s: float, omega_rad_s: float) -> tuple[int, int]:
+        """Forward speed (m/s) and turn rate (rad/s, counter-clockwise) as wheel speeds; returns
+        the (right, left) mm/s sent."""
+        return self.drive_wheels(*wheel_speeds_mm_s(v_m_s, omega_rad_s))
+
+    def drive_wheels(self, right_mm_s: float, left_mm_s: float) -> tuple[int, int]:
+        """Drive Direct with the speeds rounded to integer mm/s and clamped to +-500."""
+        if not (math.isfinite(right_mm_s) and math.isfinite(left_mm_s)):
+            raise ValueError(f"wheel speeds must be finite, got {right_mm_s}, {left_mm_s}")
+        limit = oi.MAX_WHEEL_SPEED_MM_S
+        right = min(max(round(right_mm_s), -limit), limit)
+        left = min(max(round(left_mm_s), -limit), limit)
+        create = self._require_open()
+        try:
+            create.drive_direct(right, left)
+        except (serial.SerialException, OSError) as error:
+            raise RobotDisconnected(f"writing to {self.port} failed: {error}") from error
+        return right, left
+
+    def stop(self) -> None:
+        """Wheels to 0 (the mode stays)."""
+        self.drive_wheels(0, 0)
+
+    def read_state(self) -> Create2State:
+        """The robot's state from the newest stream frame, odometry integrated over every frame.
+
+        Raises RobotTripped if the robot left the commanded mode (the state is attached),
+        RobotNotAnswering after not_answering_after_s without a valid frame, RobotDisconnected
+        if the port failed.
+        """
+        self._require_open()
+        deadline = self._clock() + self._frame_wait_s
+        new_frames = self._drain(0.0)
+        while not new_frames:
+            now = self._clock()
+            self._check_silence(now)
+            if now >= deadline:
+                break
+            next_check = min(
+                deadline,
+                self._last_frame_time + self._not_answering_after_s,
+                max(self._last_frame_time, self._last_request_time) + self._restream_after_s,
+            )
+            new_frames = self._drain(max(0.0, next_check - now))
+        state = self._state()
+        if state.oi_mode != self.mode:
+            raise RobotTripped(state, _trip_reason(state))
+        return state
+
+    def set_pose(self, x_m: float, y_m: float, theta_rad: float) -> None:
+        """Reset the odometry pose (e.g. to a motion-capture fix)."""
+        self._odometry.set_pose((x_m, y_m, theta_rad))
+
+    @property
+    def stats(self) -> DriverStats:
+        return DriverStats(
+            frames=self._decoder.frames,
+            checksum_errors=self._decoder.checksum_errors,
+            malformed_frames=self._decoder.malformed_frames,
+            skipped_bytes=self._decoder.skipped_bytes,
+            stream_requests=self._stream_requests,
+            odometry_rejects=self._odometry.rejected_steps,
+        )
+
+    # ---- internals -------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        self._close_port()
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                self._create = _Create2WithoutDestructor(self.port)
+        except (serial.SerialException, OSError) as error:
+            raise RobotDisconnected(f"cannot open {self.port}: {error}") from error
+        self._serial = self._create.SCI.ser
+        self._serial.timeout = 0  # reads never block; waiting is done with select()
+        self._odometry.rebaseline()
+        self._values = {}
+        self._frames_seen = 0
+        self._last_frame_time = self._clock()
+
+    def _close_port(self) -> None:
+        if self._serial is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                self._serial.close()
+        self._serial = None
+        self._create = None
+
+    def _require_open(self) -> pycreate2.Create2:
+        if self._create is None:
+            raise RobotDisconnected(f"Create 2 on {self.port} is not connected")
+        return self._create
+
+    def _write(self, opcode: int, *data: int) -> None:
+        create = self._require_open()
+        try:
+            create.SCI.write(int(opcode), tuple(data))
+        except (serial.SerialException, OSError) as error:
+            raise RobotDisconnected(f"writing to {self.port} failed: {error}") from error
+
+    def _request_stream(self) -> None:
+        self._write(Opcode.STREAM, len(STREAM_PACKETS), *STREAM_PACKETS)
+        self._last_request_time = self._clock()
+        self._stream_requests += 1
+
+    def _await_mode(self, action: str) -> Create2State:
+        """Wait for a frame, received after the mode was sent, that shows the mode; resend the
+        mode (and, while nothing streams, Start and the stream request) every 0.25 s."""
+        start = self._clock()
+        sent_at = start
+        frames_before = self._frames_seen
+        while True:
+            now = self._clock()
+            if self._frames_seen > frames_before and self._values.get(35) == self.mode:
+                return self._state()
+            if now - start >= self._connect_timeout_s:
+                break
+            if now - sent_at >= _RESEND_PERIOD_S:
+                if self._frames_seen == frames_before:
+                    self._write(Opcode.START)
+                self._write(_MODE_OPCODES[self.mode])
+                if self._frames_seen == frames_before:
+                    self._request_stream()
+                sent_at = now
+                frames_before = self._frames_seen
+            self._drain(min(_RESEND_PERIOD_S, self._connect_timeout_s - (now - start)))
+        if self._frames_seen == 0:
+            raise RobotNotAnswering(
+                f"Create 2 on {self.port} sent no sensor data within {self._connect_timeout_s} s "
+                f"({action})",
+                self._clock() - start,
+            )
+        state = self._state()
+        raise RobotTripped(state, _trip_reason(state))
+
+    def _check_silence(self, now: float) -> None:
+        silent = now - self._last_frame_time
+        if silent >= self._not_answering_after_s:
+            raise RobotNotAnswering(
+                f"Create 2 on {self.port} sent no valid sensor frame for {silent:.2f} s", silent
+            )
+        if now - max(self._last_frame_time, self._last_request_time) >= self._restream_after_s:
+            self._request_stream()
+
+    def _drain(self, wait_s: float) -> int:
+        """Read what has arrived (waiting up to wait_s for the first byte) and apply every
+        complete frame; returns how many frames were new."""
+        port = self._serial
+        if port is None:
+            raise RobotDisconnected(f"Create 2 on {self.port} is not connected")
+        try:
+            if wait_s > 0.0:
+                readable, _, _ = select.select([port.fileno()], [], [], wait_s)
+                if not readable:
+                    return 0
+                data = port.read(max(1, port.in_waiting))
+            else:
+                waiting = port.in_waiting
+                if not waiting:
+                    return 0
+                data = port.read(waiting)
+        except (serial.SerialException, OSError) as error:
+            raise RobotDisconnected(f"reading {self.port} failed: {error}") from error
+        now = self._clock()
+        frames = self._decoder.feed(data)
+        for values in frames:
+            self._apply(values, now)
+        return len(frames)
+
+    def _apply(self, values: dict[int, int], now: float) -> None:
+        max_step_m = _MAX_WHEEL_SPEED_M_S * (now - self._last_frame_time + _ODOMETRY_SLACK_S)
+        self._odometry.update(values[43], values[44], max_step_m)
+        self._values.update(values)
+        self._last_frame_time = now
+        self._frames_seen += 1
+
+    def _state(self) -> Create2State:
+        values = self._values
+        bits = values.get(7, 0)
+        x, y, theta = self._odometry.pose
+        capacity = values.get(26, 0)
+        return Create2State(
+            t=self._last_frame_time,
+            age_s=self._clock() - self._last_frame_time,
+            x_m=x,
+            y_m=y,
+            theta_rad=theta,
+            bump_left=bool(bits & oi.BUMP_LEFT),
+            bump_right=bool(bits & oi.BUMP_RIGHT),
+            wheel_drop_left=bool(bits & oi.WHEEL_DROP_LEFT),
+            wheel_drop_right=bool(bits & oi.WHEEL_DROP_RIGHT),
+            cliff_left=bool(values.get(9, 0)),
+            cliff_front_left=bool(values.get(10, 0)),
+            cliff_front_right=bool(values.get(11, 0)),
+            cliff_right=bool(values.get(12, 0)),
+            oi_mode=_oi_mode(values.get(35, 0)),
+            charging_state=values.get(21, 0),
+            voltage_mv=values.get(22, 0),
+            current_ma=values.get(23, 0),
+            charge_mah=values.get(25, 0),
+            capacity_mah=capacity,
+            battery_fraction=min(1.0, values.get(25, 0) / capacity) if capacity else 0.0,
+            encoder_left=values.get(43, 0),
+            encoder_right=values.get(44, 0),
+        )
+
+
+def _oi_mode(value: int) -> OIMode:
+    try:
+        return OIMode(value)
+    except ValueError:
+        return OIMode.OFF
+
+
+def _trip_reason(state: Create2State) -> str:
+    if state.any_wheel_drop:
+        return "wheel drop"
+    if state.any_cliff:
+        return "cliff"
+    return f"mode is {state.oi_mode.name}"
+
+
+@contextlib.contextmanager
+def exit_on_termination_signals(
+    signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM),
+) -> Iterator[None]:
+    """Turn SIGINT/SIGTERM into TerminationRequested, so `with` blocks unwind and drivers shut
+    their robots down; later signals are ignored while unwinding. Main thread only. Put it
+    outside the driver: `with exit_on_termination_signals(), Create2Driver(port) as robot:`.
+    """
+    previous = {signum: signal.getsignal(signum) for signum in signals}
+
+    def handler(signum: int, frame: object) -> None:
+        for other in signals:
+            signal.signal(other, signal.SIG_IGN)
+        raise TerminationRequested(signum)
+
+    for signum in signals:
+        signal.signal(signum, handler)
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
