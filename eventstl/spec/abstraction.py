@@ -2,16 +2,57 @@
 
 Shared by the base station (which plans over the propositions) and the onboard agents (which
 turn the activations in a plan into CBFs), so both sides name propositions the same way.
+
+The rules, item by item (`p`, `q` are propositions, `e` an event expression):
+
+    F[a,b] phi          -> F p             p: REACH, the conjunction phi
+    G[a,b] (m1 & m2)    -> (G p1 & G p2)   one HOLD per predicate, so each separation is its own
+    phi1 U[a,b] phi2    -> (p1 U p2)       p1: HOLD for phi1, p2: REACH for phi2
+    G(e -> psi)         -> G(e -> psi')    events stay events
+    G(phi -> psi)       -> G(c -> psi')    c: COND for phi (see below)
+    psi1 & psi2, psi1 | psi2 -> & and |
+
+A proposition is named after its item when the item makes exactly one (`reach1`, `psi3`), and
+`ITEM_1`, `ITEM_2`, ... in order of appearance otherwise (`apart_1` .. `apart_6`). Propositions
+inside `G(cond -> ...)` carry `trigger=cond` (the innermost one when nested: it is that
+antecedent's onset which starts their window).
+
+COND propositions are predicate antecedents. They are read, not steered: the planner evaluates
+them like events (true iff every predicate holds now, no window) and no CBF ever targets them,
+so they are not in `controllable` but in `uncontrollable`, beside the events.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import re
 from dataclasses import dataclass
 
-from eventstl.spec.ast import Conj, EventExpr
+from eventstl.spec.ast import (
+    Always,
+    And,
+    Conj,
+    EventAnd,
+    EventExpr,
+    EventNot,
+    EventOr,
+    EventRef,
+    Eventually,
+    Implies,
+    Item,
+    Mission,
+    Or,
+    Predicate,
+    Temporal,
+    Until,
+)
+from eventstl.spec.errors import MissionError
+from eventstl.spec.predicates import CompiledPredicate, compile_predicate
 
 REACH = "reach"  # F[a,b] phi, and the goal of phi1 U[a,b] phi2: phi must hold once in the window
 HOLD = "hold"  # G[a,b] phi, and the hold part of an until: phi must hold all through the window
+COND = "cond"  # the predicate antecedent of G(phi -> psi): observed, never a CBF target
 
 
 @dataclass(frozen=True)
@@ -45,3 +86,226 @@ class Activation:
     a: float
     b: float
     h0: float
+
+
+@dataclass(frozen=True)
+class Abstraction:
+    """The abstract LTL spec of a mission and what its propositions stand for.
+
+    `ltl` is in Spot syntax over the proposition names and the mission's events.
+    `controllable` are the REACH/HOLD propositions (CBF targets); `uncontrollable` the inputs
+    the planner reads but cannot steer: the events, then the COND propositions.
+    `spec_hash` (hex sha256 of the LTL, the propositions with their predicates, windows and
+    triggers, and the events) changes whenever the abstract spec does, so anything derived
+    from it can be cached under it; the automaton cache adds the Spot version to it.
+    """
+
+    ltl: str
+    propositions: tuple[Proposition, ...]
+    predicates: tuple[CompiledPredicate, ...]
+    events: tuple[str, ...]
+    controllable: tuple[str, ...]
+    uncontrollable: tuple[str, ...]
+    spec_hash: str
+
+    def proposition(self, name: str) -> Proposition:
+        for prop in self.propositions:
+            if prop.name == name:
+                return prop
+        raise KeyError(name)
+
+    def item_propositions(self, item: str) -> tuple[Proposition, ...]:
+        return tuple(prop for prop in self.propositions if prop.item == item)
+
+    def predicate_text(self, prop: Proposition) -> str:
+        """The proposition's predicates as the user wrote them, joined by `&`."""
+        return " & ".join(self.predicates[index].predicate.text for index in prop.predicates)
+
+
+def abstract(mission: Mission) -> Abstraction:
+    """Abstract the mission's spec into LTL over propositions (rules in the module docstring)."""
+    builder = _Builder(mission)
+    item_formulas = [builder.item(item) for item in mission.spec.items]
+    ltl = " & ".join(item_formulas)  # each is an operand already: binary parts bring parentheses
+    propositions = tuple(builder.propositions)
+    controllable = tuple(p.name for p in propositions if p.kind != COND)
+    uncontrollable = mission.events + tuple(p.name for p in propositions if p.kind == COND)
+    return Abstraction(
+        ltl=ltl,
+        propositions=propositions,
+        predicates=tuple(builder.compiled),
+        events=mission.events,
+        controllable=controllable,
+        uncontrollable=uncontrollable,
+        spec_hash=_spec_hash(ltl, propositions, builder.compiled, mission.events),
+    )
+
+
+_SPOT_SAFE_NAME = re.compile(r"[a-z_][A-Za-z0-9_]*")
+
+
+def spot_ap(name: str) -> str:
+    """`name` as a Spot atomic proposition, double-quoted when Spot would read it otherwise.
+
+    Spot's lexer reads leading capitals as operators (`Fa` is F(a), `X` is next) and `true`,
+    `false` as constants. Kept free of `import spot` so onboard agents (no Spot wheel for
+    ARM) can abstract a mission too.
+    """
+    if _SPOT_SAFE_NAME.fullmatch(name) and name not in ("true", "false"):
+        return name
+    return f'"{name}"'
+
+
+def condition_text(condition: EventExpr | Conj) -> str:
+    """A trigger as readable text: the event expression, or the predicates joined by `&`."""
+    if isinstance(condition, Conj):
+        return " & ".join(pred.text for pred in condition.preds)
+    return _event_ltl(condition, quote=False)
+
+
+def _event_ltl(expr: EventExpr, quote: bool = True) -> str:
+    if isinstance(expr, EventRef):
+        return spot_ap(expr.name) if quote else expr.name
+    if isinstance(expr, EventNot):
+        return f"!{_event_ltl(expr.arg, quote)}"
+    if isinstance(expr, EventAnd):
+        return f"({_event_ltl(expr.left, quote)} & {_event_ltl(expr.right, quote)})"
+    if isinstance(expr, EventOr):
+        return f"({_event_ltl(expr.left, quote)} | {_event_ltl(expr.right, quote)})"
+    raise TypeError(f"not an event expression: {expr!r}")
+
+
+def _predicate_key(pred: Predicate) -> tuple[object, ...]:
+    """What makes two predicates the same h(x): not where they were written."""
+    return (pred.lhs, pred.op, pred.rhs, pred.negated)
+
+
+def _count_propositions(formula: Temporal) -> int:
+    if isinstance(formula, Eventually):
+        return 1
+    if isinstance(formula, Always):
+        return len(formula.phi.preds)
+    if isinstance(formula, Until):
+        return 2
+    if isinstance(formula, Implies):
+        own = 1 if isinstance(formula.cond, Conj) else 0
+        return own + _count_propositions(formula.body)
+    if isinstance(formula, (And, Or)):
+        return _count_propositions(formula.left) + _count_propositions(formula.right)
+    raise TypeError(f"not a temporal formula: {formula!r}")
+
+
+class _Builder:
+    """Walks the items once, collecting propositions and distinct compiled predicates."""
+
+    def __init__(self, mission: Mission) -> None:
+        self.mission = mission
+        self.propositions: list[Proposition] = []
+        self.compiled: list[CompiledPredicate] = []
+        self._predicate_index: dict[tuple[object, ...], int] = {}
+        self._taken = set(mission.events)
+        self._item_name = ""
+        self._names: list[str] = []
+
+    def item(self, item: Item) -> str:
+        count = _count_propositions(item.formula)
+        if count == 1:
+            self._names = [item.name]
+        else:
+            self._names = [f"{item.name}_{k}" for k in range(1, count + 1)]
+        for name in self._names:
+            if name in self._taken:
+                raise MissionError(
+                    f"proposition name '{name}' of item '{item.name}' clashes with an event or "
+                    "another proposition; rename the item",
+                    self.mission.source_path,
+                    item.pos.line,
+                    item.pos.col,
+                )
+            self._taken.add(name)
+        self._names.reverse()  # popped in order of appearance
+        self._item_name = item.name
+        return self._formula(item.formula, trigger=None)
+
+    def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None) -> str:
+        if isinstance(formula, Eventually):
+            name = self._add(REACH, formula.phi.preds, formula.a, formula.b, trigger)
+            return f"F {name}"
+        if isinstance(formula, Always):
+            names = [
+                self._add(HOLD, (pred,), formula.a, formula.b, trigger)
+                for pred in formula.phi.preds
+            ]
+            conjuncts = " & ".join(f"G {name}" for name in names)
+            return conjuncts if len(names) == 1 else f"({conjuncts})"
+        if isinstance(formula, Until):
+            hold = self._add(HOLD, formula.hold.preds, formula.a, formula.b, trigger)
+            goal = self._add(REACH, formula.goal.preds, formula.a, formula.b, trigger)
+            return f"({hold} U {goal})"
+        if isinstance(formula, Implies):
+            if isinstance(formula.cond, Conj):
+                condition = self._add(COND, formula.cond.preds, 0.0, 0.0, trigger)
+            else:
+                condition = _event_ltl(formula.cond)
+            return f"G({condition} -> {self._formula(formula.body, formula.cond)})"
+        if isinstance(formula, (And, Or)):
+            left = self._formula(formula.left, trigger)
+            right = self._formula(formula.right, trigger)
+            operator = "&" if isinstance(formula, And) else "|"
+            return f"({left} {operator} {right})"
+        raise TypeError(f"not a temporal formula: {formula!r}")
+
+    def _add(
+        self,
+        kind: str,
+        preds: tuple[Predicate, ...],
+        a: float,
+        b: float,
+        trigger: EventExpr | Conj | None,
+    ) -> str:
+        indices = tuple(self._predicate(pred) for pred in preds)
+        mentioned = {robot for index in indices for robot in self.compiled[index].robots}
+        robots = tuple(name for name in self.mission.robot_names if name in mentioned)
+        name = self._names.pop()
+        self.propositions.append(
+            Proposition(name, self._item_name, kind, float(a), float(b), indices, robots, trigger)
+        )
+        return spot_ap(name)
+
+    def _predicate(self, pred: Predicate) -> int:
+        key = _predicate_key(pred)
+        if key not in self._predicate_index:
+            self._predicate_index[key] = len(self.compiled)
+            self.compiled.append(compile_predicate(pred, self.mission.robot_names))
+        return self._predicate_index[key]
+
+
+def _spec_hash(
+    ltl: str,
+    propositions: tuple[Proposition, ...],
+    compiled: list[CompiledPredicate],
+    events: tuple[str, ...],
+) -> str:
+    def trigger_data(trigger: EventExpr | Conj | None) -> object:
+        if isinstance(trigger, Conj):
+            return [repr(_predicate_key(pred)) for pred in trigger.preds]
+        return None if trigger is None else _event_ltl(trigger)
+
+    data = {
+        "ltl": ltl,
+        "events": list(events),
+        "propositions": [
+            [
+                p.name,
+                p.item,
+                p.kind,
+                repr(p.a),
+                repr(p.b),
+                [repr(_predicate_key(compiled[i].predicate)) for i in p.predicates],
+                list(p.robots),
+                trigger_data(p.trigger),
+            ]
+            for p in propositions
+        ],
+    }
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
