@@ -1,0 +1,343 @@
+"""RobotController in closed loop with its own models (real parser, abstraction, PIQP).
+
+A small stand-in for the planner activates propositions the way a plan does: top-level
+items from t = 0, triggered ones at their event's onset, and drops a REACH proposition once it
+holds inside its window.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eventstl.onboard.cbf import TemplateSettings
+from eventstl.onboard.controller import (
+    STATUS_IDLE,
+    STATUS_OK,
+    STATUS_RELAXED,
+    STATUS_STOPPED,
+    RobotController,
+)
+from eventstl.onboard.models import make_model
+from eventstl.spec.abstraction import HOLD, REACH, Activation, Proposition, abstract
+from eventstl.spec.ast import EventRef
+from eventstl.spec.mission import load_mission, parse_mission_text
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+GAIN = TemplateSettings().class_k_gain_per_s
+
+
+def mission_text(robots: str, spec: str) -> str:
+    spec_lines = "\n".join("  " + line for line in spec.strip().splitlines())
+    return f"name: test\nevents: [alarm]\nrobots:\n{robots}\nspec: |\n{spec_lines}\n"
+
+
+def state_of(mission) -> np.ndarray:
+    return np.array([value for robot in mission.robots for value in robot.start], dtype=float)
+
+
+def proposition_h(abstraction, prop: Proposition, x: np.ndarray) -> float:
+    return min(abstraction.predicates[index].value(x) for index in prop.predicates)
+
+
+def activations_of(abstraction, prop: Proposition, t_int: float, x: np.ndarray):
+    h0 = proposition_h(abstraction, prop, x)
+    return [
+        Activation(prop.name, prop.item, robot, t_int, prop.a, prop.b, h0) for robot in prop.robots
+    ]
+
+
+def run_closed_loop(mission, composition="rows", events=None, duration=None, dt=0.1):
+    """Simulate every robot with its controller; returns what happened."""
+    abstraction = abstract(mission)
+    names = mission.robot_names
+    controllers = [RobotController(mission, abstraction, name, composition) for name in names]
+    models = [make_model(robot) for robot in mission.robots]
+    x = state_of(mission)
+    events = events or {}
+    active = {
+        prop.name: activations_of(abstraction, prop, 0.0, x)
+        for prop in abstraction.propositions
+        if prop.trigger is None and prop.kind in (REACH, HOLD)
+    }
+    reached: dict[str, float] = {}
+    statuses: list[str] = []
+    feedback: list[dict] = []
+    min_distance = math.inf
+    trajectory = []
+    steps = int(round((duration or mission.sim.duration_s) / dt))
+    for k in range(steps + 1):
+        t = k * dt
+        for onset, event in events.items():
+            if abs(t - onset) < 1e-9:
+                for prop in abstraction.propositions:
+                    if prop.trigger == EventRef(event):
+                        active[prop.name] = activations_of(abstraction, prop, t, x)
+        for name in list(active):
+            prop = abstraction.proposition(name)
+            first = active[name][0]
+            inside = first.t_int + first.a <= t <= first.t_int + first.b
+            if prop.kind == REACH and inside and proposition_h(abstraction, prop, x) >= 0:
+                reached[name] = t
+                del active[name]
+        plan = [activation for group in active.values() for activation in group]
+        results = [controller.step(t, x, plan) for controller in controllers]
+        for result in results:
+            statuses.append(result.status)
+            feedback.extend(result.feedback)
+        for i, (model, result) in enumerate(zip(models, results, strict=True)):
+            x[3 * i : 3 * i + 3] = model.integrate(x[3 * i : 3 * i + 3], result.u, dt)
+        trajectory.append(x.copy())
+        for i in range(len(names)):
+            for j in range(i + 1, len(names)):
+                gap = math.hypot(*(x[3 * i : 3 * i + 2] - x[3 * j : 3 * j + 2]))
+                min_distance = min(min_distance, gap)
+    return {
+        "reached": reached,
+        "statuses": statuses,
+        "feedback": feedback,
+        "min_distance": min_distance,
+        "trajectory": np.array(trajectory),
+    }
+
+
+@pytest.mark.parametrize(
+    "robot",
+    [
+        "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.7, 0.7, 0.5]}",
+        "  r1: {model: create2, start: [0, 0, 3.1]}",  # facing away from the goal
+    ],
+)
+def test_robot_drives_into_a_disk_goal_before_its_deadline(robot):
+    mission = parse_mission_text(mission_text(robot, "go: F[0,12] dist(r1, [3, 1.5]) < 0.5"))
+    run = run_closed_loop(mission, duration=14.0)
+    assert 0.0 <= run["reached"]["go"] <= 12.0
+    assert set(run["statuses"]) <= {STATUS_OK, STATUS_IDLE}
+    assert run["feedback"] == []
+
+
+def test_reach_with_a_late_window_waits_for_it():
+    """F[5,10]: passing the goal before t = 5 does not count, so the robot idles until then."""
+    mission = parse_mission_text(
+        mission_text(
+            "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [1, 1, 1]}",
+            "late: F[5,10] dist(r1, [2, 0]) < 0.5",
+        )
+    )
+    run = run_closed_loop(mission, duration=12.0)
+    assert 5.0 <= run["reached"]["late"] <= 10.0
+    assert run["trajectory"][49][:2] == pytest.approx([0.0, 0.0])  # still home at t = 5
+
+
+@pytest.mark.parametrize("model", ["holonomic", "create2"])
+def test_shared_separation_keeps_two_robots_apart_in_a_head_on_swap(model):
+    bounds = ", max_speed: [0.5, 0.5, 0.5]" if model == "holonomic" else ""
+    robots = (
+        f"  r1: {{model: {model}, start: [0, 0, 0]{bounds}}}\n"
+        f"  r2: {{model: {model}, start: [3, 0, 3.14159]{bounds}}}"
+    )
+    spec = """
+go1: F[0,20] dist(r1, [3, 0]) < 0.3
+go2: F[0,20] dist(r2, [0, 0]) < 0.3
+apart: G[0,25] dist(r1, r2) > 0.5
+"""
+    mission = parse_mission_text(mission_text(robots, spec))
+    run = run_closed_loop(mission, duration=22.0)
+    assert run["min_distance"] >= 0.5
+    assert set(run["reached"]) == {"go1", "go2"}  # and the keep-right rule broke the deadlock
+    assert STATUS_STOPPED not in run["statuses"]
+
+
+def test_paper_multi_satisfies_every_reach_and_keeps_apart():
+    mission = load_mission(EXAMPLES / "paper_multi.yaml")
+    run = run_closed_loop(mission, events={12.0: "approach", 14.0: "align"})
+    windows = {
+        "reach1": (0, 10),
+        "reach2": (5, 15),
+        "reach3": (0, 10),
+        "reach4": (0, 10),
+        "approach1": (12, 22),
+        "approach3": (12, 22),
+        "align2": (14, 24),
+        "align4": (14, 24),
+    }
+    assert set(run["reached"]) == set(windows)
+    for name, (start, end) in windows.items():
+        assert start <= run["reached"][name] <= end, name
+    assert run["min_distance"] > 0.3
+    assert STATUS_RELAXED not in run["statuses"] and STATUS_STOPPED not in run["statuses"]
+
+
+def test_conflicting_goals_give_the_least_violating_command_and_feedback():
+    """Two goals 6 m apart, both due in 2 s: infeasible and unreachable, reported by item."""
+    mission = parse_mission_text(
+        mission_text(
+            "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.7, 0.7, 0.5]}",
+            "east: F[0,2] dist(r1, [3, 0]) < 0.5\nwest: F[0,2] dist(r1, [-3, 0]) < 0.5",
+        )
+    )
+    abstraction = abstract(mission)
+    controller = RobotController(mission, abstraction, "r1")
+    x = state_of(mission)
+    plan = [
+        a for prop in abstraction.propositions for a in activations_of(abstraction, prop, 0.0, x)
+    ]
+    result = controller.step(0.5, x, plan)
+    assert result.status == STATUS_RELAXED
+    assert result.slack > 0.1
+    assert np.all(np.abs(result.u) <= np.array([0.7, 0.7, 0.5]) + 1e-6)
+    kinds = {record["kind"]: record for record in result.feedback}
+    assert kinds["qp_infeasible"]["items"] == ["east", "west"]
+    unreachable = [r for r in result.feedback if r["kind"] == "deadline_unreachable"]
+    assert sorted(r["items"][0] for r in unreachable) == ["east", "west"]
+    for record in result.feedback:
+        assert set(record) == {"t", "kind", "items", "robots", "message"}
+        assert record["robots"] == ["r1"] and record["t"] == 0.5
+    # Reported once, not every tick, while nothing changes.
+    assert controller.step(0.6, x, plan).feedback == []
+
+
+def test_reachable_goal_gives_no_deadline_feedback_until_time_runs_out():
+    mission = parse_mission_text(
+        mission_text(
+            "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.5, 0.5, 0.5]}",
+            "go: F[0,10] dist(r1, [3, 0]) < 0.5",
+        )
+    )
+    abstraction = abstract(mission)
+    controller = RobotController(mission, abstraction, "r1")
+    x = state_of(mission)
+    plan = activations_of(abstraction, abstraction.proposition("go"), 0.0, x)
+    assert controller.step(0.0, x, plan).feedback == []
+    # 2.5 m to go at (optimistically) hypot(0.5, 0.5) m/s needs 3.5 s: at t = 6.2, 3.8 s
+    # remain; at t = 7, 3 s.
+    assert "deadline_unreachable" not in [r["kind"] for r in controller.step(6.2, x, plan).feedback]
+    late = [
+        r for r in controller.step(7.0, x, plan).feedback if r["kind"] == "deadline_unreachable"
+    ]
+    assert len(late) == 1 and late[0]["items"] == ["go"]
+
+
+def test_separation_is_shared_half_and_half():
+    """r1 heads for r2 at full speed; it may close the gap only at half the class-K rate."""
+    robots = (
+        "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [1, 1, 1]}\n"
+        "  r2: {model: holonomic, start: [0.9, 0, 0], max_speed: [1, 1, 1]}"
+    )
+    spec = "go: F[0,10] dist(r1, [3, 0]) < 0.3\napart: G[0,20] dist(r1, r2) > 0.5"
+    mission = parse_mission_text(mission_text(robots, spec))
+    abstraction = abstract(mission)
+    x = state_of(mission)
+    plan = [
+        a for prop in abstraction.propositions for a in activations_of(abstraction, prop, 0.0, x)
+    ]
+    r1 = RobotController(mission, abstraction, "r1").step(0.0, x, plan)
+    barrier = 0.9 - 0.5 - TemplateSettings().hold_margin
+    # d/dt |p1 - p2| = -u1_x when r2 stands still: r1 closes at exactly gain * b / 2.
+    assert r1.u[0] == pytest.approx(GAIN * barrier / 2, abs=1e-4)
+    assert r1.u[1] < -0.05  # and, heading +x, steers to its right (-y) to pass
+    r2 = RobotController(mission, abstraction, "r2").step(0.0, x, plan)
+    assert r2.status == STATUS_OK
+    assert r2.active_items == ("apart",)
+    assert r2.u == pytest.approx(np.zeros(3), abs=1e-6)  # no goal, room enough: stands still
+
+
+def test_heading_goal_from_exactly_zero_is_reached():
+    """abs(abs(theta) - pi) has a kink at theta = 0 where the subgradient is 0."""
+    mission = parse_mission_text(
+        mission_text(
+            "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.5, 0.5, 0.5]}",
+            "turn: F[0,10] abs(abs(r1.theta) - pi) < 0.1",
+        )
+    )
+    run = run_closed_loop(mission, duration=11.0)
+    assert run["reached"]["turn"] <= 10.0
+
+
+def test_create2_result_carries_drive_direct_wheel_speeds():
+    mission = parse_mission_text(
+        mission_text(
+            "  r1: {model: create2, start: [0, 0, 0]}", "go: F[0,10] dist(r1, [0, 2]) < 0.5"
+        )
+    )
+    abstraction = abstract(mission)
+    x = state_of(mission)
+    plan = activations_of(abstraction, abstraction.proposition("go"), 0.0, x)
+    result = RobotController(mission, abstraction, "r1").step(0.0, x, plan)
+    right, left = result.wheel_mm_s
+    assert right > left  # the goal is to the left: turn counter-clockwise
+    assert abs(right) <= 500 and abs(left) <= 500
+    v, omega = result.u
+    assert right == round((v + omega * 0.235 / 2) * 1000)
+    assert left == round((v - omega * 0.235 / 2) * 1000)
+
+
+def test_activations_of_other_robots_and_outside_their_windows_are_ignored():
+    robots = (
+        "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [1, 1, 1]}\n"
+        "  r2: {model: holonomic, start: [5, 5, 0], max_speed: [1, 1, 1]}"
+    )
+    spec = "go1: F[0,10] dist(r1, [3, 0]) < 0.5\ngo2: F[0,10] dist(r2, [3, 0]) < 0.5"
+    mission = parse_mission_text(mission_text(robots, spec))
+    abstraction = abstract(mission)
+    controller = RobotController(mission, abstraction, "r1")
+    x = state_of(mission)
+    others = activations_of(abstraction, abstraction.proposition("go2"), 0.0, x)
+    result = controller.step(1.0, x, others)
+    assert result.status == STATUS_IDLE and not result.u.any() and result.active_items == ()
+    mine = activations_of(abstraction, abstraction.proposition("go1"), 4.0, x)
+    assert controller.step(3.0, x, mine).status == STATUS_IDLE  # before t_int + a
+    assert controller.step(14.5, x, mine).status == STATUS_IDLE  # after t_int + b
+    during = controller.step(5.0, x, mine + others)
+    assert during.status == STATUS_OK and during.active_items == ("go1",)
+    assert during.u[0] > 0.5
+
+
+def test_non_finite_state_stops_the_robot_and_says_why():
+    mission = parse_mission_text(
+        mission_text(
+            "  r1: {model: create2, start: [0, 0, 0]}", "go: F[0,10] dist(r1, [2, 0]) < 0.5"
+        )
+    )
+    abstraction = abstract(mission)
+    controller = RobotController(mission, abstraction, "r1")
+    x = state_of(mission)
+    plan = activations_of(abstraction, abstraction.proposition("go"), 0.0, x)
+    bad = x.copy()
+    bad[1] = math.nan
+    result = controller.step(0.1, bad, plan)
+    assert result.status == STATUS_STOPPED
+    assert not result.u.any() and result.wheel_mm_s == (0, 0)
+    assert result.feedback[0]["kind"] == "controller_stopped"
+    assert controller.step(0.2, x, plan).status == STATUS_OK  # recovers on a good state
+
+
+def test_unknown_proposition_and_bad_arguments_are_errors():
+    mission = parse_mission_text(
+        mission_text(
+            "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [1, 1, 1]}",
+            "go: F[0,10] dist(r1, [2, 0]) < 0.5",
+        )
+    )
+    abstraction = abstract(mission)
+    controller = RobotController(mission, abstraction, "r1")
+    stray = Activation("nope", "nope", "r1", 0.0, 0.0, 10.0, -1.0)
+    with pytest.raises(ValueError, match="nope"):
+        controller.step(1.0, state_of(mission), [stray])
+    with pytest.raises(ValueError, match="shape"):
+        controller.step(1.0, np.zeros(6), [])
+    with pytest.raises(ValueError, match="composition"):
+        RobotController(mission, abstraction, "r1", composition="max")
+
+
+@pytest.mark.parametrize("composition", ["rows", "lse"])
+def test_paper_physical_demo_with_the_alarm_at_17_s(composition):
+    mission = load_mission(EXAMPLES / "paper_physical.yaml")
+    run = run_closed_loop(mission, composition, events={17.0: "alarm"})
+    assert run["reached"]["psi1"] <= 15.0
+    assert 1.0 <= run["reached"]["psi2"] <= 16.0
+    assert 17.0 <= run["reached"]["psi3"] <= 27.0
+    assert run["min_distance"] > 0.5
