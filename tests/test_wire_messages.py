@@ -165,6 +165,7 @@ FOREIGN = [
     b'"a string"',
     b"null",
     b"42",
+    b"[" * 100_000,
 ]
 
 

@@ -16,7 +16,7 @@ import json
 import logging
 import math
 import threading
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,18 +36,18 @@ _TIME_S = {"type": "number", "description": "mission time, s since t0"}
 _END_S = {"type": ["number", "null"], "description": "s after t_int; null means no end (inf)"}
 
 
-def _object(properties: dict[str, Any], required: Iterable[str] | None = None) -> dict[str, Any]:
-    return {
-        "type": "object",
-        "properties": properties,
-        "required": list(properties if required is None else required),
-    }
+def _object(properties: dict[str, Any]) -> dict[str, Any]:
+    """An object schema whose listed properties are all required (others are allowed)."""
+    return {"type": "object", "properties": properties, "required": list(properties)}
 
 
 def _payload_schema(kind: str, description: str, fields: dict[str, Any]) -> dict[str, Any]:
-    schema = _object({"v": {"const": WIRE_VERSION}, **fields})
-    return {"$schema": JSON_SCHEMA_DIALECT, "title": f"eventstl.{kind}", "description": description,
-            **schema}
+    return {
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": f"eventstl.{kind}",
+        "description": description,
+        **_object({"v": {"const": WIRE_VERSION}, **fields}),
+    }
 
 
 _ACTIVATION = _object(
@@ -288,6 +288,8 @@ def decode(kind: str, data: bytes | bytearray | memoryview | str) -> dict[str, A
         payload = json.loads(text, parse_constant=_refuse_constant)
     except ValueError as error:
         raise BadPayload(kind, f"not JSON ({error})") from None
+    except RecursionError:
+        raise BadPayload(kind, "JSON nested too deeply") from None
     return validate(kind, payload)
 
 
