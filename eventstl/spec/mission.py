@@ -16,7 +16,8 @@ The file (DESIGN.md) is a mapping with these keys:
              (default: no scheduled changes)
 
 Robot ids and event names are identifiers that are not words of the spec language (F, G, U,
-pi, dist, abs, sqrt, sin, cos, min, max) and differ from each other. Unknown keys, duplicate
+pi, dist, abs, sqrt, sin, cos, min, max) and differ from each other; no event may be called
+`t` (the time key of sim events). Unknown keys, duplicate
 keys, wrong types and missing fields are errors. PyYAML composes the file into nodes (never
 into Python objects first), so every value keeps its line and column. Parsing is a pure
 function of the text: a robot re-parsing `Mission.source_text` gets the same mission.
@@ -125,7 +126,7 @@ class _Reader:
     # --- generic node readers ------------------------------------------------------------
 
     def mapping(
-        self, node: Node, what: str, allowed: tuple[str, ...] | None, required: tuple[str, ...]
+        self, node: Node, what: str, allowed: tuple[str, ...] | None
     ) -> dict[str, tuple[Node, Node]]:
         """Key -> (key node, value node); keys are the raw key text, in file order."""
         if not isinstance(node, MappingNode):
@@ -147,10 +148,14 @@ class _Reader:
                     key_node, f"unknown key '{key}' in {what} (allowed: {', '.join(allowed)})"
                 )
             entries[key] = (key_node, value_node)
-        for key in required:
+        return entries
+
+    def require(
+        self, node: Node, entries: dict[str, tuple[Node, Node]], what: str, keys: tuple[str, ...]
+    ) -> None:
+        for key in keys:
             if key not in entries:
                 raise self.error(node, f"{what} is missing '{key}'")
-        return entries
 
     def scalar(self, node: Node, what: str) -> object:
         if not isinstance(node, ScalarNode):
@@ -216,10 +221,13 @@ class _Reader:
     # --- the mission -----------------------------------------------------------------------
 
     def mission(self, root: Node) -> Mission:
-        top = self.mapping(root, "the mission file", _TOP_KEYS, ("name", "robots", "spec"))
-        name = self.text_value(top["name"][1], "name")
+        what = "the mission file"
+        top = self.mapping(root, what, _TOP_KEYS)
+        # Check what is there top-down before what is missing, so errors come in file order.
+        name = self.text_value(top["name"][1], "name") if "name" in top else ""
         events = self.events(top["events"][1]) if "events" in top else ()
-        robots = self.robots(top["robots"][1], events)
+        robots = self.robots(top["robots"][1], events) if "robots" in top else ()
+        self.require(root, top, what, ("name", "robots", "spec"))
         robot_names = tuple(robot.name for robot in robots)
         spec = self.spec(top["spec"][1], robot_names, events)
         sim = self.sim(top["sim"][1], events) if "sim" in top else _default_sim()
@@ -242,13 +250,15 @@ class _Reader:
         names: list[str] = []
         for item in node.value:
             event = self.name(item, "event")
+            if event == "t":
+                raise self.error(item, "event name 't' is taken: sim events use t for the time")
             if event in names:
                 raise self.error(item, f"event '{event}' is listed twice")
             names.append(event)
         return tuple(names)
 
     def robots(self, node: Node, events: tuple[str, ...]) -> tuple[RobotSpec, ...]:
-        entries = self.mapping(node, "robots", None, ())
+        entries = self.mapping(node, "robots", None)
         if not entries:
             raise self.error(node, "robots must list at least one robot")
         robots = []
@@ -261,12 +271,17 @@ class _Reader:
 
     def robot(self, name: str, node: Node) -> RobotSpec:
         what = f"robot {name}"
-        fields = self.mapping(node, what, _ROBOT_KEYS, ("model", "start"))
-        model_node = fields["model"][1]
-        model = self.text_value(model_node, f"{what} model")
-        if model not in MODELS:
-            raise self.error(model_node, f"unknown model '{model}' (models: {', '.join(MODELS)})")
-        start = self.numbers(fields["start"][1], f"{what} start", ("x", "y", "theta"))
+        fields = self.mapping(node, what, _ROBOT_KEYS)
+        if "model" in fields:
+            model_node = fields["model"][1]
+            model = self.text_value(model_node, f"{what} model")
+            if model not in MODELS:
+                raise self.error(
+                    model_node, f"unknown model '{model}' (models: {', '.join(MODELS)})"
+                )
+        if "start" in fields:
+            start = self.numbers(fields["start"][1], f"{what} start", ("x", "y", "theta"))
+        self.require(node, fields, what, ("model", "start"))
         max_speed = None
         if model == "holonomic":
             if "max_speed" not in fields:
@@ -315,7 +330,7 @@ class _Reader:
         return mark.line + 1, mark.column + 1 + quote
 
     def sim(self, node: Node, events: tuple[str, ...]) -> SimSettings:
-        fields = self.mapping(node, "sim", _SIM_KEYS, ())
+        fields = self.mapping(node, "sim", _SIM_KEYS)
         duration = DEFAULT_SIM_DURATION_S
         if "duration" in fields:
             duration_node = fields["duration"][1]
@@ -345,7 +360,8 @@ class _Reader:
             )
         changes: list[ScheduledEvent] = []
         for entry in node.value:
-            fields = self.mapping(entry, "a sim event", None, ("t",))
+            fields = self.mapping(entry, "a sim event", None)
+            self.require(entry, fields, "a sim event", ("t",))
             t_node = fields["t"][1]
             t = self.number(t_node, "sim event t")
             if not 0 <= t <= duration:
