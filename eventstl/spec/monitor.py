@@ -324,7 +324,7 @@ def _judge(formula: Temporal, signals: _Signals) -> ItemVerdict:
         verdict = VIOLATED
     else:
         verdict = UNDECIDED
-    deadline = float(_Evaluator(signals, length, _Missing.IGNORED).deadlines(formula)[0])
+    deadline = _tidy(_Evaluator(signals, length, _Missing.IGNORED).deadlines(formula)[0])
     beyond_end = deadline > signals.times_s[-1] + UNIFORM_TOLERANCE * signals.period_s
     first_violation_t = _first_violation_t(formula, signals) if verdict == VIOLATED else None
     return ItemVerdict(
@@ -350,7 +350,7 @@ def _first_violation_t(formula: Temporal, signals: _Signals) -> float:
             longest = middle
         else:
             shortest = middle + 1
-    return float(signals.times_s[shortest - 1])
+    return _tidy(signals.times_s[shortest - 1])
 
 
 def _clip(value: float) -> float:
@@ -495,7 +495,12 @@ def _grid_period_s(times_s: np.ndarray) -> float:
     period = float(np.median(steps))
     if period <= 0.0 or np.max(np.abs(steps - period)) > UNIFORM_TOLERANCE * period:
         raise ValueError("times_s is not a uniform grid; resample the trace first")
-    return period
+    return _tidy(period)
+
+
+def _tidy(seconds: float) -> float:
+    """Drop float noise of grid arithmetic (0.1 * 3 = 0.30000000000000004) from times."""
+    return float(f"{seconds:.12g}")
 
 
 def _conjunctions(formula: Temporal) -> Iterator[Conj]:
