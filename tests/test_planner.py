@@ -1,0 +1,192 @@
+"""Transition choice and obligations: each DESIGN.md trap gets a test the naive method fails."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eventstl.base_station.automaton import build_automaton
+from eventstl.base_station.obligations import Obligations
+from eventstl.base_station.planner import Planner
+from eventstl.spec.abstraction import HOLD, REACH, Proposition, abstract
+from eventstl.spec.ast import EventRef
+from eventstl.spec.mission import load_mission, parse_mission_text
+from eventstl.spec.predicates import Disk
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def disk_oracle(abstraction):
+    """Props are compatible unless one robot must be inside two disjoint disks (test oracle)."""
+
+    def compatible(names: frozenset[str]) -> bool:
+        disks: dict[str, list[Disk]] = {}
+        for name in names:
+            for index in abstraction.proposition(name).predicates:
+                shape = abstraction.predicates[index].shape
+                if isinstance(shape, Disk) and shape.inside:
+                    disks.setdefault(shape.robot, []).append(shape)
+        return all(
+            math.dist(first.center, second.center) <= first.radius + second.radius
+            for shapes in disks.values()
+            for first, second in itertools.combinations(shapes, 2)
+        )
+
+    return compatible
+
+
+def trusting_oracle(abstraction):
+    return lambda names: True
+
+
+def planner_for(mission, oracle, tmp_path) -> Planner:
+    abstraction = abstract(mission)
+    automaton = build_automaton(abstraction, cache_dir=tmp_path)
+    return Planner(abstraction, automaton, oracle(abstraction))
+
+
+def state_of(mission, **poses: tuple[float, float, float]) -> np.ndarray:
+    x = np.array([value for robot in mission.robots for value in robot.start], dtype=float)
+    for name, pose in poses.items():
+        index = mission.robot_index(name)
+        x[3 * index:3 * index + 3] = pose
+    return x
+
+
+def props_of(plan, robot: str) -> set[str]:
+    return {activation.prop for activation in plan.active if activation.robot == robot}
+
+
+def reach_prop(a: float, b: float, trigger=None) -> Proposition:
+    return Proposition("p", "item", REACH, a, b, (0,), ("r1",), trigger)
+
+
+# --- obligations ------------------------------------------------------------------------
+
+
+def test_reach_obligation_is_not_met_before_its_window_opens() -> None:
+    obligations = Obligations(reach_prop(5.0, 15.0))
+    obligations.update(3.0, trigger_holds=False, prop_holds=True)
+    assert obligations.is_open
+    obligations.update(6.0, trigger_holds=False, prop_holds=True)
+    assert not obligations.is_open
+
+
+def test_triggered_obligation_re_arms_while_the_trigger_stays_on() -> None:
+    obligations = Obligations(reach_prop(0.0, 10.0, trigger=EventRef("alarm")))
+    assert not obligations.is_open
+    obligations.update(2.0, trigger_holds=True, prop_holds=False)
+    assert obligations.window().t_int == 2.0
+    obligations.update(2.1, trigger_holds=True, prop_holds=False)
+    assert obligations.window().t_int == 2.0, "the onset stays the activation time"
+    obligations.update(5.0, trigger_holds=True, prop_holds=True)
+    assert not obligations.is_open, "mu at 5 meets every open instant, 5 included"
+    obligations.update(5.1, trigger_holds=True, prop_holds=False)
+    assert obligations.window().t_int == 5.1, "the alarm is still on: a new obligation"
+    assert obligations.window().end == pytest.approx(15.1)
+
+
+def test_missed_deadline_is_reported_once_per_instant() -> None:
+    obligations = Obligations(reach_prop(0.0, 1.0, trigger=EventRef("alarm")))
+    obligations.update(0.0, trigger_holds=True, prop_holds=False)
+    obligations.update(0.5, trigger_holds=False, prop_holds=False)
+    assert obligations.update(1.6, trigger_holds=False, prop_holds=False) == [0.0]
+    assert obligations.update(1.7, trigger_holds=False, prop_holds=False) == []
+    assert not obligations.is_open
+
+
+def test_hold_window_spans_every_open_instant() -> None:
+    prop = Proposition("p", "item", HOLD, 0.0, 5.0, (0,), ("r1",), EventRef("alarm"))
+    obligations = Obligations(prop)
+    obligations.update(1.0, trigger_holds=True, prop_holds=True)
+    obligations.update(3.0, trigger_holds=True, prop_holds=True)
+    window = obligations.window()
+    assert (window.start, window.end) == (1.0, 8.0)
+    obligations.update(9.0, trigger_holds=False, prop_holds=True)
+    assert obligations.window() is None
+
+
+# --- transition choice ------------------------------------------------------------------
+
+
+def test_physical_demo_starts_with_both_goals_and_the_separation(tmp_path) -> None:
+    mission = load_mission(EXAMPLES / "paper_physical.yaml")
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    plan = planner.step(0.0, state_of(mission), {"alarm": False})
+    assert props_of(plan, "r1") == {"psi1", "psi4"}
+    assert props_of(plan, "r2") == {"psi2", "psi4"}
+    reach = next(a for a in plan.active if a.prop == "psi2")
+    assert (reach.t_int, reach.a, reach.b) == (0.0, 1.0, 16.0)
+
+
+def test_alarm_before_psi1_never_demands_both_of_r1s_goals(tmp_path) -> None:
+    mission = load_mission(EXAMPLES / "paper_physical.yaml")
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    x = state_of(mission)
+    planner.step(0.0, x, {"alarm": False})
+    plan = planner.step(0.1, x, {"alarm": True})
+    r1 = props_of(plan, "r1")
+    assert not {"psi1", "psi3"} <= r1, "psi1 and psi3 put r1 in two disjoint disks"
+    assert r1 & {"psi1", "psi3"}, "one of them is pursued first"
+    # The naive choice (shortest path, fewest CBFs, no compatibility) demands both at once.
+    naive = planner_for(mission, trusting_oracle, tmp_path)
+    naive.step(0.0, x, {"alarm": False})
+    assert {"psi1", "psi3"} <= props_of(naive.step(0.1, x, {"alarm": True}), "r1")
+
+
+def test_alarm_sequences_r1_by_earliest_deadline(tmp_path) -> None:
+    mission = load_mission(EXAMPLES / "paper_physical.yaml")
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    x = state_of(mission)
+    planner.step(0.0, x, {"alarm": False})
+    # Alarm at 1: psi3's deadline is 11, psi1's is 15, so psi3 goes first.
+    assert "psi3" in props_of(planner.step(1.0, x, {"alarm": True}), "r1")
+    late = planner_for(mission, disk_oracle, tmp_path)
+    late.step(0.0, x, {"alarm": False})
+    # Alarm at 8: psi1's deadline 15 comes before psi3's 18.
+    assert "psi1" in props_of(late.step(8.0, x, {"alarm": True}), "r1")
+
+
+def test_reach_met_before_its_window_does_not_advance_the_automaton(tmp_path) -> None:
+    mission = parse_mission_text(
+        "name: window\nrobots:\n  r1: {model: holonomic, start: [3, 2, 0], max_speed: [1, 1, 1]}\n"
+        "spec: |\n  late: F[5,15] dist(r1, [3, 2]) < 0.5\n"
+    )
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    x = state_of(mission)
+    start = planner.step(0.0, x, {}).state
+    assert planner.step(3.0, x, {}).state == start, "at t=3 the window [5,15] is not open"
+    assert "late" in props_of(planner.step(3.1, x, {}), "r1")
+    inside = planner.step(5.0, x, {})
+    assert inside.state != start and "late" not in props_of(inside, "r1")
+
+
+def test_bounded_always_is_vacuous_after_its_window(tmp_path) -> None:
+    mission = parse_mission_text(
+        "name: vacuous\nrobots:\n"
+        "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [1, 1, 1]}\n"
+        "  r2: {model: holonomic, start: [2, 0, 0], max_speed: [1, 1, 1]}\n"
+        "spec: |\n  apart: G[0,2] dist(r1, r2) > 1\n  goal: F[0,20] dist(r1, [5, 5]) < 0.5\n"
+    )
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    planner.step(0.0, state_of(mission), {})
+    close = state_of(mission, r2=(0.2, 0.0, 0.0))
+    plan = planner.step(3.0, close, {})
+    assert not any(record["kind"] == "spec_violated" for record in plan.feedback)
+    assert "goal" in props_of(plan, "r1")
+    assert "apart" not in props_of(plan, "r1"), "no CBF for a window that has closed"
+
+
+def test_plan_seq_changes_only_with_the_plan(tmp_path) -> None:
+    mission = load_mission(EXAMPLES / "paper_physical.yaml")
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    x = state_of(mission)
+    first = planner.step(0.0, x, {"alarm": False})
+    again = planner.step(0.1, x, {"alarm": False})
+    assert again.seq == first.seq
+    changed = planner.step(0.2, x, {"alarm": True})
+    assert changed.seq == first.seq + 1
