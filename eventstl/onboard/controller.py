@@ -122,7 +122,7 @@ class RobotController:
             robot.name: slice(3 * k, 3 * k + 3) for k, robot in enumerate(mission.robots)
         }
         self._nominal = NominalController(self.model, self.settings.nominal)
-        self._qp = CbfQp(self.model)
+        self.qp = CbfQp(self.model)
         self._terms: dict[str, tuple[_Term, ...]] = {}
         self._kinds: dict[str, str] = {}
         for prop in abstraction.propositions:
@@ -264,7 +264,7 @@ class RobotController:
         rows, lower, penalties = self._compose(count)
         if not (np.isfinite(rows).all() and np.isfinite(lower).all()):
             return self._stop(t, "a CBF row is not finite", feedback, tuple(items))
-        solution = self._qp.solve(u_nominal, rows, lower, penalties)
+        solution = self.qp.solve(u_nominal, rows, lower, penalties)
         if solution.status != SOLVED or not np.isfinite(solution.u).all():
             return self._stop(t, f"QP solver: {solution.status}", feedback, tuple(items))
         self._stopped_reason = None
