@@ -151,6 +151,24 @@ apart: G[0,25] dist(r1, r2) > 0.5
     assert STATUS_STOPPED not in run["statuses"]
 
 
+@pytest.mark.parametrize("model", ["holonomic", "create2"])
+def test_a_shared_reach_brings_two_robots_together_without_touching(model):
+    """`F dist(r1, r2) < 0.5` is one REACH for both robots: each does its half."""
+    bounds = ", max_speed: [0.5, 0.5, 0.5]" if model == "holonomic" else ""
+    robots = (
+        f"  r1: {{model: {model}, start: [0, 0, 0]{bounds}}}\n"
+        f"  r2: {{model: {model}, start: [4, 1, 1.0]{bounds}}}"
+    )
+    spec = "meet: F[0,10] dist(r1, r2) < 0.5\napart: G[0,20] dist(r1, r2) > 0.3"
+    run = run_closed_loop(parse_mission_text(mission_text(robots, spec)), duration=12.0)
+    assert run["reached"]["meet"] <= 10.0
+    assert run["min_distance"] > 0.3
+    # Both moved: neither waited for the other to do all the work.
+    start, end = run["trajectory"][0], run["trajectory"][-1]
+    assert math.hypot(*(end[0:2] - start[0:2])) > 1.0
+    assert math.hypot(*(end[3:5] - start[3:5])) > 1.0
+
+
 def test_paper_multi_satisfies_every_reach_and_keeps_apart():
     mission = load_mission(EXAMPLES / "paper_multi.yaml")
     run = run_closed_loop(mission, events={12.0: "approach", 14.0: "align"})
