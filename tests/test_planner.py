@@ -46,7 +46,7 @@ def trusting_oracle(abstraction):
 def planner_for(mission, oracle, tmp_path) -> Planner:
     abstraction = abstract(mission)
     automaton = build_automaton(abstraction, cache_dir=tmp_path)
-    return Planner(abstraction, automaton, oracle(abstraction))
+    return Planner(mission, abstraction, automaton, oracle(abstraction))
 
 
 def state_of(mission, **poses: tuple[float, float, float]) -> np.ndarray:
@@ -190,3 +190,31 @@ def test_plan_seq_changes_only_with_the_plan(tmp_path) -> None:
     assert again.seq == first.seq
     changed = planner.step(0.2, x, {"alarm": True})
     assert changed.seq == first.seq + 1
+
+
+RISK_MISSION = (
+    "name: risk\nevents: [alarm]\nrobots:\n"
+    "  r1: {{model: holonomic, start: [0, 0, 0], max_speed: [0.7, 0.7, 1]}}\n"
+    "spec: |\n  goal: F[0,{goal_deadline}] dist(r1, [8, 0]) < 0.5\n"
+    "  react: G(alarm -> F[0,4] dist(r1, [-3, 0]) < 0.5)\n"
+)
+
+
+def test_event_that_would_leave_too_little_time_is_reported_once(tmp_path) -> None:
+    mission = parse_mission_text(RISK_MISSION.format(goal_deadline=10))
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    x = state_of(mission)
+    feedback = planner.step(0.0, x, {"alarm": False}).feedback
+    records = [record for record in feedback if record["kind"] == "event_risk"]
+    assert len(records) == 1
+    assert records[0]["events"] == ["alarm"] and records[0]["items"] == ["goal", "react"]
+    assert "if alarm is sensed now" in records[0]["message"]
+    later = planner.step(1.0, x, {"alarm": False}).feedback
+    assert not [r for r in later if r["kind"] == "event_risk"], "reported on change, not every tick"
+
+
+def test_event_with_time_to_spare_is_not_reported(tmp_path) -> None:
+    mission = parse_mission_text(RISK_MISSION.format(goal_deadline=30))
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    plan = planner.step(0.0, state_of(mission), {"alarm": False})
+    assert not [r for r in plan.feedback if r["kind"] == "event_risk"]

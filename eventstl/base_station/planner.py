@@ -11,6 +11,7 @@ CBFs. The same object runs inside the base station and the fast simulator.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -20,7 +21,15 @@ import numpy as np
 from eventstl.base_station.automaton import Automaton, Edge
 from eventstl.base_station.obligations import Obligations, Window
 from eventstl.spec.abstraction import COND, HOLD, REACH, Abstraction, Activation, Proposition
-from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef
+from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef, Mission
+from eventstl.spec.predicates import Disk
+
+MAX_GOALS_PER_ROBOT = 5
+"""Orders of at most this many goals are tried (5! = 120) in the event-risk check."""
+RISK_CHECK_PERIOD_S = 0.5
+"""How often the planner asks "what if an event were sensed now?" (s)."""
+GOAL_MARGIN_M = 0.05
+"""How far inside a goal disk a robot must get to count as arrived, for travel estimates."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +83,7 @@ class Planner:
 
     def __init__(
         self,
+        mission: Mission,
         abstraction: Abstraction,
         automaton: Automaton,
         compatible: Callable[[frozenset[str]], bool],
@@ -95,6 +105,11 @@ class Planner:
         self._cbf_on: dict[str, _CbfOn] = {}
         self._seq = 0
         self._last_key: tuple | None = None
+        self._robot_speed = {robot.name: robot.max_linear_speed_m_s() for robot in mission.robots}
+        self._robot_index = {robot.name: index for index, robot in enumerate(mission.robots)}
+        self._goal_disks = [self._goal_disk(prop) for prop in self._props]
+        self._risky: frozenset[str] = frozenset()
+        self._last_risk_check_t = -math.inf
 
     @property
     def state(self) -> int:
@@ -173,6 +188,9 @@ class Planner:
                 feedback.append(self._missed_feedback(t, prop, missed))
         valuation = self._valuation(events, h, t)
         self._advance(valuation, t, feedback)
+        if t - self._last_risk_check_t >= RISK_CHECK_PERIOD_S:
+            self._last_risk_check_t = t
+            feedback.extend(self._event_risks(t, x, events))
         self._target = self._choose(valuation, t)
         active = self._activations(t, h)
         next_state = self._target[0] if self._target else self._state
@@ -289,3 +307,84 @@ class Planner:
             f"passed its deadline (+{prop.b:g} s) unmet",
         }
 
+
+    def _goal_disk(self, prop: Proposition) -> tuple[str, tuple[float, float], float] | None:
+        """(robot, centre, radius m) when a REACH proposition is one robot inside one disk."""
+        if prop.kind != REACH or len(prop.predicates) != 1:
+            return None
+        shape = self._predicates[prop.predicates[0]].shape
+        if isinstance(shape, Disk) and shape.inside:
+            return shape.robot, shape.center, shape.radius
+        return None
+
+    def _event_risks(self, t: float, x: np.ndarray, events: Mapping[str, bool]) -> list[dict]:
+        """Feedback for each event that, sensed now, would leave a robot too little time.
+
+        For every event that is off, the robots' open REACH obligations plus those the event
+        would open are checked at maximum speed in every visiting order (paper Sec. VI: run-time
+        feedback). Only changes are reported: a newly risky event, once.
+        """
+        risky: dict[str, list[str]] = {}
+        for event in self.abstraction.events:
+            if events.get(event, False):
+                continue
+            sensed = {**events, event: True}
+            goals: dict[str, list[tuple[tuple[float, float], float, float, str]]] = {}
+            for index, prop in enumerate(self._props):
+                disk = self._goal_disks[index]
+                if disk is None:
+                    continue
+                window = self._obligations[index].window()
+                trigger = self._triggers[index]
+                opens = (prop.trigger is not None and not isinstance(prop.trigger, Conj)
+                         and trigger(sensed, []) and not trigger(events, []))
+                deadline = window.end if window is not None else (t + prop.b if opens else None)
+                if deadline is not None and math.isfinite(deadline):
+                    robot, center, radius = disk
+                    goals.setdefault(robot, []).append((center, radius, deadline, prop.item))
+            for robot, robot_goals in goals.items():
+                if not self._can_visit_in_time(robot, robot_goals, t, x):
+                    risky.setdefault(event, []).extend(sorted({goal[3] for goal in robot_goals}))
+        newly = frozenset(risky) - self._risky
+        self._risky = frozenset(risky)
+        records = []
+        for event in sorted(newly):
+            items = sorted(set(risky[event]))
+            records.append({
+                "t": t,
+                "kind": "event_risk",
+                "items": items,
+                "robots": [],
+                "events": [event],
+                "message": f"if {event} is sensed now the spec may be violated: "
+                f"{', '.join(items)} cannot all be met in time at maximum speed",
+            })
+        return records
+
+    def _can_visit_in_time(
+        self,
+        robot: str,
+        goals: list[tuple[tuple[float, float], float, float, str]],
+        t: float,
+        x: np.ndarray,
+    ) -> bool:
+        """Whether some order of visiting the goal disks meets every deadline at top speed."""
+        index = self._robot_index[robot]
+        start = (float(x[3 * index]), float(x[3 * index + 1]))
+        speed = self._robot_speed[robot]
+        for order in itertools.permutations(goals[:MAX_GOALS_PER_ROBOT]):
+            here, now, in_time = start, t, True
+            for center, radius, deadline, _ in order:
+                gap = math.dist(here, center)
+                travel = max(0.0, gap - radius + GOAL_MARGIN_M)
+                now += travel / speed
+                if now > deadline:
+                    in_time = False
+                    break
+                if gap > 0.0:
+                    keep = min(1.0, travel / gap)
+                    here = (here[0] + (center[0] - here[0]) * keep,
+                            here[1] + (center[1] - here[1]) * keep)
+            if in_time:
+                return True
+        return False
