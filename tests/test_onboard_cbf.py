@@ -86,9 +86,7 @@ def test_log_sum_exp_is_below_the_minimum_by_at_most_log_k(values, sharpness):
     k = len(values)
     rows, lower = np.zeros((1, 3)), np.zeros(1)
     gradients = np.ones((k, 3))
-    composed = compose_lse(
-        values, np.zeros(k), gradients, np.ones(k), 1.0, sharpness, rows, lower
-    )
+    composed = compose_lse(values, np.zeros(k), gradients, np.ones(k), 1.0, sharpness, rows, lower)
     assert composed <= values.min() + 1e-12
     assert composed >= values.min() - math.log(k) / sharpness - 1e-12
     assert rows[0] == pytest.approx(np.ones(3))  # the weights sum to 1
