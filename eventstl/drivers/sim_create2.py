@@ -383,10 +383,10 @@ class SimulatedCreate2:
         members = {member for pid in packet_ids for member in oi.member_packets(pid)}
         values = self._sensor_values()
         if 19 in members:
-            values[19] = int(self._distance_mm)
+            values[19] = round(self._distance_mm)
             self._distance_mm -= values[19]
         if 20 in members:
-            values[20] = int(self._angle_deg)
+            values[20] = round(self._angle_deg)
             self._angle_deg -= values[20]
         return values
 

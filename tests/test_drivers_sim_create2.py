@@ -1,0 +1,328 @@
+"""The simulated Create 2's robot model, in virtual time (no pty, no clock)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from eventstl.drivers import oi
+from eventstl.drivers.odometry import MM_PER_COUNT, WHEELBASE_M
+from eventstl.drivers.oi import OIMode, Opcode
+from eventstl.drivers.sim_create2 import RESET_BANNER, SimulatedCreate2
+
+
+def command(opcode: int, *data: int) -> bytes:
+    return oi.encode_command(opcode, *data)
+
+
+def drive_direct(right: int, left: int) -> bytes:
+    return command(Opcode.DRIVE_DIRECT, *oi.int16_bytes(right), *oi.int16_bytes(left))
+
+
+def drive(velocity: int, radius: int) -> bytes:
+    radius_bytes = (radius & 0xFFFF).to_bytes(2, "big")
+    return command(Opcode.DRIVE, *oi.int16_bytes(velocity), *radius_bytes)
+
+
+def sensor(robot: SimulatedCreate2, packet_id: int, now: float) -> dict[int, int]:
+    reply = robot.receive(command(Opcode.SENSORS, packet_id), now)
+    return oi.decode_packets([packet_id], reply)
+
+
+def in_mode(mode: OIMode, now: float = 0.0, **options) -> SimulatedCreate2:
+    robot = SimulatedCreate2(now=now, **options)
+    robot.receive(command(Opcode.START), now)
+    if mode == OIMode.SAFE:
+        robot.receive(command(Opcode.SAFE), now)
+    elif mode == OIMode.FULL:
+        robot.receive(command(Opcode.FULL), now)
+    return robot
+
+
+# ---- modes ---------------------------------------------------------------------------------
+
+def test_starts_off_and_ignores_everything_but_start():
+    robot = SimulatedCreate2()
+    assert robot.mode == OIMode.OFF
+    assert robot.receive(command(Opcode.SAFE) + command(Opcode.SENSORS, 35), 0.0) == b""
+    assert robot.mode == OIMode.OFF
+    robot.receive(command(Opcode.START), 0.0)
+    assert robot.mode == OIMode.PASSIVE
+    assert robot.stats.ignored_commands == 2
+
+
+@pytest.mark.parametrize(
+    ("opcode", "mode_after"),
+    [
+        (Opcode.SAFE, OIMode.SAFE),
+        (Opcode.FULL, OIMode.FULL),
+        (Opcode.START, OIMode.PASSIVE),
+        (Opcode.POWER, OIMode.PASSIVE),
+        (Opcode.SEEK_DOCK, OIMode.PASSIVE),
+        (Opcode.STOP, OIMode.OFF),
+        (Opcode.RESET, OIMode.OFF),
+    ],
+)
+def test_mode_transitions_from_full(opcode, mode_after):
+    robot = in_mode(OIMode.FULL)
+    robot.receive(drive_direct(100, 100), 0.0)
+    robot.receive(command(opcode), 0.1)
+    assert robot.mode == mode_after
+    driving = robot.wheel_speeds_mm_s() != (0.0, 0.0)
+    assert driving == (mode_after in (OIMode.SAFE, OIMode.FULL))
+
+
+def test_oi_mode_packet_reports_the_mode():
+    robot = in_mode(OIMode.PASSIVE)
+    assert sensor(robot, 35, 0.0) == {35: 1}
+    robot.receive(command(Opcode.SAFE), 0.0)
+    assert sensor(robot, 35, 0.0) == {35: 2}
+    robot.receive(command(Opcode.FULL), 0.0)
+    assert sensor(robot, 35, 0.0) == {35: 3}
+
+
+def test_actuator_commands_need_safe_or_full():
+    robot = in_mode(OIMode.PASSIVE)
+    robot.receive(drive_direct(200, 200) + command(Opcode.DIGIT_LEDS_ASCII, 72, 73, 33, 32), 0.0)
+    assert robot.wheel_speeds_mm_s() == (0.0, 0.0)
+    assert robot.digits == "    "
+    robot.receive(command(Opcode.SAFE) + command(Opcode.DIGIT_LEDS_ASCII, 72, 73, 33, 32), 0.0)
+    assert robot.digits == "HI! "
+
+
+def test_reset_prints_its_banner_and_zeroes_the_encoders():
+    robot = in_mode(OIMode.FULL)
+    robot.receive(drive_direct(100, 100), 0.0)
+    robot.receive(drive_direct(0, 0), 1.0)
+    assert robot.encoder_counts() != (0, 0)
+    assert robot.receive(command(Opcode.RESET), 1.0) == RESET_BANNER
+    assert robot.mode == OIMode.OFF and robot.encoder_counts() == (0, 0)
+
+
+def test_songs_store_in_passive_and_play_only_in_safe():
+    robot = in_mode(OIMode.PASSIVE)
+    robot.receive(command(Opcode.SONG, 1, 2, 60, 32, 64, 32), 0.0)  # 1 s long
+    robot.receive(command(Opcode.PLAY, 1), 0.0)
+    assert sensor(robot, 37, 0.1) == {37: 0}
+    robot.receive(command(Opcode.SAFE) + command(Opcode.PLAY, 1), 0.2)
+    assert sensor(robot, 5, 0.5)[37] == 1
+    assert sensor(robot, 37, 1.3) == {37: 0}
+
+
+# ---- driving -------------------------------------------------------------------------------
+
+def test_drive_direct_is_right_wheel_first_and_clamped():
+    robot = in_mode(OIMode.SAFE)
+    robot.receive(drive_direct(120, -80), 0.0)
+    assert robot.wheel_speeds_mm_s() == (120.0, -80.0)
+    assert sensor(robot, 41, 0.0) == {41: 120} and sensor(robot, 42, 0.0) == {42: -80}
+    robot.receive(drive_direct(900, -700), 0.0)
+    assert robot.wheel_speeds_mm_s() == (500.0, -500.0)
+
+
+@pytest.mark.parametrize(
+    ("velocity", "radius", "right", "left"),
+    [
+        (200, -32768, 200.0, 200.0),  # 0x8000 straight
+        (200, 32767, 200.0, 200.0),  # 0x7FFF straight
+        (150, 1, 150.0, -150.0),  # counter-clockwise in place
+        (150, -1, -150.0, 150.0),  # clockwise in place
+        (700, -32768, 500.0, 500.0),  # velocity clamped
+    ],
+)
+def test_drive_radius_specials(velocity, radius, right, left):
+    robot = in_mode(OIMode.SAFE)
+    robot.receive(drive(velocity, radius), 0.0)
+    assert robot.wheel_speeds_mm_s() == pytest.approx((right, left))
+
+
+def test_drive_on_a_radius_turns_about_that_radius():
+    robot = in_mode(OIMode.FULL)
+    robot.receive(drive(200, 500), 0.0)
+    right, left = robot.wheel_speeds_mm_s()
+    assert 0.5 * (right + left) == pytest.approx(200.0)
+    assert 0.5 * (right + left) / ((right - left) / (WHEELBASE_M * 1000)) == pytest.approx(500.0)
+    robot.receive(drive(500, 20), 0.0)  # tighter than the wheels allow: scaled to 500 mm/s max
+    right, left = robot.wheel_speeds_mm_s()
+    assert max(abs(right), abs(left)) == pytest.approx(500.0)
+    assert (right + left) / (right - left) * WHEELBASE_M * 500 == pytest.approx(20.0)
+
+
+def test_one_second_at_100_mm_s_rolls_225_counts_and_10_cm():
+    robot = in_mode(OIMode.SAFE, now=5.0)
+    robot.receive(drive_direct(100, 100), 5.0)
+    robot.receive(drive_direct(0, 0), 6.0)
+    left, right = robot.encoder_counts()
+    assert left == right == math.floor(100.0 / MM_PER_COUNT)  # 224.9 counts
+    x, y, theta = robot.pose()
+    assert (x, y, theta) == pytest.approx((0.1, 0.0, 0.0), abs=1e-9)
+
+
+def test_turn_in_place_turns_the_right_angle():
+    robot = in_mode(OIMode.SAFE)
+    speed = 100.0
+    robot.receive(drive_direct(100, -100), 0.0)
+    robot.advance(1.5)
+    expected = 2 * speed / 1000 * 1.5 / WHEELBASE_M  # rad, counter-clockwise
+    x, y, theta = robot.pose()
+    assert theta == pytest.approx(expected - 2 * math.pi if expected > math.pi else expected)
+    assert math.hypot(x, y) < 1e-9
+
+
+def test_arc_ends_where_geometry_says():
+    robot = in_mode(OIMode.FULL)
+    robot.receive(drive(200, 500), 0.0)
+    duration = 0.5 * math.pi * 0.5 / 0.2  # a quarter circle of radius 0.5 m at 0.2 m/s
+    robot.advance(duration)
+    assert robot.pose() == pytest.approx((0.5, 0.5, 0.5 * math.pi), abs=1e-6)
+
+
+def test_encoders_wrap_at_16_bits_and_count_backwards():
+    robot = in_mode(OIMode.FULL)
+    robot.receive(drive_direct(-500, -500), 0.0)
+    robot.advance(0.1)
+    left, right = robot.encoder_counts()
+    assert left == right == 65536 + math.floor(-50.0 / MM_PER_COUNT)
+    robot.receive(drive_direct(500, 500), 0.1)
+    robot.advance(0.1 + 200.0)  # 100 m: 224,900 counts, several wraps
+    left, _ = robot.encoder_counts()
+    assert left == math.floor((-50.0 + 100_000.0) / MM_PER_COUNT) % 65536
+
+
+def test_distance_and_angle_are_since_the_last_read():
+    robot = in_mode(OIMode.SAFE)
+    robot.receive(drive_direct(100, 100), 0.0)
+    first = sensor(robot, 2, 0.5)  # group 2: packets 17-20
+    second = sensor(robot, 2, 1.0)
+    assert first[19] == 50 and second[19] == 50
+    robot.receive(drive_direct(100, -100), 1.0)
+    turned = sensor(robot, 20, 2.0)[20] + sensor(robot, 20, 3.0)[20]
+    assert turned == round(math.degrees(2 * 200 / (WHEELBASE_M * 1000)))
+
+
+def test_speed_quantisation_rounds_to_the_step():
+    robot = in_mode(OIMode.SAFE, speed_step_mm_s=28.5)
+    robot.receive(drive_direct(100, 10), 0.0)
+    assert robot.wheel_speeds_mm_s() == pytest.approx((114.0, 0.0))
+
+
+def test_slip_moves_the_body_less_than_the_encoders_count():
+    robot = in_mode(OIMode.SAFE, slip_fraction=0.2)
+    robot.receive(drive_direct(100, 100), 0.0)
+    robot.advance(1.0)
+    assert robot.pose()[0] == pytest.approx(0.08)
+    assert robot.encoder_counts()[0] == math.floor(100.0 / MM_PER_COUNT)
+
+
+def test_speed_noise_is_seeded():
+    def run(seed: int) -> tuple[float, float, float]:
+        robot = in_mode(OIMode.SAFE, seed=seed, speed_noise_mm_s=20.0)
+        robot.receive(drive_direct(200, 200), 0.0)
+        robot.advance(2.0)
+        return robot.pose()
+
+    assert run(3) == run(3)
+    assert run(3) != run(4)
+    assert abs(run(3)[0] - 0.4) < 0.05
+
+
+def test_battery_drains_faster_when_driving():
+    idle = in_mode(OIMode.SAFE)
+    moving = in_mode(OIMode.SAFE)
+    moving.receive(drive_direct(300, 300), 0.0)
+    idle.advance(600.0)
+    moving.advance(600.0)
+    assert moving.battery_fraction() < idle.battery_fraction() < 0.9
+    battery = sensor(moving, 3, 600.0)  # group 3: packets 21-26
+    assert battery[23] < -500 and battery[26] == 2696
+    assert 13000 < battery[22] < 16800
+
+
+# ---- safety --------------------------------------------------------------------------------
+
+def test_cliff_while_driving_forward_trips_safe_mode():
+    robot = in_mode(OIMode.SAFE)
+    robot.receive(drive_direct(200, 200), 0.0)
+    robot.advance(0.5)
+    robot.set_cliff(front_right=True)
+    assert robot.mode == OIMode.PASSIVE
+    assert robot.wheel_speeds_mm_s() == (0.0, 0.0)
+    assert robot.last_trip == "cliff"
+    assert sensor(robot, 11, 0.6) == {11: 1}
+
+
+def test_cliff_while_standing_still_trips_only_when_driving_forward():
+    robot = in_mode(OIMode.SAFE)
+    robot.set_cliff(left=True)
+    assert robot.mode == OIMode.SAFE
+    robot.receive(drive_direct(-100, -100), 0.0)  # backing away on a straight line is allowed
+    assert robot.mode == OIMode.SAFE
+    robot.receive(drive_direct(100, 100), 0.5)
+    assert robot.mode == OIMode.PASSIVE and robot.wheel_speeds_mm_s() == (0.0, 0.0)
+
+
+def test_wheel_drop_trips_safe_mode_even_at_rest_but_not_full_mode():
+    safe = in_mode(OIMode.SAFE)
+    safe.set_wheel_drop(left=True)
+    assert safe.mode == OIMode.PASSIVE and safe.last_trip == "wheel drop"
+    assert sensor(safe, 7, 0.0) == {7: oi.WHEEL_DROP_LEFT}
+    full = in_mode(OIMode.FULL)
+    full.receive(drive_direct(100, 100), 0.0)
+    full.set_wheel_drop(right=True)
+    full.set_cliff(left=True)
+    assert full.mode == OIMode.FULL and full.wheel_speeds_mm_s() == (100.0, 100.0)
+
+
+def test_bump_is_reported_on_the_right_side_and_changes_no_mode():
+    robot = in_mode(OIMode.SAFE)
+    robot.receive(drive_direct(100, 100), 0.0)
+    robot.set_bump(left=True)
+    assert robot.mode == OIMode.SAFE and robot.wheel_speeds_mm_s() == (100.0, 100.0)
+    assert sensor(robot, 7, 0.1) == {7: oi.BUMP_LEFT}
+
+
+# ---- sensors and stream --------------------------------------------------------------------
+
+def test_query_list_answers_packets_back_to_back_and_skips_unknown_ids():
+    robot = in_mode(OIMode.SAFE)
+    reply = robot.receive(command(Opcode.QUERY_LIST, 4, 35, 99, 43, 101), 0.0)
+    assert len(reply) == 1 + 2 + 28
+
+
+def test_group_100_is_80_bytes():
+    robot = in_mode(OIMode.PASSIVE)
+    assert len(robot.receive(command(Opcode.SENSORS, 100), 0.0)) == 80
+
+
+def test_stream_sends_one_frame_every_15_ms_and_pauses():
+    robot = in_mode(OIMode.SAFE, now=10.0)
+    robot.receive(command(Opcode.STREAM, 2, 35, 43), 10.0)
+    decoder = oi.StreamDecoder([35, 43])
+    frames = []
+    for step in range(301):  # 1 ms ticks, half a millisecond off the frame times
+        frames += decoder.feed(robot.tick(10.0 + (step + 0.5) * 0.001))
+    assert len(frames) == 21  # at 0, 15, ..., 300 ms
+    assert all(frame[35] == 2 for frame in frames)
+    robot.receive(command(Opcode.PAUSE_RESUME_STREAM, 0), 10.31)
+    assert all(robot.tick(10.31 + 0.01 * k) == b"" for k in range(10))
+    robot.receive(command(Opcode.PAUSE_RESUME_STREAM, 1), 10.5)
+    assert decoder.feed(robot.tick(10.5)) != []
+    robot.receive(command(Opcode.STOP), 10.6)
+    assert robot.tick(11.0) == b"" and robot.next_frame_time() == math.inf
+
+
+def test_a_late_tick_sends_one_frame_not_a_burst():
+    robot = in_mode(OIMode.SAFE)
+    robot.receive(command(Opcode.STREAM, 1, 35), 0.0)
+    assert robot.tick(0.0) != b""
+    assert len(robot.tick(1.0)) == oi.stream_frame_body_size([35]) + 3
+    assert robot.tick(1.001) == b""
+    assert robot.next_frame_time() == pytest.approx(1.015)
+
+
+def test_unknown_opcodes_are_counted_not_fatal():
+    robot = in_mode(OIMode.SAFE)
+    reply = robot.receive(bytes([0, 99, 200, 255]) + command(Opcode.SENSORS, 35), 0.0)
+    assert reply == bytes([2])
+    assert robot.stats.unknown_opcodes == 4
