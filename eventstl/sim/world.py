@@ -1,0 +1,201 @@
+"""The world of a full-stack simulation: one simulated Create 2 per robot, and motion capture.
+
+Run as `python -m eventstl.sim.world --connect EP --ports FILE`. It fetches the running mission
+(and its t0) from the base station, serves one simulated Create 2 per robot on a pty at the
+robot's start pose, writes `{"robots": {id: pty path}}` to FILE so the launcher can hand each
+onboard agent its `--port`, and then publishes every robot's true pose on `mocap/{id}` at
+`--rate` Hz until SIGTERM or SIGINT. The simulated Creates do the kinematics from the wheel
+speeds the agents command, on the wall clock, exactly as real robots would move.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import zenoh
+
+from eventstl.drivers.fake_create import FakeCreate2, FakeCreateFleet
+from eventstl.spec.ast import Mission
+from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import parse_mission_text
+from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, FleetKeys
+from eventstl.wire.messages import BadPayload, decode, mocap_payload
+from eventstl.wire.session import ZenohUnavailable, open_session, put_json
+
+ROLE_WORLD = "world"
+WORLD_ID = "sim"
+DEFAULT_MOCAP_RATE_HZ = 50.0
+DEFAULT_TIMEOUT_S = 30.0
+MISSION_QUERY_TIMEOUT_S = 1.0
+
+
+def fetch_mission(session: zenoh.Session, keys: FleetKeys, timeout_s: float
+                  ) -> tuple[Mission, int]:
+    """The mission the base station serves and its t0 (Unix ns), asking until `timeout_s`.
+
+    Raises MissionError if no base station answers in time or its mission does not parse.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        for reply in session.get(keys.mission, timeout=MISSION_QUERY_TIMEOUT_S):
+            if reply.ok is None:
+                continue
+            try:
+                payload = decode("mission", reply.ok.payload.to_bytes())
+            except BadPayload as error:
+                raise MissionError(f"the base station's mission is malformed: {error.reason}") \
+                    from None
+            mission = parse_mission_text(payload["source"], payload["source_path"])
+            return mission, int(payload["t0"])
+        if time.monotonic() >= deadline:
+            raise MissionError(f"no base station served {keys.mission} within {timeout_s:g} s")
+        time.sleep(0.1)
+
+
+def check_create2_only(mission: Mission) -> None:
+    """The world simulates Create 2s only; other models have no Open Interface to serve."""
+    others = [f"{robot.name} ({robot.model})" for robot in mission.robots
+              if robot.model != "create2"]
+    if others:
+        raise MissionError(
+            "the full-stack simulation drives simulated Create 2s, but these robots are not "
+            f"create2: {', '.join(others)}; run them with `eventstl sim --fast`",
+            mission.source_path)
+
+
+def write_ports_file(path: Path, ports: dict[str, str]) -> None:
+    """Write `{"robots": {id: pty}}` atomically, so a reader never sees half a file."""
+    staging = path.with_name(f".{path.name}.{os.getpid()}")
+    staging.write_text(json.dumps({"robots": ports}, indent=2) + "\n")
+    os.replace(staging, path)
+
+
+def read_ports_file(path: Path) -> dict[str, str] | None:
+    """The robot id -> pty map a world wrote, or None if it has not written it yet."""
+    try:
+        return dict(json.loads(path.read_text())["robots"])
+    except FileNotFoundError:
+        return None
+
+
+class World:
+    """The simulated Create 2s of a mission's robots, each at its start pose."""
+
+    def __init__(self, mission: Mission) -> None:
+        check_create2_only(mission)
+        self.mission = mission
+        self._fleet = FakeCreateFleet()
+        try:
+            self.robots: dict[str, FakeCreate2] = {
+                robot.name: self._fleet.add(robot.start) for robot in mission.robots}
+        except BaseException:
+            self._fleet.close()
+            raise
+
+    @property
+    def ports(self) -> dict[str, str]:
+        """Robot id -> the pty its onboard agent opens as `--port`."""
+        return {name: robot.port_path for name, robot in self.robots.items()}
+
+    def publish_poses(self, session: zenoh.Session, keys: FleetKeys, t0_ns: int) -> None:
+        """Put every robot's true pose on `mocap/{id}`, stamped with mission time (s)."""
+        t_s = (time.time_ns() - t0_ns) / 1e9
+        for name, robot in self.robots.items():
+            put_json(session, keys.mocap(name), "mocap", mocap_payload(t_s, *robot.pose()))
+
+    def close(self) -> None:
+        self._fleet.close()
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An Event set by SIGINT or SIGTERM while inside the block (main thread only)."""
+    stop = threading.Event()
+    previous = {signum: signal.signal(signum, lambda *_: stop.set())
+                for signum in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def run_world(connect: str, fleet: str, ports_file: Path, rate_hz: float,
+              timeout_s: float) -> int:
+    """Serve the world until SIGTERM or SIGINT; returns the exit code.
+
+    Until the robots exist a signal ends the process at once (there is nothing to clean up);
+    from then on it ends the loop, so the ptys close and the liveliness token goes cleanly.
+    """
+    keys = FleetKeys(fleet)
+    try:
+        session = open_session("client", connect=connect, connect_timeout_s=timeout_s)
+    except ZenohUnavailable as error:
+        raise MissionError(f"no Zenoh router answered at {connect}: {error}") from None
+    with session:
+        mission, t0_ns = fetch_mission(session, keys, timeout_s)
+        with stop_on_signals() as stop, World(mission) as world:
+            token = session.liveliness().declare_token(keys.alive(ROLE_WORLD, WORLD_ID))
+            write_ports_file(ports_file, world.ports)
+            for name, port in world.ports.items():
+                sys.stderr.write(f"world: simulated Create 2 of {name} on {port}\n")
+            period_s = 1.0 / rate_hz
+            next_time = time.monotonic()
+            while not stop.is_set():
+                world.publish_poses(session, keys, t0_ns)
+                next_time += period_s
+                stop.wait(max(0.0, next_time - time.monotonic()))
+            token.undeclare()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m eventstl.sim.world",
+        description="The world of `eventstl sim`: simulated Create 2s on ptys for the robots "
+        "of the base station's mission, and their true poses on mocap/{id}.",
+    )
+    parser.add_argument("--connect", metavar="EP", default=DEFAULT_ENDPOINT,
+                        help=f"Zenoh endpoint of the base station (default {DEFAULT_ENDPOINT})")
+    parser.add_argument("--fleet", metavar="NAME", default=DEFAULT_FLEET,
+                        help=f"fleet name (default {DEFAULT_FLEET!r})")
+    parser.add_argument("--ports", metavar="FILE", required=True, type=Path,
+                        help='where to write {"robots": {id: pty path}} once the robots exist')
+    parser.add_argument("--rate", metavar="HZ", type=float, default=DEFAULT_MOCAP_RATE_HZ,
+                        help=f"motion-capture rate (default {DEFAULT_MOCAP_RATE_HZ:g} Hz)")
+    parser.add_argument("--timeout", metavar="S", type=float, default=DEFAULT_TIMEOUT_S,
+                        help="seconds to wait for the router and the base station's mission "
+                        f"(default {DEFAULT_TIMEOUT_S:g})")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if not 0.0 < args.rate <= 1000.0:
+            raise MissionError(f"--rate must be in (0, 1000] Hz, got {args.rate:g}")
+        return run_world(args.connect, args.fleet, args.ports, args.rate, args.timeout)
+    except MissionError as error:
+        sys.stderr.write(f"{error}\n")
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
