@@ -8,6 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
+import subprocess
+import sys
 import threading
 from collections.abc import Iterator
 
@@ -228,3 +232,52 @@ def test_help_describes_each_command_and_its_options(argv, phrase, capsys):
     out = " ".join(capsys.readouterr().out.split())
     assert phrase in out.lower() and "--connect EP" in out and "--fleet NAME" in out
     assert "tcp/127.0.0.1:7447" in out
+
+
+_LIVE_STATUS = """
+import argparse, sys
+from eventstl.cli import fleet
+parser = argparse.ArgumentParser()
+fleet.add_parser(parser.add_subparsers())
+args = parser.parse_args(sys.argv[1:])
+sys.exit(args.run(args))
+"""
+
+
+def test_live_status_refreshes_until_ctrl_c(zenoh_router, zenoh_client, wait_until):
+    robot_session = zenoh_client()
+    token = robot_session.liveliness().declare_token(KEYS.alive("robot", "r5"))
+    # On a terminal (a pty here) the table redraws in place; elsewhere rich prints it at exit.
+    controller, terminal = os.openpty()
+    process = subprocess.Popen(
+        [sys.executable, "-c", _LIVE_STATUS, "status", "--connect", zenoh_router.endpoint,
+         "--fleet", FLEET],
+        stdout=terminal, stderr=subprocess.PIPE, env={**os.environ, "COLUMNS": "100"},
+    )
+    os.close(terminal)
+    shown: list[bytes] = []
+
+    def read_terminal() -> None:
+        while True:
+            try:
+                chunk = os.read(controller, 4096)
+            except OSError:
+                return
+            if not chunk:
+                return
+            shown.append(chunk)
+
+    reader = threading.Thread(target=read_terminal, daemon=True)
+    reader.start()
+    try:
+        drawn = wait_until(lambda: b"r5" in b"".join(list(shown)), timeout_s=30)
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=30)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        token.undeclare()
+    reader.join(timeout=10)
+    os.close(controller)
+    assert drawn, process.stderr.read()
+    assert process.returncode == 0
