@@ -43,6 +43,7 @@ from eventstl.spec.ast import (
 )
 from eventstl.spec.monitor import (
     SATISFIED,
+    UNDECIDED,
     VIOLATED,
     MonitorReport,
     Trace,
@@ -57,6 +58,7 @@ VERDICT_COLOURS = {SATISFIED: "#2e9e44", VIOLATED: "#d1342f"}
 UNDECIDED_COLOUR = "#8c8c8c"
 EVENT_COLOURS = ("#f39c34", "#5b9bd5", "#a569bd", "#d4ac0d", "#48c9b0")
 FEEDBACK_COLOUR = "#e67e22"
+SEPARATION_COLOUR = "#a04000"
 FIGURE_HEIGHT_IN = 8.5
 PANELS_WIDTH_IN = 7.5
 
@@ -301,17 +303,19 @@ def _draw_robot(
 def _item_windows(
     item: Item, mission: Mission, trace: Trace, plans: Sequence[dict] | None
 ) -> list[tuple[float, float]]:
-    """The time windows (s) the item asked for: from the plans' activations if there are
-    plans, else from the spec: a top-level window, or for an implication, each stretch its
-    trigger held, widened by the body's window (the obligation re-arms at every instant)."""
-    if plans:
-        windows = set()
-        for plan in plans:
-            for active in plan.get("active", ()):
-                if active.get("item") == item.name:
-                    t_int = float(active["t_int"])
-                    windows.add((t_int + float(active["a"]), t_int + float(active["b"])))
-        return sorted(windows)
+    """The time windows (s) the item asked for: its activations in the plans if it has any,
+    else from the spec: a top-level window, or for an implication, each stretch its trigger
+    held, widened by the body's window (the obligation re-arms at every instant)."""
+    end = float(trace.times_s[-1])
+    planned = set()
+    for plan in plans or ():
+        for active in plan.get("active", ()):
+            if active.get("item") == item.name:
+                t_int = float(active["t_int"])
+                last = end if active["b"] is None else t_int + float(active["b"])
+                planned.add((t_int + float(active["a"]), min(last, end)))
+    if planned:
+        return sorted(planned)
     start = float(trace.times_s[0])
     return sorted(set(_spec_windows(item.formula, mission, trace, (start, start))))
 
@@ -407,15 +411,23 @@ def _draw_timeline(
             )
         if verdict.first_violation_t is not None:
             axes.plot(verdict.first_violation_t, y, "kx", markersize=9, markeredgewidth=2.2)
+    present = {verdict.verdict for verdict in report.items.values()}
     handles = [
-        Line2D([], [], color=VERDICT_COLOURS[SATISFIED], linewidth=6, label="satisfied"),
-        Line2D([], [], color=VERDICT_COLOURS[VIOLATED], linewidth=6, label="violated"),
-        Line2D([], [], color=UNDECIDED_COLOUR, linewidth=6, label="undecided"),
-        Line2D([], [], color="black", marker="x", linestyle="none", label="first violation"),
+        Line2D(
+            [], [], color=VERDICT_COLOURS.get(verdict, UNDECIDED_COLOUR), linewidth=6, label=verdict
+        )
+        for verdict in (SATISFIED, VIOLATED, UNDECIDED)
+        if verdict in present
     ]
-    for entry in feedback or ():
-        axes.axvline(float(entry["t"]), color=FEEDBACK_COLOUR, linewidth=1.2, linestyle="--")
-    if feedback:
+    if any(verdict.first_violation_t is not None for verdict in report.items.values()):
+        handles.append(
+            Line2D([], [], color="black", marker="x", linestyle="none", label="first violation")
+        )
+    feedback_times = [float(entry["t"]) for entry in feedback or ()]
+    feedback_times = [t for t in feedback_times if times[0] <= t <= times[-1]]
+    for t in feedback_times:
+        axes.axvline(t, color=FEEDBACK_COLOUR, linewidth=1.2, linestyle="--")
+    if feedback_times:
         handles.append(Line2D([], [], color=FEEDBACK_COLOUR, linestyle="--", label="feedback"))
     for order, sample in enumerate(snapshots):
         axes.axvline(times[sample], color="#444444", linewidth=0.8, linestyle=":")
@@ -433,7 +445,7 @@ def _draw_timeline(
         )
     axes.set_yticks([row_y[label] for label in labels], labels, fontsize=9)
     axes.set_ylim(-0.7, len(labels) - 0.3)
-    source = "plan activations" if plans else "spec windows"
+    source = "plan activations, else spec windows" if plans else "spec windows"
     axes.set_title(f"events and item windows ({source})", fontsize=10, pad=14)
     axes.legend(
         handles=handles, loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False
@@ -494,12 +506,12 @@ def _draw_separation(axes: Axes, mission: Mission, trace: Trace) -> None:
     for distance in _separations(mission):
         axes.axhline(
             distance,
-            color="#d1342f",
+            color=SEPARATION_COLOUR,
             linestyle="--",
             linewidth=1.0,
             label=f"at least {distance:g} m",
         )
-        axes.axhspan(0.0, distance, color="#d1342f", alpha=0.06)
+        axes.axhspan(0.0, distance, color=SEPARATION_COLOUR, alpha=0.06)
     axes.set_ylim(bottom=0.0)
     axes.set_ylabel("separation (m)", fontsize=9)
     axes.set_title("closest pair of robots", fontsize=10)
@@ -541,3 +553,4 @@ def _draw_robustness(axes: Axes, report: MonitorReport) -> None:
         "robustness of each item at t = 0 (open: a window runs past the end)", fontsize=10
     )
     axes.grid(True, axis="x", color="#eeeeee")
+    axes.set_axisbelow(True)

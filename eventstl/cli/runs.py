@@ -1,0 +1,124 @@
+"""`eventstl verify RUN.mcap` and `eventstl plot RUN.mcap -o FIG.png`: judge and draw a
+recorded run from its log alone (DESIGN.md "Log")."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from eventstl.base_station.recorder import RunLog, read_run
+from eventstl.sim.plot import plot_run
+from eventstl.spec.ast import Mission
+from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import load_mission
+from eventstl.spec.monitor import SATISFIED, VIOLATED, MonitorReport, Trace, evaluate
+
+VERDICT_STYLES = {SATISFIED: "green", VIOLATED: "bold red"}
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    verify = subparsers.add_parser(
+        "verify",
+        help="per-item verdict and robustness of a recorded run",
+        description="Judge every item of the mission against the run recorded in RUN.mcap "
+        "(per-instant semantics, on the log's robot states and events). Exit 0 if every item "
+        "is satisfied, 1 if any is violated or undecided (a window runs past the end of the "
+        "log), 2 for bad input.",
+    )
+    verify.add_argument("run_log", metavar="RUN.mcap", help="run log written by sim or base")
+    verify.add_argument(
+        "--mission",
+        metavar="FILE",
+        default=None,
+        help="judge against this mission file instead of the one recorded in the log (same robots)",
+    )
+    verify.add_argument("--json", action="store_true", help="print the verdicts as JSON")
+    verify.set_defaults(run=run_verify)
+
+    plot = subparsers.add_parser(
+        "plot",
+        help="draw a recorded run: paths, goal regions, snapshots, timeline, robustness",
+        description="Draw the run recorded in RUN.mcap to a PNG, like the paper's figures.",
+    )
+    plot.add_argument("run_log", metavar="RUN.mcap", help="run log written by sim or base")
+    plot.add_argument("-o", "--out", metavar="FIG.png", required=True, help="PNG to write")
+    plot.set_defaults(run=run_plot)
+
+
+def run_verify(args: argparse.Namespace) -> int:
+    log = read_run(args.run_log)
+    mission, trace = _mission_and_trace(log, args.mission)
+    report = evaluate(mission, trace)
+    if args.json:
+        document = {"run": log.path, "mission": mission.name, **report.to_dict()}
+        print(json.dumps(document, indent=2))
+    else:
+        Console().print(verdict_table(mission, report))
+    return 0 if report.satisfied else 1
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    log = read_run(args.run_log)
+    trace = log.trace()
+    try:
+        plot_run(log.mission, trace, args.out, plans=log.plans, feedback=log.feedback)
+    except OSError as error:
+        raise MissionError(f"cannot write the figure: {error.strerror}", args.out) from None
+    return 0
+
+
+def verdict_table(mission: Mission, report: MonitorReport) -> Table:
+    """One row per item: verdict, robustness, when it first failed, what is still open."""
+    verdict = report.verdict
+    table = Table(
+        title=f"{mission.name}: [{VERDICT_STYLES.get(verdict, 'yellow')}]{verdict}[/]",
+        caption=f"{report.end_s:g} s of log at {report.period_s:g} s per sample"
+        + (" (resampled)" if report.resampled else ""),
+    )
+    table.add_column("item")
+    table.add_column("verdict")
+    table.add_column("robustness", justify="right")
+    table.add_column("note")
+    for name, item in report.items.items():
+        notes = []
+        if item.first_violation_t is not None:
+            notes.append(f"violated by t = {item.first_violation_t:g} s")
+        if item.deadline_beyond_end_s is not None:
+            notes.append(f"window runs to t = {item.deadline_beyond_end_s:g} s, past the end")
+        robustness = "vacuous" if item.vacuous else f"{item.robustness:+.3f}"
+        style = VERDICT_STYLES.get(item.verdict, "yellow")
+        table.add_row(name, f"[{style}]{item.verdict}[/]", robustness, "; ".join(notes))
+    return table
+
+
+def _mission_and_trace(log: RunLog, mission_path: str | None) -> tuple[Mission, Trace]:
+    """The recorded mission and trace, or `mission_path`'s mission on the same trace.
+
+    The trace's state columns follow the log's robot order; an override mission must name the
+    same robots (in any order) and is given the columns in its own order.
+    """
+    trace = log.trace()
+    if mission_path is None:
+        return log.mission, trace
+    mission = load_mission(mission_path)
+    recorded = log.mission.robot_names
+    if sorted(mission.robot_names) != sorted(recorded):
+        raise MissionError(
+            f"the mission's robots ({', '.join(mission.robot_names)}) are not the robots of "
+            f"the run ({', '.join(recorded)})",
+            mission_path,
+        )
+    missing = [name for name in mission.events if name not in trace.events]
+    if missing:
+        raise MissionError(
+            f"the run log has no event {', '.join(missing)} of the mission", mission_path
+        )
+    columns = [
+        3 * recorded.index(name) + offset for name in mission.robot_names for offset in range(3)
+    ]
+    reordered = Trace(trace.times_s, trace.states[:, np.asarray(columns)], trace.events)
+    return mission, reordered

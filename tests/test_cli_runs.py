@@ -1,0 +1,251 @@
+"""`eventstl verify` and `eventstl plot` on real MCAP run logs written by RunRecorder.
+
+The runs are scripted (robots drive straight lines between waypoints) so the expected verdicts
+are known: the physical-demo mission, the alarm raised at 17 s.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from eventstl import cli
+from eventstl.base_station.recorder import (
+    EVENTS_TOPIC,
+    FEEDBACK_TOPIC,
+    MISSION_TOPIC,
+    PLAN_TOPIC,
+    RunRecorder,
+    robot_state_topic,
+)
+from eventstl.spec.abstraction import Activation, abstract
+from eventstl.spec.mission import load_mission
+from eventstl.wire.messages import (
+    events_payload,
+    feedback_payload,
+    mission_payload,
+    plan_payload,
+    robot_state_payload,
+)
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paper_physical.yaml"
+T0_NS = 1_700_000_000_000_000_000
+STATE_RATE_HZ = 10.0
+ALARM_ONSET_S = 17.0
+
+
+def _log_time(t_s: float) -> int:
+    return T0_NS + round(t_s * 1e9)
+
+
+def _along(waypoints: list[tuple[float, float, float]], t_s: float) -> tuple[float, float]:
+    """Position at t_s on straight legs through (t, x, y) waypoints."""
+    times, xs, ys = zip(*waypoints, strict=True)
+    return float(np.interp(t_s, times, xs)), float(np.interp(t_s, times, ys))
+
+
+R1_PATH = [(0.0, 0.0, 0.0), (9.0, -1.8, 0.9), (17.5, -1.8, 0.9), (24.0, 0.0, -0.8)]
+R2_PATH = [(0.0, 1.0, -1.0), (10.0, 1.9, 0.9)]
+R2_STAYS = [(0.0, 1.0, -1.0)]
+
+
+def record_run(path: Path, duration_s: float = 40.0, r2_path=R2_PATH) -> Path:
+    """A run of the physical mission: states at 10 Hz with a few ms of jitter (as a real
+    network delivers them), the alarm from 17 s, a plan per second and one feedback record."""
+    mission = load_mission(EXAMPLE)
+    propositions = abstract(mission).propositions
+    rng = np.random.default_rng(3)
+    with RunRecorder(path) as recorder:
+        recorder.write(
+            MISSION_TOPIC, mission_payload(mission, propositions, T0_NS, STATE_RATE_HZ), T0_NS
+        )
+        recorder.write(EVENTS_TOPIC, events_payload(0.0, {"alarm": False}), _log_time(0.0))
+        if duration_s > ALARM_ONSET_S:
+            recorder.write(
+                EVENTS_TOPIC,
+                events_payload(ALARM_ONSET_S, {"alarm": True}),
+                _log_time(ALARM_ONSET_S),
+            )
+        for second in range(int(duration_s) + 1):
+            active = [Activation("psi1", "psi1", "r1", 0.0, 0.0, 15.0, -2.2)]
+            if second >= ALARM_ONSET_S:
+                active.append(Activation("psi3", "psi3", "r1", ALARM_ONSET_S, 0.0, 10.0, -1.6))
+            recorder.write(
+                PLAN_TOPIC, plan_payload(float(second), second, 0, 1, active), _log_time(second)
+            )
+        recorder.write(
+            FEEDBACK_TOPIC,
+            feedback_payload(ALARM_ONSET_S, "note", ["psi3"], "alarm: r1 heads to [0, -1]"),
+            _log_time(ALARM_ONSET_S),
+        )
+        for step in range(int(round(duration_s * STATE_RATE_HZ)) + 1):
+            t_s = step / STATE_RATE_HZ
+            for robot, waypoints in (("r1", R1_PATH), ("r2", r2_path)):
+                jittered = max(0.0, t_s + float(rng.uniform(-0.004, 0.004)))
+                x, y = _along(waypoints, jittered)
+                recorder.write(
+                    robot_state_topic(robot),
+                    robot_state_payload(jittered, x, y, 0.0, "run", 0.9),
+                    _log_time(jittered),
+                )
+    return path
+
+
+@pytest.fixture(scope="module")
+def good_run(tmp_path_factory) -> Path:
+    return record_run(tmp_path_factory.mktemp("good") / "run.mcap")
+
+
+@pytest.fixture(scope="module")
+def bad_run(tmp_path_factory) -> Path:
+    return record_run(tmp_path_factory.mktemp("bad") / "run.mcap", r2_path=R2_STAYS)
+
+
+@pytest.fixture
+def eventstl(monkeypatch):
+    """The real `eventstl` dispatcher, with only this module's commands registered."""
+    monkeypatch.setattr(cli, "COMMAND_MODULES", ("eventstl.cli.runs",))
+    return cli.main
+
+
+def write_mission(tmp_path: Path, robots: str, spec: str) -> Path:
+    path = tmp_path / "override.yaml"
+    path.write_text(
+        f"name: override\nevents: [alarm]\nrobots:\n{robots}spec: |\n"
+        + "".join(f"  {line}\n" for line in spec.strip().splitlines())
+    )
+    return path
+
+
+ROBOTS = "  r1: {model: create2, start: [0, 0, 0]}\n  r2: {model: create2, start: [1, -1, 1.57]}\n"
+SWAPPED = "  r2: {model: create2, start: [1, -1, 1.57]}\n  r1: {model: create2, start: [0, 0, 0]}\n"
+
+
+def verify_json(eventstl, capsys, *argv: str) -> tuple[int, dict]:
+    code = eventstl(["verify", *argv, "--json"])
+    return code, json.loads(capsys.readouterr().out)
+
+
+def test_verify_a_satisfied_run(eventstl, good_run, capsys):
+    code, report = verify_json(eventstl, capsys, str(good_run))
+    assert code == 0
+    assert report["satisfied"] is True and report["mission"] == "paper-physical"
+    assert list(report["items"]) == ["psi1", "psi2", "psi3", "psi4"]
+    for item in report["items"].values():
+        assert item["satisfied"] is True and item["robustness"] > 0
+    # r1 ends 0.2 m inside the 0.5 m disk around [0, -1] and stays: alarm on to the end keeps
+    # re-arming psi3, whose last window runs past the log.
+    assert report["items"]["psi3"]["robustness"] == pytest.approx(0.3, abs=0.01)
+    assert report["items"]["psi3"]["complete"] is False
+    assert report["period_s"] == pytest.approx(0.1)
+
+
+def test_verify_prints_a_verdict_table(eventstl, good_run, capsys):
+    assert eventstl(["verify", str(good_run)]) == 0
+    out = capsys.readouterr().out
+    assert "paper-physical: satisfied" in out
+    for name in ("psi1", "psi2", "psi3", "psi4"):
+        assert name in out
+    assert "past the end" in out  # psi3's open window is explained
+
+
+def test_verify_a_violated_run_exits_1_and_says_when(eventstl, bad_run, capsys):
+    code, report = verify_json(eventstl, capsys, str(bad_run))
+    assert code == 1
+    assert report["satisfied"] is False and report["verdict"] == "violated"
+    psi2 = report["items"]["psi2"]
+    assert psi2["verdict"] == "violated" and psi2["first_violation_t"] == pytest.approx(16.0)
+    # r2 stays at [1, -1]: 2.236 m from [2, 1], 1.736 m outside the disk.
+    assert psi2["robustness"] == pytest.approx(-(np.hypot(1.0, 2.0) - 0.5), abs=1e-6)
+    assert report["items"]["psi1"]["satisfied"] is True
+    eventstl(["verify", str(bad_run)])
+    assert "violated by t = 16 s" in capsys.readouterr().out
+
+
+def test_verify_a_log_cut_short_is_undecided(eventstl, tmp_path, capsys):
+    run = record_run(tmp_path / "short.mcap", duration_s=12.0)
+    code, report = verify_json(eventstl, capsys, str(run))
+    assert code == 1
+    assert report["verdict"] == "undecided"
+    psi2 = report["items"]["psi2"]  # reached at 10 s: already satisfied, window open to 16 s
+    assert psi2["satisfied"] is True and psi2["deadline_beyond_end_s"] == pytest.approx(16.0)
+    psi4 = report["items"]["psi4"]  # G[0,25] not broken in 12 s: not yet satisfied
+    assert psi4["verdict"] == "undecided" and psi4["satisfied"] is False
+
+
+def test_verify_against_another_mission(eventstl, good_run, tmp_path, capsys):
+    override = write_mission(tmp_path, ROBOTS, "early: F[0,5] dist(r1, [-2, 1]) < 0.5")
+    code, report = verify_json(eventstl, capsys, str(good_run), "--mission", str(override))
+    assert code == 1
+    assert report["mission"] == "override" and list(report["items"]) == ["early"]
+    assert report["items"]["early"]["verdict"] == "violated"
+
+
+def test_verify_against_a_mission_listing_the_robots_in_another_order(
+    eventstl, good_run, tmp_path, capsys
+):
+    spec = "psi1: F[0,15] dist(r1, [-2, 1]) < 0.5\npsi2: F[1,16] dist(r2, [2, 1]) < 0.5"
+    override = write_mission(tmp_path, SWAPPED, spec)
+    _, recorded = verify_json(eventstl, capsys, str(good_run))
+    code, swapped = verify_json(eventstl, capsys, str(good_run), "--mission", str(override))
+    assert code == 0
+    for name in ("psi1", "psi2"):
+        assert swapped["items"][name]["robustness"] == recorded["items"][name]["robustness"]
+
+
+def test_verify_refuses_a_mission_with_other_robots(eventstl, good_run, tmp_path, capsys):
+    robots = "  r1: {model: create2, start: [0, 0, 0]}\n  r3: {model: create2, start: [1, 1, 0]}\n"
+    override = write_mission(tmp_path, robots, "F[0,5] dist(r3, [0, 0]) < 0.5")
+    assert eventstl(["verify", str(good_run), "--mission", str(override)]) == 2
+    err = capsys.readouterr().err
+    assert str(override) in err and "error:" in err and "r1, r3" in err
+
+
+def test_verify_refuses_a_mission_with_an_unrecorded_event(eventstl, good_run, tmp_path, capsys):
+    override = tmp_path / "door.yaml"
+    override.write_text(
+        f"name: door\nevents: [door]\nrobots:\n{ROBOTS}"
+        "spec: |\n  G(door -> F[0,5] dist(r1, [0, 0]) < 0.5)\n"
+    )
+    assert eventstl(["verify", str(good_run), "--mission", str(override)]) == 2
+    assert "no event door" in capsys.readouterr().err
+
+
+def test_verify_bad_files_exit_2_with_the_path(eventstl, tmp_path, capsys):
+    missing = tmp_path / "nowhere.mcap"
+    assert eventstl(["verify", str(missing)]) == 2
+    assert f"{missing}: error:" in capsys.readouterr().err
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
+    assert eventstl(["verify", str(garbage)]) == 2
+    assert f"{garbage}: error:" in capsys.readouterr().err
+    bad_mission = tmp_path / "bad.yaml"
+    bad_mission.write_text("name: x\nrobots: {}\nspec: |\n  F[0,1] dist(r1, [0,0]) < 1\n")
+    assert eventstl(["verify", str(garbage), "--mission", str(bad_mission)]) == 2
+
+
+def test_plot_writes_a_png(eventstl, bad_run, tmp_path):
+    figure = tmp_path / "fig.png"
+    assert eventstl(["plot", str(bad_run), "-o", str(figure)]) == 0
+    with Image.open(figure) as image:
+        assert image.format == "PNG"
+        width, height = image.size
+        assert width >= 1200 and height >= 800
+
+
+def test_plot_bad_input_exits_2(eventstl, good_run, tmp_path, capsys):
+    assert eventstl(["plot", str(tmp_path / "nowhere.mcap"), "-o", str(tmp_path / "f.png")]) == 2
+    capsys.readouterr()
+    unwritable = tmp_path / "no" / "such" / "dir" / "f.png"
+    assert eventstl(["plot", str(good_run), "-o", str(unwritable)]) == 2
+    assert f"{unwritable}: error: cannot write the figure" in capsys.readouterr().err
+
+
+def test_plot_needs_an_output(eventstl, good_run, capsys):
+    with pytest.raises(SystemExit) as stopped:
+        eventstl(["plot", str(good_run)])
+    assert stopped.value.code == 2

@@ -1,0 +1,111 @@
+"""plot_run draws a readable PNG for one robot, four robots, with and without events."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from eventstl.sim.plot import VERDICT_COLOURS, plot_run
+from eventstl.spec.mission import load_mission, parse_mission_text
+from eventstl.spec.monitor import VIOLATED, Trace
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+PERIOD_S = 0.1
+
+
+def straight_lines(starts, goals, duration_s: float, arrive_s: float) -> tuple:
+    """Every robot drives from its start to its goal by `arrive_s`, then waits."""
+    times = PERIOD_S * np.arange(int(round(duration_s / PERIOD_S)) + 1)
+    progress = np.clip(times / arrive_s, 0.0, 1.0)[:, None]
+    columns = []
+    for start, goal in zip(starts, goals, strict=True):
+        xy = np.asarray(start[:2]) + progress * (np.asarray(goal) - np.asarray(start[:2]))
+        heading = np.full((times.size, 1), start[2])
+        columns.append(np.hstack([xy, heading]))
+    return times, np.hstack(columns)
+
+
+def read_png(path: Path) -> np.ndarray:
+    with Image.open(path) as image:
+        assert image.format == "PNG"
+        return np.asarray(image.convert("RGB"))
+
+
+def pixels_of(image: np.ndarray, colour: str) -> int:
+    rgb = [int(colour[i : i + 2], 16) for i in (1, 3, 5)]
+    return int(np.all(image == rgb, axis=2).sum())
+
+
+def test_one_robot_answering_the_alarm(tmp_path):
+    mission = load_mission(EXAMPLES / "paper_single.yaml")
+    times, states = straight_lines([(0.0, 0.0, 0.0)], [(5.0, 4.5)], 30.0, arrive_s=12.0)
+    events = {"alarm": times >= 5.0}
+    out = tmp_path / "single.png"
+    plot_run(mission, Trace(times, states, events), out)
+    image = read_png(out)
+    assert image.shape[0] >= 800 and image.shape[1] >= 1200
+    assert image.std() > 20  # not a blank canvas
+    # Satisfied: nothing is drawn in the violation red.
+    assert pixels_of(image, VERDICT_COLOURS[VIOLATED]) == 0
+
+
+def test_a_violation_shows_in_red(tmp_path):
+    mission = load_mission(EXAMPLES / "paper_single.yaml")
+    times, states = straight_lines([(0.0, 0.0, 0.0)], [(1.0, 1.0)], 30.0, arrive_s=12.0)
+    out = tmp_path / "missed.png"
+    plot_run(mission, Trace(times, states, {"alarm": times >= 5.0}), out)
+    assert pixels_of(read_png(out), VERDICT_COLOURS[VIOLATED]) > 500
+
+
+def test_four_robots_with_plans_feedback_and_chosen_snapshots(tmp_path):
+    mission = load_mission(EXAMPLES / "paper_multi.yaml")
+    starts = [robot.start for robot in mission.robots]
+    times, states = straight_lines(starts, [(3, 1), (3, 2.2), (3, 0), (3.2, 2)], 30.0, 8.0)
+    events = {"approach": times >= 12.0, "align": times >= 14.0}
+    plans = [
+        {
+            "t": 0.0,
+            "active": [
+                {"item": "reach1", "robot": "r1", "t_int": 0.0, "a": 0.0, "b": 10.0},
+                {"item": "apart", "robot": "r1", "t_int": 0.0, "a": 0.0, "b": 30.0},
+            ],
+        },
+        {
+            "t": 12.0,
+            "active": [{"item": "approach1", "robot": "r1", "t_int": 12.0, "a": 0.0, "b": None}],
+        },
+    ]
+    feedback = [{"t": 12.5, "kind": "infeasible", "items": ["approach1"], "message": "far"}]
+    out = tmp_path / "multi.png"
+    plot_run(
+        mission,
+        Trace(times, states, events),
+        out,
+        plans=plans,
+        feedback=feedback,
+        snapshot_times=[0.0, 8.0, 29.0],
+    )
+    image = read_png(out)
+    assert image.shape[0] >= 800 and image.shape[1] >= 1200
+    # The approach and align goals are never reached: those items are violated.
+    assert pixels_of(image, VERDICT_COLOURS[VIOLATED]) > 500
+
+
+@pytest.mark.parametrize("robots", [1, 4])
+def test_a_mission_without_events(tmp_path, robots):
+    lines = "".join(
+        f"  r{index}: {{model: create2, start: [0, {index}, 0]}}\n" for index in range(robots)
+    )
+    reach = "".join(f"  F[0,10] dist(r{index}, [2, {index}]) < 0.3\n" for index in range(robots))
+    mission = parse_mission_text(f"name: calm\nrobots:\n{lines}spec: |\n{reach}")
+    starts = [robot.start for robot in mission.robots]
+    goals = [(2.0, float(index)) for index in range(robots)]
+    times, states = straight_lines(starts, goals, 12.0, arrive_s=6.0)
+    out = tmp_path / f"calm{robots}.png"
+    plot_run(mission, Trace(times, states, {}), out)
+    image = read_png(out)
+    assert image.shape[0] >= 800 and image.std() > 20
+    assert pixels_of(image, VERDICT_COLOURS[VIOLATED]) == 0
