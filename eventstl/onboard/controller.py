@@ -219,10 +219,12 @@ class RobotController:
             for term in terms:
                 h, gradient = term.predicate.value_and_gradient(control_state)
                 own_gradient = gradient[self._slice]
-                if not own_gradient.any():
+                gx, gy, gtheta = own_gradient.tolist()
+                if gx == 0.0 and gy == 0.0 and gtheta == 0.0:
                     gradient = self._probe_gradient(term.predicate, control_state)
                     own_gradient = gradient[self._slice]
-                offset = lead * math.hypot(own_gradient[0], own_gradient[1])
+                    gx, gy, gtheta = own_gradient.tolist()
+                offset = lead * math.hypot(gx, gy)
                 if is_reach:
                     value, rate = reach_barrier(
                         h,
@@ -234,12 +236,12 @@ class RobotController:
                         offset,
                         templates,
                     )
-                    self._add_goal(term, h, own_gradient, offset)
+                    self._add_goal(term, h, (gx, gy, gtheta), offset)
                     self._check_deadline(t, x, activation, term, h, gradient, offset, feedback)
                 else:
                     value, rate = hold_barrier(h, offset, templates)
                     if len(term.predicate.robots) > 1:
-                        nominal.add_neighbour(value, own_gradient)
+                        nominal.add_neighbour(value, (gx, gy, gtheta))
                 if count == self._capacity:
                     self._grow(2 * self._capacity)
                 self._values[count] = value
@@ -314,7 +316,9 @@ class RobotController:
         self._lse_penalty[0] = self._penalties[:count].max()
         return self._lse_rows, self._lse_lower, self._lse_penalty
 
-    def _add_goal(self, term: _Term, h: float, own_gradient: np.ndarray, offset: float) -> None:
+    def _add_goal(
+        self, term: _Term, h: float, own_gradient: tuple[float, float, float], offset: float
+    ) -> None:
         margin = self.settings.templates.reach_margin
         if term.disk is not None and term.disk[2]:
             center, radius, _ = term.disk

@@ -17,6 +17,7 @@ simulators need `integrate`. Two models:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -55,6 +56,7 @@ class HolonomicModel:
         self.max_speed_m_s = math.hypot(max_speed[0], max_speed[1])
         self.max_turn_rate_rad_s = float(max_speed[2])
         self._identity = np.eye(3)
+        self._upper = tuple(float(limit) for limit in max_speed)
 
     def integrate(self, state: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """The state after holding u for dt s (exact for a single integrator)."""
@@ -72,19 +74,20 @@ class HolonomicModel:
     def control_point_input_matrix(self, state: np.ndarray) -> np.ndarray:
         return self._identity
 
-    def command_from_velocity(self, state: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    def command_from_velocity(self, state: np.ndarray, velocity: Sequence[float]) -> np.ndarray:
         """The command closest in direction to a desired control-point velocity, within bounds.
 
         The planar part is scaled as a whole so the robot keeps heading where it was told.
         """
-        u = np.array(velocity, dtype=float)
-        planar_scale = 1.0
-        for k in (0, 1):
-            if abs(u[k]) > self.input_upper[k]:
-                planar_scale = min(planar_scale, self.input_upper[k] / abs(u[k]))
-        u[:2] *= planar_scale
-        u[2] = min(max(u[2], self.input_lower[2]), self.input_upper[2])
-        return u
+        vx, vy, vtheta = (float(v) for v in velocity)
+        limit_x, limit_y, limit_theta = self._upper
+        scale = 1.0
+        if abs(vx) > limit_x:
+            scale = limit_x / abs(vx)
+        if abs(vy) > limit_y:
+            scale = min(scale, limit_y / abs(vy))
+        vtheta = min(max(vtheta, -limit_theta), limit_theta)
+        return np.array([vx * scale, vy * scale, vtheta])
 
     def max_rate(self, gradient: np.ndarray, state: np.ndarray) -> float:
         """Largest d/dt of a function with this gradient over (x, y, theta) the bounds allow."""
@@ -149,14 +152,14 @@ class Create2Model:
         lead = self.look_ahead_m
         return np.array([[cos_t, -lead * sin_t], [sin_t, lead * cos_t], [0.0, 1.0]])
 
-    def command_from_velocity(self, state: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    def command_from_velocity(self, state: np.ndarray, velocity: Sequence[float]) -> np.ndarray:
         """Go-to-goal unicycle law for the control point, scaled into the wheel limits.
 
         Drives forward only (the Create 2 has no rear cliff sensors): forward speed falls with
         the cosine of the bearing error and the robot turns on the spot for goals behind it.
         A desired theta rate is added to the turn. Scaling keeps the path's curvature.
         """
-        theta = state[2]
+        theta = float(state[2])
         speed = math.hypot(velocity[0], velocity[1])
         v = 0.0
         omega = float(velocity[2])

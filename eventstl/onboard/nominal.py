@@ -59,19 +59,22 @@ def disk_goal_point(
 
 
 class NominalController:
-    """Desired control-point velocity from the active reach goals, as a model command."""
+    """Desired control-point velocity from the active reach goals, as a model command.
+
+    Gradients are (d/dx, d/dy, d/dtheta) of h at this robot's control point, as floats.
+    """
 
     def __init__(self, model: RobotModel, settings: NominalSettings) -> None:
         self.model = model
         self.settings = settings
-        self._velocity = np.zeros(3)
+        self._velocity = [0.0, 0.0, 0.0]
         self._centers: list[tuple[float, float]] = []
         self._radii: list[float] = []
         self._neighbours: list[tuple[float, float, float]] = []
 
     def begin(self) -> None:
         """Forget the previous tick's goals."""
-        self._velocity[:] = 0.0
+        self._velocity = [0.0, 0.0, 0.0]
         self._centers.clear()
         self._radii.clear()
         self._neighbours.clear()
@@ -81,16 +84,23 @@ class NominalController:
         self._centers.append(center)
         self._radii.append(radius_m)
 
-    def add_gradient_goal(self, h: float, gradient: np.ndarray, goal_level: float) -> None:
-        """Reach h >= goal_level along the gradient (over the control point) of h."""
+    def add_gradient_goal(
+        self, h: float, gradient: tuple[float, float, float], goal_level: float
+    ) -> None:
+        """Reach h >= goal_level along the gradient of h."""
         shortfall = goal_level - h
-        norm_sq = float(gradient @ gradient)
+        gx, gy, gtheta = gradient
+        norm_sq = gx * gx + gy * gy + gtheta * gtheta
         if shortfall <= 0.0 or norm_sq < 1e-12:
             return
-        self._velocity += (shortfall / self.settings.settle_time_s / norm_sq) * gradient
+        scale = shortfall / self.settings.settle_time_s / norm_sq
+        velocity = self._velocity
+        velocity[0] += scale * gx
+        velocity[1] += scale * gy
+        velocity[2] += scale * gtheta
 
-    def add_neighbour(self, barrier: float, gradient: np.ndarray) -> None:
-        """A shared HOLD barrier of value `barrier` with this robot's gradient (x, y, theta)."""
+    def add_neighbour(self, barrier: float, gradient: tuple[float, float, float]) -> None:
+        """A shared HOLD barrier of value `barrier` and this robot's gradient of it."""
         closeness = 1.0 - barrier / self.settings.pass_distance_m
         norm = math.hypot(gradient[0], gradient[1])
         if closeness <= 0.0 or norm < 1e-9:
@@ -99,22 +109,22 @@ class NominalController:
 
     def command(self, state: np.ndarray) -> np.ndarray:
         """The nominal command for the robot at `state` (axle pose); zero with no goals."""
+        velocity = self._velocity
         if self._centers:
             goal_x, goal_y = disk_goal_point(
                 self._centers, self._radii, self.settings.intersection_rounds
             )
             point = self.model.control_point(state)
-            dx, dy = goal_x - point[0], goal_y - point[1]
+            dx, dy = goal_x - float(point[0]), goal_y - float(point[1])
             distance = math.hypot(dx, dy)
             if distance > 1e-9:
                 speed = self.model.max_speed_m_s * min(1.0, distance / self.settings.slow_radius_m)
-                self._velocity[0] += speed * dx / distance
-                self._velocity[1] += speed * dy / distance
-        velocity = self._velocity
+                velocity[0] += speed * dx / distance
+                velocity[1] += speed * dy / distance
         for closeness, away_x, away_y in self._neighbours:
             push = -(velocity[0] * away_x + velocity[1] * away_y)
             if push > 0.0:
                 # The right-hand side of the direction (-away_x, -away_y) into the barrier.
                 velocity[0] -= closeness * push * away_y
                 velocity[1] += closeness * push * away_x
-        return self.model.command_from_velocity(state, self._velocity)
+        return self.model.command_from_velocity(state, velocity)
