@@ -42,6 +42,7 @@ from eventstl.wire.messages import (
     event_payload,
     events_payload,
     feedback_payload,
+    mission_from_payload,
     mission_payload,
     mocap_payload,
     plan_activations,
@@ -145,6 +146,13 @@ def test_mission_payload_describes_the_mission():
     assert payload["items"] == [{"name": "psi1", "text": "F[0,5] dist(r1, [1, 0]) < 0.5"}]
     assert payload["propositions"][1]["b"] is None
     assert payload["propositions"][1]["robots"] == ["r1", "r2"]
+
+
+def test_mission_is_re_parsed_from_the_payload_source():
+    mission = mission_from_payload(EXAMPLES["mission"])
+    assert mission.name == "tiny" and mission.robot_names == ("r1",)
+    assert mission.source_path == "tiny.yaml"
+    assert mission.spec.items[0].name == "psi1"
 
 
 def test_unknown_extra_fields_are_accepted_for_forward_compatibility():

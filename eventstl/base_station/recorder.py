@@ -25,10 +25,9 @@ from mcap.writer import CompressionType, Writer
 from eventstl import __version__
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
-from eventstl.spec.mission import parse_mission_text
 from eventstl.spec.monitor import Trace
 from eventstl.wire.keys import check_chunk
-from eventstl.wire.messages import SCHEMAS, BadPayload, decode, validate
+from eventstl.wire.messages import SCHEMAS, BadPayload, decode, mission_from_payload, validate
 
 MISSION_TOPIC = "/mission"
 EVENTS_TOPIC = "/events"
@@ -263,10 +262,9 @@ def read_run(path: str | Path) -> RunLog:
     if mission_payload is None:
         raise MissionError(f"the run log has no {MISSION_TOPIC} message; is it an eventstl "
                            "run log?", path_text)
-    mission = parse_mission_text(mission_payload["source"], mission_payload["source_path"])
     return RunLog(
         path=path_text,
-        mission=mission,
+        mission=mission_from_payload(mission_payload),
         mission_payload=mission_payload,
         states=states,
         events=lists["events"],

@@ -22,6 +22,7 @@ from typing import Any
 
 from eventstl.spec.abstraction import Activation, Proposition
 from eventstl.spec.ast import Mission
+from eventstl.spec.mission import parse_mission_text
 
 _log = logging.getLogger(__name__)
 
@@ -436,6 +437,15 @@ def mission_payload(
         ],
         "rate_hz": float(rate_hz),
     }
+
+
+def mission_from_payload(payload: Mapping[str, Any]) -> Mission:
+    """The Mission of a (decoded) mission payload, parsed from its source text.
+
+    Parsing the text, not trusting the structured fields, keeps one parser the authority;
+    errors point into `source_path` as the base station loaded it.
+    """
+    return parse_mission_text(payload["source"], payload["source_path"])
 
 
 # --- dropping bad payloads -------------------------------------------------------------------
