@@ -19,6 +19,7 @@ from eventstl.onboard.controller import (
     STATUS_OK,
     STATUS_RELAXED,
     STATUS_STOPPED,
+    ControllerSettings,
     RobotController,
 )
 from eventstl.onboard.models import make_model
@@ -331,6 +332,25 @@ def test_non_finite_state_stops_the_robot_and_says_why():
     assert not result.u.any() and result.wheel_mm_s == (0, 0)
     assert result.feedback[0]["kind"] == "controller_stopped"
     assert controller.step(0.2, x, plan).status == STATUS_OK  # recovers on a good state
+
+
+def test_a_solver_that_gives_up_stops_the_robot():
+    """PIQP capped at one iteration cannot solve: the status is checked, the robot stops."""
+    mission = parse_mission_text(
+        mission_text(
+            "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [1, 1, 1]}",
+            "go: F[0,10] dist(r1, [2, 0]) < 0.5",
+        )
+    )
+    abstraction = abstract(mission)
+    settings = ControllerSettings(max_qp_iterations=1)
+    controller = RobotController(mission, abstraction, "r1", settings=settings)
+    x = state_of(mission)
+    plan = activations_of(abstraction, abstraction.proposition("go"), 0.0, x)
+    result = controller.step(0.0, x, plan)
+    assert result.status == STATUS_STOPPED and not result.u.any()
+    assert "PIQP_MAX_ITER_REACHED" in result.feedback[0]["message"]
+    assert result.active_items == ("go",)
 
 
 def test_unknown_proposition_and_bad_arguments_are_errors():

@@ -24,7 +24,13 @@ from eventstl.onboard.cbf import (
 )
 from eventstl.onboard.models import make_model
 from eventstl.onboard.nominal import NominalController, NominalSettings
-from eventstl.onboard.qp import HOLD_SLACK_PENALTY, REACH_SLACK_PENALTY, SOLVED, CbfQp
+from eventstl.onboard.qp import (
+    HOLD_SLACK_PENALTY,
+    MAX_ITERATIONS,
+    REACH_SLACK_PENALTY,
+    SOLVED,
+    CbfQp,
+)
 from eventstl.spec.abstraction import HOLD, REACH, Activation
 from eventstl.spec.ast import Mission
 from eventstl.spec.predicates import CompiledPredicate, Disk
@@ -57,6 +63,8 @@ class ControllerSettings:
     """Sharpness of the log-sum-exp composition (the paper uses 1)."""
     slack_tolerance: float = 1e-4
     """A CBF row counts as violated when its slack (units of db/dt) exceeds this."""
+    max_qp_iterations: int = MAX_ITERATIONS
+    """PIQP gives up (and the robot stops) after this many iterations."""
 
 
 @dataclass
@@ -122,7 +130,7 @@ class RobotController:
             robot.name: slice(3 * k, 3 * k + 3) for k, robot in enumerate(mission.robots)
         }
         self._nominal = NominalController(self.model, self.settings.nominal)
-        self.qp = CbfQp(self.model)
+        self.qp = CbfQp(self.model, self.settings.max_qp_iterations)
         self._terms: dict[str, tuple[_Term, ...]] = {}
         self._kinds: dict[str, str] = {}
         for prop in abstraction.propositions:

@@ -27,6 +27,9 @@ HOLD_SLACK_PENALTY = 1e6
 
 SOLVED = "solved"
 
+MAX_ITERATIONS = 100
+"""Bound on PIQP's interior-point iterations (it needs ~15 here): a bounded solve time per tick."""
+
 
 @dataclass
 class QpSolution:
@@ -40,7 +43,7 @@ class QpSolution:
 class _Problem:
     """A PIQP solver and its matrices for a fixed number of CBF rows."""
 
-    def __init__(self, model: RobotModel, cbf_rows: int) -> None:
+    def __init__(self, model: RobotModel, cbf_rows: int, max_iterations: int) -> None:
         n_u = model.input_size
         self.input_size = n_u
         self.cbf_rows = cbf_rows
@@ -60,6 +63,7 @@ class _Problem:
         self.upper_bounds = np.concatenate([model.input_upper, np.full(cbf_rows, np.inf)])
         self.solver = piqp.DenseSolver()
         self.solver.settings.verbose = False
+        self.solver.settings.max_iter = max_iterations
         self.set_up = False
 
     def solve(
@@ -100,8 +104,9 @@ class _Problem:
 class CbfQp:
     """min ||u - u_nom||^2 subject to CBF rows (with slack) and the model's input bounds."""
 
-    def __init__(self, model: RobotModel) -> None:
+    def __init__(self, model: RobotModel, max_iterations: int = MAX_ITERATIONS) -> None:
         self.model = model
+        self.max_iterations = max_iterations
         self._problems: dict[int, _Problem] = {}
 
     def solve(
@@ -119,7 +124,7 @@ class CbfQp:
         m = cbf_rows.shape[0]
         problem = self._problems.get(m)
         if problem is None:
-            problem = _Problem(self.model, m)
+            problem = _Problem(self.model, m, self.max_iterations)
             self._problems[m] = problem
         status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties)
         solution = problem.solver.result.x
