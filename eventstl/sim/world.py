@@ -26,9 +26,8 @@ import zenoh
 from eventstl.drivers.fake_create import FakeCreate2, FakeCreateFleet
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
-from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, FleetKeys
-from eventstl.wire.messages import BadPayload, decode, mocap_payload
+from eventstl.wire.messages import BadPayload, decode, mission_from_payload, mocap_payload
 from eventstl.wire.session import ZenohUnavailable, open_session, put_json
 
 ROLE_WORLD = "world"
@@ -38,24 +37,29 @@ DEFAULT_TIMEOUT_S = 30.0
 MISSION_QUERY_TIMEOUT_S = 1.0
 
 
+def query_mission(session: zenoh.Session, keys: FleetKeys) -> tuple[Mission, int] | None:
+    """Ask once for the mission the base station serves: (mission, t0 Unix ns), or None if no
+    base station answers. A mission that does not parse raises MissionError."""
+    for reply in session.get(keys.mission, timeout=MISSION_QUERY_TIMEOUT_S):
+        if reply.ok is None:
+            continue
+        try:
+            payload = decode("mission", reply.ok.payload.to_bytes())
+        except BadPayload as error:
+            raise MissionError(f"the base station's mission is malformed: {error.reason}") \
+                from None
+        return mission_from_payload(payload), int(payload["t0"])
+    return None
+
+
 def fetch_mission(session: zenoh.Session, keys: FleetKeys, timeout_s: float
                   ) -> tuple[Mission, int]:
-    """The mission the base station serves and its t0 (Unix ns), asking until `timeout_s`.
-
-    Raises MissionError if no base station answers in time or its mission does not parse.
-    """
+    """Like `query_mission`, asking again until `timeout_s` passes, then MissionError."""
     deadline = time.monotonic() + timeout_s
     while True:
-        for reply in session.get(keys.mission, timeout=MISSION_QUERY_TIMEOUT_S):
-            if reply.ok is None:
-                continue
-            try:
-                payload = decode("mission", reply.ok.payload.to_bytes())
-            except BadPayload as error:
-                raise MissionError(f"the base station's mission is malformed: {error.reason}") \
-                    from None
-            mission = parse_mission_text(payload["source"], payload["source_path"])
-            return mission, int(payload["t0"])
+        answer = query_mission(session, keys)
+        if answer is not None:
+            return answer
         if time.monotonic() >= deadline:
             raise MissionError(f"no base station served {keys.mission} within {timeout_s:g} s")
         time.sleep(0.1)
