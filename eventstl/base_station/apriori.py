@@ -1,0 +1,890 @@
+"""A-priori feedback (paper Sec. V "Feedback", Sec. VI-B): what may go wrong, before any run.
+
+Four checks, each a list of plain-words `Feedback` records:
+
+1. conflict: a transition of the automaton asks for controllable propositions whose predicates
+   cannot hold together, so their CBFs would fight. Disks and separations are decided
+   exactly (one robot inside two disjoint disks, inside one disk and outside another that
+   contains it, two robots' disks too close for a required separation); anything else is
+   decided by a search for a witness state where every h >= 0 (found: compatible; not found:
+   "possibly conflicting"). Reported once per set of items, with when it can arise.
+2. inadmissible_events: in a reachable state, combinations of the uncontrollable inputs
+   (events, and COND propositions) that no out-edge allows, counting only the edges whose
+   required propositions can hold together: if the environment does that there, the spec
+   fails whatever the robots do. Summarised per combination, not per state.
+3. realizability: Spot's game solver on the abstract spec with the inputs uncontrolled and the
+   conflicts of (1) forbidden (`G !(p & q)`): can some order of goals meet it whatever the
+   events do? Timing and dynamics are not part of this check.
+4. timing: REACH goals no robot can reach before its deadline at its top speed (disks, by
+   distance; heading-only predicates, by turn rate; others are skipped because no exact
+   distance to their set is known). Top-level goals start from the start pose; triggered goals
+   from the worst place the robot may be when the trigger comes: its start, any point of its
+   other goal and hold disks (the distance to a disk is convex, so the segments between them
+   are covered), and any heading.
+
+`CompatibilityChecker` is also the planner's oracle: `checker(names)` says whether a set of
+propositions can hold together, so the planner never aims for an edge that needs a conflict.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import spot
+from spot import buddy
+
+from eventstl.base_station.automaton import Automaton
+from eventstl.spec.abstraction import COND, REACH, Abstraction, Proposition, condition_text
+from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef, Mission
+from eventstl.spec.predicates import CompiledPredicate, Disk, Separation
+
+WARNING = "warning"
+INFO = "info"
+
+SEARCH_RANDOM_STARTS = 6
+SEARCH_SWEEPS = 60
+SEARCH_MARGIN = 1e-4
+"""Projections aim this far (m or rad) inside each predicate's set, so the witness is robust."""
+GEOMETRY_TOLERANCE = 1e-9
+"""Touching disks count as meeting (h >= 0 is a closed set)."""
+MAX_INPUTS_ENUMERATED = 10
+"""Inadmissible-input enumeration covers 2^inputs combinations per state; more is skipped."""
+HEADING_GRID_STEP_RAD = 1e-3
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """One piece of a-priori feedback, in plain words and as data.
+
+    `kind` is conflict, inadmissible_events, realizability or timing; `severity` warning or
+    info; `data` holds the numbers behind the message (JSON-ready).
+    """
+
+    kind: str
+    severity: str
+    items: tuple[str, ...]
+    robots: tuple[str, ...]
+    propositions: tuple[str, ...]
+    events: tuple[str, ...]
+    message: str
+    data: Mapping[str, object] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "kind": self.kind,
+            "severity": self.severity,
+            "items": list(self.items),
+            "robots": list(self.robots),
+            "propositions": list(self.propositions),
+            "events": list(self.events),
+            "message": self.message,
+            "data": dict(self.data),
+        }
+
+
+@dataclass(frozen=True)
+class Conflict:
+    """A minimal set of propositions whose predicates cannot (exact) or may not hold together."""
+
+    propositions: tuple[str, ...]
+    items: tuple[str, ...]
+    robots: tuple[str, ...]
+    exact: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class _PredicateConflict:
+    mask: int  # bit i: abstraction.predicates[i]
+    exact: bool
+    reason: str
+
+
+def apriori_feedback(
+    mission: Mission,
+    abstraction: Abstraction,
+    automaton: Automaton,
+    checker: CompatibilityChecker | None = None,
+) -> list[Feedback]:
+    """All four checks of the module docstring, conflicts first, realizability last."""
+    checker = checker or CompatibilityChecker(mission, abstraction)
+    conflicts = find_conflicts(abstraction, automaton, checker)
+    feedback = [conflict_feedback(abstraction, automaton, group) for group in conflicts]
+    feedback += inadmissible_feedback(abstraction, automaton, checker)
+    feedback += timing_feedback(mission, abstraction)
+    every_conflict = [conflict for group in conflicts for conflict in group.conflicts]
+    feedback.append(realizability_feedback(abstraction, every_conflict))
+    return feedback
+
+
+# --- (1) conflicting CBFs -----------------------------------------------------------------
+
+
+class CompatibilityChecker:
+    """Whether sets of propositions can hold together at one state x (all their h(x) >= 0).
+
+    Results are cached: every witness state found and every minimal conflict proven, so a set
+    inside a known witness's satisfied set or around a known conflict is answered at once.
+    Robots that no predicate couples are decided separately.
+    """
+
+    def __init__(self, mission: Mission, abstraction: Abstraction, seed: int = 0) -> None:
+        self._abstraction = abstraction
+        self._predicates = abstraction.predicates
+        self._props = {prop.name: prop for prop in abstraction.propositions}
+        self._start = np.array([value for robot in mission.robots for value in robot.start])
+        robot_number = {name: number for number, name in enumerate(mission.robot_names)}
+        self._robot_names = mission.robot_names
+        self._predicate_robots = [
+            frozenset(robot_number[name] for name in compiled.robots)
+            for compiled in self._predicates
+        ]
+        self._low, self._high = self._search_box(mission)
+        self._seed = seed
+        self._witness_masks: list[int] = []
+        self._conflicts: list[_PredicateConflict] = []
+        self._decided: dict[int, bool] = {}
+
+    def __call__(self, names: Iterable[str]) -> bool:
+        return self.predicates_compatible(self.predicate_mask(names))
+
+    def predicate_mask(self, names: Iterable[str]) -> int:
+        mask = 0
+        for name in names:
+            for index in self._props[name].predicates:
+                mask |= 1 << index
+        return mask
+
+    def predicates_compatible(self, mask: int) -> bool:
+        """Whether the predicates with bits in `mask` can all hold at one state."""
+        return all(self._component_compatible(part) for part in self._components(mask))
+
+    def conflicts_in(self, names: Iterable[str]) -> list[Conflict]:
+        """The minimal conflicts inside a set of propositions; empty iff they are compatible.
+
+        Every conflict found is reported; conflicts that overlap one already found are found
+        only if no other proposition of theirs is involved in it.
+        """
+        names = tuple(names)
+        rest = self.predicate_mask(names)
+        found: list[_PredicateConflict] = []
+        while not self.predicates_compatible(rest):
+            inside = [c for c in self._conflicts if c.mask & rest == c.mask]
+            if not inside:
+                break
+            found += [c for c in inside if c not in found]
+            for conflict in inside:
+                rest &= ~(1 << (conflict.mask.bit_length() - 1))
+        return [self._conflict(conflict, names) for conflict in found]
+
+    # -- decisions per independent group of robots
+
+    def _components(self, mask: int) -> list[int]:
+        """Split the predicates into groups that share no robot."""
+        groups: list[tuple[set[int], int]] = []
+        for index in _bits(mask):
+            robots = set(self._predicate_robots[index])
+            merged_mask = 1 << index
+            keep = []
+            for group_robots, group_mask in groups:
+                if group_robots & robots:
+                    robots |= group_robots
+                    merged_mask |= group_mask
+                else:
+                    keep.append((group_robots, group_mask))
+            groups = keep + [(robots, merged_mask)]
+        return [group_mask for _, group_mask in groups]
+
+    def _component_compatible(self, mask: int) -> bool:
+        decided = self._decided.get(mask)
+        if decided is not None:
+            return decided
+        if any(witness & mask == mask for witness in self._witness_masks):
+            result = True
+        elif any(conflict.mask & mask == conflict.mask for conflict in self._conflicts):
+            result = False
+        else:
+            result = self._decide(mask)
+        self._decided[mask] = result
+        return result
+
+    def _decide(self, mask: int) -> bool:
+        exact = self._exact_conflicts(mask)
+        if exact:
+            self._conflicts += [c for c in exact if c not in self._conflicts]
+            return False
+        witness = self._search(mask)
+        if witness is not None:
+            self._witness_masks.append(self._satisfied_mask(witness))
+            return True
+        # no witness: shrink to a minimal set with none (a subset found infeasible records
+        # its own conflict on the way)
+        for index in _bits(mask):
+            smaller = mask & ~(1 << index)
+            if smaller and not self.predicates_compatible(smaller):
+                return False
+        texts = [self._predicates[index].predicate.text for index in _bits(mask)]
+        if len(texts) == 1:
+            reason = f"no state was found where {texts[0]} holds"
+        else:
+            reason = f"no state was found where {_join(texts, 'and')} all hold"
+        self._conflicts.append(_PredicateConflict(mask, exact=False, reason=reason))
+        return False
+
+    def _satisfied_mask(self, x: np.ndarray) -> int:
+        return sum(
+            1 << index
+            for index, compiled in enumerate(self._predicates)
+            if compiled.value(x) >= 0.0
+        )
+
+    # -- exact geometry of disks and separations
+
+    def _exact_conflicts(self, mask: int) -> list[_PredicateConflict]:
+        disks: dict[str, list[tuple[int, Disk]]] = {}
+        separations: list[tuple[int, Separation]] = []
+        for index in _bits(mask):
+            shape = self._predicates[index].shape
+            if isinstance(shape, Disk):
+                disks.setdefault(shape.robot, []).append((index, shape))
+            elif isinstance(shape, Separation):
+                separations.append((index, shape))
+        found = []
+        for robot, robot_disks in disks.items():
+            if _disk_region_point([disk for _, disk in robot_disks]) is None:
+                for subset in _minimal_empty_disk_sets(robot_disks):
+                    phrases = [_disk_phrase(disk) for _, disk in subset]
+                    reason = f"{robot} cannot be {_join(phrases, 'and')} at once"
+                    subset_mask = sum(1 << index for index, _ in subset)
+                    found.append(_PredicateConflict(subset_mask, exact=True, reason=reason))
+        if found:
+            return found
+        for index, separation in separations:
+            first, second = separation.robots
+            for (index_a, disk_a), (index_b, disk_b) in itertools.product(
+                [(i, d) for i, d in disks.get(first, []) if d.inside],
+                [(i, d) for i, d in disks.get(second, []) if d.inside],
+            ):
+                farthest = math.dist(disk_a.center, disk_b.center) + disk_a.radius + disk_b.radius
+                if farthest < separation.distance - GEOMETRY_TOLERANCE:
+                    reason = (
+                        f"{first} {_disk_phrase(disk_a)} and {second} {_disk_phrase(disk_b)} "
+                        f"are at most {_number(farthest)} apart, so they cannot stay more than "
+                        f"{_number(separation.distance)} apart"
+                    )
+                    subset_mask = (1 << index) | (1 << index_a) | (1 << index_b)
+                    found.append(_PredicateConflict(subset_mask, exact=True, reason=reason))
+        return found
+
+    # -- witness search
+
+    def _search_box(self, mission: Mission) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the witness search: around the starts and every disk, theta in [-pi, pi]."""
+        xs = [robot.start[0] for robot in mission.robots]
+        ys = [robot.start[1] for robot in mission.robots]
+        reach = 1.0
+        for compiled in self._predicates:
+            if isinstance(compiled.shape, Disk):
+                xs.append(compiled.shape.center[0])
+                ys.append(compiled.shape.center[1])
+                reach = max(reach, compiled.shape.radius + 1.0)
+            elif isinstance(compiled.shape, Separation):
+                reach = max(reach, compiled.shape.distance + 1.0)
+        count = len(mission.robots)
+        low = np.tile([min(xs) - reach, min(ys) - reach, -math.pi], count)
+        high = np.tile([max(xs) + reach, max(ys) + reach, math.pi], count)
+        return low, high
+
+    def _search(self, mask: int) -> np.ndarray | None:
+        """A state where every predicate in `mask` holds, by multistart projected ascent.
+
+        Each sweep projects x onto the linearisation of each predicate still below
+        SEARCH_MARGIN (x += (margin - h) g / |g|^2 over the group's robots, g the exact
+        gradient), then clips x to the search box: Kaczmarz's method for the feasibility
+        problem min_i h_i(x) >= 0, exact for half-planes and fast for disks. Deterministic:
+        the random starts are seeded by the set.
+        """
+        indices = list(_bits(mask))
+        robots = sorted(set().union(*(self._predicate_robots[i] for i in indices)))
+        if not robots:  # constant predicates: true or false everywhere
+            holds = all(self._predicates[i].value(self._start) >= 0.0 for i in indices)
+            return self._start if holds else None
+        free = np.array([3 * robot + offset for robot in robots for offset in range(3)])
+        low, high = self._low[free], self._high[free]
+        rng = np.random.default_rng([self._seed, mask])
+        starts = [self._start.copy(), self._goal_start(indices, robots, rng)]
+        for _ in range(SEARCH_RANDOM_STARTS):
+            start = self._start.copy()
+            start[free] = rng.uniform(low, high)
+            starts.append(start)
+        for x in starts:
+            for _ in range(SEARCH_SWEEPS):
+                satisfied = True
+                for index in indices:
+                    value, gradient = self._predicates[index].value_and_gradient(x)
+                    if value >= 0.0:
+                        continue
+                    satisfied = False
+                    local = gradient[free]
+                    norm_squared = float(local @ local)
+                    if norm_squared > 1e-18:
+                        x[free] = np.clip(
+                            x[free] + (SEARCH_MARGIN - value) / norm_squared * local, low, high
+                        )
+                if satisfied:
+                    return x
+        return None
+
+    def _goal_start(
+        self, indices: list[int], robots: list[int], rng: np.random.Generator
+    ) -> np.ndarray:
+        """Each robot at a point of its own disks (jittered so robots sharing a goal differ)."""
+        start = self._start.copy()
+        for robot in robots:
+            disks = [
+                shape
+                for index in indices
+                if isinstance(shape := self._predicates[index].shape, Disk)
+                and shape.robot == self._robot_names[robot]
+            ]
+            point = _disk_region_point(disks) if disks else None
+            if point is not None:
+                radius = min((disk.radius for disk in disks if disk.inside), default=1.0)
+                start[3 * robot : 3 * robot + 2] = np.asarray(point) + rng.normal(
+                    0.0, 0.1 * radius, 2
+                )
+        return start
+
+    def _conflict(self, conflict: _PredicateConflict, names: tuple[str, ...]) -> Conflict:
+        """The propositions of `names` that cover the conflict's predicates."""
+        chosen: list[Proposition] = []
+        for index in _bits(conflict.mask):
+            if any(index in prop.predicates for prop in chosen):
+                continue
+            for prop in self._abstraction.propositions:
+                if prop.name in names and index in prop.predicates:
+                    chosen.append(prop)
+                    break
+        order = {prop.name: number for number, prop in enumerate(self._abstraction.propositions)}
+        chosen.sort(key=lambda prop: order[prop.name])
+        items = tuple(dict.fromkeys(prop.item for prop in chosen))
+        mentioned = set().union(*(self._predicate_robots[i] for i in _bits(conflict.mask)))
+        robots = tuple(self._robot_names[number] for number in sorted(mentioned))
+        return Conflict(
+            tuple(prop.name for prop in chosen), items, robots, conflict.exact, conflict.reason
+        )
+
+
+def compatibility_oracle(mission: Mission, abstraction: Abstraction) -> CompatibilityChecker:
+    """The planner's `compatible(names) -> bool` (see CompatibilityChecker)."""
+    return CompatibilityChecker(mission, abstraction)
+
+
+@dataclass(frozen=True)
+class ConflictGroup:
+    """The conflicts found between one set of items, with how many transitions ask for them."""
+
+    items: tuple[str, ...]
+    conflicts: tuple[Conflict, ...]
+    transitions: int
+
+
+def find_conflicts(
+    abstraction: Abstraction, automaton: Automaton, checker: CompatibilityChecker
+) -> list[ConflictGroup]:
+    """Conflicts of the reachable transitions' required propositions, grouped by items."""
+    required_sets: dict[int, int] = {}  # required mask -> transitions needing it
+    for state in automaton.reachable_states():
+        for edge in automaton.edges_from(state):
+            for required in {positive & automaton.controllable_mask for positive, _ in edge.cubes}:
+                required_sets[required] = required_sets.get(required, 0) + 1
+    by_items: dict[tuple[str, ...], list[Conflict]] = {}
+    # biggest sets first: their witnesses answer their subsets
+    for required in sorted(required_sets, key=lambda mask: -mask.bit_count()):
+        for conflict in checker.conflicts_in(automaton.names(required)):
+            group = by_items.setdefault(conflict.items, [])
+            if conflict not in group:
+                group.append(conflict)
+    groups = []
+    for items, conflicts in by_items.items():
+        masks = [automaton.mask(conflict.propositions) for conflict in conflicts]
+        transitions = sum(
+            1
+            for out in automaton.edges
+            for edge in out
+            if any(positive & mask == mask for positive, _ in edge.cubes for mask in masks)
+        )
+        groups.append(ConflictGroup(items, tuple(conflicts), transitions))
+    return groups
+
+
+def conflict_feedback(
+    abstraction: Abstraction, automaton: Automaton, group: ConflictGroup
+) -> Feedback:
+    props = [
+        abstraction.proposition(name)
+        for name in dict.fromkeys(n for c in group.conflicts for n in c.propositions)
+    ]
+    reasons = "; ".join(dict.fromkeys(conflict.reason for conflict in group.conflicts))
+    exact = all(conflict.exact for conflict in group.conflicts)
+    if len(group.items) == 1:
+        head = f"{group.items[0]} {'can never hold' if exact else 'may never hold'}: {reasons}"
+    else:
+        head = f"{_join(list(group.items), 'and')} may conflict: {reasons}"
+    share = f"{group.transitions} of {automaton.num_edges} transitions ask for them together"
+    if len(group.items) == 1:
+        share = f"{group.transitions} of {automaton.num_edges} transitions ask for it"
+    message = f"{head}; {_when_it_arises(props, group.items)} ({share})"
+    return Feedback(
+        kind="conflict",
+        severity=WARNING,
+        items=group.items,
+        robots=tuple(dict.fromkeys(r for c in group.conflicts for r in c.robots)),
+        propositions=tuple(prop.name for prop in props),
+        events=_trigger_events(props),
+        message=message,
+        data={"exact": exact, "transitions": group.transitions, "of": automaton.num_edges},
+    )
+
+
+def _when_it_arises(props: list[Proposition], items: tuple[str, ...]) -> str:
+    """When the automaton can ask for these propositions together, from their items' shapes."""
+    triggered = [prop for prop in props if prop.trigger is not None]
+    reach = list(dict.fromkeys(p.item for p in props if p.trigger is None and p.kind == REACH))
+    hold = list(dict.fromkeys(p.item for p in props if p.trigger is None and p.kind != REACH))
+    if triggered:
+        triggers = list(dict.fromkeys(_trigger_phrase(prop.trigger) for prop in triggered))
+        text = f"this arises if {_join(triggers, 'and')}"
+        if reach:
+            text += f" before {_join(reach, 'or')} is met"
+        if hold:
+            text += f" while {_join(hold, 'and')} must hold"
+        return text
+    if len(items) == 1:
+        return "it is asked for from the start"
+    if reach and hold:
+        return (
+            f"this arises whenever {_join(reach, 'or')} is pursued while "
+            f"{_join(hold, 'and')} must hold"
+        )
+    if reach:
+        return (
+            "this arises only if they are pursued at the same time; meeting them one after "
+            "the other avoids it"
+        )
+    return "this arises whenever their windows overlap"
+
+
+def _trigger_phrase(trigger: EventExpr | Conj | None) -> str:
+    if isinstance(trigger, Conj):
+        return f"{condition_text(trigger)} holds"
+    if isinstance(trigger, EventRef):
+        return f"{trigger.name} is sensed"
+    return f"{condition_text(trigger)} is sensed" if trigger is not None else ""
+
+
+def _trigger_events(props: list[Proposition]) -> tuple[str, ...]:
+    names: list[str] = []
+    for prop in props:
+        if prop.trigger is not None and not isinstance(prop.trigger, Conj):
+            names += _event_names(prop.trigger)
+    return tuple(dict.fromkeys(names))
+
+
+def _event_names(expr: EventExpr) -> list[str]:
+    if isinstance(expr, EventRef):
+        return [expr.name]
+    if isinstance(expr, EventNot):
+        return _event_names(expr.arg)
+    if isinstance(expr, (EventAnd, EventOr)):
+        return _event_names(expr.left) + _event_names(expr.right)
+    raise TypeError(f"not an event expression: {expr!r}")
+
+
+# --- (2) inadmissible environment behaviours ------------------------------------------------
+
+
+def inadmissible_feedback(
+    abstraction: Abstraction, automaton: Automaton, checker: CompatibilityChecker
+) -> list[Feedback]:
+    """Input combinations some reachable state cannot follow (module docstring, check 2)."""
+    inputs = [automaton.ap_bit[name] for name in abstraction.uncontrollable]
+    if len(inputs) > MAX_INPUTS_ENUMERATED:
+        return [
+            Feedback(
+                kind="inadmissible_events",
+                severity=INFO,
+                items=(),
+                robots=(),
+                propositions=(),
+                events=abstraction.events,
+                message=f"inadmissible events not checked: {len(inputs)} inputs are more than "
+                f"the {MAX_INPUTS_ENUMERATED} this check enumerates",
+            )
+        ]
+    input_mask = sum(1 << bit for bit in inputs)
+    valuations = [
+        sum(1 << bit for bit, on in zip(inputs, values, strict=True) if on)
+        for values in itertools.product((False, True), repeat=len(inputs))
+    ]
+    compatible: dict[int, bool] = {}
+
+    def usable_cube(positive: int) -> bool:
+        required = positive & automaton.controllable_mask
+        if required not in compatible:
+            compatible[required] = checker(automaton.names(required))
+        return compatible[required]
+
+    def cube_allows(cube: tuple[int, int], valuation: int) -> bool:
+        positive, negative = cube
+        return positive & input_mask & ~valuation == 0 and negative & input_mask & valuation == 0
+
+    reachable = automaton.reachable_states(
+        lambda edge: any(usable_cube(positive) for positive, _ in edge.cubes)
+    )
+    by_disallowed: dict[frozenset[int], list[int]] = {}
+    blocked_by: dict[frozenset[int], set[tuple[str, ...]]] = {}
+    for state in sorted(reachable):
+        cubes = [cube for edge in automaton.edges_from(state) for cube in edge.cubes]
+        disallowed = frozenset(
+            valuation
+            for valuation in valuations
+            if not any(usable_cube(cube[0]) and cube_allows(cube, valuation) for cube in cubes)
+        )
+        if not disallowed:
+            continue
+        by_disallowed.setdefault(disallowed, []).append(state)
+        blockers = blocked_by.setdefault(disallowed, set())
+        for cube in cubes:
+            if not usable_cube(cube[0]) and any(cube_allows(cube, v) for v in disallowed):
+                for conflict in checker.conflicts_in(
+                    automaton.names(cube[0] & automaton.controllable_mask)
+                ):
+                    blockers.add(conflict.items)
+    names = [automaton.ap_names[bit] for bit in inputs]
+    feedback = []
+    for disallowed, states in by_disallowed.items():
+        formula = _valuations_text(disallowed, inputs, names)
+        where = _states_text(states, len(reachable))
+        if formula == "1":
+            what = f"{where}, no transition can be taken whatever the events do"
+        else:
+            what = f"if {_input_phrase(formula, names)} {where}, no transition allows it"
+        blockers = sorted(blocked_by[disallowed])
+        if blockers:
+            needs = " or ".join(_join(list(items), "and") + " together" for items in blockers)
+            why = f"only transitions that need {needs}, which conflict, would allow it"
+        else:
+            why = "the spec itself forbids it"
+        feedback.append(
+            Feedback(
+                kind="inadmissible_events",
+                severity=WARNING,
+                items=tuple(dict.fromkeys(item for items in blockers for item in items)),
+                robots=(),
+                propositions=(),
+                events=tuple(name for name in names if name in abstraction.events),
+                message=f"{what}: the spec is then violated whatever the robots do ({why})",
+                data={"inputs": formula, "states": states, "reachable": len(reachable)},
+            )
+        )
+    return feedback
+
+
+def _valuations_text(valuations: frozenset[int], inputs: list[int], names: list[str]) -> str:
+    """A small Boolean formula (Spot syntax) true exactly on these input valuations."""
+    bdd_dict = spot.make_bdd_dict()
+    owner = spot.make_twa_graph(bdd_dict)
+    variables = [buddy.bdd_ithvar(owner.register_ap(name)) for name in names]
+    union = buddy.bddfalse
+    for valuation in valuations:
+        point = buddy.bddtrue
+        for bit, variable in zip(inputs, variables, strict=True):
+            point &= variable if valuation >> bit & 1 else buddy.bdd_not(variable)
+        union |= point
+    return spot.bdd_format_formula(bdd_dict, union)
+
+
+def _input_phrase(formula: str, names: list[str]) -> str:
+    if formula in names:
+        return f"{formula} is sensed"
+    if formula.startswith("!") and formula[1:] in names:
+        return f"{formula[1:]} is off"
+    return f"{formula} holds"
+
+
+def _states_text(states: list[int], reachable: int) -> str:
+    shown = ", ".join(str(state) for state in states[:5])
+    more = ", ..." if len(states) > 5 else ""
+    noun = "state" if len(states) == 1 else "states"
+    return f"in automaton {noun} {shown}{more} ({len(states)} of {reachable} reachable)"
+
+
+# --- (3) realizability -------------------------------------------------------------------------
+
+
+def realizability_feedback(abstraction: Abstraction, conflicts: list[Conflict]) -> Feedback:
+    """Spot's game: inputs uncontrolled, controllable propositions chosen, conflicts forbidden."""
+    forbidden = [
+        "G !(" + " & ".join(conflict.propositions) + ")"
+        for conflict in conflicts
+        if len(conflict.propositions) > 0
+    ]
+    formula = " & ".join([f"({abstraction.ltl})", *forbidden])
+    start = time.perf_counter()
+    game = spot.ltl_to_game(
+        spot.formula(formula), list(abstraction.controllable), spot.synthesis_info()
+    )
+    realizable = bool(spot.solve_game(game))
+    seconds = time.perf_counter() - start
+    inputs = _join(list(abstraction.uncontrollable), "and")
+    inputs = f"{inputs} as input{'s' if len(abstraction.uncontrollable) > 1 else ''}"
+    if not abstraction.uncontrollable:
+        inputs = "no inputs"
+    constraints = ""
+    if forbidden:
+        noun = "conflict" if len(forbidden) == 1 else f"{len(forbidden)} conflicts"
+        constraints = f", with the {noun} above forbidden"
+    if realizable:
+        verdict = (
+            f"the abstract spec is realizable with {inputs}{constraints}: some order of "
+            "the goals meets it whatever the events do"
+        )
+    else:
+        verdict = (
+            f"the abstract spec is not realizable with {inputs}{constraints}: some "
+            "sequence of events defeats every strategy of the robots"
+        )
+    return Feedback(
+        kind="realizability",
+        severity=INFO if realizable else WARNING,
+        items=(),
+        robots=(),
+        propositions=tuple(abstraction.controllable),
+        events=abstraction.events,
+        message=f"{verdict} (Spot, {seconds:.2f} s; deadlines and dynamics are not part of this "
+        "check)",
+        data={"realizable": realizable, "time_s": seconds, "formula": formula},
+    )
+
+
+# --- (4) timing --------------------------------------------------------------------------------
+
+
+def timing_feedback(mission: Mission, abstraction: Abstraction) -> list[Feedback]:
+    """REACH goals that cannot be met before their deadlines at top speed (module docstring)."""
+    feedback = []
+    for prop in abstraction.propositions:
+        if prop.kind != REACH:
+            continue
+        for index in prop.predicates:
+            compiled = abstraction.predicates[index]
+            if isinstance(compiled.shape, Disk):
+                late = _disk_lateness(mission, abstraction, prop, compiled.shape)
+            else:
+                late = _heading_lateness(mission, prop, compiled)
+            if late is not None:
+                robot, needed_s, explanation = late
+                feedback.append(
+                    Feedback(
+                        kind="timing",
+                        severity=WARNING,
+                        items=(prop.item,),
+                        robots=(robot,),
+                        propositions=(prop.name,),
+                        events=_trigger_events([prop]),
+                        message=f"{prop.item} cannot be met in time: {explanation}",
+                        data={"needed_s": needed_s, "deadline_s": prop.b},
+                    )
+                )
+    return feedback
+
+
+def _disk_lateness(
+    mission: Mission, abstraction: Abstraction, prop: Proposition, disk: Disk
+) -> tuple[str, float, str] | None:
+    robot = mission.robot(disk.robot)
+    speed = robot.max_linear_speed_m_s()
+    origins = [("from its start", (robot.start[0], robot.start[1]))]
+    if prop.trigger is not None:
+        for other in abstraction.propositions:
+            if other.name == prop.name or other.kind == COND:
+                continue
+            for index in other.predicates:
+                shape = abstraction.predicates[index].shape
+                if isinstance(shape, Disk) and shape.robot == disk.robot and shape.inside:
+                    origins.append(
+                        (
+                            f"from the far side of {other.item}'s region",
+                            _far_point(shape, disk.center),
+                        )
+                    )
+    worst = max(origins, key=lambda origin: _distance_to_disk(origin[1], disk))
+    distance = _distance_to_disk(worst[1], disk)
+    needed_s = distance / speed
+    if needed_s <= prop.b + GEOMETRY_TOLERANCE:
+        return None
+    after = _after_trigger(prop)
+    explanation = (
+        f"{disk.robot} needs at least {needed_s:.1f} s to get {_disk_phrase(disk)} {worst[0]} "
+        f"({_number(distance)} m at {_number(speed)} m/s), but has {_number(prop.b)} s{after}"
+    )
+    return disk.robot, needed_s, explanation
+
+
+def _heading_lateness(
+    mission: Mission, prop: Proposition, compiled: CompiledPredicate
+) -> tuple[str, float, str] | None:
+    """Lateness of a predicate on one robot's heading only, by turn rate; None if not one.
+
+    h is sampled every HEADING_GRID_STEP_RAD over every heading the robot could turn to in
+    time; the turn needed is the distance to the nearest sample that holds, less one step.
+    """
+    indices = compiled.state_indices
+    if len(indices) != 1 or indices[0] % 3 != 2:
+        return None
+    number = indices[0] // 3
+    robot = mission.robots[number]
+    rate = robot.max_turn_rate_rad_s()
+    if prop.trigger is None:
+        origins = np.array([robot.start[2]])
+        where = "from its start heading"
+    else:
+        origins = np.arange(-math.pi, math.pi, 0.01)
+        where = "from the worst heading it may have"
+    span = math.pi + rate * prop.b
+    headings = np.arange(origins[0] - span, origins[-1] + span, HEADING_GRID_STEP_RAD)
+    trace = np.tile([value for r in mission.robots for value in r.start], (len(headings), 1))
+    trace[:, 3 * number + 2] = headings
+    holds = headings[compiled.values(trace) >= 0.0]
+    if len(holds) == 0:
+        return None  # never holds in reach: the conflict check reports it
+    after = np.clip(np.searchsorted(holds, origins), 0, len(holds) - 1)
+    before = np.clip(after - 1, 0, len(holds) - 1)
+    nearest = np.minimum(np.abs(holds[after] - origins), np.abs(holds[before] - origins))
+    needed_rad = max(0.0, float(np.max(nearest)) - HEADING_GRID_STEP_RAD)
+    needed_s = needed_rad / rate
+    if needed_s <= prop.b + GEOMETRY_TOLERANCE:
+        return None
+    explanation = (
+        f"{robot.name} needs at least {needed_s:.1f} s to turn until {compiled.predicate.text} "
+        f"{where} ({needed_rad:.2f} rad at {_number(rate)} rad/s), but has "
+        f"{_number(prop.b)} s{_after_trigger(prop)}"
+    )
+    return robot.name, needed_s, explanation
+
+
+def _after_trigger(prop: Proposition) -> str:
+    return "" if prop.trigger is None else f" after {condition_text(prop.trigger)}"
+
+
+def _distance_to_disk(point: tuple[float, float], disk: Disk) -> float:
+    gap = math.dist(point, disk.center) - disk.radius
+    return max(0.0, gap if disk.inside else -gap)
+
+
+def _far_point(disk: Disk, away_from: tuple[float, float]) -> tuple[float, float]:
+    """The point of `disk` farthest from `away_from`."""
+    dx, dy = disk.center[0] - away_from[0], disk.center[1] - away_from[1]
+    length = math.hypot(dx, dy)
+    if length == 0.0:
+        dx, dy, length = 1.0, 0.0, 1.0
+    return (disk.center[0] + disk.radius * dx / length, disk.center[1] + disk.radius * dy / length)
+
+
+# --- disk geometry --------------------------------------------------------------------------
+
+
+def _disk_region_point(disks: list[Disk]) -> tuple[float, float] | None:
+    """A point inside every inside-disk and outside every outside-disk, or None if none exists.
+
+    Exact: with an inside disk the region is compact, so if it is not empty its lowest point
+    exists; there only one circle (then it is that inside circle's bottom point) or two
+    circles (then it is one of their intersection points) bound it. Checking those finitely
+    many candidates decides emptiness. Outside-disks alone never cover the plane.
+    """
+    if not any(disk.inside for disk in disks):
+        right = max(disk.center[0] + disk.radius for disk in disks) + 1.0
+        return (right, disks[0].center[1])
+    candidates = []
+    for disk in disks:
+        candidates.append((disk.center[0], disk.center[1] - disk.radius))
+        candidates.append(disk.center)
+    for first, second in itertools.combinations(disks, 2):
+        candidates += _circle_intersections(first, second)
+    for point in candidates:
+        if all(_disk_contains(disk, point) for disk in disks):
+            return point
+    return None
+
+
+def _disk_contains(disk: Disk, point: tuple[float, float]) -> bool:
+    distance = math.dist(point, disk.center)
+    tolerance = GEOMETRY_TOLERANCE * (1.0 + disk.radius)
+    if disk.inside:
+        return distance <= disk.radius + tolerance
+    return distance >= disk.radius - tolerance
+
+
+def _circle_intersections(first: Disk, second: Disk) -> list[tuple[float, float]]:
+    (x1, y1), (x2, y2) = first.center, second.center
+    r1, r2 = first.radius, second.radius
+    d = math.hypot(x2 - x1, y2 - y1)
+    if d == 0.0 or d > r1 + r2 + GEOMETRY_TOLERANCE or d < abs(r1 - r2) - GEOMETRY_TOLERANCE:
+        return []
+    along = (d * d + r1 * r1 - r2 * r2) / (2.0 * d)
+    across = math.sqrt(max(0.0, r1 * r1 - along * along))
+    ux, uy = (x2 - x1) / d, (y2 - y1) / d
+    mx, my = x1 + along * ux, y1 + along * uy
+    return [(mx - across * uy, my + across * ux), (mx + across * uy, my - across * ux)]
+
+
+def _minimal_empty_disk_sets(disks: list[tuple[int, Disk]]) -> list[list[tuple[int, Disk]]]:
+    """Every conflicting pair, or else one minimal conflicting subset (by deletion)."""
+    pairs = [
+        [first, second]
+        for first, second in itertools.combinations(disks, 2)
+        if _disk_region_point([first[1], second[1]]) is None
+    ]
+    if pairs:
+        return pairs
+    subset = list(disks)
+    for entry in list(subset):
+        smaller = [other for other in subset if other is not entry]
+        if smaller and _disk_region_point([disk for _, disk in smaller]) is None:
+            subset = smaller
+    return [subset]
+
+
+def _disk_phrase(disk: Disk) -> str:
+    point = f"[{_number(disk.center[0])}, {_number(disk.center[1])}]"
+    if disk.inside:
+        return f"within {_number(disk.radius)} of {point}"
+    return f"farther than {_number(disk.radius)} from {point}"
+
+
+# --- small text helpers -------------------------------------------------------------------
+
+
+def _number(value: float) -> str:
+    return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
+
+
+def _join(words: list[str], conjunction: str) -> str:
+    if len(words) <= 1:
+        return "".join(words)
+    return ", ".join(words[:-1]) + f" {conjunction} " + words[-1]
+
+
+def _bits(mask: int) -> Iterable[int]:
+    index = 0
+    while mask:
+        if mask & 1:
+            yield index
+        mask >>= 1
+        index += 1

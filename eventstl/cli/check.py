@@ -1,0 +1,184 @@
+"""`eventstl check MISSION [--json] [--dot FILE]`: parse, abstract, build the automaton, and
+print its size, build time and the a-priori feedback.
+
+Warnings are information for the user, not failures: a valid mission exits 0 whatever the
+feedback says; bad input is a MissionError (exit 2, from the dispatcher).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+
+from eventstl.base_station.apriori import Feedback, apriori_feedback
+from eventstl.base_station.automaton import Automaton, build_automaton
+from eventstl.spec.abstraction import COND, Abstraction, Proposition, abstract, condition_text
+from eventstl.spec.ast import Mission
+from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import load_mission
+
+PROPOSITION_COLUMNS = ("name", "item", "kind", "window s", "trigger", "robots", "predicate")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "check",
+        help="parse a mission, build its automaton, print its size and the a-priori feedback",
+        description="Parse MISSION, abstract its spec to LTL, build the Büchi automaton (cached "
+        "by spec hash in $EVENTSTL_CACHE_DIR or ~/.cache/eventstl) and print the propositions, "
+        "the automaton's size and build time, and the a-priori feedback: possibly conflicting "
+        "CBFs, inadmissible event combinations, realizability, goals out of reach in time. "
+        "Exit 0 for any valid mission (feedback is advice), 2 for bad input.",
+    )
+    parser.add_argument("mission", metavar="MISSION", help="mission file (YAML)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead")
+    parser.add_argument("--dot", metavar="FILE", help="write the automaton as Graphviz to FILE")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission)
+    abstraction = abstract(mission)
+    automaton = build_automaton(abstraction)
+    start = time.perf_counter()
+    feedback = apriori_feedback(mission, abstraction, automaton)
+    feedback_time_s = time.perf_counter() - start
+    if args.dot:
+        try:
+            Path(args.dot).write_text(automaton.to_dot())
+        except OSError as failure:
+            reason = failure.strerror or str(failure)
+            raise MissionError(f"cannot write --dot file: {reason}", args.dot) from None
+    report = check_report(mission, abstraction, automaton, feedback, feedback_time_s)
+    if args.json:
+        sys.stdout.write(json.dumps(report, indent=2) + "\n")
+    elif sys.stdout.isatty():
+        print_rich(report, Console())
+    else:
+        sys.stdout.write(plain_text(report))
+    return 0
+
+
+def check_report(
+    mission: Mission,
+    abstraction: Abstraction,
+    automaton: Automaton,
+    feedback: list[Feedback],
+    feedback_time_s: float,
+) -> dict[str, Any]:
+    """Everything `check` shows, as JSON-ready data (the `--json` output)."""
+    realizable = next(
+        (entry.data["realizable"] for entry in feedback if entry.kind == "realizability"), None
+    )
+    return {
+        "mission": {
+            "name": mission.name,
+            "path": mission.source_path,
+            "robots": list(mission.robot_names),
+            "events": list(mission.events),
+        },
+        "ltl": abstraction.ltl,
+        "spec_hash": abstraction.spec_hash,
+        "propositions": [_proposition_data(abstraction, prop) for prop in abstraction.propositions],
+        "predicates": len(abstraction.predicates),
+        "cbfs": sum(len(p.robots) for p in abstraction.propositions if p.kind != COND),
+        "automaton": {
+            "states": automaton.num_states,
+            "edges": automaton.num_edges,
+            "accepting": len(automaton.accepting),
+            "build_time_s": automaton.build_time_s,
+            "cached": automaton.from_cache,
+        },
+        "feedback": [entry.to_dict() for entry in feedback],
+        "feedback_time_s": feedback_time_s,
+        "realizable": realizable,
+    }
+
+
+def _proposition_data(abstraction: Abstraction, prop: Proposition) -> dict[str, Any]:
+    return {
+        "name": prop.name,
+        "item": prop.item,
+        "kind": prop.kind,
+        "a": prop.a,
+        "b": None if math.isinf(prop.b) else prop.b,  # JSON has no infinity: null = forever
+        "trigger": None if prop.trigger is None else condition_text(prop.trigger),
+        "robots": list(prop.robots),
+        "predicate": abstraction.predicate_text(prop),
+    }
+
+
+def _proposition_row(prop: dict[str, Any]) -> tuple[str, ...]:
+    end = "inf" if prop["b"] is None else f"{prop['b']:g}"
+    window = "-" if prop["kind"] == COND else f"[{prop['a']:g}, {end}]"
+    return (
+        prop["name"],
+        prop["item"],
+        prop["kind"],
+        window,
+        prop["trigger"] or "-",
+        " ".join(prop["robots"]) or "-",
+        prop["predicate"],
+    )
+
+
+def _headline(report: dict[str, Any]) -> list[str]:
+    mission = report["mission"]
+    automaton = report["automaton"]
+    events = ", ".join(mission["events"]) or "none"
+    if automaton["cached"]:
+        how = f"loaded from cache in {automaton['build_time_s']:.3f} s"
+    else:
+        how = f"built in {automaton['build_time_s']:.3f} s"
+    return [
+        f"mission {mission['name']} ({mission['path']}): {len(mission['robots'])} robot(s) "
+        f"{', '.join(mission['robots'])}; events: {events}",
+        f"LTL: {report['ltl']}",
+        f"{len(report['propositions'])} propositions over {report['predicates']} predicates, "
+        f"{report['cbfs']} CBFs (proposition, robot)",
+        f"automaton: {automaton['states']} states, {automaton['edges']} edges, "
+        f"{automaton['accepting']} accepting; {how}",
+    ]
+
+
+def plain_text(report: dict[str, Any]) -> str:
+    """The report as aligned plain text (for pipes, logs and files)."""
+    lines = _headline(report)[:2] + [""]
+    rows = [PROPOSITION_COLUMNS] + [_proposition_row(p) for p in report["propositions"]]
+    widths = [max(len(row[column]) for row in rows) for column in range(len(PROPOSITION_COLUMNS))]
+    for row in rows:
+        cells = [cell.ljust(width) for cell, width in zip(row, widths, strict=True)]
+        lines.append("  " + "  ".join(cells).rstrip())
+    lines += [""] + _headline(report)[2:]
+    lines.append(f"a-priori feedback ({report['feedback_time_s']:.2f} s):")
+    for entry in report["feedback"]:
+        lines.append(f"  {entry['severity']}: {entry['message']}")
+    return "\n".join(lines) + "\n"
+
+
+def print_rich(report: dict[str, Any], console: Console) -> None:
+    """The report with a table and colours, for a terminal."""
+    headline = _headline(report)
+    console.print(headline[0], highlight=False)
+    console.print(headline[1], highlight=False)
+    table = Table(title="propositions")
+    for column in PROPOSITION_COLUMNS:
+        table.add_column(column, overflow="fold")
+    for prop in report["propositions"]:
+        table.add_row(*_proposition_row(prop))
+    console.print(table)
+    for line in headline[2:]:
+        console.print(line, highlight=False)
+    console.print(f"a-priori feedback ({report['feedback_time_s']:.2f} s):", highlight=False)
+    for entry in report["feedback"]:
+        style = "bold yellow" if entry["severity"] == "warning" else "green"
+        console.print(Text.assemble("  ", (entry["severity"], style), ": ", entry["message"]))
