@@ -211,7 +211,7 @@ class MonitorReport:
 def evaluate(mission: Mission, trace: Trace, period_s: float | None = None) -> MonitorReport:
     """Robustness and verdict of every item of `mission.spec` on `trace`.
 
-    The trace is resampled onto a uniform grid of `period_s` when given, or of its median step
+    The trace is resampled onto a uniform grid of `period_s` when given, or of its mean step
     when its samples are not uniform (the report says so).
     """
     from eventstl.spec.predicates import compile_predicate
@@ -223,7 +223,8 @@ def evaluate(mission: Mission, trace: Trace, period_s: float | None = None) -> M
         )
     resampled = False
     if period_s is None and trace.times_s.size > 1 and trace.sample_period_s() is None:
-        period_s = float(np.median(np.diff(trace.times_s)))
+        # The mean step: jitter of single steps averages out over the run.
+        period_s = float((trace.times_s[-1] - trace.times_s[0]) / (trace.times_s.size - 1))
     if period_s is not None:
         trace = resample(trace, period_s)
         resampled = True
