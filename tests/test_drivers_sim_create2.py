@@ -326,3 +326,21 @@ def test_unknown_opcodes_are_counted_not_fatal():
     reply = robot.receive(bytes([0, 99, 200, 255]) + command(Opcode.SENSORS, 35), 0.0)
     assert reply == bytes([2])
     assert robot.stats.unknown_opcodes == 4
+
+
+def test_drive_pwm_and_leds():
+    robot = in_mode(OIMode.FULL)
+    robot.receive(command(Opcode.DRIVE_PWM, *oi.int16_bytes(255), *oi.int16_bytes(-51)), 0.0)
+    assert robot.wheel_speeds_mm_s() == pytest.approx((500.0, -100.0))
+    robot.receive(command(Opcode.LEDS, 0x08, 255, 128), 0.0)
+    assert robot.leds == (0x08, 255, 128)
+    robot.receive(command(Opcode.DIGIT_LEDS_ASCII, 0x41, 0x7F, 0x31, 0x20), 0.0)
+    assert robot.digits == "A 1 "  # unprintable codes show as blanks
+
+
+def test_stream_of_a_group_carries_its_members():
+    robot = in_mode(OIMode.PASSIVE)
+    robot.receive(command(Opcode.STREAM, 2, 101, 5), 0.0)
+    (frame,) = oi.StreamDecoder([101, 5]).feed(robot.tick(0.0))
+    assert set(frame) == set(oi.GROUPS[101]) | set(oi.GROUPS[5])
+    assert frame[38] == 2  # packet 38: how many packets are streaming

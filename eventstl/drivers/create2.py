@@ -293,15 +293,19 @@ class Create2Driver:
         new_frames = self._drain(0.0)
         while not new_frames:
             now = self._clock()
-            self._check_silence(now)
+            if now - max(self._last_frame_time, self._last_request_time) >= self._restream_after_s:
+                self._request_stream()
             if now >= deadline:
+                silent = now - self._last_frame_time
+                if silent >= self._not_answering_after_s:
+                    raise RobotNotAnswering(
+                        f"Create 2 on {self.port} sent no valid sensor frame for {silent:.2f} s",
+                        silent,
+                    )
                 break
-            next_check = min(
-                deadline,
-                self._last_frame_time + self._not_answering_after_s,
-                max(self._last_frame_time, self._last_request_time) + self._restream_after_s,
-            )
-            new_frames = self._drain(max(0.0, next_check - now))
+            next_request = max(self._last_frame_time, self._last_request_time)
+            wait_until = min(deadline, next_request + self._restream_after_s)
+            new_frames = self._drain(max(0.0, wait_until - now))
         state = self._state()
         if state.oi_mode != self.mode:
             raise RobotTripped(state, _trip_reason(state))
@@ -391,15 +395,6 @@ class Create2Driver:
             )
         state = self._state()
         raise RobotTripped(state, _trip_reason(state))
-
-    def _check_silence(self, now: float) -> None:
-        silent = now - self._last_frame_time
-        if silent >= self._not_answering_after_s:
-            raise RobotNotAnswering(
-                f"Create 2 on {self.port} sent no valid sensor frame for {silent:.2f} s", silent
-            )
-        if now - max(self._last_frame_time, self._last_request_time) >= self._restream_after_s:
-            self._request_stream()
 
     def _drain(self, wait_s: float) -> int:
         """Read what has arrived (waiting up to wait_s for the first byte) and apply every

@@ -39,6 +39,15 @@ CORRUPTION_MASK = 0xA5
 _Result = TypeVar("_Result")
 
 
+@dataclass
+class _OutputFault:
+    """Pending damage to the output: let `skip` bytes through, then drop or flip `count`."""
+
+    drop: bool
+    skip: int
+    count: int
+
+
 @dataclass(frozen=True)
 class LinkStats:
     """Byte counters of one simulated robot's serial link."""
@@ -213,8 +222,7 @@ class FakeCreate2:
         self._slave = -1
         self._port_path = ""
         self._out = bytearray()
-        self._drop_bytes = 0
-        self._corrupt_bytes = 0
+        self._faults: list[_OutputFault] = []
         self._frame_insert = b""
         self._answering = True
         self._closed = False
@@ -356,15 +364,16 @@ class FakeCreate2:
                 self._emit(data)
         self._fleet._wake()
 
-    def drop_output_bytes(self, count: int) -> None:
-        """Lose the next count bytes the robot sends."""
+    def drop_output_bytes(self, count: int, after: int = 0) -> None:
+        """Lose count bytes of the robot's output, after letting `after` more bytes through
+        (faults queue up in the order given)."""
         with self._lock:
-            self._drop_bytes += count
+            self._faults.append(_OutputFault(drop=True, skip=after, count=count))
 
-    def corrupt_output_bytes(self, count: int) -> None:
-        """Flip bits in the next count bytes the robot sends."""
+    def corrupt_output_bytes(self, count: int, after: int = 0) -> None:
+        """Flip bits in count bytes of the robot's output, after letting `after` bytes through."""
         with self._lock:
-            self._corrupt_bytes += count
+            self._faults.append(_OutputFault(drop=False, skip=after, count=count))
 
     def stop_answering(self) -> None:
         """The robot hangs: it ignores every byte and sends nothing (its wheels keep turning)."""
@@ -457,18 +466,33 @@ class FakeCreate2:
         if self._master < 0:
             self._bytes_lost += len(data)
             return
-        if self._drop_bytes:
-            dropped = min(self._drop_bytes, len(data))
-            self._drop_bytes -= dropped
-            self._bytes_lost += dropped
-            data = data[dropped:]
-        if self._corrupt_bytes and data:
-            flipped = min(self._corrupt_bytes, len(data))
-            self._corrupt_bytes -= flipped
-            data = bytes(b ^ CORRUPTION_MASK for b in data[:flipped]) + data[flipped:]
+        if self._faults:
+            data = self._apply_faults(data)
         room = MAX_UNREAD_OUTPUT_BYTES - len(self._out)
         self._bytes_lost += max(0, len(data) - room)
         self._out += data[: max(0, room)]
+
+    def _apply_faults(self, data: bytes) -> bytes:
+        damaged = bytearray()
+        position = 0
+        while position < len(data) and self._faults:
+            fault = self._faults[0]
+            if fault.skip:
+                passed = min(fault.skip, len(data) - position)
+                damaged += data[position : position + passed]
+                fault.skip -= passed
+                position += passed
+                continue
+            hit = min(fault.count, len(data) - position)
+            if fault.drop:
+                self._bytes_lost += hit
+            else:
+                damaged += bytes(b ^ CORRUPTION_MASK for b in data[position : position + hit])
+            fault.count -= hit
+            position += hit
+            if fault.count == 0:
+                self._faults.pop(0)
+        return bytes(damaged + data[position:])
 
     def _flush(self) -> None:
         with self._lock:

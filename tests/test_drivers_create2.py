@@ -1,0 +1,367 @@
+"""The Create 2 adapter driving real pycreate2 and pyserial against the simulated Create 2 over
+a real pty: modes, odometry, wheel order and limits, sensors, safety trips, every fault
+injection, shutdown and signals."""
+
+from __future__ import annotations
+
+import gc
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from eventstl.drivers.create2 import (
+    Create2Driver,
+    RobotDisconnected,
+    RobotNotAnswering,
+    RobotTripped,
+    wheel_speeds_mm_s,
+)
+from eventstl.drivers.fake_create import FakeCreate2
+from eventstl.drivers.odometry import WHEELBASE_M, wrap_angle
+from eventstl.drivers.oi import OIMode, Opcode
+from eventstl.drivers.sim_create2 import RESET_BANNER
+
+TIMEOUT_S = 10.0
+ODOMETRY_TOLERANCE_M = 0.003  # a few encoder counts (0.44 mm each)
+
+
+@pytest.fixture
+def fake():
+    robot = FakeCreate2()
+    yield robot
+    robot.close()
+
+
+@pytest.fixture
+def driver(fake):
+    create = Create2Driver(fake.port_path)
+    create.connect()
+    yield create
+    create.shutdown()
+
+
+def read_until(driver: Create2Driver, condition, timeout_s: float = TIMEOUT_S):
+    """read_state() until condition(state) holds; returns that state."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        state = driver.read_state()
+        if condition(state):
+            return state
+    raise AssertionError("condition not reached")
+
+
+def settle(driver: Create2Driver, fake: FakeCreate2):
+    """Read until the driver has seen the stopped robot's final encoder counts."""
+    return read_until(
+        driver, lambda state: (state.encoder_left, state.encoder_right) == fake.encoder_counts()
+    )
+
+
+def drive_for(driver, fake, seconds: float, v_m_s: float, omega_rad_s: float):
+    """Drive for seconds of the fake robot's clock, reading state every frame, then stop."""
+    driver.drive(v_m_s, omega_rad_s)
+    start = fake.now()
+    while fake.now() - start < seconds:
+        driver.read_state()
+    driver.stop()
+    return settle(driver, fake)
+
+
+def drive_durations(fake: FakeCreate2) -> list[float]:
+    """Seconds between consecutive Drive Direct commands, by the fake's clock."""
+    times = [c.t for c in fake.command_log() if c.opcode == Opcode.DRIVE_DIRECT]
+    return [later - earlier for earlier, later in zip(times, times[1:], strict=False)]
+
+
+def assert_odometry_matches(state, fake):
+    x, y, theta = fake.pose()
+    assert state.x_m == pytest.approx(x, abs=ODOMETRY_TOLERANCE_M)
+    assert state.y_m == pytest.approx(y, abs=ODOMETRY_TOLERANCE_M)
+    assert abs(wrap_angle(state.theta_rad - theta)) < 0.02
+
+
+# ---- connecting and modes ------------------------------------------------------------------
+
+def test_connect_enters_safe_without_songs_or_sleeps(fake, driver):
+    state = driver.read_state()
+    assert state.oi_mode == OIMode.SAFE and fake.mode == OIMode.SAFE
+    opcodes = {c.opcode for c in fake.command_log()}
+    assert opcodes == {Opcode.START, Opcode.SAFE, Opcode.STREAM}
+
+
+def test_full_mode_is_not_tripped_by_a_cliff(fake):
+    with Create2Driver(fake.port_path, mode="full") as create:
+        assert create.read_state().oi_mode == OIMode.FULL
+        create.drive(0.1, 0.0)
+        fake.set_cliff(left=True)
+        state = read_until(create, lambda s: s.cliff_left)
+        assert state.oi_mode == OIMode.FULL
+        assert fake.wheel_speeds_mm_s() == (100.0, 100.0)
+
+
+def test_unknown_mode_is_refused():
+    with pytest.raises(ValueError):
+        Create2Driver("/dev/null", mode="turbo")
+
+
+def test_a_missing_port_is_a_disconnect(tmp_path):
+    with pytest.raises(RobotDisconnected):
+        Create2Driver(str(tmp_path / "no-such-port")).connect()
+
+
+def test_a_silent_robot_fails_to_connect(fake):
+    fake.stop_answering()
+    create = Create2Driver(fake.port_path, connect_timeout_s=0.5)
+    with pytest.raises(RobotNotAnswering):
+        create.connect()
+    create.shutdown()
+
+
+# ---- odometry and driving -----------------------------------------------------------------
+
+def test_one_second_straight_at_100_mm_s(fake, driver):
+    before = driver.read_state()
+    state = drive_for(driver, fake, 1.0, 0.1, 0.0)
+    driven_s = drive_durations(fake)[-1]
+    for wheel in ("encoder_left", "encoder_right"):
+        counts = (getattr(state, wheel) - getattr(before, wheel)) % 65536
+        assert 180 <= counts <= 300
+        assert counts == pytest.approx(100.0 * driven_s / (math.pi * 72 / 508.8), abs=1.0)
+    assert state.x_m == pytest.approx(0.1 * driven_s, abs=ODOMETRY_TOLERANCE_M)
+    assert 0.08 < state.x_m < 0.13
+    assert abs(state.y_m) < 1e-3 and abs(state.theta_rad) < 1e-3
+    assert_odometry_matches(state, fake)
+
+
+def test_turn_in_place_gives_the_right_angle(fake, driver):
+    state = drive_for(driver, fake, 1.5, 0.0, 1.0)
+    wheel_m_s = round(0.5 * WHEELBASE_M * 1.0 * 1000) / 1000  # what Drive Direct can carry
+    expected = wrap_angle(2 * wheel_m_s / WHEELBASE_M * drive_durations(fake)[-1])
+    assert abs(wrap_angle(state.theta_rad - expected)) < 0.01
+    assert math.hypot(state.x_m, state.y_m) < 1e-3
+    assert_odometry_matches(state, fake)
+
+
+def test_odometry_starts_at_the_given_pose_and_follows_arcs(fake):
+    fake.set_pose(1.0, 2.0, 0.5 * math.pi)
+    with Create2Driver(fake.port_path, start_pose=(1.0, 2.0, 0.5 * math.pi)) as create:
+        drive_for(create, fake, 0.6, 0.2, 0.0)
+        state = drive_for(create, fake, 1.0, 0.15, -0.8)
+        assert_odometry_matches(state, fake)
+        assert state.y_m > 2.1
+
+
+def test_wheel_order_and_limits(fake, driver, wait_until):
+    assert driver.drive(0.0, 1.0) == (118, -118)  # counter-clockwise: right wheel forward
+    assert wait_until(lambda: fake.wheel_speeds_mm_s() == (118.0, -118.0), TIMEOUT_S)
+    assert driver.drive(1.0, 0.0) == (500, 500)
+    right, left = driver.drive(0.5, 4.0)  # beyond the wheels: scaled, curvature kept
+    assert right == 500 and left == round(500 * (0.5 - 0.47) / (0.5 + 0.47))
+    assert driver.drive_wheels(100.7, -50.2) == (101, -50)  # floats are fine
+    assert wait_until(lambda: fake.wheel_speeds_mm_s() == (101.0, -50.0), TIMEOUT_S)
+    assert driver.drive_wheels(-900, 900) == (-500, 500)
+    with pytest.raises(ValueError):
+        driver.drive(float("nan"), 0.0)
+
+
+def test_wheel_speeds_keep_the_turn_radius_when_scaled():
+    right, left = wheel_speeds_mm_s(0.6, 3.0)
+    assert max(abs(right), abs(left)) == pytest.approx(500.0)
+    radius = 0.5 * (right + left) / ((right - left) / (WHEELBASE_M * 1000))
+    assert radius == pytest.approx(0.6 / 3.0 * 1000)
+
+
+# ---- sensors -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("left", "right"), [(True, False), (False, True), (True, True)])
+def test_bumps_are_on_the_correct_sides(fake, driver, left, right):
+    fake.set_bump(left=left, right=right)
+    state = read_until(driver, lambda s: s.bump_left or s.bump_right)
+    assert (state.bump_left, state.bump_right) == (left, right)
+    assert state.oi_mode == OIMode.SAFE
+
+
+def test_wheel_drops_and_cliffs_are_reported_per_side(fake):
+    with Create2Driver(fake.port_path, mode="full") as create:
+        fake.set_wheel_drop(right=True)
+        fake.set_cliff(front_right=True, right=True)
+        state = read_until(create, lambda s: s.any_wheel_drop and s.any_cliff)
+        assert (state.wheel_drop_left, state.wheel_drop_right) == (False, True)
+        cliffs = (state.cliff_left, state.cliff_front_left, state.cliff_front_right,
+                  state.cliff_right)
+        assert cliffs == (False, False, True, True)
+
+
+def test_battery_state(fake, driver):
+    state = driver.read_state()
+    assert 13000 < state.voltage_mv < 16800
+    assert state.current_ma < 0  # discharging
+    assert state.capacity_mah == 2696
+    assert state.battery_fraction == pytest.approx(fake.battery_fraction(), abs=0.01)
+    assert 0.0 < state.battery_fraction <= 1.0
+
+
+# ---- safety trips --------------------------------------------------------------------------
+
+def test_cliff_in_safe_mode_stops_the_motors_and_reports_passive(fake, driver):
+    driver.drive(0.2, 0.0)
+    read_until(driver, lambda s: fake.wheel_speeds_mm_s() == (200.0, 200.0))
+    fake.set_cliff(front_left=True)
+    with pytest.raises(RobotTripped) as tripped:
+        read_until(driver, lambda s: False)
+    assert tripped.value.reason == "cliff"
+    assert tripped.value.state.oi_mode == OIMode.PASSIVE
+    assert tripped.value.state.cliff_front_left
+    assert fake.wheel_speeds_mm_s() == (0.0, 0.0) and fake.mode == OIMode.PASSIVE
+    driver.drive(0.2, 0.0)  # ignored in Passive
+    with pytest.raises(RobotTripped):
+        driver.read_state()
+    assert fake.wheel_speeds_mm_s() == (0.0, 0.0)
+    fake.set_cliff()
+    assert driver.recover().oi_mode == OIMode.SAFE
+    driver.drive(0.1, 0.0)
+    read_until(driver, lambda s: fake.wheel_speeds_mm_s() == (100.0, 100.0))
+
+
+def test_recover_refuses_while_a_wheel_still_hangs(fake):
+    with Create2Driver(fake.port_path, connect_timeout_s=0.6) as create:
+        fake.set_wheel_drop(left=True)
+        with pytest.raises(RobotTripped) as tripped:
+            read_until(create, lambda s: False)
+        assert tripped.value.reason == "wheel drop"
+        with pytest.raises(RobotTripped):
+            create.recover()
+        fake.set_wheel_drop()
+        assert create.recover().oi_mode == OIMode.SAFE
+
+
+# ---- fault injection -----------------------------------------------------------------------
+
+def test_unsolicited_text_and_a_reset_banner_are_skipped(fake, driver):
+    driver.drive(0.1, 0.1)
+    for round_number in range(10):
+        fake.inject_text(b"Charging: battery 85%\r\n", inside_next_frame=round_number % 2 == 1)
+        fake.inject_text(RESET_BANNER)
+        driver.read_state()
+        driver.read_state()
+    driver.stop()
+    state = settle(driver, fake)
+    assert driver.stats.skipped_bytes > 0
+    assert_odometry_matches(state, fake)
+
+
+def test_dropped_and_corrupted_bytes_are_survived(fake, driver):
+    driver.drive(0.15, -0.3)
+    for round_number in range(30):
+        where = round_number * 7 % 40  # headers, lengths, ids, data and checksums alike
+        if round_number % 2:
+            fake.drop_output_bytes(1 + round_number % 5, after=where)
+        else:
+            fake.corrupt_output_bytes(1 + round_number % 3, after=where)
+        driver.read_state()
+        driver.read_state()
+    driver.stop()
+    state = settle(driver, fake)
+    stats = driver.stats
+    assert stats.checksum_errors > 0 and stats.skipped_bytes > 0
+    assert stats.frames > 30
+    assert_odometry_matches(state, fake)  # encoders are absolute: lost frames lose no motion
+
+
+def test_a_robot_that_stops_answering_is_reported_and_picked_up_again(fake, driver):
+    fake.stop_answering()
+    with pytest.raises(RobotNotAnswering) as silent:
+        read_until(driver, lambda s: False)
+    assert silent.value.silent_s >= 1.0
+    requests_while_silent = driver.stats.stream_requests
+    assert requests_while_silent > 1  # it re-requested the stream before giving up
+    fake.resume_answering()
+    state = read_until(driver, lambda s: s.age_s < 0.1)
+    assert state.oi_mode == OIMode.SAFE
+
+
+def test_a_disconnect_is_reported_and_reconnect_keeps_the_pose(tmp_path):
+    link = tmp_path / "create0"
+    with FakeCreate2(link=link) as fake, Create2Driver(str(link)) as create:
+        moved = drive_for(create, fake, 0.4, 0.2, 0.0)
+        fake.disconnect()
+        with pytest.raises(RobotDisconnected):
+            read_until(create, lambda s: False)
+        with pytest.raises(RobotDisconnected):
+            create.reconnect()  # the device is gone
+        fake.reconnect()
+        state = create.reconnect()
+        assert state.oi_mode == OIMode.SAFE
+        assert state.x_m == pytest.approx(moved.x_m)
+        again = drive_for(create, fake, 0.4, 0.2, 0.0)
+        assert again.x_m > moved.x_m + 0.05
+        assert_odometry_matches(again, fake)
+
+
+# ---- shutdown and signals ------------------------------------------------------------------
+
+def test_shutdown_stops_and_leaves_passive_not_off(fake, wait_until):
+    create = Create2Driver(fake.port_path)
+    create.connect()
+    create.drive(0.2, 0.0)
+    create.shutdown()
+    assert wait_until(lambda: fake.mode == OIMode.PASSIVE, TIMEOUT_S)
+    assert fake.wheel_speeds_mm_s() == (0.0, 0.0)
+    assert not create.connected
+    create.shutdown()  # twice is fine
+    with pytest.raises(RobotDisconnected):
+        create.read_state()
+    logged = len(fake.command_log())
+    del create
+    gc.collect()
+    time.sleep(0.1)
+    assert len(fake.command_log()) == logged  # no destructor traffic
+    assert Opcode.STOP not in {c.opcode for c in fake.command_log()}
+
+
+def test_shutdown_on_a_dead_link_still_closes(fake):
+    create = Create2Driver(fake.port_path)
+    create.connect()
+    fake.disconnect()
+    create.shutdown()
+    assert not create.connected
+
+
+_AGENT = textwrap.dedent(
+    """
+    import sys
+    from eventstl.drivers.create2 import Create2Driver, exit_on_termination_signals
+    with exit_on_termination_signals(), Create2Driver(sys.argv[1]) as robot:
+        robot.drive(0.1, 0.0)
+        print("driving", flush=True)
+        while True:
+            robot.read_state()
+            robot.drive(0.1, 0.0)
+    """
+)
+
+
+@pytest.mark.parametrize("stop_signal", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_stops_the_wheels_and_leaves_passive(fake, wait_until, stop_signal):
+    agent = subprocess.Popen(
+        [sys.executable, "-c", _AGENT, fake.port_path],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert agent.stdout.readline().strip() == "driving"
+        assert wait_until(lambda: fake.wheel_speeds_mm_s() == (100.0, 100.0), TIMEOUT_S)
+        agent.send_signal(stop_signal)
+        assert agent.wait(TIMEOUT_S) == 128 + stop_signal
+    finally:
+        if agent.poll() is None:
+            agent.kill()
+    assert "Traceback" not in agent.stderr.read()
+    assert wait_until(lambda: fake.mode == OIMode.PASSIVE, TIMEOUT_S)
+    assert fake.wheel_speeds_mm_s() == (0.0, 0.0)
+    assert os.path.exists(fake.port_path)
