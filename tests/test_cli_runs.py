@@ -7,6 +7,8 @@ are known: the physical-demo mission, the alarm raised at 17 s.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -249,3 +251,24 @@ def test_plot_needs_an_output(eventstl, good_run, capsys):
     with pytest.raises(SystemExit) as stopped:
         eventstl(["plot", str(good_run)])
     assert stopped.value.code == 2
+
+
+def test_the_installed_command_verifies_and_plots(bad_run, tmp_path):
+    """Through `python -m eventstl`, with every command module loaded."""
+    verify = subprocess.run(
+        [sys.executable, "-m", "eventstl", "verify", str(bad_run), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert verify.returncode == 1, verify.stderr
+    assert json.loads(verify.stdout)["items"]["psi2"]["verdict"] == "violated"
+    figure = tmp_path / "run.png"
+    plot = subprocess.run(
+        [sys.executable, "-m", "eventstl", "plot", str(bad_run), "-o", str(figure)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert plot.returncode == 0, plot.stderr
+    assert figure.read_bytes().startswith(b"\x89PNG")
