@@ -359,3 +359,14 @@ def test_names_need_robots_and_events_to_be_known():
         parse_spec("F[0,1] r1.x < 1")
     with pytest.raises(MissionError, match="unknown event 'alarm' \\(the mission has no events"):
         parse_spec("G(alarm -> F[0,1] r1.x < 1)", robots=("r1",))
+
+
+def test_syntax_errors_say_what_could_come_next():
+    assert error("F[0,1] r1.x r1.y < 1") == (
+        1,
+        13,
+        "unexpected 'r1' after 'F[0,1] r1.x'; expected an operator or the end of the item",
+    )
+    assert error("F[0,1] dist(r1 [0, 0]) < 1")[2].endswith("expected an operator, ',' or ')'")
+    assert error("G(alarm 2 -> F[0,1] r1.x < 1)")[2].endswith("expected an operator or ')'")
+    assert error("F[0,1] r1.x ≤ 1") == (1, 13, "unexpected character '≤'; write <=")

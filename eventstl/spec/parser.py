@@ -65,7 +65,6 @@ from eventstl.spec.grammar import GRAMMAR, TEMPORAL_KEYWORDS
 
 STATE_FIELDS = ("x", "y", "theta")
 UNARY_FUNCTIONS = ("abs", "sqrt", "sin", "cos")
-BINARY_FUNCTIONS = ("min", "max")
 FUNCTIONS = ("abs", "cos", "dist", "max", "min", "sin", "sqrt")
 RESERVED_NAMES = frozenset(TEMPORAL_KEYWORDS + FUNCTIONS + ("pi",))
 MAX_IMPLICATION_DEPTH = 2
@@ -103,7 +102,18 @@ _TERMINAL_TEXT = {
     "RSQB": "']'",
     "$END": "the end of the item",
 }
-_OPERAND_START = frozenset({"NUMBER", "NAME", "LPAR", "MINUS", "BANG", "F", "G"})
+_OPERAND_START = frozenset({"NUMBER", "NAME"})  # '-' and '(' also follow a finished operand
+_CLOSERS = (("COLON", "':'"), ("COMMA", "','"), ("RPAR", "')'"), ("RSQB", "']'"))
+_CHARACTER_HINTS = {
+    "=": "compare with <, <=, > or >=",
+    "≤": "write <=",
+    "≥": "write >=",
+    "¬": "write ! for not",
+    "∧": "write & for and",
+    "∨": "write | for or",
+    "→": "write -> for implies",
+    "⇒": "write -> for implies",
+}
 _AFTER_INTERVAL = re.compile(r"[FGU]\s*\[[^\]]*\]\s*\Z")
 
 
@@ -144,13 +154,11 @@ def parse_spec(
             continue
         line = _Line(content, path, first_line + index, first_col)
         parsed.append(line.parse_item(f"psi{len(parsed) + 1}", names))
-    _check_item_names(parsed, names, path, first_col)
+    _check_item_names(parsed, names, path)
     return Spec(items=tuple(item for item, _ in parsed))
 
 
-def _check_item_names(
-    parsed: list[tuple[Item, bool]], names: _Names, path: str, first_col: int
-) -> None:
+def _check_item_names(parsed: list[tuple[Item, bool]], names: _Names, path: str) -> None:
     seen: dict[str, Item] = {}
     for item, automatic in parsed:
         where = (path, item.pos.line, item.pos.col)
@@ -259,12 +267,12 @@ class _Line:
         if isinstance(failure, UnexpectedCharacters):
             char = self.content[column - 1] if column <= len(self.content) else ""
             message = f"unexpected character '{char}'"
-            if char == "=":
-                message += "; compare with <, <=, > or >="
+            if char in _CHARACTER_HINTS:
+                message += f"; {_CHARACTER_HINTS[char]}"
             return self.error_at_column(column, message)
         if isinstance(failure, UnexpectedToken):
             found = failure.token
-            expected = set(failure.expected)
+            expected = set(failure.accepts or failure.expected)
             found_text = "end of the item" if found.type == "$END" else f"'{found}'"
         else:
             expected, found_text = set(), "input"
@@ -293,8 +301,15 @@ def _expected_phrase(expected: set[str], before: str) -> str:
         return "expected an expression"
     if expected == {"LSQB"}:
         return "expected an interval [a, b], as in F[0, 10]"
-    if "RELOP" in expected:
-        return "expected an operator such as <, <=, >, >=, +, & or the end of the item"
+    if "RELOP" in expected or "PLUS" in expected:
+        options = ["an operator"] + [text for name, text in _CLOSERS if name in expected]
+        if "$END" in expected:
+            options.append("the end of the item")
+        return "expected " + (
+            " or ".join(options)
+            if len(options) < 3
+            else ", ".join(options[:-1]) + " or " + options[-1]
+        )
     if expected:
         listed = sorted(_TERMINAL_TEXT.get(name, name) for name in expected)
         return "expected " + " or ".join(listed)
