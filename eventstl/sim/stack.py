@@ -1,0 +1,367 @@
+"""`eventstl sim MISSION` without `--fast`: the whole stack on this machine, as separate processes.
+
+Process layout (each a `sys.executable -m ...` child, so the same environment runs them all):
+
+    base station   eventstl base MISSION --listen EP --record OUT/run.mcap --duration D
+    world          python -m eventstl.sim.world --connect EP --ports OUT/logs/ports.json
+    one per robot  eventstl robot ID --connect EP --port PTY --pose mocap
+
+The base station is the Zenoh router. The world serves one simulated Create 2 per robot on a pty
+and publishes the true poses on `mocap/{id}`; each onboard agent drives its pty like a USB
+cable and localises from that motion capture. This launcher is a Zenoh client too: it puts the
+scheduled events on `event/{name}` exactly as `eventstl event set` does, shows the mission
+time, then stops robots, world and base (in that order, so the base records to the end) and
+verifies the recording like `--fast` does. Children's output goes to OUT/logs/NAME.log.
+
+Why no `--speed`: the simulated Creates, the onboard control loops and the base station all run
+on the wall clock (mission time is now - t0 on every process, the Create's sensor stream comes
+every 15 ms of real time), so a scaled clock would have to reach every process; `--fast` is the
+way to run faster than real time.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+import zenoh
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from eventstl.sim.fast import RunOutputs, write_outputs
+from eventstl.sim.world import check_create2_only, query_mission, read_ports_file
+from eventstl.spec.ast import Mission, ScheduledEvent
+from eventstl.spec.errors import MissionError
+from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, ROLE_ROBOT, FleetKeys
+from eventstl.wire.messages import event_payload
+from eventstl.wire.session import ZenohUnavailable, open_session, put_json
+
+STARTUP_TIMEOUT_S = 90.0
+"""How long the base, the world and every robot together may take to come up (s)."""
+STOP_TIMEOUT_S = 10.0
+"""How long a child may take to exit after SIGTERM before it gets SIGKILL (s)."""
+RECORD_PAST_END_S = 0.5
+"""The robots run this long past the mission's duration, so the log covers all of it (s)."""
+BASE_DURATION_GRACE_S = 10.0
+"""The base station's own --duration is this much longer than the run: it stops by itself only
+if this launcher could not stop it (s)."""
+POLL_S = 0.05
+LOG_TAIL_LINES = 25
+EXIT_BAD_INPUT = 2
+
+# Run in each child before its real command: ask Linux to SIGTERM the child when this launcher
+# dies, even by SIGKILL, so no base, world or robot outlives it; then exec the command.
+_ORPHAN_GUARD = (
+    "import ctypes, os, signal, sys\n"
+    "ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)\n"
+    "if os.getppid() != int(sys.argv[1]):\n"
+    "    os._exit(1)\n"
+    "os.execv(sys.argv[2], sys.argv[2:])\n"
+)
+
+
+class StackFailed(SystemExit):
+    """A child process failed or never came up; exits with status 1 printing the message."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
+
+@dataclass
+class Child:
+    """One process of the stack and its log."""
+
+    name: str
+    process: subprocess.Popen
+    log_path: Path
+    log_file: IO[bytes]
+
+    def log_tail(self, lines: int = LOG_TAIL_LINES) -> str:
+        self.log_file.flush()
+        text = self.log_path.read_text(errors="replace").rstrip("\n").splitlines()
+        return "\n".join(f"  | {line}" for line in text[-lines:]) or "  | (no output)"
+
+
+@dataclass
+class Stack:
+    """The running children; `stop()` ends them in the reverse order of their roles."""
+
+    logs_dir: Path
+    children: list[Child] = field(default_factory=list)
+
+    def start(self, name: str, argv: Sequence[str]) -> Child:
+        """Start `argv` as a child named `name` (its stdout and stderr go to logs/NAME.log)."""
+        log_path = self.logs_dir / f"{name}.log"
+        log_file = log_path.open("wb")
+        command = [sys.executable, *argv]
+        if sys.platform.startswith("linux"):
+            command = [sys.executable, "-c", _ORPHAN_GUARD, str(os.getpid()), *command]
+        try:
+            process = subprocess.Popen(
+                command, stdin=subprocess.DEVNULL, stdout=log_file, stderr=subprocess.STDOUT,
+                start_new_session=True,  # Ctrl-C reaches only us; we stop the children in order
+            )
+        except BaseException:
+            log_file.close()
+            raise
+        child = Child(name, process, log_path, log_file)
+        self.children.append(child)
+        return child
+
+    def check(self) -> None:
+        """Raise if any child has exited: a running stack never loses a process."""
+        for child in self.children:
+            code = child.process.poll()
+            if code is not None:
+                raise _failure(child, code)
+
+    def wait_for(self, condition: Callable[[], object], what: str,
+                 deadline: float) -> object:
+        """Poll `condition` until truthy, failing if a child dies or `deadline` passes."""
+        while True:
+            self.check()
+            result = condition()
+            if result:
+                return result
+            if time.monotonic() >= deadline:
+                tails = "\n".join(f"{child.name} ({child.log_path}):\n{child.log_tail(8)}"
+                                  for child in self.children)
+                raise StackFailed(f"eventstl sim: {what} within {STARTUP_TIMEOUT_S:g} s of "
+                                  f"starting\n{tails}")
+            time.sleep(POLL_S)
+
+    def stop(self, names: Sequence[str]) -> dict[str, int]:
+        """SIGTERM the named children together, SIGKILL those still running after
+        STOP_TIMEOUT_S; returns their exit codes."""
+        chosen = [child for child in self.children if child.name in names]
+        for child in chosen:
+            if child.process.poll() is None:
+                child.process.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        codes = {}
+        for child in chosen:
+            try:
+                codes[child.name] = child.process.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.process.kill()
+                codes[child.name] = child.process.wait()
+            child.log_file.close()
+        return codes
+
+    def stop_all(self) -> dict[str, int]:
+        """Robots first, then the world, then the base station (which records to the end)."""
+        order = sorted(self.children, key=lambda child: _STOP_RANK.get(child.name, 0))
+        codes: dict[str, int] = {}
+        for rank in sorted({_STOP_RANK.get(child.name, 0) for child in order}):
+            codes.update(self.stop([child.name for child in order
+                                    if _STOP_RANK.get(child.name, 0) == rank]))
+        return codes
+
+
+_STOP_RANK = {"world": 1, "base": 2}  # robots (rank 0) stop first
+
+
+def _failure(child: Child, code: int) -> BaseException:
+    """The error for a child that exited on its own: one that refused its input (exit 2) is a
+    MissionError, so `eventstl sim` exits 2 as well."""
+    how = f"exited with code {code}" if code >= 0 else f"was killed by signal {-code}"
+    message = f"{child.name} {how}; the end of {child.log_path}:\n{child.log_tail()}"
+    if code == EXIT_BAD_INPUT:
+        return MissionError(message)
+    return StackFailed(f"eventstl sim: {message}")
+
+
+def connect_endpoint(listen: str) -> str:
+    """Where local clients reach a router listening on `listen` (a wildcard address becomes
+    loopback)."""
+    for wildcard, loopback in (("0.0.0.0", "127.0.0.1"), ("[::]", "[::1]")):
+        head = f"tcp/{wildcard}:"
+        if listen.startswith(head):
+            return f"tcp/{loopback}:{listen[len(head):]}"
+    return listen
+
+
+def check_stack_mission(mission: Mission, speed: float) -> None:
+    """Refuse what the full stack cannot run, pointing to `--fast`."""
+    check_create2_only(mission)
+    if speed != 1.0:
+        raise MissionError(
+            f"--speed {speed:g}: the full stack runs in real time only (the simulated Create 2s, "
+            "the robots' control loops and the base station all use the wall clock); "
+            "use `eventstl sim --fast` to run faster than real time")
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM to the launcher unwinds like Ctrl-C, so the children are stopped in order."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class _AliveRobots:
+    """Which robots' liveliness tokens are up (a Zenoh thread adds and removes them)."""
+
+    def __init__(self, session: zenoh.Session, keys: FleetKeys) -> None:
+        self._keys = keys
+        self._lock = threading.Lock()
+        self._alive: set[str] = set()
+        self._subscriber = session.liveliness().declare_subscriber(
+            keys.any_alive(ROLE_ROBOT), self._on_token, history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        robot = self._keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_ROBOT}")
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(robot)
+            else:
+                self._alive.discard(robot)
+
+    def alive(self) -> set[str]:
+        with self._lock:
+            return set(self._alive)
+
+
+def _open_client(stack: Stack, endpoint: str, deadline: float) -> zenoh.Session:
+    """A client session to the base station's router, once the router listens."""
+
+    def attempt() -> zenoh.Session | None:
+        try:
+            return open_session("client", connect=endpoint, connect_timeout_s=0.5)
+        except ZenohUnavailable:
+            return None
+
+    session = stack.wait_for(attempt, f"the base station did not listen on {endpoint}",
+                             deadline)
+    return session  # type: ignore[return-value]
+
+
+def _send_due_events(session: zenoh.Session, keys: FleetKeys,
+                     schedule: Sequence[ScheduledEvent], next_index: int, t_s: float) -> int:
+    """Put every scheduled change due by mission time `t_s` (s); returns the next index."""
+    while next_index < len(schedule) and schedule[next_index].t <= t_s:
+        for name, value in schedule[next_index].values:
+            put_json(session, keys.event(name), "event", event_payload(value))
+        next_index += 1
+    return next_index
+
+
+def run_stack(
+    mission_path: str | Path,
+    mission: Mission,
+    out_dir: str | Path,
+    schedule: tuple[ScheduledEvent, ...] | None,
+    speed: float = 1.0,
+    listen: str | None = None,
+    console: Console | None = None,
+    fleet: str = DEFAULT_FLEET,
+) -> RunOutputs:
+    """Run `mission` on the full stack for its sim.duration and write the outputs.
+
+    `schedule` replaces the mission's sim.events (an empty tuple: no events); `listen` is the
+    base station's Zenoh endpoint (default tcp/127.0.0.1:7447, so `eventstl event set` from
+    another terminal reaches the run). Raises MissionError for what the stack cannot run, and
+    StackFailed (exit 1; exit 2 if a child refused its input) when a process fails.
+    """
+    check_stack_mission(mission, speed)
+    console = console if console is not None else Console(stderr=True)
+    out_dir = Path(out_dir)
+    logs_dir = out_dir / "logs"
+    logs_dir.mkdir(parents=True, exist_ok=True)
+    mcap_path = out_dir / "run.mcap"
+    mcap_path.unlink(missing_ok=True)
+    ports_path = logs_dir / "ports.json"
+    ports_path.unlink(missing_ok=True)
+    schedule = tuple(sorted(mission.sim.events if schedule is None else schedule,
+                            key=lambda event: event.t))
+    listen = listen or DEFAULT_ENDPOINT
+    endpoint = connect_endpoint(listen)
+    keys = FleetKeys(fleet)
+    duration_s = mission.sim.duration_s
+    stack = Stack(logs_dir)
+    started_wall = time.monotonic()
+    columns = (TextColumn("[bold]sim {task.description}"), BarColumn(),
+               TextColumn("t = {task.completed:.1f} / {task.total:.0f} s"), TimeElapsedColumn())
+    codes: dict[str, int] = {}
+    with _sigterm_as_interrupt(), Progress(*columns, console=console, transient=True,
+                                           disable=not console.is_terminal) as bar:
+        task = bar.add_task("starting the base station", total=duration_s)
+        try:
+            deadline = time.monotonic() + STARTUP_TIMEOUT_S
+            stack.start("base", [
+                "-m", "eventstl", "base", str(mission_path), "--listen", listen,
+                "--record", str(mcap_path), "--fleet", fleet,
+                "--duration", f"{duration_s + RECORD_PAST_END_S + BASE_DURATION_GRACE_S:g}",
+            ])
+            session = _open_client(stack, endpoint, deadline)
+            try:
+                _, t0_ns = stack.wait_for(
+                    lambda: query_mission(session, keys),
+                    "the base station did not serve the mission", deadline)
+                bar.update(task, description="starting the world")
+                stack.start("world", [
+                    "-m", "eventstl.sim.world", "--connect", endpoint, "--fleet", fleet,
+                    "--ports", str(ports_path),
+                ])
+                ports = stack.wait_for(lambda: read_ports_file(ports_path),
+                                       "the world did not create the robots", deadline)
+                bar.update(task, description="starting the robots")
+                alive = _AliveRobots(session, keys)
+                for robot in mission.robots:
+                    stack.start(f"robot-{robot.name}", [
+                        "-m", "eventstl", "robot", robot.name, "--connect", endpoint,
+                        "--fleet", fleet, "--port", ports[robot.name], "--pose", "mocap",
+                    ])
+                names = set(mission.robot_names)
+                stack.wait_for(lambda: names <= alive.alive(),
+                               "not every robot came up", deadline)
+                ready_t_s = (time.time_ns() - t0_ns) / 1e9
+                bar.update(task, description="mission")
+                next_event = 0
+                while True:
+                    stack.check()
+                    t_s = (time.time_ns() - t0_ns) / 1e9
+                    next_event = _send_due_events(session, keys, schedule, next_event, t_s)
+                    bar.update(task, completed=min(t_s, duration_s))
+                    if t_s >= duration_s + RECORD_PAST_END_S:
+                        break
+                    time.sleep(POLL_S)
+            finally:
+                session.close()
+        finally:
+            codes = stack.stop_all()
+    outputs_extra = {
+        "simulator": "stack",
+        "duration_s": duration_s,
+        "rate_hz": mission.sim.rate_hz,
+        "endpoint": listen,
+        "robots_ready_t_s": ready_t_s,
+        "wall_time_s": time.monotonic() - started_wall,
+        "exit_codes": codes,
+        "logs": str(logs_dir),
+        "events": [{"t": event.t, **dict(event.values)} for event in schedule],
+    }
+    return write_outputs(out_dir, mcap_path, outputs_extra)
+
