@@ -97,7 +97,8 @@ class TerminationRequested(SystemExit):
 class Create2State:
     """What the robot reported in its newest stream frame, with the odometry pose.
 
-    t is the monotonic time (s) that frame arrived and age_s how old it was when read.
+    t is the monotonic time (s) the driver read that frame off the port (it may have waited
+    there up to one 15 ms stream period) and age_s is how long before read_state() returned.
     """
 
     t: float
