@@ -32,7 +32,14 @@ import yaml
 from yaml.constructor import SafeConstructor
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from eventstl.spec.ast import Mission, RobotSpec, ScheduledEvent, SimSettings, Spec
+from eventstl.spec.ast import (
+    CREATE2_MAX_WHEEL_SPEED_M_S,
+    Mission,
+    RobotSpec,
+    ScheduledEvent,
+    SimSettings,
+    Spec,
+)
 from eventstl.spec.errors import MissionError
 from eventstl.spec.parser import RESERVED_NAMES, is_identifier, parse_spec, split_lines
 
@@ -272,13 +279,8 @@ class _Reader:
     def robot(self, name: str, node: Node) -> RobotSpec:
         what = f"robot {name}"
         fields = self.mapping(node, what, _ROBOT_KEYS)
-        if "model" in fields:
-            model_node = fields["model"][1]
-            model = self.text_value(model_node, f"{what} model")
-            if model not in MODELS:
-                raise self.error(
-                    model_node, f"unknown model '{model}' (models: {', '.join(MODELS)})"
-                )
+        model = self.model(fields["model"][1], what) if "model" in fields else None
+        start = None
         if "start" in fields:
             start = self.numbers(fields["start"][1], f"{what} start", ("x", "y", "theta"))
         self.require(node, fields, what, ("model", "start"))
@@ -293,10 +295,16 @@ class _Reader:
         elif "max_speed" in fields:
             raise self.error(
                 fields["max_speed"][0],
-                f"{what} is a create2, limited by its wheels (0.5 m/s each); max_speed is "
-                "only for holonomic robots",
+                f"{what} is a create2, limited by its wheels ({CREATE2_MAX_WHEEL_SPEED_M_S:g} "
+                "m/s each); max_speed is only for holonomic robots",
             )
         return RobotSpec(name=name, model=model, start=start, max_speed=max_speed)
+
+    def model(self, node: Node, what: str) -> str:
+        model = self.text_value(node, f"{what} model")
+        if model not in MODELS:
+            raise self.error(node, f"unknown model '{model}' (models: {', '.join(MODELS)})")
+        return model
 
     def spec(self, node: Node, robots: tuple[str, ...], events: tuple[str, ...]) -> Spec:
         text = self.text_value(node, "spec")
