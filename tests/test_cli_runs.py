@@ -230,6 +230,14 @@ def test_verify_bad_files_exit_2_with_the_path(eventstl, tmp_path, capsys):
     assert eventstl(["verify", str(garbage), "--mission", str(bad_mission)]) == 2
 
 
+def test_verify_a_log_too_short_to_judge_names_the_log(eventstl, tmp_path, capsys):
+    run = record_run(tmp_path / "instant.mcap", duration_s=0.0)  # one state per robot
+    assert eventstl(["verify", str(run)]) == 2
+    assert f"{run}: error: the monitor needs a trace of at least two samples" in (
+        capsys.readouterr().err
+    )
+
+
 def test_plot_writes_a_png(eventstl, bad_run, tmp_path):
     figure = tmp_path / "fig.png"
     assert eventstl(["plot", str(bad_run), "-o", str(figure)]) == 0

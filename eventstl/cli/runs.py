@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 from rich.console import Console
@@ -52,7 +54,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run_verify(args: argparse.Namespace) -> int:
     log = read_run(args.run_log)
     mission, trace = _mission_and_trace(log, args.mission)
-    report = evaluate(mission, trace)
+    with _blamed_on(log.path):
+        report = evaluate(mission, trace)
     if args.json:
         document = {"run": log.path, "mission": mission.name, **report.to_dict()}
         print(json.dumps(document, indent=2))
@@ -65,7 +68,8 @@ def run_plot(args: argparse.Namespace) -> int:
     log = read_run(args.run_log)
     trace = log.trace()
     try:
-        plot_run(log.mission, trace, args.out, plans=log.plans, feedback=log.feedback)
+        with _blamed_on(log.path):
+            plot_run(log.mission, trace, args.out, plans=log.plans, feedback=log.feedback)
     except OSError as error:
         raise MissionError(f"cannot write the figure: {error.strerror}", args.out) from None
     return 0
@@ -93,6 +97,17 @@ def verdict_table(mission: Mission, report: MonitorReport) -> Table:
         style = VERDICT_STYLES.get(item.verdict, "yellow")
         table.add_row(name, f"[{style}]{item.verdict}[/]", robustness, "; ".join(notes))
     return table
+
+
+@contextmanager
+def _blamed_on(log_path: str) -> Iterator[None]:
+    """Name the run log in errors about the trace (the monitor's errors carry no file)."""
+    try:
+        yield
+    except MissionError as error:
+        if error.path is not None:
+            raise
+        raise MissionError(error.message, log_path) from None
 
 
 def _mission_and_trace(log: RunLog, mission_path: str | None) -> tuple[Mission, Trace]:

@@ -51,12 +51,15 @@ from eventstl.spec.ast import (
     Until,
 )
 from eventstl.spec.errors import MissionError
+from eventstl.spec.predicates import compile_predicate
 
 ROBUSTNESS_CAP = 1e6
 """Robustness of a true event (its negation when false) and the bound on reported robustness."""
 
 UNIFORM_TOLERANCE = 1e-3
 """A trace is on a uniform grid if every step is within this fraction of the median step."""
+
+_BOUND_TOLERANCE = 1e-6  # samples: a window bound this close to a sample includes it
 
 SATISFIED = "satisfied"
 VIOLATED = "violated"
@@ -87,6 +90,8 @@ class Trace:
             raise ValueError(
                 f"states must have shape (T, 3N) with T={times.size}, got {states.shape}"
             )
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(states))):
+            raise ValueError("times_s and states must be finite")
         events = {}
         for name, values in self.events.items():
             values = np.asarray(values, dtype=bool)
@@ -214,12 +219,9 @@ def evaluate(mission: Mission, trace: Trace, period_s: float | None = None) -> M
     The trace is resampled onto a uniform grid of `period_s` when given, or of its mean step
     when its samples are not uniform (the report says so).
     """
-    from eventstl.spec.predicates import compile_predicate
-
     if trace.robot_count != len(mission.robots):
         raise MissionError(
-            f"the trace has {trace.robot_count} robots, the mission {len(mission.robots)}",
-            mission.source_path,
+            f"the trace has {trace.robot_count} robots, the mission {len(mission.robots)}"
         )
     resampled = False
     if period_s is None and trace.times_s.size > 1 and trace.sample_period_s() is None:
@@ -257,15 +259,14 @@ def evaluate_spec(
     period_s = _grid_period_s(times_s)
     if abs(times_s[0]) > period_s * (1.0 + UNIFORM_TOLERANCE):
         raise MissionError(
-            f"the trace starts at t={times_s[0]:.3f} s, not at the mission start t=0",
-            source_path,
+            f"the trace starts at t={times_s[0]:.3f} s, not at the mission start t=0"
         )
     for pred in spec_predicates(spec):
         if pred not in predicate_values:
             raise KeyError(f"no values for predicate {pred.text!r}")
     for name in spec_events(spec):
         if name not in events:
-            raise MissionError(f"the trace has no values for event {name!r}", source_path)
+            raise MissionError(f"the trace has no values for event {name!r}")
     signals = _Signals(
         times_s=times_s,
         period_s=period_s,
@@ -422,10 +423,10 @@ class _Evaluator:
     def _offsets(self, formula: Eventually | Always | Until) -> tuple[int, int | None]:
         """First and last sample offsets of [a, b] (last None for b = inf)."""
         period = self.signals.period_s
-        first = math.ceil(formula.a / period - UNIFORM_TOLERANCE)
+        first = math.ceil(formula.a / period - _BOUND_TOLERANCE)
         if math.isinf(formula.b):
             return first, None
-        last = math.floor(formula.b / period + UNIFORM_TOLERANCE)
+        last = math.floor(formula.b / period + _BOUND_TOLERANCE)
         if last < first:
             raise MissionError(
                 f"the window [{formula.a:g}, {formula.b:g}] holds no sample at the trace's "
