@@ -388,6 +388,8 @@ def test_trace_validates_its_shapes():
         Trace(np.array([0.0, 0.1]), np.zeros((2, 4)), {})
     with pytest.raises(ValueError, match="event 'alarm'"):
         Trace(np.array([0.0, 0.1]), np.zeros((2, 3)), {"alarm": [True]})
+    with pytest.raises(ValueError, match="finite"):
+        Trace(np.array([0.0, 0.1]), np.array([[0, 0, 0], [np.nan, 0, 0]]), {})
     trace = Trace([0.0, 0.1], [[0, 0, 0, 1, 1, 1]] * 2, {"alarm": [0, 1]})
     assert trace.robot_count == 2 and trace.events["alarm"].dtype == bool
 
