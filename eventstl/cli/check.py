@@ -140,14 +140,20 @@ def _headline(report: dict[str, Any]) -> list[str]:
     else:
         how = f"built in {automaton['build_time_s']:.3f} s"
     return [
-        f"mission {mission['name']} ({mission['path']}): {len(mission['robots'])} robot(s) "
-        f"{', '.join(mission['robots'])}; events: {events}",
+        f"mission {mission['name']} ({mission['path']}): "
+        f"{_count(len(mission['robots']), 'robot')} {', '.join(mission['robots'])}; "
+        f"events: {events}",
         f"LTL: {report['ltl']}",
-        f"{len(report['propositions'])} propositions over {report['predicates']} predicates, "
-        f"{report['cbfs']} CBFs (proposition, robot)",
-        f"automaton: {automaton['states']} states, {automaton['edges']} edges, "
+        f"{_count(len(report['propositions']), 'proposition')} over "
+        f"{_count(report['predicates'], 'predicate')}, "
+        f"{_count(report['cbfs'], 'CBF')} (proposition, robot)",
+        f"automaton: {_count(automaton['states'], 'state')}, {_count(automaton['edges'], 'edge')}, "
         f"{automaton['accepting']} accepting; {how}",
     ]
+
+
+def _count(number: int, noun: str) -> str:
+    return f"{number} {noun}" if number == 1 else f"{number} {noun}s"
 
 
 def plain_text(report: dict[str, Any]) -> str:
