@@ -44,15 +44,18 @@ def encoder_delta(new_counts: int, old_counts: int) -> int:
 class EncoderOdometry:
     """Pose from successive (left, right) encoder readings (packets 43/44).
 
-    The first reading only sets the baseline. A step longer than max_step_m (what the wheels can
-    roll between two readings, checked by the caller's bound) is refused and re-baselines, so one
-    corrupted reading that slipped past the checksum cannot throw the pose across the room.
+    The first reading only sets the baseline. A reading that implies a step longer than
+    max_step_m (what the wheels can roll since the last reading; the caller's bound) is set aside
+    as suspect and the baseline kept, so one corrupted reading that slipped past the checksum
+    costs nothing; if the next reading agrees with the suspect one (the counts really jumped, as
+    after a robot reset), the baseline moves there.
     """
 
     def __init__(self, pose: Pose = (0.0, 0.0, 0.0), wheelbase_m: float = WHEELBASE_M) -> None:
         self._pose: Pose = (float(pose[0]), float(pose[1]), wrap_angle(float(pose[2])))
         self._wheelbase_m = wheelbase_m
         self._last_counts: tuple[int, int] | None = None
+        self._suspect_counts: tuple[int, int] | None = None
         self.rejected_steps = 0
 
     @property
@@ -65,17 +68,31 @@ class EncoderOdometry:
     def rebaseline(self) -> None:
         """Forget the last reading (after a reconnect or robot reset the counts start afresh)."""
         self._last_counts = None
+        self._suspect_counts = None
 
     def update(self, left_counts: int, right_counts: int, max_step_m: float = math.inf) -> bool:
-        """Integrate one reading; False if it was refused as implausible."""
+        """Integrate one reading; False if it was set aside as implausible."""
+        counts = (left_counts, right_counts)
         if self._last_counts is None:
-            self._last_counts = (left_counts, right_counts)
+            self._last_counts = counts
             return True
-        left_m = encoder_delta(left_counts, self._last_counts[0]) * MM_PER_COUNT / 1000.0
-        right_m = encoder_delta(right_counts, self._last_counts[1]) * MM_PER_COUNT / 1000.0
-        self._last_counts = (left_counts, right_counts)
+        left_m, right_m = _step_m(self._last_counts, counts)
         if max(abs(left_m), abs(right_m)) > max_step_m:
             self.rejected_steps += 1
+            suspect, self._suspect_counts = self._suspect_counts, counts
+            if suspect is not None and max(map(abs, _step_m(suspect, counts))) <= max_step_m:
+                self._last_counts = counts
+                self._suspect_counts = None
             return False
+        self._last_counts = counts
+        self._suspect_counts = None
         self._pose = arc_step(self._pose, right_m, left_m, self._wheelbase_m)
         return True
+
+
+def _step_m(old_counts: tuple[int, int], new_counts: tuple[int, int]) -> tuple[float, float]:
+    """(left, right) metres rolled between two encoder readings."""
+    return (
+        encoder_delta(new_counts[0], old_counts[0]) * MM_PER_COUNT / 1000.0,
+        encoder_delta(new_counts[1], old_counts[1]) * MM_PER_COUNT / 1000.0,
+    )
