@@ -247,3 +247,22 @@ def test_dot_has_every_state_and_edge(tmp_path: Path) -> None:
     doubles = re.findall(r"^  (\d+) \[shape=doublecircle\];$", dot, re.MULTILINE)
     assert {int(s) for s in doubles} == automaton.accepting
     assert f"start -> {automaton.initial};" in dot
+
+
+def test_names_spot_would_misread_are_quoted_and_kept(tmp_path: Path) -> None:
+    mission = parse_mission_text(
+        "name: q\nevents: [Go, X]\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
+        "spec: |\n  Fa: F[0,5] r1.x > 1\n  Xb: G(Go -> F[0,5] r1.y > 1)\n"
+        "  true: G(X -> G[0,2] r1.x < 3)\n"
+    )
+    abstraction = abstract(mission)
+    assert abstraction.ltl == 'F "Fa" & G("Go" -> F "Xb") & G("X" -> G "true")'
+    automaton = build_automaton(abstraction, cache_dir=tmp_path)
+    assert automaton.ap_names == ("Fa", "Xb", "true", "Go", "X")
+    # from the start, X on with `true` (the hold) false is a violation: no edge allows it
+    violation = automaton.mask(["X"])
+    assert not any(
+        automaton.edge_allows(e, violation) for e in automaton.edges_from(automaton.initial)
+    )
+    kept = automaton.mask(["X", "true"])
+    assert any(automaton.edge_allows(e, kept) for e in automaton.edges_from(automaton.initial))
