@@ -1,17 +1,23 @@
-"""Fleet commands over Zenoh: `event set|clear`, `estop`, `resume`, `status`.
+"""Fleet commands over Zenoh: `base`, `robot`, `event set|clear`, `estop`, `resume`, `status`.
 
 Each subcommand is one `_add_*` function (its arguments) and one `run_*` function (what it
-does, returning the exit code). They connect as Zenoh clients to `--connect` (the base station
-or a router) and use the keys of `--fleet`.
+does, returning the exit code). `base` is the Zenoh router and base station of a run; the
+others connect as Zenoh clients to `--connect` (the base station or a router) and use the keys
+of `--fleet`. `base` and `robot` are long-running: SIGINT or SIGTERM ends them cleanly.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import math
+import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from types import FrameType
 from typing import Any
 
 import zenoh
@@ -20,7 +26,15 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
-from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, ROLE_BASE, ROLE_ROBOT, FleetKeys
+from eventstl.spec.errors import MissionError
+from eventstl.wire.keys import (
+    DEFAULT_ENDPOINT,
+    DEFAULT_FLEET,
+    ROLE_BASE,
+    ROLE_ROBOT,
+    FleetKeys,
+    check_chunk,
+)
 from eventstl.wire.messages import DropCounter, estop_payload, event_payload
 from eventstl.wire.session import (
     ZenohUnavailable,
@@ -32,6 +46,11 @@ from eventstl.wire.session import (
 DEFAULT_TIMEOUT_S = 3.0
 DEFAULT_STATUS_WINDOW_S = 1.5
 STATUS_REFRESH_S = 0.25
+DEFAULT_PORT = "/dev/ttyUSB0"
+LEASE_MS = 1000
+"""Zenoh lease of the base and the robots: a frozen process is noticed in about 1 s, not 10."""
+ROUTER_RETRY_S = 1.0
+"""How long a robot waits for its router per attempt, between checks for Ctrl-C."""
 
 
 def add_connect_option(parser: argparse.ArgumentParser) -> None:
@@ -57,6 +76,8 @@ def add_timeout_option(parser: argparse.ArgumentParser, also: str = "") -> None:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    _add_base(subparsers)
+    _add_robot(subparsers)
     _add_event(subparsers)
     _add_stop(subparsers, "estop", stop=True, help_text="stop every robot of the fleet now")
     _add_stop(subparsers, "resume", stop=False, help_text="release an estop")
@@ -69,6 +90,279 @@ def _open_client(args: argparse.Namespace) -> zenoh.Session | None:
         return open_session("client", connect=args.connect, connect_timeout_s=args.timeout)
     except ZenohUnavailable:
         return None
+
+
+class _Termination:
+    """SIGINT/SIGTERM as a flag plus callbacks, so loops end at a tick boundary and the cleanup
+    (wheels stopped, robot in Passive, MCAP summary written) runs in order, instead of an
+    exception raised in the middle of a serial write or a Zenoh call. Main thread only."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.requested = threading.Event()
+        self._callbacks: list[Callable[[], None]] = []
+        self._previous: dict[int, Any] = {}
+
+    def on_request(self, callback: Callable[[], None]) -> None:
+        """Call `callback` when a signal comes (at once if one already came)."""
+        self._callbacks.append(callback)
+        if self.requested.is_set():
+            callback()
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.requested.set()
+        for callback in self._callbacks:
+            callback()
+
+    def __enter__(self) -> _Termination:
+        for signum in self.SIGNALS:
+            self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+
+
+def _log_to_stderr(name: str) -> None:
+    """Show the long-running commands' log (joins, losses, feedback) on stderr."""
+    logger = logging.getLogger("eventstl")
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter(f"%(asctime)s {name}: %(message)s", "%H:%M:%S"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+
+
+def _positive_rate(value: float | None, what: str) -> None:
+    if value is not None and not (value > 0 and math.isfinite(value)):
+        raise MissionError(f"{what} must be a positive number of Hz, got {value:g}")
+
+
+# --- base ----------------------------------------------------------------------------------------
+
+
+def _add_base(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "base", help="the base station: Zenoh router, automaton, plan broadcast, recorder",
+        description="Run MISSION's base station: a Zenoh router that serves the mission "
+        "(with t0, the mission start in Unix ns) on eventstl/FLEET/mission, holds the "
+        "environment events put on event/NAME, follows the robots (liveliness and "
+        "robot/ID/state), ticks the automaton and publishes plan (>= 5 Hz heartbeat), events "
+        "and feedback. Every process computes mission time as its Unix time minus t0, so the "
+        "machines' clocks must be synchronised (chrony or NTP); a robot whose mission time "
+        "strays more than 0.25 s gets a clock_skew feedback. Runs until Ctrl-C/SIGTERM or "
+        "--duration; exit 0.",
+    )
+    parser.add_argument("mission", metavar="MISSION", help="mission file (YAML)")
+    parser.add_argument(
+        "--listen", metavar="EP", default=None,
+        help=f"Zenoh endpoint to listen on (default {DEFAULT_ENDPOINT})",
+    )
+    parser.add_argument("--config", metavar="FILE", default=None,
+                        help="Zenoh JSON5 config file, used as it is (instead of --listen)")
+    parser.add_argument("--record", metavar="FILE", default=None,
+                        help="write the run log (MCAP) to FILE, for verify and plot")
+    add_fleet_option(parser)
+    parser.add_argument("--rate", metavar="HZ", type=float, default=None,
+                        help="planner rate (default: the mission's sim.rate_hz)")
+    parser.add_argument("--duration", metavar="S", type=float, default=None,
+                        help="stop after S s of mission time (default: run until stopped)")
+    parser.add_argument(
+        "--start-delay", metavar="S", type=float, default=0.0,
+        help="mission time 0 is S s after start: the mission is served at once, the plan "
+        "only from t=0, so robots that come up meanwhile start together (default 0)",
+    )
+    parser.set_defaults(run=run_base)
+
+
+def _mission_summary(compiled: Any, build_s: float) -> list[str]:
+    """A few lines on what the base station is about to run, with the a-priori warnings."""
+    from eventstl.base_station.apriori import apriori_feedback
+
+    mission = compiled.mission
+    robots = ", ".join(f"{robot.name} ({robot.model})" for robot in mission.robots)
+    lines = [
+        f"mission {mission.name}: robots {robots}; events {', '.join(mission.events) or 'none'}; "
+        f"{len(mission.spec.items)} items, {len(compiled.abstraction.propositions)} propositions",
+        f"automaton: {compiled.automaton.num_states} states, {compiled.automaton.num_edges} "
+        f"edges (built in {build_s:.2f} s)",
+    ]
+    feedback = apriori_feedback(mission, compiled.abstraction, compiled.automaton)
+    warnings = [entry for entry in feedback if entry.severity == "warning"]
+    lines.append(f"a-priori feedback: {len(warnings)} warning(s), "
+                 f"{len(feedback) - len(warnings)} note(s) (details: eventstl check)")
+    lines.extend(f"  warning [{entry.kind}]: {entry.message}" for entry in warnings)
+    return lines
+
+
+def run_base(args: argparse.Namespace) -> int:
+    from eventstl.base_station.core import compile_mission
+    from eventstl.base_station.recorder import RunRecorder
+    from eventstl.base_station.station import BaseStation
+    from eventstl.spec.mission import load_mission
+
+    if args.listen is not None and args.config is not None:
+        raise MissionError("give --listen or --config, not both (the config file says where "
+                           "to listen)")
+    _positive_rate(args.rate, "--rate")
+    if args.duration is not None and not args.duration >= 0:
+        raise MissionError(f"--duration must be >= 0 s, got {args.duration:g}")
+    if not (args.start_delay >= 0 and math.isfinite(args.start_delay)):
+        raise MissionError(f"--start-delay must be >= 0 s, got {args.start_delay:g}")
+    keys = FleetKeys(args.fleet)
+    mission = load_mission(args.mission)
+    _log_to_stderr("base")
+    started_s = time.perf_counter()
+    compiled = compile_mission(mission)
+    build_s = time.perf_counter() - started_s
+    for line in _mission_summary(compiled, build_s):
+        sys.stderr.write(line + "\n")
+    listen = args.listen or DEFAULT_ENDPOINT
+    try:
+        session = open_session("router", listen=listen, config_file=args.config,
+                               lease_ms=LEASE_MS)
+    except ZenohUnavailable as error:
+        where = args.config or listen
+        sys.stderr.write(f"eventstl base: cannot listen on {where}: {error}\n")
+        return 1
+    recorder = None
+    with session, _Termination() as termination:
+        if args.record is not None:
+            try:
+                recorder = RunRecorder(args.record)
+            except OSError as error:
+                raise MissionError(f"cannot write the run log: {error.strerror}",
+                                   args.record) from None
+        try:
+            station = BaseStation(session, compiled, keys=keys, rate_hz=args.rate,
+                                  recorder=recorder, start_delay_s=args.start_delay)
+            with station:
+                termination.on_request(station.stop)
+                sys.stderr.write(
+                    f"base station of fleet {args.fleet!r} on {args.config or listen}: "
+                    f"t0 = {station.t0_ns} ns, planning at {station.rate_hz:g} Hz"
+                    + (f" for {args.duration:g} s" if args.duration is not None else "")
+                    + ("" if recorder is None else f", recording to {args.record}")
+                    + "; Ctrl-C stops\n")
+                station.run(args.duration)
+        finally:
+            if recorder is not None:
+                recorder.close()
+    if station.drops.total:
+        sys.stderr.write(station.drops.summary() + "\n")
+    return 0
+
+
+# --- robot ---------------------------------------------------------------------------------------
+
+
+def _add_robot(subparsers: argparse._SubParsersAction) -> None:
+    from eventstl.onboard.agent import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, POSE_SOURCES
+
+    parser = subparsers.add_parser(
+        "robot", help="one onboard agent: fetches the mission, drives its Create 2",
+        description="Run robot ID's onboard agent: wait for the Zenoh router and the base "
+        "station, fetch the mission, open the Create 2 on --port and drive it with the CBF "
+        "controller at --rate, publishing robot/ID/state. The wheels stop when the plan "
+        "heartbeat is missing for 0.4 s or the base station goes, on estop (until resume), "
+        "and on a bump, cliff or wheel drop (until it clears). Mission time is Unix time "
+        "minus the mission's t0: keep the clocks synchronised (chrony or NTP). Ctrl-C/SIGTERM "
+        "stops the wheels and leaves the robot in Passive; exit 0. Exit 2 for a robot the "
+        "mission does not have, or one that is not a Create 2.",
+    )
+    parser.add_argument("id", metavar="ID", help="robot name in the mission")
+    add_connect_option(parser)
+    add_fleet_option(parser)
+    parser.add_argument("--port", metavar="DEV", default=DEFAULT_PORT,
+                        help=f"the Create 2's serial port (default {DEFAULT_PORT})")
+    parser.add_argument("--pose", choices=POSE_SOURCES, default="odometry",
+                        help="where the pose comes from: wheel encoders, or motion capture on "
+                        "eventstl/FLEET/mocap/ID (default odometry)")
+    parser.add_argument(
+        "--rate", metavar="HZ", type=float, default=DEFAULT_RATE_HZ,
+        help=f"control rate, {MIN_RATE_HZ:g} to {MAX_RATE_HZ:g} Hz (default {DEFAULT_RATE_HZ:g})",
+    )
+    parser.add_argument("--mode", choices=("safe", "full"), default="safe",
+                        help="OI mode: safe (the firmware stops at cliffs and wheel drops) or "
+                        "full (no firmware trips; eventstl still stops) (default safe)")
+    parser.set_defaults(run=run_robot)
+
+
+def _wait_for_router(endpoint: str, termination: _Termination) -> zenoh.Session | None:
+    """A client session on `endpoint`, retrying until a router answers; None on Ctrl-C."""
+    said = False
+    while not termination.requested.is_set():
+        try:
+            return open_session("client", connect=endpoint, connect_timeout_s=ROUTER_RETRY_S,
+                                lease_ms=LEASE_MS)
+        except ZenohUnavailable:
+            if not said:
+                sys.stderr.write(f"waiting for a Zenoh router at {endpoint}...\n")
+                said = True
+    return None
+
+
+def run_robot(args: argparse.Namespace) -> int:
+    from eventstl.drivers.create2 import (
+        Create2Driver,
+        RobotDisconnected,
+        RobotNotAnswering,
+        RobotTripped,
+    )
+    from eventstl.onboard.agent import (
+        MAX_RATE_HZ,
+        MIN_RATE_HZ,
+        RobotAgent,
+        fetch_mission,
+        robot_mission,
+    )
+
+    robot_id = check_chunk(args.id, "robot id")
+    if not MIN_RATE_HZ <= args.rate <= MAX_RATE_HZ:
+        raise MissionError(f"--rate must be within {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, "
+                           f"got {args.rate:g}")
+    keys = FleetKeys(args.fleet)
+    _log_to_stderr(f"robot {robot_id}")
+    with _Termination() as termination:
+        session = _wait_for_router(args.connect, termination)
+        if session is None:
+            return 0
+        with session:
+            payload = fetch_mission(
+                session, keys, termination.requested,
+                on_wait=lambda: sys.stderr.write(
+                    f"waiting for the base station (nothing answers {keys.mission} yet)...\n"),
+            )
+            if payload is None:
+                return 0
+            mission = robot_mission(payload, robot_id)
+            driver = Create2Driver(args.port, args.mode,
+                                   start_pose=mission.robot(robot_id).start, frame_wait_s=0.0,
+                                   not_answering_after_s=0.5, connect_timeout_s=1.0)
+            try:
+                driver.connect()
+            except RobotDisconnected as error:
+                raise MissionError(f"cannot open the Create 2: {error}", args.port) from None
+            except (RobotNotAnswering, RobotTripped) as error:
+                driver.shutdown()
+                sys.stderr.write(f"eventstl robot: the Create 2 on {args.port} is not ready: "
+                                 f"{error}\n")
+                return 1
+            agent = RobotAgent(session, mission, payload["t0"], robot_id, driver, keys=keys,
+                               rate_hz=args.rate, pose_source=args.pose)
+            termination.on_request(agent.stop)
+            sys.stderr.write(
+                f"robot {robot_id} of mission {mission.name!r} on {args.port} ({args.mode} "
+                f"mode, pose from {args.pose}), controlling at {args.rate:g} Hz; Ctrl-C stops\n")
+            try:
+                agent.run()
+            finally:
+                agent.close()
+    if agent.drops.total:
+        sys.stderr.write(agent.drops.summary() + "\n")
+    return 0
 
 
 # --- event set / clear -------------------------------------------------------------------------

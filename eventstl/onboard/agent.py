@@ -1,0 +1,478 @@
+"""The onboard agent: one robot's control loop between the base station's plan and its Create 2.
+
+Every tick (default 20 Hz, up to 66 Hz, the OI's 15 ms sensor period): read the Create 2's
+newest sensor frame (no request round trip), take the pose (encoder odometry, or the latest
+`mocap/{id}` fix), stack it with the other robots' last reported poses (their mission start
+poses until heard from), run `RobotController.step(mission time, x, activations of the latest
+plan)`, send the wheel speeds, and publish `robot/{id}/state` (plus new feedback on
+`feedback`). Mission time is (Unix time - t0) / 1 s, so the clocks must be synchronised
+(chrony/NTP), as the base station's docstring says.
+
+Safety: the wheels are stopped (and feedback says why, once when it starts and once when it
+ends) while any of these holds, in this order of the published `mode`:
+
+- `not_answering`: no sensor frame from the Create 2 (or the port failed); reconnect attempts
+  every REPAIR_PERIOD_S.
+- `tripped`: the robot left the commanded OI mode (a Safe-mode trip to Passive); once its
+  sensors show no cliff and no wheel drop, re-entering the mode is tried every REPAIR_PERIOD_S.
+- `hazard`: a bump, cliff or wheel drop is sensed; it lasts until the sensor clears.
+- `estop`: an `estop` with stop=true latched it (the callback also stops the wheels at once,
+  without waiting for the tick); a `resume` (stop=false) releases it.
+- `base_lost`: no plan for PLAN_TIMEOUT_S (the base sends one at >= 5 Hz) or the base
+  station's liveliness token went away; control resumes when both are back.
+- `no_pose`: with `--pose mocap`, no motion-capture fix for MOCAP_TIMEOUT_S.
+- `waiting`: no plan yet (or mission time before 0): not a fault, no feedback.
+
+Otherwise `mode` is the controller's status (ok, idle, relaxed, stopped).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from eventstl.drivers.create2 import (
+    Create2Driver,
+    Create2Error,
+    Create2State,
+    RobotNotAnswering,
+    RobotTripped,
+)
+from eventstl.onboard.controller import RobotController
+from eventstl.spec.abstraction import HOLD, REACH, Activation, abstract
+from eventstl.spec.ast import Mission
+from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import parse_mission_text
+from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
+from eventstl.wire.messages import (
+    WIRE_VERSION,
+    BadPayload,
+    DropCounter,
+    decode,
+    encode,
+    feedback_payload,
+    plan_activations,
+    robot_state_payload,
+)
+from eventstl.wire.session import declare_json_subscriber
+
+log = logging.getLogger(__name__)
+
+DEFAULT_RATE_HZ = 20.0
+MIN_RATE_HZ = 5.0
+"""Below this the stop on a lost base would come later than 0.5 s after it is detectable."""
+MAX_RATE_HZ = 66.0
+"""The Create 2 streams sensors every 15 ms; faster ticks would see no new data."""
+PLAN_TIMEOUT_S = 0.4
+MOCAP_TIMEOUT_S = 0.5
+REPAIR_PERIOD_S = 1.0
+ESTOP_LOCK_WAIT_S = 0.2
+"""How long the estop callback waits for the loop to release the robot (it may be busy
+reconnecting); if it cannot, the latched estop stops the wheels on the next tick."""
+MISSION_QUERY_TIMEOUT_S = 1.0
+TICK_HISTORY = 4096
+POSE_SOURCES = ("odometry", "mocap")
+
+MODE_NOT_ANSWERING = "not_answering"
+MODE_TRIPPED = "tripped"
+MODE_HAZARD = "hazard"
+MODE_ESTOP = "estop"
+MODE_BASE_LOST = "base_lost"
+MODE_NO_POSE = "no_pose"
+MODE_WAITING = "waiting"
+
+# Stop reason (= mode) -> feedback kind when it starts, kind and message when it ends.
+_HOLD_KINDS = {
+    MODE_NOT_ANSWERING: ("robot_not_answering", "robot_answering", "the Create 2 answers again"),
+    MODE_TRIPPED: ("robot_tripped", "robot_recovered", "the Create 2 is back in its mode"),
+    MODE_HAZARD: ("hazard", "hazard_cleared", "no bump, cliff or wheel drop any more"),
+    MODE_ESTOP: ("estop", "resume", "estop released"),
+    MODE_BASE_LOST: ("base_lost", "base_back", "the base station's plan is back"),
+    MODE_NO_POSE: ("no_pose", "pose_back", "motion-capture poses are back"),
+}
+_HOLD_ORDER = tuple(_HOLD_KINDS)
+
+
+def fetch_mission(
+    session: zenoh.Session,
+    keys: FleetKeys,
+    stop: threading.Event,
+    on_wait: Callable[[], None] | None = None,
+) -> dict[str, Any] | None:
+    """The base station's mission payload, asking every second until one answers.
+
+    `on_wait()` is called once, after the first unanswered query. Returns None if `stop` is
+    set first; raises MissionError if the base station's payload is malformed.
+    """
+    waited = False
+    while not stop.is_set():
+        for reply in session.get(keys.mission, timeout=MISSION_QUERY_TIMEOUT_S):
+            if reply.ok is None:
+                continue
+            try:
+                return decode("mission", reply.ok.payload.to_bytes())
+            except BadPayload as error:
+                raise MissionError(f"the base station's mission on {keys.mission} is "
+                                   f"malformed: {error.reason}") from None
+        if not waited and on_wait is not None:
+            on_wait()
+        waited = True
+    return None
+
+
+def robot_mission(payload: dict[str, Any], robot_id: str) -> Mission:
+    """The mission of a mission payload, checked to be one this robot can run.
+
+    Raises MissionError if the source does not parse, `robot_id` is not one of its robots,
+    or the robot is not a Create 2.
+    """
+    mission = parse_mission_text(payload["source"], payload["source_path"])
+    if robot_id not in mission.robot_names:
+        raise MissionError(
+            f"robot {robot_id!r} is not in mission {mission.name!r} "
+            f"(its robots: {', '.join(mission.robot_names)})"
+        )
+    model = mission.robot(robot_id).model
+    if model != "create2":
+        raise MissionError(
+            f"robot {robot_id} of mission {mission.name!r} is {model}: `eventstl robot` drives "
+            "Create 2s only; simulate this mission with `eventstl sim --fast`"
+        )
+    return mission
+
+
+def hazards(state: Create2State) -> list[str]:
+    """What the robot's sensors report that must stop it (bumps, cliffs, wheel drops)."""
+    sensed = [
+        ("bump left", state.bump_left), ("bump right", state.bump_right),
+        ("cliff left", state.cliff_left), ("cliff front-left", state.cliff_front_left),
+        ("cliff front-right", state.cliff_front_right), ("cliff right", state.cliff_right),
+        ("wheel drop left", state.wheel_drop_left), ("wheel drop right", state.wheel_drop_right),
+    ]
+    return [name for name, present in sensed if present]
+
+
+class RobotAgent:
+    """The onboard agent of robot `robot_id` on an open Zenoh session and a connected driver.
+
+    Construction declares everything on the session (the liveliness token last, once the
+    agent can act); `run()` ticks until `stop()`; `close()`, after `run()` returned, stops the
+    wheels, leaves the robot in Passive and withdraws the token (the session stays the
+    caller's). Zenoh callbacks update state under a lock and wake the loop; only the estop
+    callback touches the robot, to stop it at once.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        mission: Mission,
+        t0_ns: int,
+        robot_id: str,
+        driver: Create2Driver,
+        *,
+        keys: FleetKeys | None = None,
+        rate_hz: float = DEFAULT_RATE_HZ,
+        pose_source: str = "odometry",
+        on_feedback: Callable[[dict[str, Any]], None] | None = None,
+    ) -> None:
+        if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
+            raise MissionError(f"control rate must be within {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} "
+                               f"Hz, got {rate_hz:g}")
+        if pose_source not in POSE_SOURCES:
+            raise MissionError(f"pose source must be one of {', '.join(POSE_SOURCES)}, "
+                               f"got {pose_source!r}")
+        self.mission = mission
+        self.t0_ns = int(t0_ns)
+        self.robot_id = robot_id
+        self.driver = driver
+        self.keys = keys or FleetKeys()
+        self.rate_hz = float(rate_hz)
+        self.pose_source = pose_source
+        self.drops = DropCounter()
+        self.tick_durations_s: deque[float] = deque(maxlen=TICK_HISTORY)
+        self.mode = MODE_WAITING
+        self.events: dict[str, bool] = {}
+        abstraction = abstract(mission)
+        self.controller = RobotController(mission, abstraction, robot_id)
+        self._own_props = {
+            prop.name for prop in abstraction.propositions
+            if robot_id in prop.robots and prop.kind in (REACH, HOLD)
+        }
+        self._items = sorted({prop.item for prop in abstraction.propositions
+                              if robot_id in prop.robots})
+        index = mission.robot_index(robot_id)
+        self._own = slice(3 * index, 3 * index + 3)
+        self._slices = {robot.name: slice(3 * k, 3 * k + 3)
+                        for k, robot in enumerate(mission.robots)}
+        self._on_feedback = on_feedback
+        self._lock = threading.Lock()
+        self._driver_lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        # Written by callbacks under _lock:
+        self._others = np.array([value for robot in mission.robots for value in robot.start])
+        self._activations: tuple[Activation, ...] = ()
+        self._plan_seq: int | None = None
+        self._plan_received_s = -math.inf
+        self._bases: set[str] = set()
+        self._estopped = False
+        self._mocap: tuple[float, float, float] | None = None
+        self._mocap_received_s = -math.inf
+        # Owned by the loop:
+        self._x = self._others.copy()
+        self._pose = tuple(mission.robot(robot_id).start)
+        self._battery: float | None = None
+        self._holds: dict[str, str] = {}
+        self._next_repair_s = -math.inf
+        self._closed = False
+        self._state_publisher = session.declare_publisher(
+            self.keys.robot_state(robot_id), encoding=zenoh.Encoding.APPLICATION_JSON,
+            express=True)
+        self._feedback_publisher = session.declare_publisher(
+            self.keys.feedback, encoding=zenoh.Encoding.APPLICATION_JSON, express=True)
+        liveliness = session.liveliness()
+        self._declared: list[Any] = [
+            declare_json_subscriber(session, self.keys.plan, "plan", self._on_plan, self.drops),
+            declare_json_subscriber(session, self.keys.events, "events", self._on_events,
+                                    self.drops),
+            declare_json_subscriber(session, self.keys.any_robot_state, "robot_state",
+                                    self._on_robot_state, self.drops),
+            declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
+                                    self.drops),
+            liveliness.declare_subscriber(self.keys.any_alive(ROLE_BASE), self._on_base_token,
+                                          history=True),
+        ]
+        if pose_source == "mocap":
+            self._declared.append(declare_json_subscriber(
+                session, self.keys.mocap(robot_id), "mocap", self._on_mocap, self.drops))
+        self._declared.append(liveliness.declare_token(self.keys.alive(ROLE_ROBOT, robot_id)))
+
+    # ---- clock -------------------------------------------------------------------------------
+
+    def mission_time(self) -> float:
+        return (time.time_ns() - self.t0_ns) / 1e9
+
+    @property
+    def activations(self) -> tuple[Activation, ...]:
+        """The activations of the latest plan (every robot's; the controller picks its own)."""
+        with self._lock:
+            return self._activations
+
+    # ---- Zenoh callbacks (Zenoh threads) --------------------------------------------------------
+
+    def _on_plan(self, key: str, payload: dict[str, Any]) -> None:
+        activations = plan_activations(payload)
+        unknown = sorted({activation.prop for activation in activations
+                          if activation.robot == self.robot_id
+                          and activation.prop not in self._own_props})
+        if unknown:
+            self.drops.drop(key, f"activates {', '.join(unknown)}, which {self.robot_id} does "
+                                 "not have: is the base station running another mission?")
+            return
+        with self._lock:
+            changed = payload["seq"] != self._plan_seq
+            self._plan_seq = payload["seq"]
+            self._activations = activations
+            self._plan_received_s = time.monotonic()
+        if changed:
+            self._wake.set()
+
+    def _on_events(self, _key: str, payload: dict[str, Any]) -> None:
+        with self._lock:
+            self.events = dict(payload["values"])
+
+    def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
+        robot = self.keys.chunk_after(key, "robot")
+        if robot == self.robot_id:
+            return
+        where = self._slices.get(robot)
+        if where is None:
+            self.drops.drop(key, f"robot {robot!r} is not in mission {self.mission.name!r}")
+            return
+        with self._lock:
+            self._others[where] = (payload["x"], payload["y"], payload["theta"])
+
+    def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
+        stop = payload["stop"]
+        with self._lock:
+            self._estopped = stop
+        if stop and self._driver_lock.acquire(timeout=ESTOP_LOCK_WAIT_S):
+            try:
+                self.driver.stop()
+            except Create2Error as error:
+                log.warning("estop could not reach the robot now (%s); the loop keeps it "
+                            "stopped", error)
+            finally:
+                self._driver_lock.release()
+        self._wake.set()
+
+    def _on_base_token(self, sample: zenoh.Sample) -> None:
+        base = self.keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}")
+        if base is None:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._bases.add(base)
+            else:
+                self._bases.discard(base)
+        self._wake.set()
+
+    def _on_mocap(self, _key: str, payload: dict[str, Any]) -> None:
+        with self._lock:
+            self._mocap = (payload["x"], payload["y"], payload["theta"])
+            self._mocap_received_s = time.monotonic()
+
+    # ---- the loop (one thread) -------------------------------------------------------------
+
+    def run(self) -> None:
+        """Tick at `rate_hz` until `stop()`; a new plan wakes the loop for a tick at once."""
+        period_s = 1.0 / self.rate_hz
+        next_tick_s = time.monotonic()
+        while True:
+            if self._wake.wait(max(0.0, next_tick_s - time.monotonic())):
+                self._wake.clear()
+            if self._stop.is_set():
+                return
+            self.tick()
+            now_s = time.monotonic()
+            if now_s >= next_tick_s:
+                next_tick_s = max(next_tick_s + period_s, now_s)
+
+    def stop(self) -> None:
+        """Make `run()` return (from any thread, e.g. a signal handler)."""
+        self._stop.set()
+        self._wake.set()
+
+    def tick(self) -> None:
+        """One control step: sense, decide, drive, publish."""
+        started_s = time.perf_counter()
+        now_s = time.monotonic()
+        t = self.mission_time()
+        with self._driver_lock:
+            state, holds = self._read_robot(now_s)
+            if state is not None:
+                sensed = hazards(state)
+                if sensed:
+                    holds[MODE_HAZARD] = f"{self.robot_id} senses {', '.join(sensed)}"
+                self._battery = state.battery_fraction if state.capacity_mah else None
+            with self._lock:
+                estopped = self._estopped
+                plan_age_s = now_s - self._plan_received_s
+                base_present = bool(self._bases)
+                activations = self._activations
+                have_plan = self._plan_seq is not None
+                self._x[:] = self._others
+                mocap, mocap_age_s = self._mocap, now_s - self._mocap_received_s
+            if estopped:
+                holds[MODE_ESTOP] = f"{self.robot_id} is emergency-stopped until `resume`"
+            waiting = not have_plan or t < 0.0
+            if not waiting and (plan_age_s > PLAN_TIMEOUT_S or not base_present):
+                why = ("the base station's liveliness token is gone" if not base_present
+                       else f"no plan for more than {PLAN_TIMEOUT_S:g} s")
+                holds[MODE_BASE_LOST] = f"{self.robot_id} stopped: {why}"
+            if self.pose_source == "mocap":
+                if mocap is None or mocap_age_s > MOCAP_TIMEOUT_S:
+                    holds[MODE_NO_POSE] = f"{self.robot_id} has no motion-capture pose"
+                else:
+                    self._pose = mocap
+            elif state is not None:
+                self._pose = state.pose
+            result = None
+            if not holds and not waiting:
+                self._x[self._own] = self._pose
+                result = self.controller.step(t, self._x, activations)
+                wheels = result.wheel_mm_s
+            else:
+                wheels = (0, 0)
+            if state is not None:
+                try:
+                    self.driver.drive_wheels(*wheels)
+                except Create2Error as error:
+                    holds[MODE_NOT_ANSWERING] = str(error)
+        feedback = self._hold_feedback(t, holds)
+        if result is not None:
+            feedback.extend({"v": WIRE_VERSION, **record} for record in result.feedback)
+        self.mode = next((mode for mode in _HOLD_ORDER if mode in holds),
+                         MODE_WAITING if result is None else result.status)
+        self._state_publisher.put(encode("robot_state", robot_state_payload(
+            t, *self._pose, self.mode, self._battery, feedback)))
+        for record in feedback:
+            self._feedback_publisher.put(encode("feedback", record))
+            log.info("feedback t=%.2f s [%s] %s", record["t"], record["kind"], record["message"])
+            if self._on_feedback is not None:
+                self._on_feedback(record)
+        self.tick_durations_s.append(time.perf_counter() - started_s)
+
+    def _read_robot(self, now_s: float) -> tuple[Create2State | None, dict[str, str]]:
+        """The robot's state (None if it is not answering) and the faults it shows; repairs a
+        trip or a dead link every REPAIR_PERIOD_S, the first time one period after it began."""
+        try:
+            return self.driver.read_state(), {}
+        except RobotTripped as trip:
+            state, fault = trip.state, {MODE_TRIPPED: self._trip_message(trip)}
+            repair = self.driver.recover
+            if hazards(state):
+                return state, fault
+        except RobotNotAnswering as error:
+            state, fault = None, {MODE_NOT_ANSWERING: f"{self.robot_id}: {error}"}
+            repair = self.driver.reconnect
+        if not any(mode in self._holds for mode in fault):
+            self._next_repair_s = now_s + REPAIR_PERIOD_S
+        if now_s < self._next_repair_s:
+            return state, fault
+        self._next_repair_s = now_s + REPAIR_PERIOD_S
+        try:
+            return repair(), {}
+        except RobotTripped as trip:
+            return trip.state, {MODE_TRIPPED: self._trip_message(trip)}
+        except RobotNotAnswering as error:
+            return None, {MODE_NOT_ANSWERING: f"{self.robot_id}: {error}"}
+
+    def _trip_message(self, trip: RobotTripped) -> str:
+        return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
+                "re-entering its mode once the cause clears")
+
+    def _hold_feedback(self, t: float, holds: dict[str, str]) -> list[dict[str, Any]]:
+        """Feedback for stop reasons that began, changed or ended this tick."""
+        feedback = []
+        for mode in _HOLD_ORDER:
+            began, ended, ended_message = _HOLD_KINDS[mode]
+            message = holds.get(mode)
+            if message is not None and message != self._holds.get(mode):
+                feedback.append(self._feedback(t, began, message))
+            elif message is None and mode in self._holds:
+                feedback.append(self._feedback(t, ended, f"{self.robot_id}: {ended_message}"))
+        self._holds = holds
+        return feedback
+
+    def _feedback(self, t: float, kind: str, message: str) -> dict[str, Any]:
+        return {**feedback_payload(t, kind, self._items, message), "robots": [self.robot_id]}
+
+    # ---- shutdown ----------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Stop the wheels, leave the robot in Passive, withdraw the token; call after run()."""
+        if self._closed:
+            return
+        self._closed = True
+        self.stop()
+        with self._driver_lock:
+            self.driver.shutdown()
+        for declared in reversed(self._declared):
+            declared.undeclare()
+        self._state_publisher.undeclare()
+        self._feedback_publisher.undeclare()
+
+    def __enter__(self) -> RobotAgent:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()

@@ -1,0 +1,311 @@
+"""The base station over real Zenoh on a free port: mission service, events, plan, robots'
+liveliness and clocks, malformed payloads, the run log, and `eventstl base` as a process."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from eventstl.base_station.core import compile_mission
+from eventstl.base_station.recorder import RunRecorder, read_run
+from eventstl.base_station.station import (
+    CLOCK_SKEW_SAMPLES,
+    BaseStation,
+    robot_items,
+)
+from eventstl.cli import fleet
+from eventstl.onboard.agent import fetch_mission, robot_mission
+from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import parse_mission_text
+from eventstl.wire.keys import FleetKeys
+from eventstl.wire.messages import (
+    DropCounter,
+    event_payload,
+    feedback_payload,
+    robot_state_payload,
+)
+from eventstl.wire.session import declare_json_subscriber, open_session, put_json
+
+KEYS = FleetKeys("station-test")
+MISSION_TEXT = """\
+name: station-test
+events: [alarm]
+robots:
+  r1: {model: create2, start: [0.0, 0.0, 0.0]}
+  r2: {model: create2, start: [1.0, -1.0, 1.57]}
+spec: |
+  goal1: F[0,15] dist(r1, [-2, 1]) < 0.5
+  goal2: F[1,16] dist(r2, [2, 1]) < 0.5
+  answer: G(alarm -> F[0,10] dist(r1, [0, -1]) < 0.5)
+  apart: G[0,25] dist(r1, r2) > 0.5
+sim: {duration: 30, rate_hz: 20}
+"""
+MISSION = parse_mission_text(MISSION_TEXT, "station-test.yaml")
+
+
+class Collected:
+    """Valid payloads of one kind on one key expression, as a client hears them."""
+
+    def __init__(self, session, key_expr: str, kind: str) -> None:
+        self._lock = threading.Lock()
+        self._payloads: list[dict] = []
+        self.drops = DropCounter()
+        self._subscriber = declare_json_subscriber(session, key_expr, kind, self._on, self.drops)
+
+    def _on(self, _key: str, payload: dict) -> None:
+        with self._lock:
+            self._payloads.append(payload)
+
+    def all(self) -> list[dict]:
+        with self._lock:
+            return list(self._payloads)
+
+    def kinds(self) -> list[str]:
+        return [payload["kind"] for payload in self.all()]
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    return compile_mission(MISSION)
+
+
+@pytest.fixture
+def start_station(zenoh_client, compiled) -> Iterator[Callable[..., BaseStation]]:
+    """Start a base station on its own client session, its loop in a thread."""
+    running: list[tuple[BaseStation, threading.Thread]] = []
+
+    def start(duration_s: float | None = None, **options) -> BaseStation:
+        station = BaseStation(zenoh_client(), compiled, keys=KEYS, **options)
+        thread = threading.Thread(target=station.run, args=(duration_s,), daemon=True)
+        thread.start()
+        running.append((station, thread))
+        return station
+
+    try:
+        yield start
+    finally:
+        for station, thread in running:
+            station.stop()
+            thread.join(timeout=10)
+            station.close()
+
+
+def _active_items(plan: dict, robot: str) -> set[str]:
+    return {entry["item"] for entry in plan["active"] if entry["robot"] == robot}
+
+
+def test_robot_items_are_those_whose_propositions_involve_the_robot(compiled):
+    assert robot_items(compiled, "r1") == ["goal1", "answer", "apart"]
+    assert robot_items(compiled, "r2") == ["goal2", "apart"]
+
+
+def test_base_serves_the_mission_with_its_t0(start_station, zenoh_client):
+    station = start_station()
+    payload = fetch_mission(zenoh_client(), KEYS, threading.Event())
+    assert payload["t0"] == station.t0_ns
+    assert payload["name"] == "station-test"
+    assert [robot["id"] for robot in payload["robots"]] == ["r1", "r2"]
+    assert robot_mission(payload, "r2").robot("r2").start == (1.0, -1.0, 1.57)
+
+
+def test_an_event_changes_the_plan_and_the_events_broadcast(start_station, zenoh_client,
+                                                             wait_until):
+    client = zenoh_client()
+    plans = Collected(client, KEYS.plan, "plan")
+    events = Collected(client, KEYS.events, "events")
+    start_station()
+    assert wait_until(lambda: len(plans.all()) >= 3)
+    assert all("answer" not in _active_items(plan, "r1") for plan in plans.all())
+    before = plans.all()[-1]["seq"]
+    put_json(client, KEYS.event("alarm"), "event", event_payload(True))
+    assert wait_until(lambda: any("answer" in _active_items(plan, "r1")
+                                  for plan in plans.all()))
+    changed = next(plan for plan in plans.all() if "answer" in _active_items(plan, "r1"))
+    assert changed["seq"] > before
+    assert wait_until(lambda: any(payload["values"] == {"alarm": True}
+                                  for payload in events.all()))
+
+
+def test_the_plan_is_repeated_as_a_heartbeat(start_station, zenoh_client, wait_until):
+    plans = Collected(zenoh_client(), KEYS.plan, "plan")
+    start_station()
+    assert wait_until(lambda: len(plans.all()) >= 4)
+    seqs = [plan["seq"] for plan in plans.all()]
+    assert len(seqs) > len(set(seqs)), "an unchanged plan must be sent again"
+
+
+def test_a_lost_robot_is_named_with_its_items_and_its_return_noted(start_station, zenoh_client,
+                                                                    wait_until):
+    feedback = Collected(zenoh_client(), KEYS.feedback, "feedback")
+    station = start_station()
+    robot_session = zenoh_client()
+    token = robot_session.liveliness().declare_token(KEYS.alive("robot", "r2"))
+    assert wait_until(lambda: "r2" in station.alive_robots)
+    token.undeclare()
+    assert wait_until(lambda: "robot_lost" in feedback.kinds())
+    lost = next(record for record in feedback.all() if record["kind"] == "robot_lost")
+    assert lost["items"] == ["goal2", "apart"]
+    assert "r2" in lost["message"] and "goal2" in lost["message"]
+    assert "r2" not in station.alive_robots
+    robot_session.liveliness().declare_token(KEYS.alive("robot", "r2"))
+    assert wait_until(lambda: "robot_rejoined" in feedback.kinds())
+
+
+def test_a_robot_with_a_skewed_clock_is_reported_once(start_station, zenoh_client, wait_until):
+    client = zenoh_client()
+    feedback = Collected(client, KEYS.feedback, "feedback")
+    station = start_station()
+    for _ in range(3 * CLOCK_SKEW_SAMPLES):
+        put_json(client, KEYS.robot_state("r1"), "robot_state",
+                 robot_state_payload(station.mission_time() - 2.0, 0, 0, 0, "ok", 0.9))
+        put_json(client, KEYS.robot_state("r2"), "robot_state",
+                 robot_state_payload(station.mission_time(), 1, -1, 1.57, "ok", 0.9))
+    assert wait_until(lambda: "clock_skew" in feedback.kinds())
+    plans = Collected(client, KEYS.plan, "plan")
+    assert wait_until(lambda: len(plans.all()) >= 2)  # time for a second report to show up
+    skews = [record for record in feedback.all() if record["kind"] == "clock_skew"]
+    assert len(skews) == 1
+    assert "r1" in skews[0]["message"] and "behind" in skews[0]["message"]
+
+
+def test_malformed_payloads_on_every_key_are_dropped_counted_and_reported(
+        start_station, zenoh_client, wait_until):
+    client = zenoh_client()
+    feedback = Collected(client, KEYS.feedback, "feedback")
+    station = start_station()
+    keys = [KEYS.event("alarm"), KEYS.robot_state("r1"), KEYS.feedback, KEYS.plan,
+            KEYS.events, KEYS.estop, KEYS.mocap("r1"), KEYS.mission]
+    for key in keys:
+        for garbage in (b"\xff\xfe not json", b"[1, 2]", b'{"v": 2, "value": true}'):
+            client.put(key, garbage)
+    put_json(client, KEYS.event("flood"), "event", event_payload(True))
+    put_json(client, KEYS.robot_state("r9"), "robot_state",
+             robot_state_payload(0.0, 0, 0, 0, "ok", None))
+    heard = (KEYS.event("alarm"), KEYS.robot_state("r1"), KEYS.feedback, KEYS.event("flood"),
+             KEYS.robot_state("r9"))
+    assert wait_until(lambda: set(heard) <= set(station.drops.snapshot()))
+    counts = station.drops.snapshot()
+    assert counts[KEYS.event("alarm")].count == 3
+    assert "no event 'flood'" in counts[KEYS.event("flood")].last_reason
+    assert "'r9' is not in mission" in counts[KEYS.robot_state("r9")].last_reason
+    assert wait_until(lambda: {key for record in feedback.all() if record["kind"] == "bad_payload"
+                               for key in heard if key in record["message"]} == set(heard))
+    plans = Collected(client, KEYS.plan, "plan")
+    put_json(client, KEYS.event("alarm"), "event", event_payload(True))
+    assert wait_until(lambda: any("answer" in _active_items(plan, "r1") for plan in plans.all()))
+
+
+def test_mission_time_starts_after_the_start_delay(start_station, zenoh_client, wait_until):
+    client = zenoh_client()
+    plans = Collected(client, KEYS.plan, "plan")
+    station = start_station(start_delay_s=0.6)
+    payload = fetch_mission(client, KEYS, threading.Event())
+    assert payload["t0"] == station.t0_ns
+    assert station.mission_time() < 0.0 and plans.all() == []
+    assert wait_until(lambda: plans.all())
+    assert all(plan["t"] >= 0.0 for plan in plans.all())
+
+
+def test_the_run_ends_after_its_duration(zenoh_client, compiled):
+    station = BaseStation(zenoh_client(), compiled, keys=KEYS)
+    thread = threading.Thread(target=station.run, args=(0.3,), daemon=True)
+    thread.start()
+    thread.join(timeout=10)
+    assert not thread.is_alive()
+    assert station.mission_time() >= 0.3
+    station.close()
+
+
+def test_record_writes_a_run_log_that_read_run_reads(zenoh_client, compiled, tmp_path,
+                                                     wait_until):
+    client = zenoh_client()
+    path = tmp_path / "run.mcap"
+    with RunRecorder(path) as recorder:
+        station = BaseStation(zenoh_client(), compiled, keys=KEYS, recorder=recorder)
+        thread = threading.Thread(target=station.run, daemon=True)
+        thread.start()
+        put_json(client, KEYS.event("alarm"), "event", event_payload(True))
+        for step in range(5):
+            t = station.mission_time()
+            put_json(client, KEYS.robot_state("r1"), "robot_state",
+                     robot_state_payload(t, 0.1 * step, 0, 0, "ok", 0.9))
+            put_json(client, KEYS.robot_state("r2"), "robot_state",
+                     robot_state_payload(t, 1, -1, 1.57, "ok", None))
+        put_json(client, KEYS.feedback, "feedback",
+                 feedback_payload(station.mission_time(), "hazard", ["answer"], "r1 bumped"))
+        assert wait_until(lambda: station.core.events["alarm"]
+                          and len(station.tick_durations_s) > 5)
+        station.stop()
+        thread.join(timeout=10)
+        station.close()
+    run = read_run(path)
+    assert run.mission.name == "station-test" and run.t0_ns == station.t0_ns
+    assert run.plans and run.events[-1]["values"] == {"alarm": True}
+    assert len(run.states["r1"]) == 5 and len(run.states["r2"]) == 5
+    assert [record["message"] for record in run.feedback] == ["r1 bumped"]
+    assert run.trace().states.shape[1] == 6
+
+
+# --- the command ----------------------------------------------------------------------------------
+
+
+def _write_mission(tmp_path: Path) -> Path:
+    path = tmp_path / "mission.yaml"
+    path.write_text(MISSION_TEXT)
+    return path
+
+
+def _base_args(*argv: str):
+    parser = argparse.ArgumentParser(prog="eventstl")
+    fleet.add_parser(parser.add_subparsers(dest="command"))
+    return parser.parse_args(["base", *argv])
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--listen", "tcp/127.0.0.1:1", "--config", "zenoh.json5"], "not both"),
+    (["--rate", "0"], "--rate must be a positive"),
+    (["--duration", "-1"], "--duration must be >= 0"),
+    (["--start-delay", "nan"], "--start-delay must be >= 0"),
+])
+def test_base_refuses_bad_options(tmp_path, options, message):
+    args = _base_args(str(_write_mission(tmp_path)), *options)
+    with pytest.raises(MissionError, match=message):
+        args.run(args)
+
+
+def test_base_command_records_and_exits_0_on_sigterm(tmp_path, free_port, wait_until):
+    endpoint = f"tcp/127.0.0.1:{free_port}"
+    record = tmp_path / "run.mcap"
+    base = subprocess.Popen(
+        [sys.executable, "-m", "eventstl", "base", str(_write_mission(tmp_path)),
+         "--listen", endpoint, "--fleet", KEYS.fleet, "--record", str(record)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    try:
+        client = open_session("client", connect=endpoint, connect_timeout_s=30.0)
+        with client:
+            payload = fetch_mission(client, KEYS, threading.Event())
+            events = Collected(client, KEYS.events, "events")
+            put_json(client, KEYS.event("alarm"), "event", event_payload(True))
+            assert wait_until(lambda: any(message["values"]["alarm"] for message in events.all()))
+        base.send_signal(signal.SIGTERM)
+        _, stderr = base.communicate(timeout=30)
+    finally:
+        if base.poll() is None:
+            base.kill()
+            base.wait()
+    assert base.returncode == 0, stderr
+    assert "automaton:" in stderr and "a-priori feedback" in stderr
+    run = read_run(record)
+    assert run.t0_ns == payload["t0"]
+    assert run.events[-1]["values"] == {"alarm": True}
+    assert run.plans[-1]["seq"] >= 1
