@@ -3,11 +3,12 @@
 Four checks, each a list of plain-words `Feedback` records:
 
 1. conflict: a transition of the automaton asks for controllable propositions whose predicates
-   cannot hold together, so their CBFs would fight. Disks and separations are decided
-   exactly (one robot inside two disjoint disks, inside one disk and outside another that
-   contains it, two robots' disks too close for a required separation); anything else is
-   decided by a search for a witness state where every h >= 0 (found: compatible; not found:
-   "possibly conflicting"). Reported once per set of items, with when it can arise.
+   cannot hold together, so their CBFs would fight. One robot's disks (inside or outside) are
+   decided exactly both ways; two robots held in disks too close together for a required
+   separation are proven to conflict exactly; anything else (general predicates, several
+   robots coupled by separations) is compatible iff a search finds a witness state where every
+   h >= 0, and reported as "possibly conflicting" when it finds none. Reported once per set
+   of items, with when it can arise and how many transitions ask for it.
 2. inadmissible_events: in a reachable state, combinations of the uncontrollable inputs
    (events, and COND propositions) that no out-edge allows, counting only the edges whose
    required propositions can hold together: if the environment does that there, the spec
@@ -303,11 +304,13 @@ class CompatibilityChecker:
     def _search(self, mask: int) -> np.ndarray | None:
         """A state where every predicate in `mask` holds, by multistart projected ascent.
 
-        Each sweep projects x onto the linearisation of each predicate still below
-        SEARCH_MARGIN (x += (margin - h) g / |g|^2 over the group's robots, g the exact
-        gradient), then clips x to the search box: Kaczmarz's method for the feasibility
-        problem min_i h_i(x) >= 0, exact for half-planes and fast for disks. Deterministic:
-        the random starts are seeded by the set.
+        Each sweep takes the predicates in turn and, for each that does not hold (h < 0),
+        projects x onto its linearisation at level SEARCH_MARGIN (x += (margin - h) g / |g|^2
+        over the group's robots, g the exact gradient), then clips x to the search box:
+        Kaczmarz's method for min_i h_i(x) >= 0, exact for half-planes and fast for disks. A
+        sweep that changes nothing has found a witness. Starts: the mission's start, each
+        robot at a point of its own disks, and random points, seeded by the set so the
+        answer does not depend on the order of questions.
         """
         indices = list(_bits(mask))
         robots = sorted(set().union(*(self._predicate_robots[i] for i in indices)))
