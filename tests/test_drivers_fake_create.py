@@ -154,7 +154,7 @@ def test_two_robots_in_one_fleet_answer_independently(wait_until):
 
 # ---- unmodified pycreate2 ------------------------------------------------------------------
 
-def test_pycreate2_mode_changes(fake):
+def test_pycreate2_mode_changes(fake, wait_until):
     robot = quiet_create2(fake.port_path)
     try:
         robot.start()
@@ -163,8 +163,12 @@ def test_pycreate2_mode_changes(fake):
         assert robot.get_sensors().open_interface_mode == OIMode.SAFE
         robot.full()
         assert robot.get_sensors().open_interface_mode == OIMode.FULL
+        robot.digit_led_ascii("go 1")
+        assert wait_until(lambda: fake.digits == "GO 1", TIMEOUT_S)
         robot.power()
         assert robot.get_sensors().open_interface_mode == OIMode.PASSIVE
+        stats = fake.stats  # every byte pycreate2 sent (songs included) was a valid command
+        assert stats.unknown_opcodes == stats.malformed_commands == stats.ignored_commands == 0
     finally:
         close(robot)
 

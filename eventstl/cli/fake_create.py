@@ -27,8 +27,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "fake-create",
         help="a simulated Create 2 on a pty, for pycreate2 or any OI client",
-        description="Serve one simulated iRobot Create 2 on a pseudo-terminal until "
-        "interrupted (Ctrl-C or SIGTERM); prints the pty's path.",
+        description="Serve one simulated iRobot Create 2 on a pseudo-terminal until interrupted\n"
+        "(Ctrl-C or SIGTERM, exit status 0); prints the pty's path.",
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
