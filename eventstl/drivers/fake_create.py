@@ -244,10 +244,6 @@ class FakeCreate2:
         """The slave pty (/dev/pts/N) of the current connection."""
         return self._port_path
 
-    @property
-    def link_path(self) -> Path | None:
-        return self._link
-
     def close(self) -> None:
         """Stop serving; the pty and the link vanish. Idempotent."""
         if self._closed:

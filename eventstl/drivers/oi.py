@@ -13,7 +13,6 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
-BAUD_RATE = 115200
 STREAM_PERIOD_S = 0.015
 STREAM_HEADER = 19
 MAX_WHEEL_SPEED_MM_S = 500

@@ -62,6 +62,8 @@ class SimStats:
 class SimulatedCreate2:
     """A Create 2 as the OI shows it. Feed command bytes with receive(), collect stream frames with
     tick(), and read or change the physical world through the accessors (after advance(now)).
+    Commands with nothing to simulate (Baud, Motors, Buttons, Schedule, ...) are accepted and
+    have no effect; the cleaning and docking behaviours only change the mode to Passive.
 
     Kinematics: the wheels turn at the commanded speeds (optionally quantised to
     speed_step_mm_s, e.g. 28.5 to mimic the firmware's speed controller); the ground moves by
@@ -113,7 +115,6 @@ class SimulatedCreate2:
         self._song_end_time = -math.inf
         self.leds = (0, 0, 0)  # LED bits, power colour, power intensity
         self.digits = "    "
-        self.baud_code = 11
         self.last_trip = ""
         self._commands = 0
         self._ignored = 0
@@ -123,7 +124,6 @@ class SimulatedCreate2:
         self._handlers: dict[int, Callable[[bytes], bytes]] = {
             Opcode.RESET: self._reset,
             Opcode.START: lambda data: self._enter(OIMode.PASSIVE),
-            Opcode.BAUD: self._baud,
             Opcode.SAFE: lambda data: self._enter(OIMode.SAFE),
             Opcode.FULL: lambda data: self._enter(OIMode.FULL),
             Opcode.POWER: lambda data: self._enter(OIMode.PASSIVE),
@@ -146,10 +146,6 @@ class SimulatedCreate2:
         }
 
     # ---- time ----------------------------------------------------------------------------
-
-    @property
-    def time(self) -> float:
-        return self._time
 
     def advance(self, now: float) -> None:
         """Integrate wheels, encoders, pose and battery up to now (s), in steps of at most 15 ms."""
@@ -254,10 +250,6 @@ class SimulatedCreate2:
         self._distance_mm = 0.0
         self._angle_deg = 0.0
         return RESET_BANNER
-
-    def _baud(self, data: bytes) -> bytes:
-        self.baud_code = data[0]
-        return b""
 
     def _drive(self, data: bytes) -> bytes:
         velocity = _clamp(_int16(data[0:2]), oi.MAX_WHEEL_SPEED_MM_S)
