@@ -1,0 +1,445 @@
+"""The onboard agent between a real base station and a simulated Create 2 on a pty, over real
+Zenoh on a free port: plans and events in, wheels out, and every safety stop. Wheel speeds are
+read from the simulated robot, never from the agent."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from eventstl.base_station.core import compile_mission
+from eventstl.base_station.station import BaseStation
+from eventstl.cli import main
+from eventstl.drivers.create2 import Create2Driver
+from eventstl.drivers.fake_create import FakeCreate2
+from eventstl.drivers.oi import OIMode
+from eventstl.onboard.agent import (
+    MODE_BASE_LOST,
+    MODE_ESTOP,
+    MODE_HAZARD,
+    MODE_NO_POSE,
+    RobotAgent,
+    fetch_mission,
+    robot_mission,
+)
+from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import parse_mission_text
+from eventstl.wire.keys import FleetKeys
+from eventstl.wire.messages import (
+    DropCounter,
+    encode,
+    estop_payload,
+    event_payload,
+    mission_payload,
+    mocap_payload,
+    robot_state_payload,
+)
+from eventstl.wire.session import declare_json_subscriber, put_json
+
+KEYS = FleetKeys("agent-test")
+MISSION_TEXT = """\
+name: agent-test
+events: [alarm]
+robots:
+  r1: {model: create2, start: [0.0, 0.0, 0.0]}
+  r2: {model: create2, start: [3.0, 3.0, 0.0]}
+spec: |
+  answer: G(alarm -> F[0,20] dist(r1, [-3, 0]) < 0.3)
+  apart: G[0,60] dist(r1, r2) > 0.5
+sim: {duration: 60, rate_hz: 20}
+"""
+MISSION = parse_mission_text(MISSION_TEXT, "agent-test.yaml")
+STOPPED = (0.0, 0.0)
+CONTROLLING = ("ok", "idle", "relaxed")
+"""The modes of an agent whose controller is in charge (no safety stop)."""
+
+
+class Feedback:
+    """Every valid feedback record on the fleet's `feedback` key."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self._lock = threading.Lock()
+        self._records: list[dict] = []
+        self._subscriber = declare_json_subscriber(session, KEYS.feedback, "feedback", self._on,
+                                                   DropCounter())
+
+    def _on(self, _key: str, payload: dict) -> None:
+        with self._lock:
+            self._records.append(payload)
+
+    def kinds(self) -> list[str]:
+        with self._lock:
+            return [record["kind"] for record in self._records]
+
+    def of(self, kind: str) -> list[dict]:
+        with self._lock:
+            return [record for record in self._records if record["kind"] == kind]
+
+
+@dataclass
+class Stack:
+    base: BaseStation
+    agent: RobotAgent
+    fake: FakeCreate2
+    client: zenoh.Session
+    feedback: Feedback
+    base_thread: threading.Thread
+
+    def moving(self) -> bool:
+        return self.fake.wheel_speeds_mm_s() != STOPPED
+
+    def stopped(self) -> bool:
+        return self.fake.wheel_speeds_mm_s() == STOPPED
+
+    def put(self, key: str, kind: str, payload: dict) -> None:
+        put_json(self.client, key, kind, payload)
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    return compile_mission(MISSION)
+
+
+@pytest.fixture
+def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
+    """A base station, a simulated Create 2 and the agent of r1, each loop in a thread."""
+    cleanups: list[Callable[[], None]] = []
+
+    def start(pose_source: str = "odometry", mode: str = "safe") -> Stack:
+        client = zenoh_client()
+        feedback = Feedback(client)
+        base = BaseStation(zenoh_client(), compiled, keys=KEYS)
+        base_thread = threading.Thread(target=base.run, daemon=True)
+        base_thread.start()
+        cleanups.append(base.close)
+        cleanups.append(lambda: base_thread.join(timeout=10))
+        cleanups.append(base.stop)
+        robot_session = zenoh_client()
+        payload = fetch_mission(robot_session, KEYS, threading.Event())
+        mission = robot_mission(payload, "r1")
+        fake = FakeCreate2(mission.robot("r1").start)
+        cleanups.append(fake.close)
+        driver = Create2Driver(fake.port_path, mode, start_pose=mission.robot("r1").start,
+                               frame_wait_s=0.0, not_answering_after_s=0.5,
+                               connect_timeout_s=1.0)
+        driver.connect()
+        agent = RobotAgent(robot_session, mission, payload["t0"], "r1", driver, keys=KEYS,
+                           pose_source=pose_source)
+        agent_thread = threading.Thread(target=agent.run, daemon=True)
+        agent_thread.start()
+        cleanups.append(agent.close)
+        cleanups.append(lambda: agent_thread.join(timeout=10))
+        cleanups.append(agent.stop)
+        return Stack(base, agent, fake, client, feedback, base_thread)
+
+    try:
+        yield start
+    finally:
+        for cleanup in reversed(cleanups):
+            cleanup()
+
+
+def _driving(stack: Stack, wait_until) -> None:
+    """Raise the alarm and wait until r1 drives to answer it."""
+    stack.put(KEYS.event("alarm"), "event", event_payload(True))
+    assert wait_until(stack.moving)
+
+
+def test_the_agent_fetches_the_mission_and_waits_idle_for_an_event(start_stack, wait_until):
+    stack = start_stack()
+    assert wait_until(lambda: stack.agent.activations and stack.agent.mode in CONTROLLING)
+    assert {activation.item for activation in stack.agent.activations} == {"apart"}
+    assert stack.agent.t0_ns == stack.base.t0_ns
+    assert stack.stopped()
+
+
+def test_an_event_changes_the_activations_and_starts_the_wheels(start_stack, wait_until):
+    stack = start_stack()
+    assert wait_until(lambda: stack.agent.activations)
+    assert stack.stopped()
+    _driving(stack, wait_until)
+    answer = [activation for activation in stack.agent.activations if activation.item == "answer"]
+    assert [activation.robot for activation in answer] == ["r1"]
+    assert answer[0].t_int > 0.0
+    assert stack.agent.mode in CONTROLLING
+
+
+def test_the_agent_publishes_its_state_and_its_liveliness(start_stack, zenoh_client, wait_until):
+    stack = start_stack()
+    states: list[dict] = []
+    watcher = zenoh_client()
+    declare_json_subscriber(watcher, KEYS.robot_state("r1"), "robot_state",
+                            lambda _key, payload: states.append(payload), DropCounter())
+    assert wait_until(lambda: "r1" in stack.base.alive_robots)
+    assert wait_until(lambda: states and states[-1]["mode"] in CONTROLLING)
+    state = states[-1]
+    assert state["battery"] == pytest.approx(0.9, abs=0.01)
+    assert (state["x"], state["y"]) == pytest.approx((0.0, 0.0), abs=1e-3)
+    assert abs(state["t"] - stack.base.mission_time()) < 5.0
+
+
+def test_estop_stops_at_once_latches_and_resume_restarts(start_stack, wait_until):
+    stack = start_stack()
+    _driving(stack, wait_until)
+    stack.put(KEYS.estop, "estop", estop_payload(True))
+    assert wait_until(stack.stopped)
+    assert wait_until(lambda: stack.agent.mode == MODE_ESTOP)
+    assert stack.feedback.of("estop")[0]["robots"] == ["r1"]
+    time.sleep(0.3)  # latched: plans keep coming, the wheels stay still
+    assert stack.stopped() and stack.agent.mode == MODE_ESTOP
+    stack.put(KEYS.estop, "estop", estop_payload(False))
+    assert wait_until(stack.moving)
+    assert "resume" in stack.feedback.kinds()
+
+
+def test_losing_the_base_station_stops_the_wheels_and_its_return_resumes(
+        start_stack, zenoh_client, compiled, wait_until):
+    stack = start_stack()
+    _driving(stack, wait_until)
+    stack.base.close()
+    assert wait_until(stack.stopped, timeout_s=3.0)
+    assert wait_until(lambda: stack.agent.mode == MODE_BASE_LOST)
+    assert "base_lost" in stack.feedback.kinds()
+    replacement = BaseStation(zenoh_client(), compiled, keys=KEYS)
+    replacement.core.set_event("alarm", True)
+    thread = threading.Thread(target=replacement.run, daemon=True)
+    thread.start()
+    try:
+        assert wait_until(stack.moving)
+        assert "base_back" in stack.feedback.kinds()
+    finally:
+        replacement.stop()
+        thread.join(timeout=10)
+        replacement.close()
+
+
+def test_a_missing_plan_heartbeat_stops_the_wheels(start_stack, wait_until):
+    stack = start_stack()
+    _driving(stack, wait_until)
+    stack.base.stop()  # the loop ends, the liveliness token stays: a frozen base station
+    stack.base_thread.join(timeout=10)
+    assert wait_until(stack.stopped, timeout_s=3.0)
+    assert stack.agent.mode == MODE_BASE_LOST
+    assert "no plan" in stack.feedback.of("base_lost")[0]["message"]
+
+
+def test_a_bump_stops_the_robot_until_it_clears(start_stack, wait_until):
+    stack = start_stack()
+    _driving(stack, wait_until)
+    stack.fake.set_bump(left=True)
+    assert wait_until(stack.stopped)
+    assert wait_until(lambda: stack.agent.mode == MODE_HAZARD)
+    assert "bump left" in stack.feedback.of("hazard")[0]["message"]
+    time.sleep(0.2)
+    assert stack.stopped()
+    stack.fake.set_bump()
+    assert wait_until(stack.moving)
+    assert "hazard_cleared" in stack.feedback.kinds()
+
+
+def test_a_cliff_trip_is_reported_and_the_mode_recovered_once_it_clears(start_stack,
+                                                                        wait_until):
+    stack = start_stack()
+    _driving(stack, wait_until)
+    stack.fake.set_cliff(front_left=True, front_right=True)
+    assert wait_until(lambda: "robot_tripped" in stack.feedback.kinds())
+    assert stack.stopped() and stack.fake.mode == OIMode.PASSIVE
+    assert "cliff front-left" in stack.feedback.of("hazard")[0]["message"]
+    stack.fake.set_cliff()
+    assert wait_until(lambda: stack.fake.mode == OIMode.SAFE)
+    assert wait_until(stack.moving)
+    assert "robot_recovered" in stack.feedback.kinds()
+
+
+def test_a_robot_that_stops_answering_is_reported_and_reconnected(start_stack, wait_until):
+    stack = start_stack()
+    assert wait_until(lambda: stack.agent.mode in CONTROLLING)
+    stack.fake.stop_answering()
+    assert wait_until(lambda: "robot_not_answering" in stack.feedback.kinds())
+    stack.fake.resume_answering()
+    assert wait_until(lambda: "robot_answering" in stack.feedback.kinds())
+    _driving(stack, wait_until)
+
+
+def test_garbage_on_every_key_is_dropped_and_counted(start_stack, wait_until):
+    stack = start_stack(pose_source="mocap")
+    keys = [KEYS.plan, KEYS.events, KEYS.robot_state("r2"), KEYS.estop, KEYS.mocap("r1"),
+            KEYS.event("alarm"), KEYS.feedback, KEYS.mission]
+    for key in keys:
+        stack.client.put(key, b"\x00\xff{garbage")
+    stack.put(KEYS.robot_state("r9"), "robot_state",
+              robot_state_payload(0.0, 0.0, 0.0, 0.0, "ok", None))
+    listened = {KEYS.plan, KEYS.events, KEYS.robot_state("r2"), KEYS.estop, KEYS.mocap("r1"),
+                KEYS.robot_state("r9")}
+    assert wait_until(lambda: listened <= set(stack.agent.drops.snapshot()))
+    assert "'r9' is not in mission" in \
+        stack.agent.drops.snapshot()[KEYS.robot_state("r9")].last_reason
+    stack.put(KEYS.mocap("r1"), "mocap", mocap_payload(0.0, 0.0, 0.0, 0.0))
+    keep_pose = threading.Event()
+
+    def publish_pose() -> None:
+        while not keep_pose.wait(0.05):
+            stack.put(KEYS.mocap("r1"), "mocap", mocap_payload(0.0, *stack.fake.pose()))
+
+    publisher = threading.Thread(target=publish_pose, daemon=True)
+    publisher.start()
+    try:
+        _driving(stack, wait_until)
+    finally:
+        keep_pose.set()
+        publisher.join(timeout=5)
+
+
+def test_mocap_pose_source_waits_for_a_fix_and_stops_when_it_goes_stale(start_stack,
+                                                                         wait_until):
+    stack = start_stack(pose_source="mocap")
+    stack.put(KEYS.event("alarm"), "event", event_payload(True))
+    assert wait_until(lambda: stack.agent.mode == MODE_NO_POSE)
+    assert stack.stopped()
+    for _ in range(20):
+        stack.put(KEYS.mocap("r1"), "mocap", mocap_payload(0.0, *stack.fake.pose()))
+        if stack.moving():
+            break
+        time.sleep(0.05)
+    assert stack.moving()
+    assert wait_until(stack.stopped, timeout_s=3.0)  # no more fixes
+    assert stack.agent.mode == MODE_NO_POSE
+
+
+def test_the_agent_keeps_its_distance_from_the_other_robots_reported_pose(start_stack,
+                                                                          wait_until):
+    stack = start_stack()
+    obstacle = (-1.0, 0.0)
+    keep_reporting = threading.Event()
+
+    def report_r2() -> None:
+        while not keep_reporting.wait(0.05):
+            stack.put(KEYS.robot_state("r2"), "robot_state",
+                      robot_state_payload(stack.base.mission_time(), *obstacle, 0.0, "ok", None))
+
+    reporter = threading.Thread(target=report_r2, daemon=True)
+    reporter.start()
+    try:
+        time.sleep(0.2)
+        _driving(stack, wait_until)
+        closest = math.inf
+        deadline = time.monotonic() + 6.0
+        while time.monotonic() < deadline and stack.fake.pose()[0] > -1.5:
+            x, y, _ = stack.fake.pose()
+            closest = min(closest, math.hypot(x - obstacle[0], y - obstacle[1]))
+            time.sleep(0.01)
+    finally:
+        keep_reporting.set()
+        reporter.join(timeout=5)
+    assert closest > 0.4, "r1 drove through r2's reported position"
+
+
+# --- the command ------------------------------------------------------------------------------
+
+
+def _holonomic_mission() -> str:
+    return MISSION_TEXT.replace("r2: {model: create2, start: [3.0, 3.0, 0.0]}",
+                                "r2: {model: holonomic, start: [3.0, 3.0, 0.0], "
+                                "max_speed: [1, 1, 1]}")
+
+
+@pytest.fixture
+def serve_mission(zenoh_router) -> Callable[[str], None]:
+    """Answer the mission query on the router like a base station, with `text` as source."""
+    declared = []
+
+    def serve(text: str) -> None:
+        mission = parse_mission_text(text, "served.yaml")
+        data = encode("mission", mission_payload(mission, (), time.time_ns(), 20.0))
+        declared.append(zenoh_router.session.declare_queryable(
+            KEYS.mission, lambda query: query.reply(KEYS.mission, data)))
+
+    return serve
+
+
+@pytest.mark.parametrize("robot, text, message", [
+    ("r9", MISSION_TEXT, "robot 'r9' is not in mission 'agent-test' (its robots: r1, r2)"),
+    ("r2", _holonomic_mission(), "Create 2s only; simulate this mission with `eventstl sim "
+                                 "--fast`"),
+])
+def test_a_robot_the_command_cannot_drive_exits_2(zenoh_router, serve_mission, capsys, robot,
+                                                  text, message):
+    serve_mission(text)
+    code = main(["robot", robot, "--connect", zenoh_router.endpoint, "--fleet", KEYS.fleet,
+                 "--port", "/dev/null/none"])
+    assert code == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("rate", ["4", "67"])
+def test_a_control_rate_out_of_range_exits_2(capsys, rate):
+    assert main(["robot", "r1", "--rate", rate]) == 2
+    assert "--rate must be within 5..66 Hz" in capsys.readouterr().err
+
+
+def test_robot_with_a_bad_port_exits_2(zenoh_router, serve_mission, capsys):
+    serve_mission(MISSION_TEXT)
+    code = main(["robot", "r1", "--connect", zenoh_router.endpoint, "--fleet", KEYS.fleet,
+                 "--port", "/nonexistent/ttyUSB9"])
+    assert code == 2
+    assert "/nonexistent/ttyUSB9" in capsys.readouterr().err
+
+
+def test_robot_command_drives_and_on_sigterm_stops_leaves_passive_and_goes(
+        zenoh_client, zenoh_router, compiled, wait_until, tmp_path: Path):
+    base = BaseStation(zenoh_client(), compiled, keys=KEYS)
+    base.core.set_event("alarm", True)
+    base_thread = threading.Thread(target=base.run, daemon=True)
+    base_thread.start()
+    fake = FakeCreate2(MISSION.robot("r1").start)
+    robot = subprocess.Popen(
+        [sys.executable, "-m", "eventstl", "robot", "r1", "--connect", zenoh_router.endpoint,
+         "--fleet", KEYS.fleet, "--port", fake.port_path, "--rate", "30"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    try:
+        assert wait_until(lambda: "r1" in base.alive_robots, timeout_s=30.0)
+        assert wait_until(lambda: fake.wheel_speeds_mm_s() != STOPPED)
+        robot.send_signal(signal.SIGTERM)
+        _, stderr = robot.communicate(timeout=30)
+        assert robot.returncode == 0, stderr
+        assert fake.wheel_speeds_mm_s() == STOPPED
+        assert fake.mode == OIMode.PASSIVE
+        assert wait_until(lambda: "r1" not in base.alive_robots)
+    finally:
+        if robot.poll() is None:
+            robot.kill()
+            robot.wait()
+        base.stop()
+        base_thread.join(timeout=10)
+        base.close()
+        fake.close()
+
+
+def test_robot_mission_refuses_a_malformed_source():
+    with pytest.raises(MissionError):
+        robot_mission({"source": "name: [", "source_path": "x.yaml"}, "r1")
+
+
+def test_fetch_mission_says_it_waits_and_gives_up_when_stopped(zenoh_client):
+    stop = threading.Event()
+    waits: list[bool] = []
+
+    def on_wait() -> None:
+        waits.append(True)
+        stop.set()
+
+    assert fetch_mission(zenoh_client(), KEYS, stop, on_wait=on_wait) is None
+    assert waits == [True]
