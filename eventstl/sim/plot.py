@@ -315,9 +315,20 @@ def _item_windows(
                 last = end if active["b"] is None else t_int + float(active["b"])
                 planned.add((t_int + float(active["a"]), min(last, end)))
     if planned:
-        return sorted(planned)
+        return _union(planned)
     start = float(trace.times_s[0])
-    return sorted(set(_spec_windows(item.formula, mission, trace, (start, start))))
+    return _union(_spec_windows(item.formula, mission, trace, (start, start)))
+
+
+def _union(windows) -> list[tuple[float, float]]:
+    """Overlapping windows merged (a plan re-anchors its windows every tick)."""
+    merged: list[tuple[float, float]] = []
+    for start, stop in sorted(windows):
+        if merged and start <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], stop))
+        else:
+            merged.append((start, stop))
+    return merged
 
 
 def _spec_windows(
