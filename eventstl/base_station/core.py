@@ -1,0 +1,110 @@
+"""The base station's decisions without its transport: events in, robot states in, payloads out.
+
+The Zenoh base station and the fast simulator both drive one `BaseStationCore`, so a plan
+recorded in virtual time is the plan the real base station would have broadcast; only the
+clock and the transport differ (the Crazyswarm sim/real switch).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from eventstl.base_station.apriori import compatibility_oracle
+from eventstl.base_station.automaton import Automaton, build_automaton
+from eventstl.base_station.planner import Plan, Planner
+from eventstl.spec.abstraction import Abstraction, abstract
+from eventstl.spec.ast import Mission
+from eventstl.wire.messages import WIRE_VERSION, events_payload, mission_payload, plan_payload
+
+PLAN_HEARTBEAT_S = 0.2
+"""The plan is re-sent at least this often (5 Hz) so robots can tell the base is alive."""
+EVENTS_HEARTBEAT_S = 1.0
+
+
+@dataclass(frozen=True)
+class CompiledMission:
+    """A mission with everything derived from it before the run starts."""
+
+    mission: Mission
+    abstraction: Abstraction
+    automaton: Automaton
+
+
+def compile_mission(mission: Mission, cache_dir: str | None = None) -> CompiledMission:
+    abstraction = abstract(mission)
+    return CompiledMission(mission, abstraction, build_automaton(abstraction, cache_dir=cache_dir))
+
+
+@dataclass
+class BaseTick:
+    """What the base station publishes after one tick (None: nothing due on that key)."""
+
+    plan: dict[str, Any] | None
+    events: dict[str, Any] | None
+    feedback: list[dict[str, Any]] = field(default_factory=list)
+    decision: Plan | None = None
+
+
+class BaseStationCore:
+    """Holds the environment events and the robots' last poses, and runs the planner."""
+
+    def __init__(self, compiled: CompiledMission, t0_ns: int) -> None:
+        self.compiled = compiled
+        self.mission = compiled.mission
+        self.t0_ns = t0_ns
+        self.planner = Planner(
+            compiled.mission,
+            compiled.abstraction,
+            compiled.automaton,
+            compatibility_oracle(compiled.mission, compiled.abstraction),
+        )
+        self.events = {name: False for name in self.mission.events}
+        self.poses = np.array([value for robot in self.mission.robots for value in robot.start])
+        self.last_state_t: dict[str, float | None] = dict.fromkeys(self.mission.robot_names)
+        self._events_changed = True
+        self._last_plan_t: float | None = None
+        self._last_plan_seq = -1
+        self._last_events_t: float | None = None
+
+    def mission_payload(self) -> dict[str, Any]:
+        return mission_payload(
+            self.mission, self.compiled.abstraction.propositions, self.t0_ns,
+            self.mission.sim.rate_hz,
+        )
+
+    def set_event(self, name: str, value: bool) -> bool:
+        """Record an event's value; False if the mission has no such event (caller counts it)."""
+        if name not in self.events:
+            return False
+        if self.events[name] != value:
+            self.events[name] = value
+            self._events_changed = True
+        return True
+
+    def robot_state(self, robot: str, t: float, x_m: float, y_m: float, theta_rad: float) -> bool:
+        """Record a robot's pose at mission time t (s); False for a robot not in the mission."""
+        if robot not in self.last_state_t:
+            return False
+        index = self.mission.robot_index(robot)
+        self.poses[3 * index:3 * index + 3] = (x_m, y_m, theta_rad)
+        self.last_state_t[robot] = t
+        return True
+
+    def tick(self, t: float) -> BaseTick:
+        """Plan at mission time t (s) and return the payloads due now."""
+        decision = self.planner.step(t, self.poses, self.events)
+        plan = None
+        if (decision.seq != self._last_plan_seq or self._last_plan_t is None
+                or t - self._last_plan_t >= PLAN_HEARTBEAT_S - 1e-9):
+            plan = plan_payload(t, decision.seq, decision.state, decision.next, decision.active)
+            self._last_plan_t, self._last_plan_seq = t, decision.seq
+        events = None
+        if (self._events_changed or self._last_events_t is None
+                or t - self._last_events_t >= EVENTS_HEARTBEAT_S - 1e-9):
+            events = events_payload(t, self.events)
+            self._last_events_t, self._events_changed = t, False
+        feedback = [{"v": WIRE_VERSION, **record} for record in decision.feedback]
+        return BaseTick(plan=plan, events=events, feedback=feedback, decision=decision)
