@@ -20,7 +20,15 @@ import numpy as np
 
 from eventstl.base_station.automaton import Automaton, Edge
 from eventstl.base_station.obligations import Obligations, Window
-from eventstl.spec.abstraction import COND, HOLD, REACH, Abstraction, Activation, Proposition
+from eventstl.spec.abstraction import (
+    COND,
+    HOLD,
+    REACH,
+    REACH_MARGIN,
+    Abstraction,
+    Activation,
+    Proposition,
+)
 from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef, Mission
 from eventstl.spec.predicates import Disk
 
@@ -108,6 +116,7 @@ class Planner:
         self._robot_speed = {robot.name: robot.max_linear_speed_m_s() for robot in mission.robots}
         self._robot_index = {robot.name: index for index, robot in enumerate(mission.robots)}
         self._goal_disks = [self._goal_disk(prop) for prop in self._props]
+        self._arrival_level = [self._arrival(prop) for prop in self._props]
         self._risky: frozenset[str] = frozenset()
         self._last_risk_check_t = -math.inf
 
@@ -135,9 +144,23 @@ class Planner:
         return any(self._is_compatible(positive & self._controllable_mask)
                    for positive, _ in edge.cubes)
 
+    def _met(self, index: int, h: list[float]) -> bool:
+        """Whether proposition `index`'s predicates hold now (REACH ones with their margin)."""
+        level = self._arrival_level[index]
+        return all(h[i] >= level for i in self._props[index].predicates)
+
+    def _arrival(self, prop: Proposition) -> float:
+        """The h a REACH proposition must reach to count as met: REACH_MARGIN, or half a small
+        goal disk's radius (m) so that a tiny disk can still be met."""
+        if prop.kind != REACH:
+            return 0.0
+        disks = [self._predicates[i].shape for i in prop.predicates]
+        radii = [disk.radius for disk in disks if isinstance(disk, Disk) and disk.inside]
+        return min([REACH_MARGIN] + [0.5 * radius for radius in radii])
+
     def _prop_holds(self, index: int, t: float, h: list[float]) -> bool:
         prop = self._props[index]
-        mu = all(h[i] >= 0.0 for i in prop.predicates)
+        mu = self._met(index, h)
         if prop.kind == COND:
             return mu
         window = self._obligations[index].window()
@@ -182,8 +205,7 @@ class Planner:
             if prop.kind == COND:
                 continue
             trigger = self._triggers[index](events, h)
-            mu = all(h[i] >= 0.0 for i in prop.predicates)
-            missed = self._obligations[index].update(t, trigger, mu)
+            missed = self._obligations[index].update(t, trigger, self._met(index, h))
             if missed:
                 feedback.append(self._missed_feedback(t, prop, missed))
         valuation = self._valuation(events, h, t)

@@ -24,12 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from eventstl.spec.abstraction import REACH_MARGIN
+
 
 @dataclass(frozen=True)
 class TemplateSettings:
     """Margins and gains of the templates; h units are those of the predicate (m, rad)."""
 
-    reach_margin: float = 0.05
+    reach_margin: float = REACH_MARGIN
     """How far above 0 a REACH barrier drives h by its deadline."""
     hold_margin: float = 0.02
     """How far above 0 a HOLD barrier keeps h."""
