@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Union
 
 
 @dataclass(frozen=True)
@@ -81,7 +80,7 @@ class Neg:
     operand: Expr
 
 
-Expr = Union[Num, StateVar, Dist, Call, BinOp, Neg]
+Expr = Num | StateVar | Dist | Call | BinOp | Neg
 
 
 # --- predicates and their conjunctions ----------------------------------------------------
@@ -135,7 +134,7 @@ class EventOr:
     right: EventExpr
 
 
-EventExpr = Union[EventRef, EventNot, EventAnd, EventOr]
+EventExpr = EventRef | EventNot | EventAnd | EventOr
 
 
 # --- temporal formulas --------------------------------------------------------------------
@@ -193,7 +192,7 @@ class Or:
     right: Temporal
 
 
-Temporal = Union[Eventually, Always, Until, Implies, And, Or]
+Temporal = Eventually | Always | Until | Implies | And | Or
 
 
 @dataclass(frozen=True)
