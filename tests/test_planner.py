@@ -218,3 +218,11 @@ def test_event_with_time_to_spare_is_not_reported(tmp_path) -> None:
     planner = planner_for(mission, disk_oracle, tmp_path)
     plan = planner.step(0.0, state_of(mission), {"alarm": False})
     assert not [r for r in plan.feedback if r["kind"] == "event_risk"]
+
+
+def test_reactions_are_not_pursued_before_their_event(tmp_path) -> None:
+    mission = load_mission(EXAMPLES / "paper_multi.yaml")
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    plan = planner.step(0.0, state_of(mission), {"approach": False, "align": False})
+    active = {activation.prop for activation in plan.active}
+    assert active == {"reach1", "reach2", "reach3", "reach4"} | {f"apart_{k}" for k in range(1, 7)}

@@ -213,7 +213,7 @@ class Planner:
         if t - self._last_risk_check_t >= RISK_CHECK_PERIOD_S:
             self._last_risk_check_t = t
             feedback.extend(self._event_risks(t, x, events))
-        self._target = self._choose(valuation, t)
+        self._target = self._choose(valuation)
         active = self._activations(t, h)
         next_state = self._target[0] if self._target else self._state
         key = (self._state, next_state, active)
@@ -252,9 +252,10 @@ class Planner:
             if prop.kind == HOLD and not valuation >> bit & 1
         ]
 
-    def _choose(self, valuation: int, t: float) -> tuple[int, int] | None:
+    def _choose(self, valuation: int) -> tuple[int, int] | None:
         """The (destination, required mask) to aim for from the current state."""
         uncontrollable = ~self._controllable_mask
+        by_deadline = self._open_reach_bits_by_deadline()
         best_key = None
         best = None
         for edge in self.automaton.edges_from(self._state):
@@ -264,21 +265,21 @@ class Planner:
                 required = positive & self._controllable_mask
                 if not self._is_compatible(required):
                     continue
-                deadlines = self._deadlines(required, t)
-                key = (1 + self._distance[edge.dst], deadlines, bin(required).count("1"))
+                # Earliest deadline first: pursue the most urgent open obligation, then the next.
+                left_open = tuple(not required >> bit & 1 for bit in by_deadline)
+                key = (1 + self._distance[edge.dst], left_open, bin(required).count("1"))
                 if best_key is None or key < best_key:
                     best_key, best = key, (edge.dst, required)
         return best
 
-    def _deadlines(self, required: int, t: float) -> tuple[float, ...]:
-        """Absolute deadlines (s) of the open REACH obligations an edge would pursue."""
-        deadlines = []
+    def _open_reach_bits_by_deadline(self) -> list[int]:
+        """Bits of the REACH propositions with an open obligation, earliest deadline first."""
+        open_reach = []
         for index, bit in enumerate(self._bits):
-            if not required >> bit & 1 or self._props[index].kind != REACH:
-                continue
             window = self._obligations[index].window()
-            deadlines.append(window.end if window is not None else t + self._props[index].b)
-        return tuple(sorted(deadlines))
+            if self._props[index].kind == REACH and window is not None:
+                open_reach.append((window.end, bit))
+        return [bit for _, bit in sorted(open_reach)]
 
     def _activations(self, t: float, h: list[float]) -> tuple[Activation, ...]:
         required = self._target[1] if self._target else 0

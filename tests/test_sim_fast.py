@@ -1,0 +1,106 @@
+"""`eventstl sim --fast` on the paper's examples: every item satisfied with positive robustness.
+
+The reference code fails the four-robot example (only r1 reaches its goal) and the physical
+demo (both robots freeze with infeasible QPs); these are the outcomes to beat.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from eventstl.cli import main
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def run_sim(tmp_path: Path, mission: str, *extra: str) -> tuple[int, dict]:
+    out = tmp_path / "out"
+    code = main(["sim", str(EXAMPLES / mission), "--fast", "--out", str(out), *extra])
+    return code, json.loads((out / "report.json").read_text())
+
+
+def assert_every_item_robustly_satisfied(report: dict) -> None:
+    assert report["satisfied"], report["items"]
+    for name, item in report["items"].items():
+        assert item["satisfied"] and item["robustness"] > 0.0, (name, item)
+
+
+@pytest.mark.parametrize(
+    ("mission", "extra"),
+    [
+        ("paper_single.yaml", ()),
+        ("paper_multi.yaml", ()),
+        ("paper_physical.yaml", ()),
+        ("paper_physical.yaml", ("--no-events",)),
+    ],
+    ids=["single-alarm-at-5", "multi-approach-12-align-14", "physical-alarm-at-17",
+         "physical-no-alarm"],
+)
+def test_paper_examples_are_satisfied(tmp_path, mission, extra) -> None:
+    code, report = run_sim(tmp_path, mission, *extra)
+    assert code == 0
+    assert_every_item_robustly_satisfied(report)
+    assert report["relaxed_robot_steps"] == 0, "no QP needed its slack"
+
+
+def test_scheduled_events_reach_the_log_and_the_report(tmp_path) -> None:
+    code, report = run_sim(tmp_path, "paper_physical.yaml")
+    assert code == 0
+    assert report["events"] == [{"t": 17.0, "alarm": True}]
+    assert report["items"]["psi3"]["vacuous"] is False
+    with (tmp_path / "out" / "run.mcap").open("rb") as stream:
+        topics = {channel.topic for channel in make_reader(stream).get_summary().channels.values()}
+    assert topics == {"/mission", "/plan", "/events", "/robots/r1/state", "/robots/r2/state"} | (
+        {"/feedback"} & topics
+    )
+    assert (tmp_path / "out" / "trajectory.png").stat().st_size > 10_000
+
+
+def test_an_early_alarm_is_sequenced_not_frozen(tmp_path) -> None:
+    code, report = run_sim(tmp_path, "paper_physical.yaml", "--event", "alarm@3")
+    assert code == 0
+    assert_every_item_robustly_satisfied(report)
+
+
+def test_verify_reads_the_same_verdicts_back_from_the_log(tmp_path, capsys) -> None:
+    run_sim(tmp_path, "paper_multi.yaml")
+    capsys.readouterr()
+    assert main(["verify", str(tmp_path / "out" / "run.mcap"), "--json"]) == 0
+    verified = json.loads(capsys.readouterr().out)
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    for name, item in report["items"].items():
+        assert verified["items"][name]["robustness"] == pytest.approx(item["robustness"])
+
+
+def test_an_impossible_deadline_exits_1_with_feedback(tmp_path) -> None:
+    mission = tmp_path / "far.yaml"
+    mission.write_text(
+        "name: far\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
+        "spec: |\n  far: F[0,4] dist(r1, [10, 0]) < 0.5\nsim: {duration: 6, rate_hz: 10}\n"
+    )
+    out = tmp_path / "out"
+    assert main(["sim", str(mission), "--fast", "--out", str(out)]) == 1
+    report = json.loads((out / "report.json").read_text())
+    assert not report["satisfied"]
+    kinds = {record["kind"] for record in report["feedback"]}
+    assert "deadline_unreachable" in kinds and "deadline_missed" in kinds
+
+
+@pytest.mark.parametrize(
+    ("argument", "message"),
+    [
+        (["--event", "alarm"], "expected NAME@T"),
+        (["--event", "siren@3"], "unknown event 'siren'"),
+        (["--no-events", "--event", "alarm@3"], "contradict"),
+        (["--speed", "0"], "--speed must be positive"),
+    ],
+)
+def test_bad_arguments_exit_2_with_a_message(tmp_path, capsys, argument, message) -> None:
+    code = main(["sim", str(EXAMPLES / "paper_physical.yaml"), "--fast",
+                 "--out", str(tmp_path / "out"), *argument])
+    assert code == 2
+    assert message in capsys.readouterr().err
