@@ -79,7 +79,8 @@ def print_summary(outputs: RunOutputs, console: Console) -> None:
     for column in ("item", "verdict", "robustness"):
         table.add_column(column)
     for name, item in report["items"].items():
-        table.add_row(name, item["verdict"], f"{item['robustness']:.3f}")
+        robustness = "vacuous" if item["vacuous"] else f"{item['robustness']:.3f}"
+        table.add_row(name, item["verdict"], robustness)
     console.print(table)
     for record in report["feedback"][:10]:
         console.print(f"  feedback t={record['t']:.1f} s [{record['kind']}]: {record['message']}")
