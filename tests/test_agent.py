@@ -86,6 +86,14 @@ class Feedback:
         with self._lock:
             return [record for record in self._records if record["kind"] == kind]
 
+    def first(self, kind: str, timeout_s: float = 10.0) -> dict:
+        """The first record of `kind`, waiting for it to arrive."""
+        deadline = time.monotonic() + timeout_s
+        while not self.of(kind):
+            assert time.monotonic() < deadline, f"no {kind} feedback; got {self.kinds()}"
+            time.sleep(0.01)
+        return self.of(kind)[0]
+
 
 @dataclass
 class Stack:
@@ -195,12 +203,12 @@ def test_estop_stops_at_once_latches_and_resume_restarts(start_stack, wait_until
     stack.put(KEYS.estop, "estop", estop_payload(True))
     assert wait_until(stack.stopped)
     assert wait_until(lambda: stack.agent.mode == MODE_ESTOP)
-    assert stack.feedback.of("estop")[0]["robots"] == ["r1"]
+    assert stack.feedback.first("estop")["robots"] == ["r1"]
     time.sleep(0.3)  # latched: plans keep coming, the wheels stay still
     assert stack.stopped() and stack.agent.mode == MODE_ESTOP
     stack.put(KEYS.estop, "estop", estop_payload(False))
     assert wait_until(stack.moving)
-    assert "resume" in stack.feedback.kinds()
+    stack.feedback.first("resume")
 
 
 def test_losing_the_base_station_stops_the_wheels_and_its_return_resumes(
@@ -210,14 +218,14 @@ def test_losing_the_base_station_stops_the_wheels_and_its_return_resumes(
     stack.base.close()
     assert wait_until(stack.stopped, timeout_s=3.0)
     assert wait_until(lambda: stack.agent.mode == MODE_BASE_LOST)
-    assert "base_lost" in stack.feedback.kinds()
+    stack.feedback.first("base_lost")
     replacement = BaseStation(zenoh_client(), compiled, keys=KEYS)
     replacement.core.set_event("alarm", True)
     thread = threading.Thread(target=replacement.run, daemon=True)
     thread.start()
     try:
         assert wait_until(stack.moving)
-        assert "base_back" in stack.feedback.kinds()
+        stack.feedback.first("base_back")
     finally:
         replacement.stop()
         thread.join(timeout=10)
@@ -230,8 +238,8 @@ def test_a_missing_plan_heartbeat_stops_the_wheels(start_stack, wait_until):
     stack.base.stop()  # the loop ends, the liveliness token stays: a frozen base station
     stack.base_thread.join(timeout=10)
     assert wait_until(stack.stopped, timeout_s=3.0)
-    assert stack.agent.mode == MODE_BASE_LOST
-    assert "no plan" in stack.feedback.of("base_lost")[0]["message"]
+    assert wait_until(lambda: stack.agent.mode == MODE_BASE_LOST)
+    assert "no plan" in stack.feedback.first("base_lost")["message"]
 
 
 def test_a_bump_stops_the_robot_until_it_clears(start_stack, wait_until):
@@ -240,12 +248,12 @@ def test_a_bump_stops_the_robot_until_it_clears(start_stack, wait_until):
     stack.fake.set_bump(left=True)
     assert wait_until(stack.stopped)
     assert wait_until(lambda: stack.agent.mode == MODE_HAZARD)
-    assert "bump left" in stack.feedback.of("hazard")[0]["message"]
+    assert "bump left" in stack.feedback.first("hazard")["message"]
     time.sleep(0.2)
     assert stack.stopped()
     stack.fake.set_bump()
     assert wait_until(stack.moving)
-    assert "hazard_cleared" in stack.feedback.kinds()
+    stack.feedback.first("hazard_cleared")
 
 
 def test_a_cliff_trip_is_reported_and_the_mode_recovered_once_it_clears(start_stack,
@@ -253,22 +261,22 @@ def test_a_cliff_trip_is_reported_and_the_mode_recovered_once_it_clears(start_st
     stack = start_stack()
     _driving(stack, wait_until)
     stack.fake.set_cliff(front_left=True, front_right=True)
-    assert wait_until(lambda: "robot_tripped" in stack.feedback.kinds())
+    stack.feedback.first("robot_tripped")
     assert stack.stopped() and stack.fake.mode == OIMode.PASSIVE
-    assert "cliff front-left" in stack.feedback.of("hazard")[0]["message"]
+    assert "cliff front-left" in stack.feedback.first("hazard")["message"]
     stack.fake.set_cliff()
     assert wait_until(lambda: stack.fake.mode == OIMode.SAFE)
     assert wait_until(stack.moving)
-    assert "robot_recovered" in stack.feedback.kinds()
+    stack.feedback.first("robot_recovered")
 
 
 def test_a_robot_that_stops_answering_is_reported_and_reconnected(start_stack, wait_until):
     stack = start_stack()
     assert wait_until(lambda: stack.agent.mode in CONTROLLING)
     stack.fake.stop_answering()
-    assert wait_until(lambda: "robot_not_answering" in stack.feedback.kinds())
+    stack.feedback.first("robot_not_answering")
     stack.fake.resume_answering()
-    assert wait_until(lambda: "robot_answering" in stack.feedback.kinds())
+    stack.feedback.first("robot_answering")
     _driving(stack, wait_until)
 
 
@@ -314,7 +322,7 @@ def test_mocap_pose_source_waits_for_a_fix_and_stops_when_it_goes_stale(start_st
         time.sleep(0.05)
     assert stack.moving()
     assert wait_until(stack.stopped, timeout_s=3.0)  # no more fixes
-    assert stack.agent.mode == MODE_NO_POSE
+    assert wait_until(lambda: stack.agent.mode == MODE_NO_POSE)
 
 
 def test_the_agent_keeps_its_distance_from_the_other_robots_reported_pose(start_stack,
