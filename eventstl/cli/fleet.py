@@ -274,6 +274,8 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("id", metavar="ID", help="robot name in the mission")
     add_connect_option(parser)
+    parser.add_argument("--config", metavar="FILE", default=None,
+                        help="Zenoh JSON5 config file, used as it is (instead of --connect)")
     add_fleet_option(parser)
     parser.add_argument("--port", metavar="DEV", default=DEFAULT_PORT,
                         help=f"the Create 2's serial port (default {DEFAULT_PORT})")
@@ -290,16 +292,18 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run_robot)
 
 
-def _wait_for_router(endpoint: str, termination: _Termination) -> zenoh.Session | None:
-    """A client session on `endpoint`, retrying until a router answers; None on Ctrl-C."""
+def _wait_for_router(endpoint: str, termination: _Termination,
+                     config: str | None = None) -> zenoh.Session | None:
+    """A client session on `endpoint` (or as the Zenoh `config` file says), retrying until a
+    router answers; None on Ctrl-C."""
     said = False
     while not termination.requested.is_set():
         try:
-            return open_session("client", connect=endpoint, connect_timeout_s=ROUTER_RETRY_S,
-                                lease_ms=LEASE_MS)
+            return open_session("client", connect=endpoint, config_file=config,
+                                connect_timeout_s=ROUTER_RETRY_S, lease_ms=LEASE_MS)
         except ZenohUnavailable:
             if not said:
-                sys.stderr.write(f"waiting for a Zenoh router at {endpoint}...\n")
+                sys.stderr.write(f"waiting for a Zenoh router at {config or endpoint}...\n")
                 said = True
     return None
 
@@ -326,7 +330,7 @@ def run_robot(args: argparse.Namespace) -> int:
     keys = FleetKeys(args.fleet)
     _log_to_stderr(f"robot {robot_id}")
     with _Termination() as termination:
-        session = _wait_for_router(args.connect, termination)
+        session = _wait_for_router(args.connect, termination, args.config)
         if session is None:
             return 0
         with session:
