@@ -29,6 +29,7 @@ from eventstl.onboard.agent import (
     MODE_ESTOP,
     MODE_HAZARD,
     MODE_NO_POSE,
+    MODE_WAITING,
     RobotAgent,
     fetch_mission,
     robot_mission,
@@ -313,8 +314,10 @@ def test_mocap_pose_source_waits_for_a_fix_and_stops_when_it_goes_stale(start_st
                                                                          wait_until):
     stack = start_stack(pose_source="mocap")
     stack.put(KEYS.event("alarm"), "event", event_payload(True))
-    assert wait_until(lambda: stack.agent.mode == MODE_NO_POSE)
-    assert stack.stopped()
+    assert wait_until(lambda: any(activation.item == "answer"
+                                  for activation in stack.agent.activations))
+    time.sleep(0.2)
+    assert stack.agent.mode == MODE_WAITING and stack.stopped()
     for _ in range(20):
         stack.put(KEYS.mocap("r1"), "mocap", mocap_payload(0.0, *stack.fake.pose()))
         if stack.moving():
@@ -323,6 +326,7 @@ def test_mocap_pose_source_waits_for_a_fix_and_stops_when_it_goes_stale(start_st
     assert stack.moving()
     assert wait_until(stack.stopped, timeout_s=3.0)  # no more fixes
     assert wait_until(lambda: stack.agent.mode == MODE_NO_POSE)
+    assert "no motion-capture pose" in stack.feedback.first("no_pose")["message"]
 
 
 def test_the_agent_keeps_its_distance_from_the_other_robots_reported_pose(start_stack,

@@ -21,7 +21,8 @@ ends) while any of these holds, in this order of the published `mode`:
 - `base_lost`: no plan for PLAN_TIMEOUT_S (the base sends one at >= 5 Hz) or the base
   station's liveliness token went away; control resumes when both are back.
 - `no_pose`: with `--pose mocap`, no motion-capture fix for MOCAP_TIMEOUT_S.
-- `waiting`: no plan yet (or mission time before 0): not a fault, no feedback.
+- `waiting`: no plan yet, mission time before 0, or (with `--pose mocap`) no first fix yet:
+  starting up, not a fault, so no feedback.
 
 Otherwise `mode` is the controller's status (ok, idle, relaxed, stopped).
 """
@@ -379,8 +380,11 @@ class RobotAgent:
                        else f"no plan for more than {PLAN_TIMEOUT_S:g} s")
                 holds[MODE_BASE_LOST] = f"{self.robot_id} stopped: {why}"
             if self.pose_source == "mocap":
-                if mocap is None or mocap_age_s > MOCAP_TIMEOUT_S:
-                    holds[MODE_NO_POSE] = f"{self.robot_id} has no motion-capture pose"
+                if mocap is None:
+                    waiting = True
+                elif mocap_age_s > MOCAP_TIMEOUT_S:
+                    holds[MODE_NO_POSE] = (f"{self.robot_id} stopped: no motion-capture pose "
+                                           f"for more than {MOCAP_TIMEOUT_S:g} s")
                 else:
                     self._pose = mocap
             elif state is not None:
