@@ -46,7 +46,7 @@ from eventstl.wire.messages import (
     mocap_payload,
     robot_state_payload,
 )
-from eventstl.wire.session import declare_json_subscriber, put_json
+from eventstl.wire.session import declare_json_subscriber, open_session, put_json
 
 KEYS = FleetKeys("agent-test")
 MISSION_TEXT = """\
@@ -99,6 +99,7 @@ class Feedback:
 @dataclass
 class Stack:
     base: BaseStation
+    base_session: zenoh.Session
     agent: RobotAgent
     fake: FakeCreate2
     client: zenoh.Session
@@ -128,7 +129,8 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
     def start(pose_source: str = "odometry", mode: str = "safe") -> Stack:
         client = zenoh_client()
         feedback = Feedback(client)
-        base = BaseStation(zenoh_client(), compiled, keys=KEYS)
+        base_session = zenoh_client()
+        base = BaseStation(base_session, compiled, keys=KEYS)
         base_thread = threading.Thread(target=base.run, daemon=True)
         base_thread.start()
         cleanups.append(base.close)
@@ -150,7 +152,7 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
         cleanups.append(agent.close)
         cleanups.append(lambda: agent_thread.join(timeout=10))
         cleanups.append(agent.stop)
-        return Stack(base, agent, fake, client, feedback, base_thread)
+        return Stack(base, base_session, agent, fake, client, feedback, base_thread)
 
     try:
         yield start
@@ -182,6 +184,7 @@ def test_an_event_changes_the_activations_and_starts_the_wheels(start_stack, wai
     assert [activation.robot for activation in answer] == ["r1"]
     assert answer[0].t_int > 0.0
     assert stack.agent.mode in CONTROLLING
+    assert wait_until(lambda: stack.agent.events == {"alarm": True})
 
 
 def test_the_agent_publishes_its_state_and_its_liveliness(start_stack, zenoh_client, wait_until):
@@ -216,7 +219,9 @@ def test_losing_the_base_station_stops_the_wheels_and_its_return_resumes(
         start_stack, zenoh_client, compiled, wait_until):
     stack = start_stack()
     _driving(stack, wait_until)
-    stack.base.close()
+    stack.base.stop()
+    stack.base_thread.join(timeout=10)
+    stack.base_session.close()  # as when its process dies: the token goes with the session
     assert wait_until(stack.stopped, timeout_s=3.0)
     assert wait_until(lambda: stack.agent.mode == MODE_BASE_LOST)
     stack.feedback.first("base_lost")
@@ -257,18 +262,29 @@ def test_a_bump_stops_the_robot_until_it_clears(start_stack, wait_until):
     stack.feedback.first("hazard_cleared")
 
 
-def test_a_cliff_trip_is_reported_and_the_mode_recovered_once_it_clears(start_stack,
-                                                                        wait_until):
+def test_a_wheel_drop_trip_is_reported_and_the_mode_recovered_once_it_clears(start_stack,
+                                                                             wait_until):
     stack = start_stack()
     _driving(stack, wait_until)
-    stack.fake.set_cliff(front_left=True, front_right=True)
+    stack.fake.set_wheel_drop(left=True)
     stack.feedback.first("robot_tripped")
     assert stack.stopped() and stack.fake.mode == OIMode.PASSIVE
-    assert "cliff front-left" in stack.feedback.first("hazard")["message"]
-    stack.fake.set_cliff()
+    assert "wheel drop left" in stack.feedback.first("hazard")["message"]
+    stack.fake.set_wheel_drop()
     assert wait_until(lambda: stack.fake.mode == OIMode.SAFE)
     assert wait_until(stack.moving)
     stack.feedback.first("robot_recovered")
+
+
+def test_in_full_mode_a_cliff_stops_the_robot_without_a_firmware_trip(start_stack, wait_until):
+    stack = start_stack(mode="full")
+    _driving(stack, wait_until)
+    stack.fake.set_cliff(right=True)
+    assert wait_until(stack.stopped)
+    assert "cliff right" in stack.feedback.first("hazard")["message"]
+    assert stack.fake.mode == OIMode.FULL and not stack.feedback.of("robot_tripped")
+    stack.fake.set_cliff()
+    assert wait_until(stack.moving)
 
 
 def test_a_robot_that_stops_answering_is_reported_and_reconnected(start_stack, wait_until):
@@ -455,3 +471,39 @@ def test_fetch_mission_says_it_waits_and_gives_up_when_stopped(zenoh_client):
 
     assert fetch_mission(zenoh_client(), KEYS, stop, on_wait=on_wait) is None
     assert waits == [True]
+
+
+def test_robot_command_waits_for_a_router_then_a_base_and_exits_0_on_sigint(free_port):
+    endpoint = f"tcp/127.0.0.1:{free_port}"
+    robot = subprocess.Popen(
+        [sys.executable, "-m", "eventstl", "robot", "r1", "--connect", endpoint,
+         "--fleet", KEYS.fleet, "--port", "/dev/null"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(robot.stderr), daemon=True)
+    reader.start()
+
+    def said(text: str) -> bool:
+        deadline = time.monotonic() + 30.0
+        while not any(text in line for line in list(lines)):
+            if time.monotonic() > deadline or robot.poll() is not None:
+                return False
+            time.sleep(0.02)
+        return True
+
+    router = None
+    try:
+        assert said(f"waiting for a Zenoh router at {endpoint}"), lines
+        router = open_session("router", listen=endpoint)
+        assert said("waiting for the base station"), lines
+        robot.send_signal(signal.SIGINT)
+        assert robot.wait(timeout=30) == 0, lines
+    finally:
+        if robot.poll() is None:
+            robot.kill()
+            robot.wait()
+        reader.join(timeout=5)
+        if router is not None:
+            router.close()

@@ -4,6 +4,7 @@ liveliness and clocks, malformed payloads, the run log, and `eventstl base` as a
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
@@ -281,12 +282,16 @@ def test_base_refuses_bad_options(tmp_path, options, message):
         args.run(args)
 
 
-def test_base_command_records_and_exits_0_on_sigterm(tmp_path, free_port, wait_until):
+def test_base_command_with_a_zenoh_config_records_and_exits_0_on_sigterm(tmp_path, free_port,
+                                                                        wait_until):
     endpoint = f"tcp/127.0.0.1:{free_port}"
+    config = tmp_path / "zenoh.json5"
+    config.write_text(json.dumps({"mode": "router", "listen": {"endpoints": [endpoint]},
+                                  "scouting": {"multicast": {"enabled": False}}}))
     record = tmp_path / "run.mcap"
     base = subprocess.Popen(
         [sys.executable, "-m", "eventstl", "base", str(_write_mission(tmp_path)),
-         "--listen", endpoint, "--fleet", KEYS.fleet, "--record", str(record)],
+         "--config", str(config), "--fleet", KEYS.fleet, "--record", str(record)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )

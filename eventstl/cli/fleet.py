@@ -328,7 +328,6 @@ def run_robot(args: argparse.Namespace) -> int:
         raise MissionError(f"--rate must be within {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, "
                            f"got {args.rate:g}")
     keys = FleetKeys(args.fleet)
-    _log_to_stderr(f"robot {robot_id}")
     with _Termination() as termination:
         session = _wait_for_router(args.connect, termination, args.config)
         if session is None:
@@ -354,6 +353,7 @@ def run_robot(args: argparse.Namespace) -> int:
                 sys.stderr.write(f"eventstl robot: the Create 2 on {args.port} is not ready: "
                                  f"{error}\n")
                 return 1
+            _log_to_stderr(f"robot {robot_id}")
             agent = RobotAgent(session, mission, payload["t0"], robot_id, driver, keys=keys,
                                rate_hz=args.rate, pose_source=args.pose)
             termination.on_request(agent.stop)
