@@ -23,10 +23,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-
-import zenoh
 
 from eventstl.base_station.core import CompiledMission, compile_mission
 from eventstl.base_station.station import BaseStation
@@ -112,41 +109,31 @@ def _at_rest(fake: FakeCreate2) -> None:
     raise TimeoutError("the robot did not come to rest")
 
 
-@dataclass
 class _Stack:
-    """A base station on its own router, a Create 2 and the agent of r1 on a client."""
+    """A base station on its own router (as `eventstl base` runs), a Create 2 and the agent of
+    r1 on a client session, the two loops in threads."""
 
-    endpoint: str
-    router: zenoh.Session
-    base: BaseStation
-    base_thread: threading.Thread
-    robot_session: zenoh.Session
-    agent: RobotAgent
-    agent_thread: threading.Thread
-    fake: FakeCreate2
-
-    @classmethod
-    def start(cls, compiled: CompiledMission, events: dict[str, bool] | None = None) -> _Stack:
-        endpoint = _free_endpoint()
-        router = open_session("router", listen=endpoint)
-        base = BaseStation(router, compiled, keys=KEYS)
+    def __init__(self, compiled: CompiledMission, events: dict[str, bool] | None = None) -> None:
+        self.endpoint = _free_endpoint()
+        self.router = open_session("router", listen=self.endpoint)
+        self.base = BaseStation(self.router, compiled, keys=KEYS)
         for name, value in (events or {}).items():
-            base.core.set_event(name, value)
-        base_thread = threading.Thread(target=base.run, daemon=True)
-        base_thread.start()
-        robot_session = open_session("client", connect=endpoint, connect_timeout_s=10.0)
-        payload = fetch_mission(robot_session, KEYS, threading.Event())
+            self.base.core.set_event(name, value)
+        self.base_thread = threading.Thread(target=self.base.run, daemon=True)
+        self.base_thread.start()
+        self.robot_session = open_session("client", connect=self.endpoint,
+                                          connect_timeout_s=10.0)
+        payload = fetch_mission(self.robot_session, KEYS, threading.Event())
         mission = robot_mission(payload, "r1")
-        fake = FakeCreate2(mission.robot("r1").start)
-        driver = Create2Driver(fake.port_path, start_pose=mission.robot("r1").start,
+        self.fake = FakeCreate2(mission.robot("r1").start)
+        driver = Create2Driver(self.fake.port_path, start_pose=mission.robot("r1").start,
                                frame_wait_s=0.0, not_answering_after_s=0.5,
                                connect_timeout_s=1.0)
         driver.connect()
-        agent = RobotAgent(robot_session, mission, payload["t0"], "r1", driver, keys=KEYS)
-        agent_thread = threading.Thread(target=agent.run, daemon=True)
-        agent_thread.start()
-        return cls(endpoint, router, base, base_thread, robot_session, agent, agent_thread,
-                   fake)
+        self.agent = RobotAgent(self.robot_session, mission, payload["t0"], "r1", driver,
+                                keys=KEYS)
+        self.agent_thread = threading.Thread(target=self.agent.run, daemon=True)
+        self.agent_thread.start()
 
     def wait_for_plan(self) -> None:
         _wait(lambda: self.agent.mode != "waiting", "the agent got no plan")
@@ -172,7 +159,7 @@ class _Stack:
 def time_events_and_ticks(compiled: CompiledMission) -> dict:
     latencies, estops, base_ticks, agent_ticks = [], [], [], []
     for trial in range(EVENT_TRIALS):
-        stack = _Stack.start(compiled)
+        stack = _Stack(compiled)
         cli = open_session("client", connect=stack.endpoint, connect_timeout_s=10.0)
         try:
             stack.wait_for_plan()
@@ -200,7 +187,7 @@ def time_events_and_ticks(compiled: CompiledMission) -> dict:
 def time_base_loss(compiled: CompiledMission) -> dict:
     closed, frozen = [], []
     for trial in range(2 * STOP_TRIALS):
-        stack = _Stack.start(compiled, events={"go": True})
+        stack = _Stack(compiled, events={"go": True})
         try:
             stack.wait_until_moving()
             lost_at = time.monotonic()
