@@ -38,15 +38,18 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from eventstl.sim.fast import RunOutputs, write_outputs
-from eventstl.sim.world import check_create2_only, query_mission, read_ports_file
+from eventstl.sim.world import ROLE_WORLD, check_create2_only, query_mission, read_ports_file
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
-from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, ROLE_ROBOT, FleetKeys
+from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import event_payload
 from eventstl.wire.session import ZenohUnavailable, open_session, put_json
 
 STARTUP_TIMEOUT_S = 90.0
 """How long the base, the world and every robot together may take to come up (s)."""
+START_DELAY_S = 8.0
+"""Mission time 0 comes this long after the base station starts, so the world and the robots
+are up before it: the base serves the mission at once but plans only from t = 0 (s)."""
 STOP_TIMEOUT_S = 10.0
 """How long a child may take to exit after SIGTERM before it gets SIGKILL (s)."""
 RECORD_PAST_END_S = 0.5
@@ -82,9 +85,10 @@ class StackFailed(SystemExit):
 
 @dataclass
 class Child:
-    """One process of the stack and its log."""
+    """One process of the stack and its log; `role` is "base", "world" or "robot"."""
 
     name: str
+    role: str
     process: subprocess.Popen
     log_path: Path
     log_file: IO[bytes]
@@ -97,13 +101,13 @@ class Child:
 
 @dataclass
 class Stack:
-    """The running children; `stop()` ends them in the reverse order of their roles."""
+    """The running children of one run."""
 
     logs_dir: Path
     children: list[Child] = field(default_factory=list)
 
-    def start(self, name: str, argv: Sequence[str]) -> Child:
-        """Start `argv` as a child named `name` (its stdout and stderr go to logs/NAME.log)."""
+    def start(self, name: str, role: str, argv: Sequence[str]) -> Child:
+        """Start `python argv` as child `name` (its stdout and stderr go to logs/NAME.log)."""
         log_path = self.logs_dir / f"{name}.log"
         log_file = log_path.open("wb")
         command = [sys.executable, *argv]
@@ -117,7 +121,7 @@ class Stack:
         except BaseException:
             log_file.close()
             raise
-        child = Child(name, process, log_path, log_file)
+        child = Child(name, role, process, log_path, log_file)
         self.children.append(child)
         return child
 
@@ -143,10 +147,10 @@ class Stack:
                                   f"starting\n{tails}")
             time.sleep(POLL_S)
 
-    def stop(self, names: Sequence[str]) -> dict[str, int]:
-        """SIGTERM the named children together, SIGKILL those still running after
+    def stop(self, role: str) -> dict[str, int]:
+        """SIGTERM the children of `role` together, SIGKILL those still running after
         STOP_TIMEOUT_S; returns their exit codes."""
-        chosen = [child for child in self.children if child.name in names]
+        chosen = [child for child in self.children if child.role == role]
         for child in chosen:
             if child.process.poll() is None:
                 child.process.send_signal(signal.SIGTERM)
@@ -161,17 +165,20 @@ class Stack:
             child.log_file.close()
         return codes
 
-    def stop_all(self) -> dict[str, int]:
-        """Robots first, then the world, then the base station (which records to the end)."""
-        order = sorted(self.children, key=lambda child: _STOP_RANK.get(child.name, 0))
+    def stop_all(self, mission_done: bool) -> dict[str, int]:
+        """Stop every child; returns their exit codes.
+
+        The robots always stop before the world, whose ptys their shutdown still talks to.
+        After a complete run the base station stops first, so its log ends with the mission
+        rather than with every robot reported lost; after a failure or Ctrl-C it stops last,
+        so the log shows how the robots stopped.
+        """
+        roles = (ROLE_BASE, ROLE_ROBOT, ROLE_WORLD) if mission_done else (
+            ROLE_ROBOT, ROLE_WORLD, ROLE_BASE)
         codes: dict[str, int] = {}
-        for rank in sorted({_STOP_RANK.get(child.name, 0) for child in order}):
-            codes.update(self.stop([child.name for child in order
-                                    if _STOP_RANK.get(child.name, 0) == rank]))
+        for role in roles:
+            codes.update(self.stop(role))
         return codes
-
-
-_STOP_RANK = {"world": 1, "base": 2}  # robots (rank 0) stop first
 
 
 def _failure(child: Child, code: int) -> BaseException:
@@ -268,6 +275,73 @@ def _send_due_events(session: zenoh.Session, keys: FleetKeys,
     return next_index
 
 
+@dataclass
+class _Run:
+    """What one full-stack run needs to start its processes and follow the mission."""
+
+    mission_path: str
+    mission: Mission
+    mcap_path: Path
+    ports_path: Path
+    listen: str
+    keys: FleetKeys
+    stack: Stack
+    deadline: float  # monotonic s by which everything must be up
+
+    @property
+    def endpoint(self) -> str:
+        return connect_endpoint(self.listen)
+
+    def start_base(self) -> zenoh.Session:
+        """Start the base station; returns a client session on its router."""
+        duration_s = self.mission.sim.duration_s
+        self.stack.start("base", ROLE_BASE, [
+            "-m", "eventstl", "base", self.mission_path, "--listen", self.listen,
+            "--record", str(self.mcap_path), "--fleet", self.keys.fleet,
+            "--start-delay", f"{START_DELAY_S:g}",
+            "--duration", f"{duration_s + RECORD_PAST_END_S + BASE_DURATION_GRACE_S:g}",
+        ])
+        return _open_client(self.stack, self.endpoint, self.deadline)
+
+    def start_world_and_robots(self, session: zenoh.Session) -> int:
+        """Start the world, then one agent per robot on its pty; returns t0 (Unix ns) once
+        every robot's liveliness token is up."""
+        _, t0_ns = self.stack.wait_for(lambda: query_mission(session, self.keys),
+                                       "the base station did not serve the mission",
+                                       self.deadline)
+        self.stack.start("world", ROLE_WORLD, [
+            "-m", "eventstl.sim.world", "--connect", self.endpoint, "--fleet", self.keys.fleet,
+            "--ports", str(self.ports_path),
+        ])
+        ports = self.stack.wait_for(lambda: read_ports_file(self.ports_path),
+                                    "the world did not create the robots", self.deadline)
+        alive = _AliveRobots(session, self.keys)
+        for robot in self.mission.robots:
+            self.stack.start(f"robot-{robot.name}", ROLE_ROBOT, [
+                "-m", "eventstl", "robot", robot.name, "--connect", self.endpoint,
+                "--fleet", self.keys.fleet, "--port", ports[robot.name], "--pose", "mocap",
+            ])
+        names = set(self.mission.robot_names)
+        self.stack.wait_for(lambda: names <= alive.alive(), "not every robot came up",
+                            self.deadline)
+        return t0_ns
+
+    def follow_mission(self, session: zenoh.Session, t0_ns: int,
+                       schedule: Sequence[ScheduledEvent],
+                       progress: Callable[[float], None]) -> None:
+        """Send the scheduled events at their mission times until the run's end."""
+        end_s = self.mission.sim.duration_s + RECORD_PAST_END_S
+        next_event = 0
+        while True:
+            self.stack.check()
+            t_s = (time.time_ns() - t0_ns) / 1e9
+            next_event = _send_due_events(session, self.keys, schedule, next_event, t_s)
+            progress(t_s)
+            if t_s >= end_s:
+                return
+            time.sleep(POLL_S)
+
+
 def run_stack(
     mission_path: str | Path,
     mission: Mission,
@@ -282,86 +356,54 @@ def run_stack(
 
     `schedule` replaces the mission's sim.events (an empty tuple: no events); `listen` is the
     base station's Zenoh endpoint (default tcp/127.0.0.1:7447, so `eventstl event set` from
-    another terminal reaches the run). Raises MissionError for what the stack cannot run, and
-    StackFailed (exit 1; exit 2 if a child refused its input) when a process fails.
+    another terminal reaches the run). Raises MissionError for what the stack cannot run (or
+    a child that refused its input), StackFailed (exit 1) when a process fails.
     """
     check_stack_mission(mission, speed)
     console = console if console is not None else Console(stderr=True)
     out_dir = Path(out_dir)
     logs_dir = out_dir / "logs"
     logs_dir.mkdir(parents=True, exist_ok=True)
-    mcap_path = out_dir / "run.mcap"
-    mcap_path.unlink(missing_ok=True)
-    ports_path = logs_dir / "ports.json"
-    ports_path.unlink(missing_ok=True)
+    run = _Run(str(mission_path), mission, out_dir / "run.mcap", logs_dir / "ports.json",
+               listen or DEFAULT_ENDPOINT, FleetKeys(fleet), Stack(logs_dir),
+               time.monotonic() + STARTUP_TIMEOUT_S)
+    run.mcap_path.unlink(missing_ok=True)
+    run.ports_path.unlink(missing_ok=True)
     schedule = tuple(sorted(mission.sim.events if schedule is None else schedule,
                             key=lambda event: event.t))
-    listen = listen or DEFAULT_ENDPOINT
-    endpoint = connect_endpoint(listen)
-    keys = FleetKeys(fleet)
     duration_s = mission.sim.duration_s
-    stack = Stack(logs_dir)
-    started_wall = time.monotonic()
+    started_s = time.monotonic()
+    mission_done = False
     columns = (TextColumn("[bold]sim {task.description}"), BarColumn(),
                TextColumn("t = {task.completed:.1f} / {task.total:.0f} s"), TimeElapsedColumn())
-    codes: dict[str, int] = {}
     with _sigterm_as_interrupt(), Progress(*columns, console=console, transient=True,
                                            disable=not console.is_terminal) as bar:
-        task = bar.add_task("starting the base station", total=duration_s)
+        task = bar.add_task("starting", total=duration_s)
         try:
-            deadline = time.monotonic() + STARTUP_TIMEOUT_S
-            stack.start("base", [
-                "-m", "eventstl", "base", str(mission_path), "--listen", listen,
-                "--record", str(mcap_path), "--fleet", fleet,
-                "--duration", f"{duration_s + RECORD_PAST_END_S + BASE_DURATION_GRACE_S:g}",
-            ])
-            session = _open_client(stack, endpoint, deadline)
+            session = run.start_base()
             try:
-                _, t0_ns = stack.wait_for(
-                    lambda: query_mission(session, keys),
-                    "the base station did not serve the mission", deadline)
-                bar.update(task, description="starting the world")
-                stack.start("world", [
-                    "-m", "eventstl.sim.world", "--connect", endpoint, "--fleet", fleet,
-                    "--ports", str(ports_path),
-                ])
-                ports = stack.wait_for(lambda: read_ports_file(ports_path),
-                                       "the world did not create the robots", deadline)
-                bar.update(task, description="starting the robots")
-                alive = _AliveRobots(session, keys)
-                for robot in mission.robots:
-                    stack.start(f"robot-{robot.name}", [
-                        "-m", "eventstl", "robot", robot.name, "--connect", endpoint,
-                        "--fleet", fleet, "--port", ports[robot.name], "--pose", "mocap",
-                    ])
-                names = set(mission.robot_names)
-                stack.wait_for(lambda: names <= alive.alive(),
-                               "not every robot came up", deadline)
+                t0_ns = run.start_world_and_robots(session)
                 ready_t_s = (time.time_ns() - t0_ns) / 1e9
+                if ready_t_s > 0.0:
+                    console.print(f"[yellow]warning:[/] the robots came up {ready_t_s:.1f} s "
+                                  "after the mission started (a slow or busy machine)")
                 bar.update(task, description="mission")
-                next_event = 0
-                while True:
-                    stack.check()
-                    t_s = (time.time_ns() - t0_ns) / 1e9
-                    next_event = _send_due_events(session, keys, schedule, next_event, t_s)
-                    bar.update(task, completed=min(t_s, duration_s))
-                    if t_s >= duration_s + RECORD_PAST_END_S:
-                        break
-                    time.sleep(POLL_S)
+                run.follow_mission(session, t0_ns, schedule, lambda t_s: bar.update(
+                    task, completed=min(max(t_s, 0.0), duration_s)))
+                mission_done = True
             finally:
                 session.close()
         finally:
-            codes = stack.stop_all()
-    outputs_extra = {
+            codes = run.stack.stop_all(mission_done)
+    extra = {
         "simulator": "stack",
         "duration_s": duration_s,
         "rate_hz": mission.sim.rate_hz,
-        "endpoint": listen,
+        "endpoint": run.listen,
         "robots_ready_t_s": ready_t_s,
-        "wall_time_s": time.monotonic() - started_wall,
+        "wall_time_s": time.monotonic() - started_s,
         "exit_codes": codes,
         "logs": str(logs_dir),
         "events": [{"t": event.t, **dict(event.values)} for event in schedule],
     }
-    return write_outputs(out_dir, mcap_path, outputs_extra)
-
+    return write_outputs(out_dir, run.mcap_path, extra)

@@ -1,0 +1,17 @@
+# The lab's fleet: which computer runs what, and where each robot's Create 2 cable is.
+# install.sh reads it (`sudo deploy/install.sh robot r1 --fleet-file /path/to/fleet.yaml`) to
+# write /etc/eventstl/robot-r1.env, the settings of the eventstl-robot@r1 service. Robot ids
+# must be the ids of the mission files you run (`robots:` in the mission).
+fleet: lab                       # the Zenoh key prefix eventstl/lab/...; pass --fleet lab to the CLI
+base:
+  host: base.lab.local           # the base station computer (router, planner, recorder)
+  endpoint: tcp/192.168.50.1:7447  # what robots and `eventstl event|estop|status` connect to
+robots:
+  r1:
+    host: create-r1.lab.local    # the computer riding on (or tethered to) robot r1
+    port: /dev/create2           # its Create 2 cable (deploy/99-create2.rules makes this name)
+    pose: mocap                  # mocap (poses from the motion-capture bridge) or odometry
+  r2:
+    host: create-r2.lab.local
+    port: /dev/create2
+    pose: mocap

@@ -1,0 +1,176 @@
+#!/usr/bin/env bash
+# Install eventstl on a lab computer: a robot computer or the base station.
+#
+#   sudo deploy/install.sh robot ID [--fleet-file FILE] [--prefix DIR]
+#   sudo deploy/install.sh base [--prefix DIR]
+#   deploy/install.sh venv [--prefix DIR]          (only the virtual environment, no root)
+#
+# robot: a venv with eventstl in PREFIX (default /opt/eventstl), the service user `eventstl`
+#        (in group dialout, to open the Create 2's serial port), /etc/eventstl/zenoh-robot.json5,
+#        /etc/eventstl/robot-ID.env (from the fleet file's entry for ID), the udev rule for the
+#        Create 2 cable and the eventstl-robot@.service unit. Enable it with
+#        `systemctl enable --now eventstl-robot@ID`.
+# base:  the venv, the user, /etc/eventstl/zenoh-base.json5, /etc/eventstl/base.env and the
+#        eventstl-base.service unit.
+# Existing files in /etc/eventstl are kept (edit them there); units and the udev rule are
+# replaced. Run it from a checkout of eventstl: it installs that checkout.
+#
+# 64-bit only: piqp (the QP solver every robot runs) has no wheels for 32-bit ARM (armv7l,
+# e.g. 32-bit Raspberry Pi OS); install a 64-bit OS (aarch64) on the robot computers. Spot
+# (spottl, used by the base station for the automaton) ships wheels for x86-64 only in the
+# versions eventstl needs, so the base station must be an x86-64 machine; on an aarch64 robot
+# computer the robot role installs everything except Spot.
+set -euo pipefail
+
+usage() {
+    sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//'
+    exit 2
+}
+
+die() {
+    echo "install.sh: error: $*" >&2
+    exit 2
+}
+
+role="${1:-}"
+[ -n "$role" ] || usage
+shift
+robot_id=""
+if [ "$role" = robot ]; then
+    robot_id="${1:-}"
+    [ -n "$robot_id" ] && [ "${robot_id#-}" = "$robot_id" ] || die "robot: give the robot id, e.g. install.sh robot r1"
+    shift
+fi
+prefix=/opt/eventstl
+fleet_file=""
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --prefix) prefix="${2:?--prefix needs a directory}"; shift 2 ;;
+        --fleet-file) fleet_file="${2:?--fleet-file needs a file}"; shift 2 ;;
+        -h|--help) usage ;;
+        *) die "unknown argument $1" ;;
+    esac
+done
+case "$role" in
+    robot|base|venv) ;;
+    *) die "the role must be robot, base or venv, not '$role'" ;;
+esac
+
+deploy_dir="$(cd "$(dirname "$0")" && pwd)"
+source_dir="$(dirname "$deploy_dir")"
+[ -f "$source_dir/pyproject.toml" ] || die "run install.sh from an eventstl checkout ($source_dir has no pyproject.toml)"
+
+arch="$(uname -m)"
+case "$arch" in
+    x86_64|amd64|aarch64|arm64) ;;
+    armv7l|armv6l|armhf|i386|i686)
+        die "$arch is a 32-bit system: piqp has no wheels for it. Install a 64-bit OS (e.g. 64-bit Raspberry Pi OS or Ubuntu arm64)" ;;
+    *) echo "install.sh: warning: untested architecture $arch" >&2 ;;
+esac
+if [ "$role" = base ] && [ "$arch" != x86_64 ] && [ "$arch" != amd64 ]; then
+    die "the base station needs Spot (spottl), which has wheels for x86-64 only; use an x86-64 computer"
+fi
+
+python="${PYTHON:-python3}"
+"$python" -c 'import sys; sys.exit(not ((3, 10) <= sys.version_info[:2] <= (3, 13)))' \
+    || die "eventstl needs Python 3.10-3.13; set PYTHON=/path/to/python3.x"
+
+if [ "$role" != venv ] && [ "$(id -u)" -ne 0 ]; then
+    die "the $role role installs services and a udev rule: run it with sudo"
+fi
+
+echo "== virtual environment in $prefix/venv"
+mkdir -p "$prefix"
+"$python" -m venv "$prefix/venv"
+pip="$prefix/venv/bin/pip"
+"$pip" install --quiet --upgrade pip
+if [ "$arch" = x86_64 ] || [ "$arch" = amd64 ]; then
+    "$pip" install --quiet "$source_dir"
+else
+    # No Spot wheel here: install eventstl without its dependencies, then every dependency
+    # its metadata lists except spottl.
+    "$pip" install --quiet --no-deps "$source_dir"
+    "$prefix/venv/bin/python" - <<'EOF' > "$prefix/requirements-robot.txt"
+from importlib.metadata import requires
+for requirement in requires("eventstl") or []:
+    if "extra ==" not in requirement and not requirement.startswith("spottl"):
+        print(requirement)
+EOF
+    "$pip" install --quiet -r "$prefix/requirements-robot.txt"
+fi
+"$prefix/venv/bin/python" -c "import piqp, zenoh, pycreate2" || die "the venv is incomplete"
+echo "   $("$prefix/venv/bin/eventstl" --version 2>/dev/null || echo "eventstl installed (the CLI needs Spot on this machine for its base/check/sim commands)")"
+
+[ "$role" = venv ] && exit 0
+
+echo "== service user eventstl"
+if ! id eventstl >/dev/null 2>&1; then
+    useradd --system --home-dir "$prefix" --shell /usr/sbin/nologin eventstl
+fi
+usermod -a -G dialout eventstl
+install -d -o eventstl -g eventstl "$prefix/runs"
+
+echo "== /etc/eventstl"
+install -d /etc/eventstl
+keep_or_install() {  # keep_or_install SOURCE TARGET: never overwrite the lab's edited settings
+    if [ -e "$2" ]; then
+        echo "   kept $2"
+    else
+        install -m 0644 "$1" "$2"
+        echo "   wrote $2"
+    fi
+}
+
+if [ "$role" = base ]; then
+    keep_or_install "$deploy_dir/zenoh-base.json5" /etc/eventstl/zenoh-base.json5
+    if [ ! -e /etc/eventstl/base.env ]; then
+        cat > /etc/eventstl/base.env <<EOF
+# Settings of eventstl-base.service (see deploy/README.md).
+EVENTSTL_MISSION=$prefix/missions/mission.yaml
+EVENTSTL_FLEET=default
+# Mission time 0 comes this many seconds after the start: time to restart the robots' agents.
+EVENTSTL_START_DELAY=10
+EOF
+        echo "   wrote /etc/eventstl/base.env (set EVENTSTL_MISSION)"
+    fi
+    install -d -o eventstl -g eventstl "$prefix/missions"
+    install -m 0644 "$deploy_dir/eventstl-base.service" /etc/systemd/system/
+else
+    keep_or_install "$deploy_dir/zenoh-robot.json5" /etc/eventstl/zenoh-robot.json5
+    env_file="/etc/eventstl/robot-$robot_id.env"
+    if [ -e "$env_file" ]; then
+        echo "   kept $env_file"
+    else
+        [ -n "$fleet_file" ] || fleet_file="$deploy_dir/fleet.example.yaml"
+        "$prefix/venv/bin/python" - "$fleet_file" "$robot_id" > "$env_file" <<'EOF'
+import sys
+import yaml
+
+path, robot_id = sys.argv[1], sys.argv[2]
+with open(path) as stream:
+    fleet = yaml.safe_load(stream)
+robots = fleet.get("robots") or {}
+if robot_id not in robots:
+    sys.exit(f"{path}: error: no robot {robot_id!r} (robots: {', '.join(robots) or 'none'})")
+robot = robots[robot_id]
+print(f"# Settings of eventstl-robot@{robot_id}.service, from {path}.")
+print(f"EVENTSTL_FLEET={fleet.get('fleet', 'default')}")
+print(f"EVENTSTL_PORT={robot.get('port', '/dev/create2')}")
+print(f"EVENTSTL_POSE={robot.get('pose', 'odometry')}")
+EOF
+        echo "   wrote $env_file from $fleet_file"
+    fi
+    install -m 0644 "$deploy_dir/99-create2.rules" /etc/udev/rules.d/
+    udevadm control --reload-rules && udevadm trigger --subsystem-match=tty || true
+    install -m 0644 "$deploy_dir/eventstl-robot@.service" /etc/systemd/system/
+fi
+sed -i "s|/opt/eventstl|$prefix|g" /etc/systemd/system/eventstl-*.service
+systemctl daemon-reload
+
+echo "== done"
+if [ "$role" = base ]; then
+    echo "   edit /etc/eventstl/base.env, then: systemctl enable --now eventstl-base"
+else
+    echo "   edit the base address in /etc/eventstl/zenoh-robot.json5, then:"
+    echo "   systemctl enable --now eventstl-robot@$robot_id"
+fi
