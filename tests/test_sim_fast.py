@@ -104,3 +104,18 @@ def test_bad_arguments_exit_2_with_a_message(tmp_path, capsys, argument, message
                  "--out", str(tmp_path / "out"), *argument])
     assert code == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("radius", [0.1, 0.06])
+def test_a_create2_meets_a_goal_disk_smaller_than_its_control_point_lead(tmp_path, radius) -> None:
+    mission = tmp_path / "small.yaml"
+    mission.write_text(
+        "name: small\nevents: [go]\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
+        f"spec: |\n  east: G(go -> F[0,10] dist(r1, [0.3, 0]) < {radius})\n"
+        "sim: {duration: 8, rate_hz: 20, events: [{t: 0.3, go: true}, {t: 0.6, go: false}]}\n"
+    )
+    out = tmp_path / "out"
+    assert main(["sim", str(mission), "--fast", "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["items"]["east"]["robustness"] > 0.0
+    assert report["relaxed_robot_steps"] == 0, "the QP never fought an unreachable margin"

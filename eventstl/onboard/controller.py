@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,7 +21,7 @@ from eventstl.onboard.cbf import (
     hold_barrier,
     reach_barrier,
 )
-from eventstl.onboard.models import make_model
+from eventstl.onboard.models import CREATE2_LOOK_AHEAD_M, make_model
 from eventstl.onboard.nominal import NominalController, NominalSettings
 from eventstl.onboard.qp import (
     HOLD_SLACK_PENALTY,
@@ -31,12 +30,12 @@ from eventstl.onboard.qp import (
     SOLVED,
     CbfQp,
 )
-from eventstl.spec.abstraction import HOLD, REACH, Activation
+from eventstl.spec.abstraction import HOLD, REACH, REACH_MARGIN, Abstraction, Activation
 from eventstl.spec.ast import Mission
 from eventstl.spec.predicates import CompiledPredicate, Disk
 
-if TYPE_CHECKING:
-    from eventstl.spec.abstraction import Abstraction
+MIN_LOOK_AHEAD_M = 0.02
+"""The shortest control-point lead a Create 2 gets (m); see _look_ahead_for."""
 
 STATUS_OK = "ok"
 """Every active CBF row is met."""
@@ -105,6 +104,28 @@ def _own_disk(
     return (shape.center, shape.radius, shape.inside)
 
 
+def _look_ahead_for(abstraction: Abstraction, robot: str) -> float:
+    """A Create 2 control-point distance (m) that still fits the robot's smallest goal disk.
+
+    The REACH template asks the control point to be REACH_MARGIN + l inside a goal disk, so
+    the default l = 0.1 m cannot meet a disk of radius 0.15 m or less and the QP would fight
+    it at full wheel speed. Smaller goals get a shorter lead (slower sideways corrections),
+    kept to 70% of what the disk allows and at least MIN_LOOK_AHEAD_M.
+    """
+    radii = [
+        predicate.shape.radius
+        for prop in abstraction.propositions
+        if prop.kind == REACH and robot in prop.robots
+        for predicate in (abstraction.predicates[index] for index in prop.predicates)
+        if isinstance(predicate.shape, Disk) and predicate.shape.inside
+        and predicate.shape.robot == robot
+    ]
+    if not radii:
+        return CREATE2_LOOK_AHEAD_M
+    fitting = 0.7 * min(radii) - REACH_MARGIN
+    return min(CREATE2_LOOK_AHEAD_M, max(MIN_LOOK_AHEAD_M, fitting))
+
+
 class RobotController:
     """The CBF-QP controller of robot `robot_name` of `mission`."""
 
@@ -124,7 +145,9 @@ class RobotController:
         self._index = mission.robot_index(robot_name)
         self._slice = slice(3 * self._index, 3 * self._index + 3)
         self._state_size = 3 * len(mission.robots)
-        self.model = make_model(mission.robots[self._index])
+        self.model = make_model(
+            mission.robots[self._index], _look_ahead_for(abstraction, robot_name)
+        )
         self._models = {robot.name: make_model(robot) for robot in mission.robots}
         self._slices = {
             robot.name: slice(3 * k, 3 * k + 3) for k, robot in enumerate(mission.robots)

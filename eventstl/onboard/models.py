@@ -193,12 +193,13 @@ class Create2Model:
 RobotModel = HolonomicModel | Create2Model
 
 
-def make_model(robot: RobotSpec) -> RobotModel:
-    """The model for a robot of the mission (`model:` in the mission file)."""
+def make_model(robot: RobotSpec, look_ahead_m: float = CREATE2_LOOK_AHEAD_M) -> RobotModel:
+    """The model for a robot of the mission (`model:` in the mission file); `look_ahead_m` is a
+    Create 2's control-point distance."""
     if robot.model == "holonomic":
         if robot.max_speed is None:
             raise ValueError(f"holonomic robot {robot.name} needs max_speed")
         return HolonomicModel(robot.max_speed)
     if robot.model == "create2":
-        return Create2Model()
+        return Create2Model(look_ahead_m)
     raise ValueError(f"robot {robot.name}: unknown model {robot.model!r}")
