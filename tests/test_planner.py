@@ -226,3 +226,15 @@ def test_reactions_are_not_pursued_before_their_event(tmp_path) -> None:
     plan = planner.step(0.0, state_of(mission), {"approach": False, "align": False})
     active = {activation.prop for activation in plan.active}
     assert active == {"reach1", "reach2", "reach3", "reach4"} | {f"apart_{k}" for k in range(1, 7)}
+
+
+def test_a_met_reaction_keeps_its_plan_while_the_event_stays_on(tmp_path) -> None:
+    mission = load_mission(EXAMPLES / "paper_physical.yaml")
+    planner = planner_for(mission, disk_oracle, tmp_path)
+    done = state_of(mission, r1=(-2.0, 1.0, 0.0), r2=(2.0, 1.0, 0.0))
+    for step in range(20):
+        planner.step(1.0 + 0.1 * step, done, {"alarm": False})
+    at_exit = state_of(mission, r1=(0.0, -1.0, 0.0), r2=(2.0, 1.0, 0.0))
+    plans = [planner.step(4.0 + 0.1 * step, at_exit, {"alarm": True}) for step in range(30)]
+    assert all("psi3" in props_of(plan, "r1") for plan in plans), "r1 is held at the exit"
+    assert len({plan.seq for plan in plans}) <= 2, "no new plan every tick"

@@ -294,18 +294,31 @@ class Planner:
                 continue
             h_now = min(h[i] for i in prop.predicates)
             previous = self._cbf_on.get(prop.name)
-            if previous is None or previous.window != window:
+            if previous is None or (
+                previous.window != window and not self._still_serves(previous, index, t, h)
+            ):
                 previous = _CbfOn(t_on=min(t, window.start) if prop.kind == HOLD else t,
                                   h0=h_now, window=window)
             switched_on[prop.name] = previous
-            a = max(0.0, window.start - previous.t_on)
-            b = window.end - previous.t_on
+            a = max(0.0, previous.window.start - previous.t_on)
+            b = previous.window.end - previous.t_on
             for robot in prop.robots:
                 active.append(
                     Activation(prop.name, prop.item, robot, previous.t_on, a, b, previous.h0)
                 )
         self._cbf_on = switched_on
         return tuple(active)
+
+    def _still_serves(self, previous: _CbfOn, index: int, t: float, h: list[float]) -> bool:
+        """Whether a REACH CBF whose goal is met, with nothing open, can stay as it is.
+
+        While a trigger stays on and mu keeps holding, each instant's obligation is met at
+        once and the window would move every tick; keeping the CBF until half its window is
+        left holds the robot just as well without a new plan every tick.
+        """
+        prop = self._props[index]
+        return (prop.kind == REACH and not self._obligations[index].is_open
+                and self._met(index, h) and previous.window.end - t > 0.5 * (prop.b - prop.a))
 
     def _window_now(self, index: int, t: float) -> Window | None:
         """The window a required proposition's CBF should serve at t, None if none is due."""
