@@ -99,7 +99,11 @@ EOF
     "$pip" install --quiet -r "$prefix/requirements-robot.txt"
 fi
 "$prefix/venv/bin/python" -c "import piqp, zenoh, pycreate2" || die "the venv is incomplete"
-echo "   $("$prefix/venv/bin/eventstl" --version 2>/dev/null || echo "eventstl installed (the CLI needs Spot on this machine for its base/check/sim commands)")"
+command="robot"
+[ "$role" = base ] && command="base"
+"$prefix/venv/bin/eventstl" "$command" --help >/dev/null \
+    || die "\`eventstl $command --help\` fails in $prefix/venv (see above)"
+echo "   $("$prefix/venv/bin/eventstl" --version)"
 
 [ "$role" = venv ] && exit 0
 
