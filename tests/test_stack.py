@@ -409,3 +409,45 @@ def test_an_event_set_from_the_cli_during_a_run_reaches_the_robot(tmp_path, wait
     still = [state for state in run.states["r1"] if state["t"] < confirmed_t - 0.2]
     assert still and all(math.hypot(state["x"], state["y"]) < 0.01 for state in still)
     assert min(math.hypot(state["x"] - 1.0, state["y"]) for state in run.states["r1"]) < 0.3
+
+
+def _children_of(pid: int) -> set[int]:
+    """Pids whose parent is `pid` (from /proc)."""
+    children = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            children.add(int(stat.parent.name))
+    return children
+
+
+@pytest.mark.e2e
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_interrupting_a_run_stops_every_process(tmp_path, wait_until, signum):
+    out = tmp_path / "out"
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "eventstl", "sim", str(PHYSICAL), "--out", str(out),
+         "--listen", f"tcp/127.0.0.1:{free_tcp_port()}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        robot_logs = [out / "logs" / f"robot-{robot}.log" for robot in ("r1", "r2")]
+        assert wait_until(lambda: all(log.exists() and "controlling at" in log.read_text()
+                                      for log in robot_logs), timeout_s=90)
+        children = _children_of(sim.pid)
+        assert len(children) == 4  # base, world, two robots
+        sim.send_signal(signum)
+        _, stderr = sim.communicate(timeout=60)
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+            sim.communicate()
+    assert sim.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    assert not any(_alive(pid) for pid in children)
+    assert not (out / "report.json").exists()
+    base_log = (out / "logs" / "base.log").read_text()
+    assert "robot r1 is lost" in base_log  # the robots stopped before the base
