@@ -36,8 +36,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _load(path: Path):
-    spec = importlib.util.spec_from_file_location(f"eventstl_bench_{path.stem}", path)
+    """Import a bench file as a module (registered, so dataclasses in it work)."""
+    name = f"eventstl_bench_{path.stem}"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
 
