@@ -15,6 +15,7 @@ import math
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -200,13 +201,24 @@ def test_children_do_not_outlive_a_killed_launcher(tmp_path, wait_until):
     assert wait_until(lambda: not _alive(child_pid), timeout_s=15)
 
 
-def test_a_base_that_cannot_listen_fails_the_run_with_its_log(tmp_path, zenoh_router):
+def test_a_run_refuses_an_endpoint_where_a_router_already_answers(tmp_path, zenoh_router):
     mission = load_mission(PHYSICAL)
-    with pytest.raises(StackFailed) as failure:
+    with pytest.raises(MissionError, match="a Zenoh router already answers at .*--listen"):
         run_stack(PHYSICAL, mission, tmp_path / "out", (), listen=zenoh_router.endpoint)
+    assert not (tmp_path / "out" / "logs" / "base.log").exists()
+
+
+def test_a_base_that_cannot_listen_fails_the_run_with_its_log(tmp_path):
+    mission = load_mission(PHYSICAL)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as squatter:
+        squatter.bind(("127.0.0.1", 0))
+        squatter.listen()
+        endpoint = f"tcp/127.0.0.1:{squatter.getsockname()[1]}"
+        with pytest.raises(StackFailed) as failure:
+            run_stack(PHYSICAL, mission, tmp_path / "out", (), listen=endpoint)
     message = str(failure.value)
     assert "base exited with code 1" in message
-    assert f"cannot listen on {zenoh_router.endpoint}" in message
+    assert f"cannot listen on {endpoint}" in message
     assert (tmp_path / "out" / "logs" / "base.log").exists()
     assert not (tmp_path / "out" / "report.json").exists()
 

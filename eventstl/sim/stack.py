@@ -2,16 +2,18 @@
 
 Process layout (each a `sys.executable -m ...` child, so the same environment runs them all):
 
-    base station   eventstl base MISSION --listen EP --record OUT/run.mcap --duration D
+    base station   eventstl base MISSION --listen EP --record OUT/run.mcap --start-delay S
     world          python -m eventstl.sim.world --connect EP --ports OUT/logs/ports.json
     one per robot  eventstl robot ID --connect EP --port PTY --pose mocap
 
-The base station is the Zenoh router. The world serves one simulated Create 2 per robot on a pty
+The base station is the Zenoh router; mission time 0 is START_DELAY_S after it starts, so the
+world and the robots are up by then. The world serves one simulated Create 2 per robot on a pty
 and publishes the true poses on `mocap/{id}`; each onboard agent drives its pty like a USB
 cable and localises from that motion capture. This launcher is a Zenoh client too: it puts the
-scheduled events on `event/{name}` exactly as `eventstl event set` does, shows the mission
-time, then stops robots, world and base (in that order, so the base records to the end) and
-verifies the recording like `--fast` does. Children's output goes to OUT/logs/NAME.log.
+scheduled events on `event/{name}` exactly as `eventstl event set` does and shows the mission
+time. At the end it stops the base station (its log ends with the mission), the robots, then
+the world, and verifies the recording like `--fast` does; on a failure or Ctrl-C the robots
+stop first and the base last. Children's output goes to OUT/logs/NAME.log.
 
 Why no `--speed`: the simulated Creates, the onboard control loops and the base station all run
 on the wall clock (mission time is now - t0 on every process, the Create's sensor stream comes
@@ -58,6 +60,7 @@ BASE_DURATION_GRACE_S = 10.0
 """The base station's own --duration is this much longer than the run: it stops by itself only
 if this launcher could not stop it (s)."""
 POLL_S = 0.05
+FREE_CHECK_S = 0.3
 LOG_TAIL_LINES = 25
 EXIT_BAD_INPUT = 2
 
@@ -65,7 +68,7 @@ EXIT_BAD_INPUT = 2
 # dies, even by SIGKILL, so no base, world or robot outlives it; then exec the command.
 _ORPHAN_GUARD = (
     "import ctypes, os, signal, sys\n"
-    "ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)\n"
+    "ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)\n"  # PR_SET_PDEATHSIG
     "if os.getppid() != int(sys.argv[1]):\n"
     "    os._exit(1)\n"
     "os.execv(sys.argv[2], sys.argv[2:])\n"
@@ -251,6 +254,18 @@ class _AliveRobots:
             return set(self._alive)
 
 
+def check_endpoint_free(endpoint: str) -> None:
+    """Refuse to start where a Zenoh router already answers: the world and the robots would
+    join that other run (its base station or simulation) instead of ours."""
+    try:
+        session = open_session("client", connect=endpoint, connect_timeout_s=FREE_CHECK_S)
+    except ZenohUnavailable:
+        return
+    session.close()
+    raise MissionError(f"a Zenoh router already answers at {endpoint} (another base station "
+                       "or simulation?): stop it, or run on another endpoint with --listen")
+
+
 def _open_client(stack: Stack, endpoint: str, deadline: float) -> zenoh.Session:
     """A client session to the base station's router, once the router listens."""
 
@@ -367,6 +382,7 @@ def run_stack(
     run = _Run(str(mission_path), mission, out_dir / "run.mcap", logs_dir / "ports.json",
                listen or DEFAULT_ENDPOINT, FleetKeys(fleet), Stack(logs_dir),
                time.monotonic() + STARTUP_TIMEOUT_S)
+    check_endpoint_free(run.endpoint)
     run.mcap_path.unlink(missing_ok=True)
     run.ports_path.unlink(missing_ok=True)
     schedule = tuple(sorted(mission.sim.events if schedule is None else schedule,
