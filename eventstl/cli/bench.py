@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
         unknown = wanted - {path.stem for path in paths}
         if unknown:
             known = ", ".join(path.stem.removeprefix("bench_") for path in paths)
-            raise MissionError(f"unknown benchmark {sorted(unknown)[0]!r} (known: {known})")
+            name = sorted(unknown)[0].removeprefix("bench_")
+            raise MissionError(f"unknown benchmark {name!r} (known: {known})")
         paths = [path for path in paths if path.stem in wanted]
     results = {}
     for path in paths:

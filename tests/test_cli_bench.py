@@ -1,0 +1,20 @@
+"""`eventstl bench`: finds the benchmarks beside the package and reports their results."""
+
+from __future__ import annotations
+
+import json
+
+from eventstl.cli import main
+
+
+def test_bench_prep_prints_json_results(capsys) -> None:
+    assert main(["bench", "--only", "prep", "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    assert set(results) == {"prep"}
+    assert results["prep"]["states"] == 280 and results["prep"]["edges"] == 21120
+
+
+def test_unknown_benchmark_is_bad_input(capsys) -> None:
+    assert main(["bench", "--only", "nosuch"]) == 2
+    error = capsys.readouterr().err
+    assert "unknown benchmark 'nosuch'" in error and "prep" in error
