@@ -14,8 +14,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# The paper's physical demo on the full simulated stack: base station, one `eventstl robot`
+# per robot driving a simulated Create 2 through pycreate2 over a pty, and a world process.
 demo: $(STAMP)
 	$(BIN)/eventstl check examples/paper_physical.yaml
+	$(BIN)/eventstl sim examples/paper_physical.yaml --out runs/paper-physical
 
 test: $(STAMP)
 	$(BIN)/ruff check .
