@@ -2,7 +2,7 @@
 # install.sh reads it (`sudo deploy/install.sh robot r1 --fleet-file /path/to/fleet.yaml`) to
 # write /etc/eventstl/robot-r1.env, the settings of the eventstl-robot@r1 service. Robot ids
 # must be the ids of the mission files you run (`robots:` in the mission).
-fleet: lab                       # the Zenoh key prefix eventstl/lab/...; pass --fleet lab to the CLI
+fleet: default                   # key prefix eventstl/default/...; another name needs --fleet NAME everywhere
 base:
   host: base.lab.local           # the base station computer (router, planner, recorder)
   endpoint: tcp/192.168.50.1:7447  # what robots and `eventstl event|estop|status` connect to

@@ -146,22 +146,9 @@ else
         echo "   kept $env_file"
     else
         [ -n "$fleet_file" ] || fleet_file="$deploy_dir/fleet.example.yaml"
-        "$prefix/venv/bin/python" - "$fleet_file" "$robot_id" > "$env_file" <<'EOF'
-import sys
-import yaml
-
-path, robot_id = sys.argv[1], sys.argv[2]
-with open(path) as stream:
-    fleet = yaml.safe_load(stream)
-robots = fleet.get("robots") or {}
-if robot_id not in robots:
-    sys.exit(f"{path}: error: no robot {robot_id!r} (robots: {', '.join(robots) or 'none'})")
-robot = robots[robot_id]
-print(f"# Settings of eventstl-robot@{robot_id}.service, from {path}.")
-print(f"EVENTSTL_FLEET={fleet.get('fleet', 'default')}")
-print(f"EVENTSTL_PORT={robot.get('port', '/dev/create2')}")
-print(f"EVENTSTL_POSE={robot.get('pose', 'odometry')}")
-EOF
+        "$prefix/venv/bin/python" "$deploy_dir/fleet_env.py" "$fleet_file" "$robot_id" \
+            > "$env_file.new" || { rm -f "$env_file.new"; die "no settings for $robot_id"; }
+        mv "$env_file.new" "$env_file"
         echo "   wrote $env_file from $fleet_file"
     fi
     install -m 0644 "$deploy_dir/99-create2.rules" /etc/udev/rules.d/

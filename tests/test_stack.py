@@ -290,6 +290,25 @@ def test_systemd_units_run_the_commands_with_their_real_flags():
             assert f"{flag} " in help_text, (unit.name, flag)
 
 
+def test_fleet_file_entries_become_robot_settings(tmp_path):
+    made = subprocess.run([sys.executable, str(DEPLOY / "fleet_env.py"),
+                           str(DEPLOY / "fleet.example.yaml"), "r2"],
+                          capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    settings = dict(line.split("=", 1) for line in made.stdout.splitlines()
+                    if not line.startswith("#"))
+    assert settings == {"EVENTSTL_FLEET": "default", "EVENTSTL_PORT": "/dev/create2",
+                        "EVENTSTL_POSE": "mocap"}
+    (tmp_path / "fleet.yaml").write_text("robots:\n  r1: {pose: gps}\n")
+    for robot, complaint in (("r7", "no robot 'r7' (robots: r1)"),
+                             ("r1", "pose must be one of odometry, mocap, got 'gps'")):
+        refused = subprocess.run([sys.executable, str(DEPLOY / "fleet_env.py"),
+                                  str(tmp_path / "fleet.yaml"), robot],
+                                 capture_output=True, text=True)
+        assert refused.returncode == 2 and complaint in refused.stderr
+        assert refused.stdout == ""
+
+
 def test_install_sh_is_valid_bash_and_refuses_32_bit_arm():
     assert subprocess.run(["bash", "-n", str(DEPLOY / "install.sh")]).returncode == 0
     text = (DEPLOY / "install.sh").read_text()

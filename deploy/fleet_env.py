@@ -1,0 +1,53 @@
+"""Print the systemd environment file of one robot's agent from the lab's fleet file.
+
+    python fleet_env.py FLEET_FILE ROBOT_ID > /etc/eventstl/robot-ROBOT_ID.env
+
+install.sh runs it; eventstl-robot@ROBOT_ID.service reads the result (EVENTSTL_FLEET,
+EVENTSTL_PORT, EVENTSTL_POSE). A robot missing from the file, or a bad pose source, is an
+error (exit 2), not a silent default.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import yaml
+
+POSE_SOURCES = ("odometry", "mocap")
+
+
+def robot_env(fleet: dict, robot_id: str, path: str) -> str:
+    robots = fleet.get("robots") or {}
+    if robot_id not in robots:
+        raise ValueError(f"{path}: error: no robot {robot_id!r} "
+                         f"(robots: {', '.join(robots) or 'none'})")
+    robot = robots[robot_id] or {}
+    pose = robot.get("pose", "odometry")
+    if pose not in POSE_SOURCES:
+        raise ValueError(f"{path}: error: robot {robot_id}: pose must be one of "
+                         f"{', '.join(POSE_SOURCES)}, got {pose!r}")
+    return "\n".join([
+        f"# Settings of eventstl-robot@{robot_id}.service, from {path}.",
+        f"EVENTSTL_FLEET={fleet.get('fleet', 'default')}",
+        f"EVENTSTL_PORT={robot.get('port', '/dev/create2')}",
+        f"EVENTSTL_POSE={pose}",
+    ]) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 2:
+        sys.stderr.write(__doc__)
+        return 2
+    path, robot_id = argv
+    try:
+        with open(path) as stream:
+            fleet = yaml.safe_load(stream) or {}
+        sys.stdout.write(robot_env(fleet, robot_id, path))
+    except (OSError, yaml.YAMLError, ValueError) as error:
+        sys.stderr.write(f"{error}\n")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
