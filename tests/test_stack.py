@@ -31,12 +31,14 @@ from eventstl.sim import stack as stack_module
 from eventstl.sim.stack import (
     Stack,
     StackFailed,
+    StackRun,
     check_stack_mission,
     connect_endpoint,
     run_stack,
 )
+from eventstl.spec.ast import ScheduledEvent
 from eventstl.spec.errors import MissionError
-from eventstl.spec.mission import load_mission
+from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.session import ZenohUnavailable, open_session, session_config
 
@@ -221,6 +223,31 @@ def test_a_base_that_cannot_listen_fails_the_run_with_its_log(tmp_path):
     assert f"cannot listen on {endpoint}" in message
     assert (tmp_path / "out" / "logs" / "base.log").exists()
     assert not (tmp_path / "out" / "report.json").exists()
+
+
+def test_scheduled_events_are_put_like_the_cli_puts_them_at_their_mission_times(
+        tmp_path, zenoh_router, zenoh_client, wait_until):
+    """Changes due at t = 0 go out before the mission starts (the base holds them); later
+    ones at their mission time. The puts are what `eventstl event set|clear` puts."""
+    received: list[tuple[int, str, dict]] = []
+    zenoh_router.session.declare_subscriber(
+        FleetKeys().any_event,
+        lambda sample: received.append((time.time_ns(), str(sample.key_expr),
+                                        json.loads(sample.payload.to_bytes()))))
+    mission = parse_mission_text(CLI_EVENT_MISSION.replace("duration: 10", "duration: 0.2"))
+    run = StackRun("cli-event.yaml", mission, tmp_path / "run.mcap",
+                            tmp_path / "ports.json", zenoh_router.endpoint, FleetKeys(),
+                            Stack(tmp_path), time.monotonic() + 30)
+    schedule = (ScheduledEvent(0.0, (("go", True),)), ScheduledEvent(0.3, (("go", False),)))
+    t0_ns = time.time_ns() + 1_000_000_000
+    seen: list[float] = []
+    run.follow_mission(zenoh_client(), t0_ns, schedule, seen.append)
+    assert wait_until(lambda: len(received) == 2, timeout_s=5)
+    (on_ns, on_key, on), (off_ns, off_key, off) = received
+    assert on_key == off_key == "eventstl/default/event/go"
+    assert (on, off) == ({"v": 1, "value": True}, {"v": 1, "value": False})
+    assert on_ns < t0_ns <= t0_ns + 300_000_000 <= off_ns
+    assert seen[0] < 0.0 and seen[-1] >= 0.7
 
 
 # --- the deploy folder ------------------------------------------------------------------------

@@ -291,7 +291,7 @@ def _send_due_events(session: zenoh.Session, keys: FleetKeys,
 
 
 @dataclass
-class _Run:
+class StackRun:
     """What one full-stack run needs to start its processes and follow the mission."""
 
     mission_path: str
@@ -350,7 +350,10 @@ class _Run:
         while True:
             self.stack.check()
             t_s = (time.time_ns() - t0_ns) / 1e9
-            next_event = _send_due_events(session, self.keys, schedule, next_event, t_s)
+            # Changes due at t = 0 go out during the start delay (the base holds them), so the
+            # first plan already sees them, as in `--fast`.
+            next_event = _send_due_events(session, self.keys, schedule, next_event,
+                                          max(t_s, 0.0))
             progress(t_s)
             if t_s >= end_s:
                 return
@@ -379,7 +382,7 @@ def run_stack(
     out_dir = Path(out_dir)
     logs_dir = out_dir / "logs"
     logs_dir.mkdir(parents=True, exist_ok=True)
-    run = _Run(str(mission_path), mission, out_dir / "run.mcap", logs_dir / "ports.json",
+    run = StackRun(str(mission_path), mission, out_dir / "run.mcap", logs_dir / "ports.json",
                listen or DEFAULT_ENDPOINT, FleetKeys(fleet), Stack(logs_dir),
                time.monotonic() + STARTUP_TIMEOUT_S)
     check_endpoint_free(run.endpoint)
