@@ -390,7 +390,9 @@ def test_full_stack_log_covers_the_mission_and_shows_the_alarm(physical_runs):
     for robot in ("r1", "r2"):
         times = [state["t"] for state in run.states[robot]]
         assert min(times) <= 0.1 and max(times) >= 40.0
-        running = [state for state in run.states[robot] if 0.0 <= state["t"] <= 40.0]
+        # From just after the first plan (the base plans from t = 0) to the end, the robots
+        # are controlled: no safety stop (base_lost, no_pose, ...), no "waiting", no "stopped".
+        running = [state for state in run.states[robot] if 0.2 <= state["t"] <= 40.0]
         assert {state["mode"] for state in running} <= {"ok", "idle", "relaxed"}
     alarm_on = [message["t"] for message in run.events if message["values"]["alarm"]]
     assert 17.0 <= min(alarm_on) <= 17.5
