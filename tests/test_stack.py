@@ -389,19 +389,21 @@ def test_full_stack_log_covers_the_mission_and_shows_the_alarm(physical_runs):
     run = read_run(out / "run.mcap")
     for robot in ("r1", "r2"):
         times = [state["t"] for state in run.states[robot]]
-        assert min(times) <= 0.1 and max(times) >= 40.0
+        assert min(times) <= 0.1 and max(times) >= 40.0, (robot, min(times), max(times))
         # From just after the first plan (the base plans from t = 0) to the end, the robots
         # are controlled: no safety stop (base_lost, no_pose, ...), no "waiting", no "stopped".
         running = [state for state in run.states[robot] if 0.2 <= state["t"] <= 40.0]
-        assert {state["mode"] for state in running} <= {"ok", "idle", "relaxed"}
+        odd = [(state["t"], state["mode"]) for state in running
+               if state["mode"] not in ("ok", "idle", "relaxed")]
+        assert not odd, (robot, odd[:5])
     alarm_on = [message["t"] for message in run.events if message["values"]["alarm"]]
-    assert 17.0 <= min(alarm_on) <= 17.5
+    assert 17.0 <= min(alarm_on) <= 17.5, min(alarm_on)
     assert all(not message["values"]["alarm"] for message in run.events
                if message["t"] < 17.0)
     assert {path.name for path in (out / "logs").iterdir()} >= {
         "base.log", "world.log", "robot-r1.log", "robot-r2.log"}
     assert (out / "trajectory.png").stat().st_size > 10_000
-    assert "robot_lost" not in {record["kind"] for record in run.feedback}
+    assert not [record for record in run.feedback if record["kind"] == "robot_lost"]
 
 
 class _Plans:
