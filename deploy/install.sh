@@ -19,7 +19,7 @@
 # e.g. 32-bit Raspberry Pi OS); install a 64-bit OS (aarch64) on the robot computers. Spot
 # (spottl, used by the base station for the automaton) ships wheels for x86-64 only in the
 # versions eventstl needs, so the base station must be an x86-64 machine; on an aarch64 robot
-# computer the robot role installs everything except Spot.
+# computer the robot role installs everything except Spot, which `eventstl robot` does not use.
 set -euo pipefail
 
 usage() {
@@ -84,20 +84,9 @@ mkdir -p "$prefix"
 "$python" -m venv "$prefix/venv"
 pip="$prefix/venv/bin/pip"
 "$pip" install --quiet --upgrade pip
-if [ "$arch" = x86_64 ] || [ "$arch" = amd64 ]; then
-    "$pip" install --quiet "$source_dir"
-else
-    # No Spot wheel here: install eventstl without its dependencies, then every dependency
-    # its metadata lists except spottl.
-    "$pip" install --quiet --no-deps "$source_dir"
-    "$prefix/venv/bin/python" - <<'EOF' > "$prefix/requirements-robot.txt"
-from importlib.metadata import requires
-for requirement in requires("eventstl") or []:
-    if "extra ==" not in requirement and not requirement.startswith("spottl"):
-        print(requirement)
-EOF
-    "$pip" install --quiet -r "$prefix/requirements-robot.txt"
-fi
+# spottl is a dependency only on x86-64 Linux (its only wheels), so on an aarch64 robot
+# computer this installs everything `eventstl robot` needs and leaves Spot out.
+"$pip" install --quiet "$source_dir"
 "$prefix/venv/bin/python" -c "import piqp, zenoh, pycreate2" || die "the venv is incomplete"
 command="robot"
 [ "$role" = base ] && command="base"

@@ -59,6 +59,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except ModuleNotFoundError as error:
+        if error.name != "spot":
+            raise
+        sys.stderr.write(
+            "eventstl: error: Spot is not installed (PyPI package spottl, x86-64 Linux only); "
+            f"`eventstl {args.command}` needs it. Robot computers need only `eventstl robot`.\n"
+        )
+        return 2
 
 
 if __name__ == "__main__":

@@ -13,18 +13,20 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from eventstl.base_station.apriori import Feedback, apriori_feedback
-from eventstl.base_station.automaton import Automaton, build_automaton
 from eventstl.spec.abstraction import COND, Abstraction, Proposition, abstract, condition_text
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
+
+if TYPE_CHECKING:
+    from eventstl.base_station.apriori import Feedback
+    from eventstl.base_station.automaton import Automaton
 
 PROPOSITION_COLUMNS = ("name", "item", "kind", "window s", "trigger", "robots", "predicate")
 
@@ -46,6 +48,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Spot is imported here, not at the top: the CLI must load on robot computers without it.
+    from eventstl.base_station.apriori import apriori_feedback
+    from eventstl.base_station.automaton import build_automaton
+
     mission = load_mission(args.mission)
     abstraction = abstract(mission)
     automaton = build_automaton(abstraction)

@@ -8,16 +8,18 @@ import argparse
 import re
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from eventstl.base_station.core import compile_mission
-from eventstl.sim.fast import RunOutputs, run_fast
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
+
+if TYPE_CHECKING:
+    from eventstl.sim.fast import RunOutputs
 
 _EVENT_ARG = re.compile(
     r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*)@(?P<t>[0-9]+(\.[0-9]*)?)(=(?P<value>on|off))?$"
@@ -98,6 +100,9 @@ def run(args: argparse.Namespace) -> int:
         raise MissionError(f"--speed must be positive, got {args.speed}")
     console = Console(stderr=True)
     if args.fast:
+        from eventstl.base_station.core import compile_mission
+        from eventstl.sim.fast import run_fast
+
         compiled = compile_mission(mission)
         columns = (TextColumn("[bold]sim --fast"), BarColumn(),
                    TextColumn("t = {task.completed:.1f} / {task.total:.0f} s"), TimeElapsedColumn())
