@@ -119,3 +119,31 @@ def test_a_create2_meets_a_goal_disk_smaller_than_its_control_point_lead(tmp_pat
     report = json.loads((out / "report.json").read_text())
     assert report["items"]["east"]["robustness"] > 0.0
     assert report["relaxed_robot_steps"] == 0, "the QP never fought an unreachable margin"
+
+
+UNTIL_OR_MISSION = """\
+name: until-or
+events: [door]
+robots:
+  r1: {model: holonomic, start: [0, 0, 0], max_speed: [1, 1, 1]}
+  r2: {model: create2, start: [0, 2, 0]}
+spec: |
+  stay: dist(r1, [0, 0]) < 1 U[2,8] dist(r1, [0.5, 0]) < 0.2
+  either: F[0,10] dist(r2, [3, 2]) < 0.3 | F[0,10] dist(r2, [-3, 2]) < 0.3
+  guard: G(dist(r1, [0.5, 0]) < 0.3 -> F[0,10] dist(r2, [2, 2]) < 0.4)
+  react: G(door -> G[0,3] dist(r1, r2) > 1)
+sim: {duration: 20, rate_hz: 10, events: [{t: 12, door: true}, {t: 14, door: false}]}
+"""
+
+
+def test_until_disjunction_and_predicate_trigger_are_satisfied_without_false_alarms(
+    tmp_path,
+) -> None:
+    mission = tmp_path / "until_or.yaml"
+    mission.write_text(UNTIL_OR_MISSION)
+    out = tmp_path / "out"
+    assert main(["sim", str(mission), "--fast", "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert_every_item_robustly_satisfied(report)
+    kinds = {record["kind"] for record in report["feedback"]}
+    assert not kinds & {"deadline_missed", "event_risk", "spec_violated"}, report["feedback"]

@@ -29,7 +29,19 @@ from eventstl.spec.abstraction import (
     Activation,
     Proposition,
 )
-from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef, Mission
+from eventstl.spec.ast import (
+    And,
+    Conj,
+    EventAnd,
+    EventExpr,
+    EventNot,
+    EventOr,
+    EventRef,
+    Implies,
+    Mission,
+    Or,
+    Temporal,
+)
 from eventstl.spec.predicates import Disk
 
 MAX_GOALS_PER_ROBOT = 5
@@ -55,6 +67,17 @@ class Plan:
     next: int
     active: tuple[Activation, ...]
     feedback: tuple[dict, ...]
+
+
+def _has_disjunction(formula: Temporal) -> bool:
+    """Whether an item has a `|` of temporal formulas: then no single branch is required."""
+    if isinstance(formula, Or):
+        return True
+    if isinstance(formula, And):
+        return _has_disjunction(formula.left) or _has_disjunction(formula.right)
+    if isinstance(formula, Implies):
+        return _has_disjunction(formula.body)
+    return False
 
 
 def _event_condition(expr: EventExpr) -> Callable[[Mapping[str, bool]], bool]:
@@ -117,6 +140,10 @@ class Planner:
         self._robot_index = {robot.name: index for index, robot in enumerate(mission.robots)}
         self._goal_disks = [self._goal_disk(prop) for prop in self._props]
         self._arrival_level = [self._arrival(prop) for prop in self._props]
+        self._disjunctive_items = frozenset(
+            item.name for item in mission.spec.items if _has_disjunction(item.formula)
+        )
+        self._violation_reported = False
         self._risky: frozenset[str] = frozenset()
         self._last_risk_check_t = -math.inf
 
@@ -206,7 +233,7 @@ class Planner:
                 continue
             trigger = self._triggers[index](events, h)
             missed = self._obligations[index].update(t, trigger, self._met(index, h))
-            if missed:
+            if missed and prop.item not in self._disjunctive_items:
                 feedback.append(self._missed_feedback(t, prop, missed))
         valuation = self._valuation(events, h, t)
         self._advance(valuation, t, feedback)
@@ -229,6 +256,9 @@ class Planner:
             if self.automaton.edge_allows(edge, valuation)
         ]
         if not enabled:
+            if self._violation_reported:
+                return
+            self._violation_reported = True
             feedback.append(
                 {
                     "t": t,
@@ -356,31 +386,31 @@ class Planner:
     def _event_risks(self, t: float, x: np.ndarray, events: Mapping[str, bool]) -> list[dict]:
         """Feedback for each event that, sensed now, would leave a robot too little time.
 
-        For every event that is off, the robots' open REACH obligations plus those the event
+        For every event that is off, each robot's open REACH obligations plus those the event
         would open are checked at maximum speed in every visiting order (paper Sec. VI: run-time
-        feedback). Only changes are reported: a newly risky event, once.
+        feedback). An event is risky only if it is what breaks the schedule: a robot already
+        late without it is the controller's deadline feedback. Goals inside a disjunction are
+        left out (only one branch is needed). Only changes are reported: a newly risky event,
+        once.
         """
+        open_goals = self._goals(t, lambda index: False)
         risky: dict[str, list[str]] = {}
         for event in self.abstraction.events:
             if events.get(event, False):
                 continue
             sensed = {**events, event: True}
-            goals: dict[str, list[tuple[tuple[float, float], float, float, str]]] = {}
-            for index, prop in enumerate(self._props):
-                disk = self._goal_disks[index]
-                if disk is None:
-                    continue
-                window = self._obligations[index].window()
+
+            def opens(index: int, sensed=sensed) -> bool:
                 trigger = self._triggers[index]
-                opens = (prop.trigger is not None and not isinstance(prop.trigger, Conj)
-                         and trigger(sensed, []) and not trigger(events, []))
-                deadline = window.end if window is not None else (t + prop.b if opens else None)
-                if deadline is not None and math.isfinite(deadline):
-                    robot, center, radius = disk
-                    goals.setdefault(robot, []).append((center, radius, deadline, prop.item))
-            for robot, robot_goals in goals.items():
-                if not self._can_visit_in_time(robot, robot_goals, t, x):
-                    risky.setdefault(event, []).extend(sorted({goal[3] for goal in robot_goals}))
+                return (not isinstance(self._props[index].trigger, Conj)
+                        and trigger(sensed, []) and not trigger(events, []))
+
+            for robot, robot_goals in self._goals(t, opens).items():
+                if len(robot_goals) == len(open_goals.get(robot, ())):
+                    continue
+                if (self._can_visit_in_time(robot, open_goals.get(robot, []), t, x)
+                        and not self._can_visit_in_time(robot, robot_goals, t, x)):
+                    risky.setdefault(event, []).extend(goal[3] for goal in robot_goals)
         newly = frozenset(risky) - self._risky
         self._risky = frozenset(risky)
         records = []
@@ -396,6 +426,28 @@ class Planner:
                 f"{', '.join(items)} cannot all be met in time at maximum speed",
             })
         return records
+
+    def _goals(
+        self, t: float, opens: Callable[[int], bool]
+    ) -> dict[str, list[tuple[tuple[float, float], float, float, str]]]:
+        """Per robot, (centre, radius m, deadline s, item) of the goal disks it must still
+        visit: open obligations, plus the propositions `opens(index)` says would open now."""
+        goals: dict[str, list[tuple[tuple[float, float], float, float, str]]] = {}
+        for index, prop in enumerate(self._props):
+            disk = self._goal_disks[index]
+            if disk is None or prop.item in self._disjunctive_items:
+                continue
+            window = self._obligations[index].window()
+            if window is not None:
+                deadline = window.end
+            elif prop.trigger is not None and opens(index):
+                deadline = t + prop.b
+            else:
+                continue
+            if math.isfinite(deadline):
+                robot, center, radius = disk
+                goals.setdefault(robot, []).append((center, radius, deadline, prop.item))
+        return goals
 
     def _can_visit_in_time(
         self,
