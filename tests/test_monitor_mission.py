@@ -256,3 +256,24 @@ def test_every_example_item_agrees_with_rtamt_on_wandering_robots(example, runs)
                 assert (expected >= 0) == (verdict.verdict == SATISFIED), item.name
             verdicts[verdict.verdict] += 1
     assert verdicts[SATISFIED] > 0 and verdicts[VIOLATED] > 0, verdicts
+
+
+@pytest.mark.parametrize(
+    ("example", "schedule"),
+    [("paper_physical", None), ("paper_physical", ()), ("paper_multi", None)],
+    ids=["physical-alarm-17", "physical-no-alarm", "multi"],
+)
+def test_recorded_simulator_runs_agree_with_rtamt(tmp_path, example, schedule):
+    from eventstl.base_station.core import compile_mission
+    from eventstl.base_station.recorder import read_run
+    from eventstl.sim.fast import run_fast
+
+    mission = load_mission(EXAMPLES / f"{example}.yaml")
+    outputs = run_fast(compile_mission(mission, cache_dir=str(tmp_path)), tmp_path, schedule)
+    run = read_run(outputs.mcap_path)
+    trace = run.trace()
+    report = evaluate(run.mission, trace)
+    for item in run.mission.spec.items:
+        expected = rtamt_robustness(run.mission, item, trace)
+        assert report.items[item.name].robustness == pytest.approx(expected, abs=1e-9), item.name
+        assert outputs.report["items"][item.name]["robustness"] == pytest.approx(expected, abs=1e-9)
