@@ -110,6 +110,16 @@ def test_hold_window_spans_every_open_instant() -> None:
     assert obligations.window() is None
 
 
+def test_a_trigger_held_under_an_unbounded_always_keeps_bounded_bookkeeping() -> None:
+    obligations = Obligations(
+        Proposition("p", "item", HOLD, 0.0, float("inf"), (0,), ("r1",), EventRef("alarm"))
+    )
+    for step in range(5000):
+        obligations.update(0.1 * step, trigger_holds=True, prop_holds=True)
+    assert len(obligations._open) <= 2
+    assert obligations.window().start == 0.0
+
+
 # --- transition choice ------------------------------------------------------------------
 
 

@@ -147,3 +147,20 @@ def test_until_disjunction_and_predicate_trigger_are_satisfied_without_false_ala
     assert_every_item_robustly_satisfied(report)
     kinds = {record["kind"] for record in report["feedback"]}
     assert not kinds & {"deadline_missed", "event_risk", "spec_violated"}, report["feedback"]
+
+
+def test_an_unreachable_held_reaction_is_reported_once_not_every_tick(tmp_path) -> None:
+    mission = tmp_path / "flood.yaml"
+    mission.write_text(
+        "name: flood\nevents: [alarm]\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
+        "spec: |\n  far: G(alarm -> F[0,5] dist(r1, [10, 0]) < 0.5)\n"
+        "  late: F[0,3] dist(r1, [-5, 0]) < 0.5\n"
+        "sim: {duration: 30, rate_hz: 10, events: [{t: 1, alarm: true}]}\n"
+    )
+    out = tmp_path / "out"
+    assert main(["sim", str(mission), "--fast", "--out", str(out)]) == 1
+    feedback = json.loads((out / "report.json").read_text())["feedback"]
+    for kind in ("deadline_unreachable", "deadline_missed"):
+        per_item = [record["items"][0] for record in feedback if record["kind"] == kind]
+        assert sorted(per_item) == ["far", "late"], (kind, per_item)
+

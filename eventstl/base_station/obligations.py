@@ -31,8 +31,10 @@ class Window:
 class Obligations:
     """Open instants of one proposition and the window they demand now.
 
-    Instants are kept as the sampled mission times (s) at which the trigger held, so the
-    bookkeeping is exact at the control rate and bounded by b * rate entries.
+    REACH instants are kept as the sampled mission times (s) at which the trigger held, so the
+    bookkeeping is exact at the control rate and bounded by b * rate entries; HOLD keeps only
+    the first and last, which is all its window needs (it may over-hold across a gap in the
+    trigger shorter than b, never under-hold).
     """
 
     def __init__(self, prop: Proposition) -> None:
@@ -44,12 +46,19 @@ class Obligations:
     def update(self, t: float, trigger_holds: bool, prop_holds: bool) -> list[float]:
         """Advance to mission time t (s); return the instants whose deadline passed unmet."""
         a, b = self.prop.a, self.prop.b
+        if self.prop.kind == HOLD:
+            # Only the first and last open instants shape the union window, so keep just
+            # those (a trigger held under an unbounded G would otherwise grow without end).
+            if self.prop.trigger is not None and trigger_holds:
+                if len(self._open) == 2:
+                    self._open[-1] = t
+                else:
+                    self._open.append(t)
+            if self._open and self._open[-1] + b < t:
+                self._open.clear()
+            return []
         if self.prop.trigger is not None and trigger_holds:
             self._open.append(t)
-        if self.prop.kind == HOLD:
-            while self._open and self._open[0] + b < t:
-                self._open.popleft()
-            return []
         missed = []
         while self._open and self._open[0] + b < t:
             missed.append(self._open.popleft())

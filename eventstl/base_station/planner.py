@@ -144,6 +144,7 @@ class Planner:
             item.name for item in mission.spec.items if _has_disjunction(item.formula)
         )
         self._violation_reported = False
+        self._missing: set[int] = set()
         self._risky: frozenset[str] = frozenset()
         self._last_risk_check_t = -math.inf
 
@@ -232,8 +233,13 @@ class Planner:
             if prop.kind == COND:
                 continue
             trigger = self._triggers[index](events, h)
-            missed = self._obligations[index].update(t, trigger, self._met(index, h))
-            if missed and prop.item not in self._disjunctive_items:
+            met = self._met(index, h)
+            missed = self._obligations[index].update(t, trigger, met)
+            if met or not self._obligations[index].is_open:
+                self._missing.discard(index)
+            if missed and index not in self._missing and prop.item not in self._disjunctive_items:
+                # One record per run of missed instants, not one per tick of a held trigger.
+                self._missing.add(index)
                 feedback.append(self._missed_feedback(t, prop, missed))
         valuation = self._valuation(events, h, t)
         self._advance(valuation, t, feedback)
@@ -340,15 +346,18 @@ class Planner:
         return tuple(active)
 
     def _still_serves(self, previous: _CbfOn, index: int, t: float, h: list[float]) -> bool:
-        """Whether a REACH CBF whose goal is met, with nothing open, can stay as it is.
+        """Whether a REACH CBF with nothing open behind it can stay as it is.
 
-        While a trigger stays on and mu keeps holding, each instant's obligation is met at
-        once and the window would move every tick; keeping the CBF until half its window is
-        left holds the robot just as well without a new plan every tick.
+        With nothing open the window is re-derived from t every tick. If the goal is met (a
+        trigger held on, each instant met at once), the CBF is kept until half its window is
+        left; if not (an obligation already missed), until its window ends. Either way the
+        robot is served the same and the plan does not change every tick.
         """
         prop = self._props[index]
-        return (prop.kind == REACH and not self._obligations[index].is_open
-                and self._met(index, h) and previous.window.end - t > 0.5 * (prop.b - prop.a))
+        if prop.kind != REACH or self._obligations[index].is_open:
+            return False
+        keep_s = 0.5 * (prop.b - prop.a) if self._met(index, h) else 0.0
+        return previous.window.end - t > keep_s
 
     def _window_now(self, index: int, t: float) -> Window | None:
         """The window a required proposition's CBF should serve at t, None if none is due."""

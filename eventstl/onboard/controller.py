@@ -182,7 +182,7 @@ class RobotController:
         self._control_state = np.zeros(self._state_size)
         self._probe_state = np.zeros(self._state_size)
         self._zero = np.zeros(self.model.input_size)
-        self._reported_deadlines: set[tuple[str, str, float]] = set()
+        self._reported_deadlines: set[tuple[str, str]] = set()
         self._violated_items: tuple[str, ...] = ()
         self._stopped_reason: str | None = None
 
@@ -373,9 +373,7 @@ class RobotController:
         Disks use the geometric distance of the axle; other predicates the first-order
         estimate |h| / (fastest rate of h the robots involved can produce).
         """
-        key = (activation.item, activation.prop, activation.t_int)
-        if key in self._reported_deadlines:
-            return
+        key = (activation.item, activation.prop)
         remaining = activation.t_int + activation.b - t
         if math.isinf(remaining):
             return
@@ -395,7 +393,11 @@ class RobotController:
             )
             needed = math.inf if fastest <= 0.0 else shortfall / fastest
         if needed <= remaining:
+            self._reported_deadlines.discard(key)
             return
+        if key in self._reported_deadlines:
+            return
+        # Reported once until the deadline is reachable again, not once per re-anchored window.
         self._reported_deadlines.add(key)
         feedback.append(
             {
