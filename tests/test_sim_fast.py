@@ -97,6 +97,8 @@ def test_an_impossible_deadline_exits_1_with_feedback(tmp_path) -> None:
         (["--event", "siren@3"], "unknown event 'siren'"),
         (["--no-events", "--event", "alarm@3"], "contradict"),
         (["--speed", "0"], "--speed must be positive"),
+        (["--speed", "2"], "--speed and --listen are for the full stack"),
+        (["--listen", "tcp/127.0.0.1:1"], "--speed and --listen are for the full stack"),
     ],
 )
 def test_bad_arguments_exit_2_with_a_message(tmp_path, capsys, argument, message) -> None:
@@ -164,3 +166,12 @@ def test_an_unreachable_held_reaction_is_reported_once_not_every_tick(tmp_path) 
         per_item = [record["items"][0] for record in feedback if record["kind"] == kind]
         assert sorted(per_item) == ["far", "late"], (kind, per_item)
 
+
+
+def test_an_output_folder_that_cannot_be_made_is_bad_input(tmp_path, capsys) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    code = main(["sim", str(EXAMPLES / "paper_physical.yaml"), "--fast",
+                 "--out", str(blocker / "out")])
+    assert code == 2
+    assert "cannot create the folder" in capsys.readouterr().err

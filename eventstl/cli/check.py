@@ -180,8 +180,8 @@ def plain_text(report: dict[str, Any]) -> str:
 def print_rich(report: dict[str, Any], console: Console) -> None:
     """The report with a table and colours, for a terminal."""
     headline = _headline(report)
-    console.print(headline[0], highlight=False)
-    console.print(headline[1], highlight=False)
+    console.print(headline[0], highlight=False, markup=False)
+    console.print(headline[1], highlight=False, markup=False)
     table = Table(title="propositions")
     for column in PROPOSITION_COLUMNS:
         table.add_column(column, overflow="fold")
@@ -189,7 +189,7 @@ def print_rich(report: dict[str, Any], console: Console) -> None:
         table.add_row(*_proposition_row(prop))
     console.print(table)
     for line in headline[2:]:
-        console.print(line, highlight=False)
+        console.print(line, highlight=False, markup=False)
     console.print(f"a-priori feedback ({report['feedback_time_s']:.2f} s):", highlight=False)
     for entry in report["feedback"]:
         style = "bold yellow" if entry["severity"] == "warning" else "green"

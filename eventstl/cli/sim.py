@@ -39,7 +39,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="output folder (default: runs/MISSION_NAME)")
     parser.add_argument("--speed", metavar="X", type=float, default=1.0,
-                        help="full stack only: run X times faster than real time (default 1)")
+                        help="full stack only: the real-time factor; only 1 is supported, since "
+                        "the simulated Creates run on the wall clock (use --fast to go faster)")
     parser.add_argument(
         "--event", metavar="NAME@T[=on|off]", action="append", default=[],
         help="schedule an event change at mission time T s (default on); replaces the "
@@ -85,11 +86,13 @@ def print_summary(outputs: RunOutputs, console: Console) -> None:
         table.add_row(name, item["verdict"], robustness)
     console.print(table)
     for record in report["feedback"][:10]:
-        console.print(f"  feedback t={record['t']:.1f} s [{record['kind']}]: {record['message']}")
+        line = f"  feedback t={record['t']:.1f} s [{record['kind']}]: {record['message']}"
+        console.print(line, markup=False, highlight=False)
     if len(report["feedback"]) > 10:
         more = len(report["feedback"]) - 10
         console.print(f"  ... and {more} more feedback records in report.json")
-    console.print(f"wrote {outputs.mcap_path}, {outputs.report_path}, {outputs.figure_path}")
+    written = f"wrote {outputs.mcap_path}, {outputs.report_path}, {outputs.figure_path}"
+    console.print(written, markup=False, highlight=False)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,6 +101,13 @@ def run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out) if args.out else Path("runs") / mission.name
     if not args.speed > 0:
         raise MissionError(f"--speed must be positive, got {args.speed}")
+    if args.fast and (args.speed != 1.0 or args.listen is not None):
+        raise MissionError("--speed and --listen are for the full stack; --fast runs in "
+                           "virtual time in one process")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise MissionError(f"--out {out_dir}: cannot create the folder: {error.strerror}") from None
     console = Console(stderr=True)
     if args.fast:
         from eventstl.base_station.core import compile_mission
