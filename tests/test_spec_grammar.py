@@ -310,6 +310,8 @@ ERRORS = [
     ("F[0,1] dist(r1, [0, r1.x]) < 1", 1, 21, "point coordinates must be numbers"),
     ("F[0,1] abs([1, 2]) < 1", 1, 12, "a point [x, y] can only be an argument of dist"),
     ("F[0,1] r1.x / 0 < 1", 1, 15, "division by zero"),
+    ("F[0,1] sqrt(0 - 1) < r1.x", 1, 8, "sqrt of a negative number (-1)"),
+    ("F[0,1] sqrt(-abs(2)) < r1.x", 1, 8, "sqrt of a negative number (-2)"),
     ("F[0,1] (r1.x < 1) + 1 < 2", 1, 9, "a comparison cannot be used as a number"),
     ("F[0,1] 1e999 < r1.x", 1, 8, "number 1e999 is too large"),
     ("F[0,1] r1.x < 1 U[0,1] r1.y < 1 U[0,1] r1.x < 1", 1, 33, "unexpected 'U'"),

@@ -659,7 +659,12 @@ class _Builder:
         for arg in args:
             if arg.data == "pair":
                 raise self.fail(arg, "a point [x, y] can only be an argument of dist")
-        return Call(function, tuple(self.expr(arg) for arg in args))
+        call = Call(function, tuple(self.expr(arg) for arg in args))
+        if function == "sqrt":
+            constant = _constant_value(call.args[0])
+            if constant is not None and constant < 0:
+                raise self.fail(node, f"sqrt of a negative number ({constant:g})")
+        return call
 
     def point(self, node: Tree) -> Point | RobotPos:
         if node.data == "pair":
@@ -672,6 +677,35 @@ class _Builder:
         if inner.data == "name":
             return RobotPos(self.robot(inner))
         raise self.fail(node, f"dist takes robots or points [x, y], got '{self.src(node)}'")
+
+
+_CONSTANT_FUNCTIONS = {"abs": abs, "sin": math.sin, "cos": math.cos, "min": min, "max": max}
+_CONSTANT_OPERATORS = {
+    "+": lambda left, right: left + right,
+    "-": lambda left, right: left - right,
+    "*": lambda left, right: left * right,
+}
+
+
+def _constant_value(expr: Expr) -> float | None:
+    """The value of an expression that reads no state, when plain arithmetic gives it; None
+    for anything that reads a robot (or needs sqrt, / or ^, checked where they occur)."""
+    if isinstance(expr, Num):
+        return expr.value
+    if isinstance(expr, Neg):
+        inner = _constant_value(expr.operand)
+        return None if inner is None else -inner
+    if isinstance(expr, BinOp) and expr.op in _CONSTANT_OPERATORS:
+        left, right = _constant_value(expr.left), _constant_value(expr.right)
+        if left is None or right is None:
+            return None
+        return _CONSTANT_OPERATORS[expr.op](left, right)
+    if isinstance(expr, Call) and expr.fn in _CONSTANT_FUNCTIONS:
+        values = [_constant_value(arg) for arg in expr.args]
+        if any(value is None for value in values):
+            return None
+        return _CONSTANT_FUNCTIONS[expr.fn](*values)
+    return None
 
 
 def _contains(node: Tree, kind: str) -> bool:
