@@ -31,4 +31,4 @@ bench: $(STAMP)
 	$(BIN)/eventstl bench
 
 clean:
-	rm -rf $(VENV) .eventstl-cache build *.egg-info
+	rm -rf $(VENV) build *.egg-info
