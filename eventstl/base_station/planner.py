@@ -144,6 +144,7 @@ class Planner:
             item.name for item in mission.spec.items if _has_disjunction(item.formula)
         )
         self._violation_reported = False
+        self._candidates_by_state: dict[int, list[tuple[int, int, int, int, float, int]]] = {}
         self._missing: set[int] = set()
         self._risky: frozenset[str] = frozenset()
         self._last_risk_check_t = -math.inf
@@ -290,23 +291,36 @@ class Planner:
 
     def _choose(self, valuation: int) -> tuple[int, int] | None:
         """The (destination, required mask) to aim for from the current state."""
-        uncontrollable = ~self._controllable_mask
         by_deadline = self._open_reach_bits_by_deadline()
         best_key = None
         best = None
-        for edge in self.automaton.edges_from(self._state):
-            for positive, negative in edge.cubes:
-                if positive & uncontrollable & ~valuation or negative & uncontrollable & valuation:
-                    continue
-                required = positive & self._controllable_mask
-                if not self._is_compatible(required):
-                    continue
-                # Earliest deadline first: pursue the most urgent open obligation, then the next.
-                left_open = tuple(not required >> bit & 1 for bit in by_deadline)
-                key = (1 + self._distance[edge.dst], left_open, bin(required).count("1"))
-                if best_key is None or key < best_key:
-                    best_key, best = key, (edge.dst, required)
+        for dst, positive, negative, required, steps, count in self._candidates(self._state):
+            if positive & ~valuation or negative & valuation:
+                continue
+            # Earliest deadline first: pursue the most urgent open obligation, then the next.
+            left_open = tuple(not required >> bit & 1 for bit in by_deadline)
+            key = (steps, left_open, count)
+            if best_key is None or key < best_key:
+                best_key, best = key, (dst, required)
         return best
+
+    def _candidates(self, state: int) -> list[tuple[int, int, int, int, float, int]]:
+        """The cubes out of `state` whose required propositions can hold together, as
+        (dst, uncontrollable positive mask, uncontrollable negative mask, required mask,
+        steps to an accepting cycle, CBF count); built at the first visit of each state."""
+        cached = self._candidates_by_state.get(state)
+        if cached is None:
+            uncontrollable = ~self._controllable_mask
+            cached = []
+            for edge in self.automaton.edges_from(state):
+                for positive, negative in edge.cubes:
+                    required = positive & self._controllable_mask
+                    if self._is_compatible(required):
+                        cached.append((edge.dst, positive & uncontrollable,
+                                       negative & uncontrollable, required,
+                                       1 + self._distance[edge.dst], required.bit_count()))
+            self._candidates_by_state[state] = cached
+        return cached
 
     def _open_reach_bits_by_deadline(self) -> list[int]:
         """Bits of the REACH propositions with an open obligation, earliest deadline first."""
