@@ -55,45 +55,57 @@ R2_PATH = [(0.0, 1.0, -1.0), (10.0, 1.9, 0.9)]
 R2_STAYS = [(0.0, 1.0, -1.0)]
 
 
-def record_run(path: Path, duration_s: float = 40.0, r2_path=R2_PATH) -> Path:
-    """A run of the physical mission: states at 10 Hz with a few ms of jitter (as a real
-    network delivers them), the alarm from 17 s, a plan per second and one feedback record."""
+def run_messages(duration_s: float = 40.0, r2_path=R2_PATH) -> list[tuple[str, dict, int]]:
+    """A run of the physical mission as (topic, payload, log time ns) in log-time order: states
+    at 10 Hz with a few ms of jitter (as a real network delivers them), the alarm from 17 s, a
+    plan per second and one feedback record."""
     mission = load_mission(EXAMPLE)
     propositions = abstract(mission).propositions
     rng = np.random.default_rng(3)
+    messages = [
+        (MISSION_TOPIC, mission_payload(mission, propositions, T0_NS, STATE_RATE_HZ), T0_NS),
+        (EVENTS_TOPIC, events_payload(0.0, {"alarm": False}), _log_time(0.0)),
+    ]
+    if duration_s > ALARM_ONSET_S:
+        messages.append((EVENTS_TOPIC, events_payload(ALARM_ONSET_S, {"alarm": True}),
+                         _log_time(ALARM_ONSET_S)))
+        messages.append((FEEDBACK_TOPIC,
+                         feedback_payload(ALARM_ONSET_S, "note", ["psi3"],
+                                          "alarm: r1 heads to [0, -1]"),
+                         _log_time(ALARM_ONSET_S)))
+    for second in range(int(duration_s) + 1):
+        active = [Activation("psi1", "psi1", "r1", 0.0, 0.0, 15.0, -2.2)]
+        if second >= ALARM_ONSET_S:
+            active.append(Activation("psi3", "psi3", "r1", ALARM_ONSET_S, 0.0, 10.0, -1.6))
+        messages.append(
+            (PLAN_TOPIC, plan_payload(float(second), second, 0, 1, active), _log_time(second)))
+    for step in range(int(round(duration_s * STATE_RATE_HZ)) + 1):
+        t_s = step / STATE_RATE_HZ
+        for robot, waypoints in (("r1", R1_PATH), ("r2", r2_path)):
+            jittered = max(0.0, t_s + float(rng.uniform(-0.004, 0.004)))
+            x, y = _along(waypoints, jittered)
+            messages.append((robot_state_topic(robot),
+                             robot_state_payload(jittered, x, y, 0.0, "run", 0.9),
+                             _log_time(jittered)))
+    return sorted(messages, key=lambda message: message[2])
+
+
+def record_run(path: Path, duration_s: float = 40.0, r2_path=R2_PATH) -> Path:
     with RunRecorder(path) as recorder:
-        recorder.write(
-            MISSION_TOPIC, mission_payload(mission, propositions, T0_NS, STATE_RATE_HZ), T0_NS
-        )
-        recorder.write(EVENTS_TOPIC, events_payload(0.0, {"alarm": False}), _log_time(0.0))
-        if duration_s > ALARM_ONSET_S:
-            recorder.write(
-                EVENTS_TOPIC,
-                events_payload(ALARM_ONSET_S, {"alarm": True}),
-                _log_time(ALARM_ONSET_S),
-            )
-        for second in range(int(duration_s) + 1):
-            active = [Activation("psi1", "psi1", "r1", 0.0, 0.0, 15.0, -2.2)]
-            if second >= ALARM_ONSET_S:
-                active.append(Activation("psi3", "psi3", "r1", ALARM_ONSET_S, 0.0, 10.0, -1.6))
-            recorder.write(
-                PLAN_TOPIC, plan_payload(float(second), second, 0, 1, active), _log_time(second)
-            )
-        recorder.write(
-            FEEDBACK_TOPIC,
-            feedback_payload(ALARM_ONSET_S, "note", ["psi3"], "alarm: r1 heads to [0, -1]"),
-            _log_time(ALARM_ONSET_S),
-        )
-        for step in range(int(round(duration_s * STATE_RATE_HZ)) + 1):
-            t_s = step / STATE_RATE_HZ
-            for robot, waypoints in (("r1", R1_PATH), ("r2", r2_path)):
-                jittered = max(0.0, t_s + float(rng.uniform(-0.004, 0.004)))
-                x, y = _along(waypoints, jittered)
-                recorder.write(
-                    robot_state_topic(robot),
-                    robot_state_payload(jittered, x, y, 0.0, "run", 0.9),
-                    _log_time(jittered),
-                )
+        for topic, payload, log_time_ns in run_messages(duration_s, r2_path):
+            recorder.write(topic, payload, log_time_ns)
+    return path
+
+
+def record_killed_run(path: Path, killed_at_s: float) -> Path:
+    """The log a base station killed at `killed_at_s` leaves: flushed chunks, no summary."""
+    recorder = RunRecorder(path.with_suffix(".live.mcap"), flush_interval_s=0.0)
+    for topic, payload, log_time_ns in run_messages():
+        if log_time_ns > _log_time(killed_at_s):
+            break
+        recorder.write(topic, payload, log_time_ns)
+    path.write_bytes(recorder.path.read_bytes())
+    recorder.close()
     return path
 
 
@@ -179,6 +191,32 @@ def test_verify_a_log_cut_short_is_undecided(eventstl, tmp_path, capsys):
     assert psi4["verdict"] == "undecided" and psi4["satisfied"] is False
 
 
+def test_verify_a_log_whose_recorder_was_killed_warns_and_judges_what_it_has(
+    eventstl, tmp_path, capsys
+):
+    run = record_killed_run(tmp_path / "killed.mcap", killed_at_s=12.0)
+    assert eventstl(["verify", str(run), "--json"]) == 1
+    captured = capsys.readouterr()
+    report = json.loads(captured.out)
+    assert report["truncated"] is True and report["verdict"] == "undecided"
+    assert report["items"]["psi2"]["satisfied"] is True  # r2 reached [2, 1] at 10 s
+    assert report["end_s"] == pytest.approx(11.9, abs=0.11)
+    warning = captured.err.strip()
+    assert warning.startswith(f"{run}: warning: the log was cut short at t = ")
+    cut_at_s = float(warning.split("t = ")[1].split(" s;")[0])
+    assert cut_at_s == pytest.approx(12.0, abs=0.01)
+    assert warning.endswith("; verdicts cover what was recorded")
+    eventstl(["verify", str(run)])
+    assert "verdicts cover what was recorded" in capsys.readouterr().err
+
+
+def test_a_complete_log_gets_no_warning(eventstl, good_run, capsys):
+    code, report = verify_json(eventstl, capsys, str(good_run))
+    assert code == 0 and report["truncated"] is False
+    eventstl(["verify", str(good_run)])
+    assert "warning" not in capsys.readouterr().err
+
+
 def test_verify_against_another_mission(eventstl, good_run, tmp_path, capsys):
     override = write_mission(tmp_path, ROBOTS, "early: F[0,5] dist(r1, [-2, 1]) < 0.5")
     code, report = verify_json(eventstl, capsys, str(good_run), "--mission", str(override))
@@ -245,6 +283,14 @@ def test_plot_writes_a_png(eventstl, bad_run, tmp_path):
         assert image.format == "PNG"
         width, height = image.size
         assert width >= 1200 and height >= 800
+
+
+def test_plot_a_log_whose_recorder_was_killed_warns(eventstl, tmp_path, capsys):
+    run = record_killed_run(tmp_path / "killed.mcap", killed_at_s=20.0)
+    figure = tmp_path / "fig.png"
+    assert eventstl(["plot", str(run), "-o", str(figure)]) == 0
+    assert "the log was cut short at t = 20" in capsys.readouterr().err
+    assert figure.read_bytes().startswith(b"\x89PNG")
 
 
 def test_plot_bad_input_exits_2(eventstl, good_run, tmp_path, capsys):

@@ -63,27 +63,31 @@ def mission():
 
 
 def _write_run(path: Path, mission) -> None:
+    with RunRecorder(path) as recorder:
+        _write_messages(recorder, mission)
+
+
+def _write_messages(recorder: RunRecorder, mission) -> None:
     """A 5 s run: both robots at 20 Hz (r2 a little longer), the alarm raised at 2.03 s."""
     propositions = abstract(mission).propositions
-    with RunRecorder(path) as recorder:
-        recorder.write(MISSION_TOPIC, mission_payload(mission, propositions, T0_NS, 10.0),
-                       T0_NS)
-        recorder.write(EVENTS_TOPIC, events_payload(0.0, {"alarm": False}), _log_time(0.0))
-        recorder.write(EVENTS_TOPIC, events_payload(ALARM_ONSET_S, {"alarm": True}),
-                       _log_time(ALARM_ONSET_S))
-        activation = Activation("psi1", "psi1", "r1", 0.0, 0.0, 15.0, -2.2)
-        recorder.write(PLAN_TOPIC, plan_payload(0.0, 0, 0, 1, [activation]), _log_time(0.0))
-        recorder.write(FEEDBACK_TOPIC, feedback_payload(1.0, "note", ["psi3"], "waiting"),
-                       _log_time(1.0))
-        for step in range(int(DURATION_S * STATE_RATE_HZ) + 3):
-            t_s = step / STATE_RATE_HZ
-            if t_s <= DURATION_S:
-                x, y, theta = _r1_pose(t_s)
-                recorder.write(robot_state_topic("r1"),
-                               robot_state_payload(t_s, x, y, theta, "run", 0.9), _log_time(t_s))
-            recorder.write(robot_state_topic("r2"),
-                           robot_state_payload(t_s, 1.0, -1.0, _r2_theta(t_s), "run", None),
-                           _log_time(t_s))
+    recorder.write(MISSION_TOPIC, mission_payload(mission, propositions, T0_NS, 10.0),
+                   T0_NS)
+    recorder.write(EVENTS_TOPIC, events_payload(0.0, {"alarm": False}), _log_time(0.0))
+    recorder.write(EVENTS_TOPIC, events_payload(ALARM_ONSET_S, {"alarm": True}),
+                   _log_time(ALARM_ONSET_S))
+    activation = Activation("psi1", "psi1", "r1", 0.0, 0.0, 15.0, -2.2)
+    recorder.write(PLAN_TOPIC, plan_payload(0.0, 0, 0, 1, [activation]), _log_time(0.0))
+    recorder.write(FEEDBACK_TOPIC, feedback_payload(1.0, "note", ["psi3"], "waiting"),
+                   _log_time(1.0))
+    for step in range(int(DURATION_S * STATE_RATE_HZ) + 3):
+        t_s = step / STATE_RATE_HZ
+        if t_s <= DURATION_S:
+            x, y, theta = _r1_pose(t_s)
+            recorder.write(robot_state_topic("r1"),
+                           robot_state_payload(t_s, x, y, theta, "run", 0.9), _log_time(t_s))
+        recorder.write(robot_state_topic("r2"),
+                       robot_state_payload(t_s, 1.0, -1.0, _r2_theta(t_s), "run", None),
+                       _log_time(t_s))
 
 
 @pytest.fixture(scope="module")
@@ -255,18 +259,96 @@ def _assert_refused(path: Path, match: str) -> None:
     assert caught.value.path == str(path)
 
 
-@pytest.mark.parametrize("fraction", [0.0, 0.1, 0.5, 0.9, 0.999])
-def test_truncated_log_is_a_mission_error_naming_the_file(run_path, tmp_path, fraction):
+# --- logs cut short --------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def killed_run(tmp_path_factory, mission) -> tuple[bytes, Path]:
+    """The bytes of a run as a killed recorder leaves them (every message flushed, no summary),
+    and the same run closed properly."""
+    directory = tmp_path_factory.mktemp("killed")
+    recorder = RunRecorder(directory / "run.mcap", flush_interval_s=0.0)
+    _write_messages(recorder, mission)
+    live = recorder.path.read_bytes()
+    recorder.close()
+    return live, recorder.path
+
+
+def test_a_log_whose_recorder_was_killed_is_salvaged(killed_run, tmp_path):
+    live, closed = killed_run
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(live)
+    salvaged, complete = read_run(cut), read_run(closed)
+    assert salvaged.truncated and not complete.truncated
+    for field in ("mission", "mission_payload", "states", "events", "plans", "feedback"):
+        assert getattr(salvaged, field) == getattr(complete, field), field
+    assert salvaged.recorded_until_s == pytest.approx(102 / STATE_RATE_HZ)
+
+
+@pytest.mark.parametrize("fraction", [0.1, 0.3, 0.6, 0.9, 0.99])
+def test_a_log_cut_anywhere_keeps_every_message_before_the_cut(killed_run, tmp_path, fraction):
+    live, closed = killed_run
+    complete = read_run(closed)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(live[: int(len(live) * fraction)])
+    salvaged = read_run(cut)
+    assert salvaged.truncated and salvaged.mission == complete.mission
+    kept = sum(len(states) for states in salvaged.states.values())
+    assert 0 < kept < sum(len(states) for states in complete.states.values())
+    # One chunk per message: the messages kept are the run's first ones, in order.
+    for robot, states in salvaged.states.items():
+        assert states == complete.states[robot][: len(states)]
+    assert salvaged.recorded_until_s <= complete.recorded_until_s
+
+
+def test_a_longer_cut_keeps_more(killed_run, tmp_path):
+    live, _ = killed_run
+    kept = []
+    for fraction in (0.2, 0.4, 0.6, 0.8):
+        cut = tmp_path / f"cut{fraction}.mcap"
+        cut.write_bytes(live[: int(len(live) * fraction)])
+        kept.append(sum(len(states) for states in read_run(cut).states.values()))
+    assert kept == sorted(kept) and len(set(kept)) == len(kept)
+
+
+def test_a_log_cut_in_its_summary_has_every_message(run_path, tmp_path):
     data = run_path.read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: int(len(data) * fraction)])
-    _assert_refused(cut, "not a complete MCAP run log")
+    cut.write_bytes(data[: len(data) - 40])  # the footer and the end of the summary are gone
+    salvaged, complete = read_run(cut), read_run(run_path)
+    assert not salvaged.truncated
+    assert salvaged.states == complete.states and salvaged.events == complete.events
+
+
+def test_a_log_killed_before_its_first_flush_is_refused(tmp_path, mission):
+    recorder = RunRecorder(tmp_path / "early.mcap", flush_interval_s=3600.0)
+    recorder.write(MISSION_TOPIC, mission_payload(mission, (), T0_NS, 10.0), T0_NS)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(recorder.path.read_bytes())
+    recorder.close()
+    _assert_refused(cut, "the run log is empty")
+
+
+def test_a_log_cut_inside_the_chunk_with_the_mission_is_refused(killed_run, tmp_path):
+    live, _ = killed_run
+    header_length = int.from_bytes(live[9:17], "little")  # after the magic and the opcode
+    first_chunk_at = 8 + 1 + 8 + header_length
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(live[: first_chunk_at + 20])
+    _assert_refused(cut, "ends before its /mission message")
+
+
+@pytest.mark.parametrize("size", [5, 12])
+def test_a_file_cut_inside_the_mcap_header_is_refused(run_path, tmp_path, size):
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(run_path.read_bytes()[:size])
+    _assert_refused(cut, "not an MCAP run log")
 
 
 def test_foreign_files_are_mission_errors(tmp_path):
     text = tmp_path / "notes.mcap"
     text.write_text("these are not the logs you are looking for\n" * 10)
-    _assert_refused(text, "not a complete MCAP run log")
+    _assert_refused(text, "not an MCAP run log")
     _assert_refused(tmp_path / "missing.mcap", "cannot read the run log")
 
 

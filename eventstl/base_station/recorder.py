@@ -3,7 +3,8 @@
 Channels use JSON message encoding with the wire's JSON Schemas, so Foxglove and the `mcap`
 CLI can open a log, and the log alone is enough for `verify` and `plot` (DESIGN.md "Log").
 `read_run` turns a log into plain payload lists and, for the monitor, a uniformly sampled
-`Trace`.
+`Trace`. A log whose recording was killed has no summary; `read_run` then streams its records
+and keeps every message up to where the data ends (`RunLog.truncated`).
 """
 
 from __future__ import annotations
@@ -15,10 +16,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 from mcap.reader import make_reader
+from mcap.records import Channel, DataEnd, Header, Message
+from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -162,7 +165,11 @@ def _sorted_by_time(samples: list[dict[str, Any]]) -> tuple[np.ndarray, list[dic
 
 @dataclass(frozen=True)
 class RunLog:
-    """One recorded run: the mission and every logged payload, each list in log-time order."""
+    """One recorded run: the mission and every logged payload, each list in log-time order.
+
+    `truncated` is True for a log salvaged from a recording that was cut short (no summary,
+    or damaged data): it holds the messages up to the cut, `recorded_until_s` says where.
+    """
 
     path: str
     mission: Mission
@@ -171,11 +178,19 @@ class RunLog:
     events: list[dict[str, Any]]
     plans: list[dict[str, Any]]
     feedback: list[dict[str, Any]]
+    truncated: bool = False
 
     @property
     def t0_ns(self) -> int:
         """Mission start, Unix ns; payload times `t` are seconds after it."""
         return int(self.mission_payload["t0"])
+
+    @property
+    def recorded_until_s(self) -> float:
+        """The latest mission time (s) any logged payload reports; 0 if none does."""
+        payloads = [*self.events, *self.plans, *self.feedback]
+        payloads.extend(state for states in self.states.values() for state in states)
+        return max((float(payload["t"]) for payload in payloads), default=0.0)
 
     def trace(self, rate_hz: float | None = None) -> Trace:
         """The run resampled on one grid k / rate_hz (mission s), k = 0, 1, ...
@@ -221,8 +236,59 @@ class RunLog:
         return sampled
 
 
+def _indexed_messages(stream: BinaryIO) -> list[tuple[str, int, bytes]]:
+    """(topic, log time ns, data) of every message, in log-time order, via the summary."""
+    reader = make_reader(stream, validate_crcs=True)
+    return [(channel.topic, message.log_time, message.data)
+            for _, channel, message in reader.iter_messages(log_time_order=True)]
+
+
+def _streamed_messages(stream: BinaryIO, path_text: str) -> tuple[list[tuple[str, int, bytes]],
+                                                                    bool]:
+    """The messages of a log read record by record, and whether the data section was complete.
+
+    Reading stops at the first record that cannot be read (the end of a cut file, a chunk
+    being written when the recorder died, damaged bytes); everything before it is kept.
+    """
+    file_size = stream.seek(0, 2)
+    if file_size == 0:
+        raise MissionError("the run log is empty: the recording was cut short before anything "
+                           "was saved", path_text)
+    stream.seek(0)
+    # No record is longer than the file: a damaged length cannot make the reader allocate more.
+    records = StreamReader(stream, validate_crcs=True, record_size_limit=file_size).records
+    channels: dict[int, Channel] = {}
+    messages: list[tuple[str, int, bytes]] = []
+    started = complete = False
+    try:
+        for record in records:
+            if isinstance(record, Header):
+                started = True
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message) and record.channel_id in channels:
+                messages.append((channels[record.channel_id].topic, record.log_time,
+                                 record.data))
+            elif isinstance(record, DataEnd):
+                complete = True
+                break
+    # As in _indexed_messages, a cut or damaged record fails inside mcap (and zstandard) in
+    # many ways (EndOfFile, struct.error, ZstdError, CRC errors...): here each means "the
+    # readable data ends here".
+    except Exception as error:
+        if not started:
+            detail = str(error) or type(error).__name__
+            raise MissionError(f"not an MCAP run log ({detail})", path_text) from None
+    messages.sort(key=lambda message: message[1])
+    return messages, complete
+
+
 def read_run(path: str | Path) -> RunLog:
-    """Read a run log written by RunRecorder; anything else is a MissionError naming the file."""
+    """Read a run log written by RunRecorder; anything else is a MissionError naming the file.
+
+    A log without its summary (the recorder was killed) is read up to where its data ends and
+    comes back with `truncated` set.
+    """
     path_text = str(path)
     try:
         stream = Path(path).open("rb")
@@ -230,36 +296,35 @@ def read_run(path: str | Path) -> RunLog:
         raise MissionError(f"cannot read the run log: {error.strerror}", path_text) from None
     with stream:
         try:
-            reader = make_reader(stream, validate_crcs=True)
-            records = list(reader.iter_messages(log_time_order=True))
+            records, complete = _indexed_messages(stream), True
         # A cut or corrupted file fails inside mcap (and zstandard) in many ways: McapError,
-        # struct.error, ZstdError, UnicodeDecodeError, KeyError... all mean the same to a user.
-        except Exception as error:
-            detail = str(error) or type(error).__name__
-            raise MissionError(
-                f"not a complete MCAP run log ({detail}); was the recording cut short?",
-                path_text) from None
+        # struct.error, ZstdError, UnicodeDecodeError, KeyError... all mean "no usable index".
+        except Exception:
+            records, complete = _streamed_messages(stream, path_text)
     mission_payload: dict[str, Any] | None = None
     states: dict[str, list[dict[str, Any]]] = {}
     lists: dict[str, list[dict[str, Any]]] = {"events": [], "plan": [], "feedback": []}
-    for _, channel, message in records:
-        kind = topic_kind(channel.topic)
+    for topic, log_time_ns, data in records:
+        kind = topic_kind(topic)
         if kind is None:
             continue
         try:
-            payload = decode(kind, message.data)
+            payload = decode(kind, data)
         except BadPayload as error:
             raise MissionError(
-                f"{channel.topic} message logged at {message.log_time} ns is not a valid "
+                f"{topic} message logged at {log_time_ns} ns is not a valid "
                 f"{kind} payload: {error.reason}", path_text) from None
         if kind == "mission":
             if mission_payload is None:
                 mission_payload = payload
         elif kind == "robot_state":
-            states.setdefault(_robot_of_topic(channel.topic), []).append(payload)
+            states.setdefault(_robot_of_topic(topic), []).append(payload)
         else:
             lists[kind].append(payload)
     if mission_payload is None:
+        if not complete:
+            raise MissionError(f"the run log ends before its {MISSION_TOPIC} message: the "
+                               "recording was cut short before anything was saved", path_text)
         raise MissionError(f"the run log has no {MISSION_TOPIC} message; is it an eventstl "
                            "run log?", path_text)
     return RunLog(
@@ -270,4 +335,5 @@ def read_run(path: str | Path) -> RunLog:
         events=lists["events"],
         plans=lists["plan"],
         feedback=lists["feedback"],
+        truncated=not complete,
     )

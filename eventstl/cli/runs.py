@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -29,7 +30,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Judge every item of the mission against the run recorded in RUN.mcap "
         "(per-instant semantics, on the log's robot states and events). Exit 0 if every item "
         "is satisfied, 1 if any is violated or undecided (a window runs past the end of the "
-        "log), 2 for bad input.",
+        "log), 2 for bad input. A log cut short (the recorder was killed) is judged up to "
+        "where it ends, with a warning.",
     )
     verify.add_argument("run_log", metavar="RUN.mcap", help="run log written by sim or base")
     verify.add_argument(
@@ -53,11 +55,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run_verify(args: argparse.Namespace) -> int:
     log = read_run(args.run_log)
+    _warn_if_cut_short(log, "verdicts cover what was recorded")
     mission, trace = _mission_and_trace(log, args.mission)
     with _blamed_on(log.path):
         report = evaluate(mission, trace)
     if args.json:
-        document = {"run": log.path, "mission": mission.name, **report.to_dict()}
+        document = {"run": log.path, "mission": mission.name, "truncated": log.truncated,
+                    **report.to_dict()}
         print(json.dumps(document, indent=2))
     else:
         Console().print(verdict_table(mission, report))
@@ -66,6 +70,7 @@ def run_verify(args: argparse.Namespace) -> int:
 
 def run_plot(args: argparse.Namespace) -> int:
     log = read_run(args.run_log)
+    _warn_if_cut_short(log, "the figure shows what was recorded")
     trace = log.trace()
     try:
         with _blamed_on(log.path):
@@ -97,6 +102,13 @@ def verdict_table(mission: Mission, report: MonitorReport) -> Table:
         style = VERDICT_STYLES.get(item.verdict, "yellow")
         table.add_row(name, f"[{style}]{item.verdict}[/]", robustness, "; ".join(notes))
     return table
+
+
+def _warn_if_cut_short(log: RunLog, consequence: str) -> None:
+    """One stderr line for a salvaged log, so nobody mistakes its end for the mission's."""
+    if log.truncated:
+        sys.stderr.write(f"{log.path}: warning: the log was cut short at "
+                         f"t = {log.recorded_until_s:g} s; {consequence}\n")
 
 
 @contextmanager
