@@ -19,7 +19,10 @@ ends) while any of these holds, in this order of the published `mode`:
 - `estop`: an `estop` with stop=true latched it (the callback also stops the wheels at once,
   without waiting for the tick); a `resume` (stop=false) releases it.
 - `base_lost`: no plan for PLAN_TIMEOUT_S (the base sends one at >= 5 Hz) or the base
-  station's liveliness token went away; control resumes when both are back.
+  station's liveliness token went away; control resumes when both are back. A base station
+  whose token comes back after all were gone is asked for its mission first, because a
+  restarted base is a new run with a new t0: the same mission is followed on the new run's
+  mission time; another mission (or none that parses) keeps the robot stopped.
 - `no_pose`: with `--pose mocap`, no motion-capture fix for MOCAP_TIMEOUT_S.
 - `waiting`: no plan yet, mission time before 0, or (with `--pose mocap`) no first fix yet:
   starting up, not a fault, so no feedback.
@@ -192,6 +195,7 @@ class RobotAgent:
                                f"got {pose_source!r}")
         self.mission = mission
         self.t0_ns = int(t0_ns)
+        self._session = session
         self.robot_id = robot_id
         self.driver = driver
         self.keys = keys or FleetKeys()
@@ -224,6 +228,9 @@ class RobotAgent:
         self._plan_seq: int | None = None
         self._plan_received_s = -math.inf
         self._bases: set[str] = set()
+        self._bases_gone = False  # every base token went away since the mission was fetched
+        self._mission_check_due = False  # a base came back: which run does it serve?
+        self._mission_reply: bytes | None = None
         self._estopped = False
         self._mocap: tuple[float, float, float] | None = None
         self._mocap_received_s = -math.inf
@@ -233,6 +240,8 @@ class RobotAgent:
         self._battery: float | None = None
         self._holds: dict[str, str] = {}
         self._next_repair_s = -math.inf
+        self._next_mission_query_s = -math.inf
+        self._foreign_run: str | None = None  # why the base's run is not one this agent can join
         self._closed = False
         self._state_publisher = session.declare_publisher(
             self.keys.robot_state(robot_id), encoding=zenoh.Encoding.APPLICATION_JSON,
@@ -321,9 +330,22 @@ class RobotAgent:
             return
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
+                if self._bases_gone:
+                    self._bases_gone = False
+                    self._mission_check_due = True
+                    self._mission_reply = None
                 self._bases.add(base)
             else:
                 self._bases.discard(base)
+                self._bases_gone = not self._bases
+        self._wake.set()
+
+    def _on_mission_reply(self, reply: zenoh.Reply) -> None:
+        if reply.ok is None:
+            return
+        with self._lock:
+            if self._mission_check_due:
+                self._mission_reply = reply.ok.payload.to_bytes()
         self._wake.set()
 
     def _on_mocap(self, _key: str, payload: dict[str, Any]) -> None:
@@ -356,6 +378,7 @@ class RobotAgent:
         """One control step: sense, decide, drive, publish."""
         started_s = time.perf_counter()
         now_s = time.monotonic()
+        checking_run = self._follow_base_run(now_s)
         t = self.mission_time()
         with self._driver_lock:
             state, holds = self._read_robot(now_s)
@@ -375,9 +398,8 @@ class RobotAgent:
             if estopped:
                 holds[MODE_ESTOP] = f"{self.robot_id} is emergency-stopped until `resume`"
             waiting = not have_plan or t < 0.0
-            if not waiting and (plan_age_s > PLAN_TIMEOUT_S or not base_present):
-                why = ("the base station's liveliness token is gone" if not base_present
-                       else f"no plan for more than {PLAN_TIMEOUT_S:g} s")
+            why = self._base_problem(base_present, checking_run, plan_age_s)
+            if not waiting and why is not None:
                 holds[MODE_BASE_LOST] = f"{self.robot_id} stopped: {why}"
             if self.pose_source == "mocap":
                 if mocap is None:
@@ -414,6 +436,58 @@ class RobotAgent:
             if self._on_feedback is not None:
                 self._on_feedback(record)
         self.tick_durations_s.append(time.perf_counter() - started_s)
+
+    def _base_problem(self, base_present: bool, checking_run: bool,
+                      plan_age_s: float) -> str | None:
+        """Why the base station's plan cannot be followed now, or None if it can."""
+        if not base_present:
+            return "the base station's liveliness token is gone"
+        if checking_run:
+            return "the base station is back; asking which run it serves"
+        if self._foreign_run is not None:
+            return self._foreign_run
+        if plan_age_s > PLAN_TIMEOUT_S:
+            return f"no plan for more than {PLAN_TIMEOUT_S:g} s"
+        return None
+
+    def _follow_base_run(self, now_s: float) -> bool:
+        """After a base station came back: ask for its mission (every MISSION_QUERY_TIMEOUT_S
+        until it answers, without blocking the loop), then follow its run. True while the
+        answer is awaited."""
+        with self._lock:
+            due, reply = self._mission_check_due, self._mission_reply
+            if reply is not None:
+                self._mission_check_due = False
+                self._mission_reply = None
+        if not due:
+            return False
+        if reply is None:
+            if now_s >= self._next_mission_query_s:
+                self._next_mission_query_s = now_s + MISSION_QUERY_TIMEOUT_S
+                self._session.get(self.keys.mission, self._on_mission_reply,
+                                  timeout=MISSION_QUERY_TIMEOUT_S)
+            return True
+        self._join_run(reply)
+        return False
+
+    def _join_run(self, reply: bytes) -> None:
+        """Take the t0 of the base station's run if it runs this agent's mission; otherwise
+        note why the robot must stay stopped."""
+        try:
+            payload = decode("mission", reply)
+        except BadPayload as error:
+            self._foreign_run = f"the base station's mission is malformed ({error.reason})"
+            return
+        if payload["source"] != self.mission.source_text:
+            self._foreign_run = (f"the base station now runs another mission "
+                                 f"({payload['name']!r}); restart this agent to join it")
+            return
+        self._foreign_run = None
+        t0_ns = int(payload["t0"])
+        if t0_ns != self.t0_ns:
+            log.info("the base station started a new run of %r: mission time now counts "
+                     "from t0 = %d ns (was %d ns)", self.mission.name, t0_ns, self.t0_ns)
+            self.t0_ns = t0_ns
 
     def _read_robot(self, now_s: float) -> tuple[Create2State | None, dict[str, str]]:
         """The robot's state (None if it is not answering) and the faults it shows; repairs a
