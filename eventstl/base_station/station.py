@@ -10,6 +10,10 @@ Clock-sync assumption: every machine's clock follows UTC closely (chrony or NTP)
 robots compute mission time as (their Unix time - t0). A robot whose reported `t` stays more
 than CLOCK_SKEW_LIMIT_S away from the base's mission time gets one `clock_skew` feedback.
 
+Estop: the base station follows the fleet's `estop` puts, and while a stop holds it puts the
+stop again the moment a robot's liveliness token appears, so an agent that (re)starts during
+an estop latches it too instead of driving (an agent's latch lives only in its process).
+
 Feedback kinds this module adds to the planner's: `robot_lost` (a robot's liveliness token
 went away; names the items whose propositions involve it), `robot_rejoined`, `clock_skew`,
 `bad_payload` (malformed payloads dropped on a key; at most once per key per
@@ -38,8 +42,8 @@ from eventstl.base_station.recorder import (
     robot_state_topic,
 )
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
-from eventstl.wire.messages import DropCounter, encode, feedback_payload
-from eventstl.wire.session import declare_json_subscriber
+from eventstl.wire.messages import DropCounter, encode, estop_payload, feedback_payload
+from eventstl.wire.session import declare_json_subscriber, put_json
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +102,7 @@ class BaseStation:
         self.drops = DropCounter()
         self.tick_durations_s: deque[float] = deque(maxlen=TICK_HISTORY)
         self.alive_robots: set[str] = set()
+        self._session = session
         self._recorder = recorder
         self._on_feedback = on_feedback
         self._lock = threading.Lock()
@@ -106,6 +111,7 @@ class BaseStation:
         self._closed = False
         self._pending: list[tuple[str, list[str], str]] = []
         self._lost_robots: set[str] = set()
+        self._estopped = False
         self._skewed_lags: dict[str, deque[float]] = {
             name: deque(maxlen=CLOCK_SKEW_SAMPLES) for name in self.mission.robot_names
         }
@@ -130,6 +136,8 @@ class BaseStation:
                                     self.drops),
             declare_json_subscriber(session, self.keys.any_robot_state, "robot_state",
                                     self._on_robot_state, self.drops),
+            declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
+                                    self.drops),
             # Own feedback is recorded when sent; only other processes' comes back in here.
             session.declare_subscriber(self.keys.feedback, self._on_feedback_sample,
                                        allowed_origin=zenoh.Locality.REMOTE),
@@ -159,6 +167,10 @@ class BaseStation:
             self.drops.drop(key, f"the mission has no event {name!r} (events: {events})")
             return
         self._wake.set()
+
+    def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
+        with self._lock:
+            self._estopped = payload["stop"]
 
     def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
         robot = self.keys.chunk_after(key, "robot")
@@ -204,6 +216,7 @@ class BaseStation:
             return
         alive = sample.kind == zenoh.SampleKind.PUT
         with self._lock:
+            repeat_estop = alive and self._estopped
             if alive:
                 self.alive_robots.add(robot)
                 if robot in self._lost_robots:
@@ -221,6 +234,10 @@ class BaseStation:
                     f"robot {robot} is lost (its liveliness token went away); it can no longer "
                     f"meet {', '.join(items) or 'any item'}",
                 ))
+        if repeat_estop:
+            # At once, from this callback: the agent may get a plan any moment now.
+            put_json(self._session, self.keys.estop, "estop", estop_payload(True))
+            log.info("robot %s joined during an estop: the stop was put again", robot)
         self._wake.set()
 
     # ---- the loop (one thread) -------------------------------------------------------------
