@@ -110,11 +110,14 @@ def test_event_set_and_clear_are_confirmed_by_the_base(zenoh_router, stand_in_ba
     assert "alarm=false (confirmed" in capsys.readouterr().out
 
 
-def test_event_unknown_to_the_base_exits_1_naming_its_events(zenoh_router, stand_in_base,
-                                                             capsys):
-    code = _run("event", "set", "fire", "--connect", zenoh_router.endpoint, "--fleet", FLEET)
-    assert code == 1
-    assert "has no event 'fire' (its events: alarm, door)" in capsys.readouterr().err
+def test_event_unknown_to_the_base_is_bad_input_naming_its_events(zenoh_router, stand_in_base):
+    with pytest.raises(MissionError, match=r"has no event 'fire' \(its events: alarm, door\)"):
+        _run("event", "set", "fire", "--connect", zenoh_router.endpoint, "--fleet", FLEET)
+
+
+def test_status_refuses_a_negative_window(zenoh_router):
+    with pytest.raises(MissionError, match="--window must be >= 0 s"):
+        _run("status", "--once", "--window", "-1", "--connect", zenoh_router.endpoint)
 
 
 def test_event_of_another_fleet_is_not_confirmed(zenoh_router, stand_in_base, capsys):
@@ -281,3 +284,19 @@ def test_live_status_refreshes_until_ctrl_c(zenoh_router, zenoh_client, wait_unt
     os.close(controller)
     assert drawn, process.stderr.read()
     assert process.returncode == 0
+
+
+@pytest.mark.parametrize(("spec", "expected"), [
+    ("late: F[0,0.5] dist(r1, [10, 0]) < 0.5", 1),
+    ("home: G[0,1] dist(r1, [0, 0]) < 0.5", 0),
+])
+def test_base_exits_1_when_the_run_violates_its_mission(tmp_path, free_port, capsys, spec,
+                                                        expected):
+    mission = tmp_path / "m.yaml"
+    mission.write_text("name: m\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
+                       f"spec: |\n  {spec}\n")
+    code = _run("base", str(mission), "--listen", f"tcp/127.0.0.1:{free_port}",
+                "--duration", "1.5")
+    assert code == expected
+    if expected:
+        assert "the run violated late" in capsys.readouterr().err

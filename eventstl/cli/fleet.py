@@ -197,6 +197,10 @@ def _mission_summary(compiled: Any, build_s: float) -> list[str]:
     return lines
 
 
+VIOLATION_KINDS = frozenset({"spec_violated", "deadline_missed"})
+"""Planner feedback that means the run has violated its mission: `base` then exits 1."""
+
+
 def run_base(args: argparse.Namespace) -> int:
     from eventstl.base_station.core import compile_mission
     from eventstl.base_station.recorder import RunRecorder
@@ -236,8 +240,15 @@ def run_base(args: argparse.Namespace) -> int:
                 raise MissionError(f"cannot write the run log: {error.strerror}",
                                    args.record) from None
         try:
+            violations: list[dict[str, Any]] = []
+
+            def note_violation(record: dict[str, Any]) -> None:
+                if record["kind"] in VIOLATION_KINDS:
+                    violations.append(record)
+
             station = BaseStation(session, compiled, keys=keys, rate_hz=args.rate,
-                                  recorder=recorder, start_delay_s=args.start_delay)
+                                  recorder=recorder, start_delay_s=args.start_delay,
+                                  on_feedback=note_violation)
             with station:
                 termination.on_request(station.stop)
                 sys.stderr.write(
@@ -252,6 +263,10 @@ def run_base(args: argparse.Namespace) -> int:
                 recorder.close()
     if station.drops.total:
         sys.stderr.write(station.drops.summary() + "\n")
+    if violations:
+        items = sorted({item for record in violations for item in record["items"]})
+        sys.stderr.write(f"the run violated {', '.join(items) or 'the spec'}\n")
+        return 1
     return 0
 
 
@@ -439,9 +454,9 @@ def run_event(args: argparse.Namespace) -> int:
         return 0
     if watch.base_events is not None:
         known = ", ".join(watch.base_events) or "none"
-        sys.stderr.write(f"the base station at {args.connect} has no event {args.name!r} "
-                         f"(its events: {known})\n")
-    elif watch.heard_base:
+        raise MissionError(f"the base station at {args.connect} has no event {args.name!r} "
+                           f"(its events: {known})")
+    if watch.heard_base:
         sys.stderr.write(f"the base station at {args.connect} did not confirm {shown} "
                          f"within {args.timeout:g} s\n")
     else:
@@ -649,6 +664,8 @@ def run_status(args: argparse.Namespace) -> int:
     with session:
         watch = _FleetWatch(session, keys)
         if args.once:
+            if not (args.window >= 0 and math.isfinite(args.window)):
+                raise MissionError(f"--window must be >= 0 s, got {args.window:g}")
             time.sleep(args.window)
             view = watch.snapshot()
             if view.empty:
