@@ -29,6 +29,7 @@ from eventstl.spec.mission import load_mission
 from eventstl.wire.messages import (
     SCHEMAS,
     BadPayload,
+    encode,
     events_payload,
     feedback_payload,
     mission_payload,
@@ -225,6 +226,29 @@ def test_write_refuses_bad_payloads_unknown_topics_and_a_closed_log(tmp_path):
     recorder.close()
     with pytest.raises(ValueError, match="closed"):
         recorder.write(EVENTS_TOPIC, events_payload(0.0, {}), T0_NS)
+    with pytest.raises(ValueError, match="closed"):
+        recorder.write_encoded(EVENTS_TOPIC, "events", encode("events", events_payload(0, {})),
+                               T0_NS)
+
+
+def test_write_encoded_logs_the_bytes_as_given(tmp_path, mission):
+    path = tmp_path / "encoded.mcap"
+    state = robot_state_payload(0.5, 1.0, 2.0, 0.25, "run", 0.5)
+    data = encode("robot_state", state)
+    with RunRecorder(path) as recorder:
+        recorder.write_encoded(MISSION_TOPIC, "mission",
+                               encode("mission", mission_payload(mission, (), T0_NS, 10.0)),
+                               T0_NS)
+        recorder.write_encoded(robot_state_topic("r1"), "robot_state", data, _log_time(0.5))
+        with pytest.raises(ValueError, match="carries robot_state payloads, not plan"):
+            recorder.write_encoded(robot_state_topic("r1"), "plan", data, T0_NS)
+        with pytest.raises(ValueError, match="not a run-log topic"):
+            recorder.write_encoded("/odometry", "robot_state", data, T0_NS)
+    with path.open("rb") as stream:
+        logged = [message.data for _, channel, message in make_reader(stream).iter_messages()
+                  if channel.topic == "/robots/r1/state"]
+    assert logged == [data]
+    assert read_run(path).states == {"r1": [state]}
 
 
 def test_topic_kinds():

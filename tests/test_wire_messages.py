@@ -281,11 +281,55 @@ def test_battery_may_be_unknown():
     assert decode("robot_state", encode("robot_state", payload))["battery"] is None
 
 
-def test_encode_refuses_what_decode_would_refuse():
+@pytest.mark.parametrize("kind", KINDS)
+def test_builders_pass_the_strict_check_and_it_changes_no_byte(kind):
+    assert encode(kind, EXAMPLES[kind], strict=True) == encode(kind, EXAMPLES[kind])
+
+
+@pytest.mark.parametrize(("kind", "field"), _field_cases())
+def test_encode_refuses_a_missing_or_ill_typed_top_level_field_as_decode_does(kind, field):
+    missing = {name: value for name, value in EXAMPLES[kind].items() if name != field}
+    ill_typed = dict(EXAMPLES[kind], **{field: _wrong_value(EXAMPLES[kind][field])})
+    for payload in (missing, ill_typed):
+        with pytest.raises(BadPayload) as by_decode:
+            decode(kind, json.dumps(payload))
+        for strict in (False, True):
+            with pytest.raises(BadPayload) as by_encode:
+                encode(kind, payload, strict=strict)
+            assert by_encode.value.reason == by_decode.value.reason
+
+
+def test_encode_refuses_what_no_receiver_could_read():
     with pytest.raises(BadPayload, match="must be finite"):
         encode("mocap", mocap_payload(0.0, math.nan, 0.0, 0.0))
     with pytest.raises(BadPayload, match="missing field 'stop'"):
         encode("estop", {"v": 1})
+    with pytest.raises(BadPayload, match="version"):
+        encode("estop", {"v": 2, "stop": True})
+    with pytest.raises(BadPayload, match="field 'x' must be number, got boolean"):
+        encode("mocap", dict(EXAMPLES["mocap"], x=True))
+    nested_nan = copy.deepcopy(EXAMPLES["plan"])
+    nested_nan["active"][0]["h0"] = math.inf
+    with pytest.raises(BadPayload, match="not JSON compliant"):
+        encode("plan", nested_nan)
+    with pytest.raises(BadPayload, match="not JSON serializable"):
+        encode("robot_state", dict(EXAMPLES["robot_state"], feedback=[{"when": object()}]))
+
+
+def test_encode_accepts_what_the_schema_accepts_in_other_python_types():
+    assert decode("plan", encode("plan", dict(EXAMPLES["plan"], seq=7.0)))["seq"] == 7
+    payload = dict(EXAMPLES["mocap"], x=2)
+    assert decode("mocap", encode("mocap", payload)) == payload
+
+
+def test_only_the_strict_encode_looks_inside_nested_fields():
+    """Our builders' nested fields are proven valid above; the hot path trusts them."""
+    payload = copy.deepcopy(EXAMPLES["plan"])
+    payload["active"][0]["robot"] = None
+    with pytest.raises(BadPayload, match="field 'active\\[0\\].robot' must be string"):
+        encode("plan", payload, strict=True)
+    with pytest.raises(BadPayload):
+        decode("plan", encode("plan", payload))
 
 
 def test_unknown_kind_is_a_programming_error():

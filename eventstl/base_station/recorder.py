@@ -30,7 +30,7 @@ from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.monitor import Trace
 from eventstl.wire.keys import check_chunk
-from eventstl.wire.messages import SCHEMAS, BadPayload, decode, mission_from_payload, validate
+from eventstl.wire.messages import SCHEMAS, BadPayload, decode, encode, mission_from_payload
 
 MISSION_TOPIC = "/mission"
 EVENTS_TOPIC = "/events"
@@ -69,12 +69,20 @@ def topic_kind(topic: str) -> str | None:
     return "robot_state" if _robot_of_topic(topic) is not None else None
 
 
+def _kind_of(topic: str) -> str:
+    kind = topic_kind(topic)
+    if kind is None:
+        raise ValueError(f"{topic!r} is not a run-log topic")
+    return kind
+
+
 class RunRecorder:
     """Writes one run's MCAP log; `write` may be called from any thread (Zenoh callbacks).
 
-    Payloads are validated before they are written, so a log never holds a message that
-    contradicts its channel's schema. Use as a context manager, or call `close`: the MCAP
-    summary is written on close.
+    `write` checks and serialises a payload as `encode` does; `write_encoded` logs bytes that
+    are already serialised (what was just published, or a payload received and decoded), so a
+    payload is serialised once. `read_run` decodes every message strictly. Use as a context
+    manager, or call `close`: the MCAP summary is written on close.
     """
 
     def __init__(self, path: str | Path, flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S
@@ -108,19 +116,28 @@ class RunRecorder:
         """Log `payload` on `topic` at `log_time_ns` (Unix ns, default now).
 
         Raises ValueError for a topic that is not a run-log topic, BadPayload for a payload
-        that is not valid for the topic.
+        `encode` refuses.
         """
-        kind = topic_kind(topic)
-        if kind is None:
-            raise ValueError(f"{topic!r} is not a run-log topic")
-        validate(kind, payload)
-        data = json.dumps(payload, separators=(",", ":"), allow_nan=False).encode("utf-8")
+        kind = _kind_of(topic)
+        self.write_encoded(topic, kind, encode(kind, payload), log_time_ns)
+
+    def write_encoded(self, topic: str, kind: str, data: bytes,
+                      log_time_ns: int | None = None) -> None:
+        """Log the serialised `kind` payload `data` on `topic` at `log_time_ns` (Unix ns,
+        default now), unchecked: `data` is what `encode(kind, ...)` returned, or bytes that
+        `decode(kind, ...)` accepted.
+
+        Raises ValueError for a topic that is not a run-log topic or does not carry `kind`.
+        """
+        carried = _kind_of(topic)
+        if carried != kind:
+            raise ValueError(f"{topic!r} carries {carried} payloads, not {kind}")
         log_time = time.time_ns() if log_time_ns is None else int(log_time_ns)
         with self._lock:
             if self._closed:
                 raise ValueError(f"the run log {self.path} is closed")
             channel_id = self._channel(topic, kind)
-            self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
+            self._writer.add_message(channel_id=channel_id, log_time=log_time, data=bytes(data),
                                      publish_time=log_time)
             now_s = time.monotonic()
             if now_s - self._last_flush_s >= self._flush_interval_s:

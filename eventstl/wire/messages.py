@@ -1,11 +1,14 @@
 """JSON payloads of the wire table: builders, one JSON Schema per kind, and strict decoding.
 
 The schemas are the single definition of each payload: `decode` checks incoming bytes against
-them, `encode` checks outgoing dicts, and the recorder stores them as the MCAP channel schemas,
-so a log always says exactly what its messages are. Only the JSON Schema keywords used below
-are interpreted (type, const, minimum, maximum, exclusiveMinimum, minItems, maxItems,
-properties, required, additionalProperties, items). Unknown fields are allowed, so a newer
-sender can add fields without breaking older receivers; a different `"v"` is refused.
+them in full (they are untrusted), and the recorder stores them as the MCAP channel schemas, so
+a log always says exactly what its messages are. `encode` serialises our own payloads, which
+the builders below make and the tests prove schema-valid; on that hot path it checks only the
+top level (version, every field present with its JSON type), and `strict=True` asks for the
+full check. Only the JSON Schema keywords used below are interpreted (type, const, minimum,
+maximum, exclusiveMinimum, minItems, maxItems, properties, required, additionalProperties,
+items). Unknown fields are allowed, so a newer sender can add fields without breaking older
+receivers; a different `"v"` is refused.
 
 Infinite interval ends (plain `G phi` has b = inf) travel as `null`: JSON has no infinity.
 """
@@ -254,17 +257,71 @@ def _schema(kind: str) -> dict[str, Any]:
 def validate(kind: str, payload: Any) -> dict[str, Any]:
     """Return `payload` if it is a valid `kind` payload, else raise BadPayload."""
     schema = _schema(kind)
-    if not isinstance(payload, dict):
-        raise BadPayload(kind, f"expected a JSON object, got {_json_type(payload)}")
-    if "v" not in payload:
-        raise BadPayload(kind, "missing field 'v' (the wire version)")
-    if payload["v"] != WIRE_VERSION or _json_type(payload["v"]) != "integer":
-        raise BadPayload(kind, f"unsupported version {payload['v']!r} (this build speaks "
-                               f"v{WIRE_VERSION})")
-    problem = _problem(payload, schema, "")
+    problem = _version_problem(payload) or _problem(payload, schema, "")
     if problem:
         raise BadPayload(kind, problem)
     return payload
+
+
+def _version_problem(payload: Any) -> str | None:
+    """Why `payload` is not a JSON object of this wire version, or None."""
+    if not isinstance(payload, dict):
+        return f"expected a JSON object, got {_json_type(payload)}"
+    if "v" not in payload:
+        return "missing field 'v' (the wire version)"
+    if payload["v"] != WIRE_VERSION or _json_type(payload["v"]) != "integer":
+        return f"unsupported version {payload['v']!r} (this build speaks v{WIRE_VERSION})"
+    return None
+
+
+# The Python types that plainly hold each JSON type; anything else (3.0 as an integer, a bool
+# where a number is asked) is judged by `_problem`.
+_PLAIN_TYPES: dict[str, tuple[type, ...]] = {
+    "object": (dict,), "array": (list,), "string": (str,), "boolean": (bool,),
+    "integer": (int,), "number": (int, float), "null": (type(None),),
+}
+
+
+@dataclass(frozen=True)
+class _TopLevelField:
+    """One top-level field of a kind with its JSON type, ready for a quick isinstance check."""
+
+    name: str
+    schema: dict[str, Any]
+    plain_types: tuple[type, ...]
+    takes_bool: bool
+
+
+def _top_level_fields(schema: Mapping[str, Any]) -> tuple[_TopLevelField, ...]:
+    fields = []
+    for name, field_schema in schema["properties"].items():
+        if "type" not in field_schema:
+            continue  # "v", checked by _version_problem
+        allowed = field_schema["type"] if isinstance(field_schema["type"], list) \
+            else [field_schema["type"]]
+        plain = tuple(python_type for json_type in allowed
+                      for python_type in _PLAIN_TYPES[json_type])
+        fields.append(_TopLevelField(name, {"type": allowed}, plain, "boolean" in allowed))
+    return tuple(fields)
+
+
+_TOP_LEVEL_FIELDS = {kind: _top_level_fields(schema) for kind, schema in SCHEMAS.items()}
+
+
+def _top_level_problem(payload: dict[str, Any], kind: str) -> str | None:
+    """The first top-level field of `payload` that is missing, of the wrong JSON type or not
+    finite; nested values are not looked at."""
+    for field in _TOP_LEVEL_FIELDS[kind]:
+        if field.name not in payload:
+            return f"missing field {field.name!r}"
+        value = payload[field.name]
+        plain = isinstance(value, field.plain_types) and (
+            field.takes_bool or value.__class__ is not bool)
+        if not plain or (value.__class__ is float and not math.isfinite(value)):
+            problem = _problem(value, field.schema, field.name)
+            if problem:
+                return problem
+    return None
 
 
 def _refuse_constant(name: str) -> float:
@@ -294,12 +351,23 @@ def decode(kind: str, data: bytes | bytearray | memoryview | str) -> dict[str, A
     return validate(kind, payload)
 
 
-def encode(kind: str, payload: Mapping[str, Any]) -> bytes:
-    """Validate and serialise a payload (compact UTF-8 JSON); raise BadPayload if it is wrong."""
-    validate(kind, dict(payload))
+def encode(kind: str, payload: Mapping[str, Any], strict: bool = False) -> bytes:
+    """Serialise one of our payloads (compact UTF-8 JSON); raise BadPayload if it is wrong.
+
+    Checks the version and the top-level fields (present, of their JSON type, finite), and,
+    through the JSON writer, that no number anywhere is NaN or infinite. `strict=True` checks
+    the whole schema as `decode` does, at several times the cost (a plan with ten
+    activations: ~7x).
+    """
+    schema = _schema(kind)
+    payload = dict(payload)
+    problem = _version_problem(payload) or (
+        _problem(payload, schema, "") if strict else _top_level_problem(payload, kind))
+    if problem:
+        raise BadPayload(kind, problem)
     try:
         return json.dumps(payload, separators=(",", ":"), allow_nan=False).encode("utf-8")
-    except ValueError as error:
+    except (TypeError, ValueError) as error:  # a value JSON cannot hold, NaN, infinity
         raise BadPayload(kind, str(error)) from None
 
 
