@@ -14,8 +14,9 @@ import threading
 import jsonschema
 import pytest
 
-from eventstl.spec.abstraction import HOLD, REACH, Activation, Proposition
+from eventstl.spec.abstraction import HOLD, REACH, Activation, abstract
 from eventstl.spec.ast import (
+    Always,
     Conj,
     Dist,
     Eventually,
@@ -30,6 +31,7 @@ from eventstl.spec.ast import (
     SimSettings,
     Spec,
 )
+from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.messages import (
     KINDS,
     SCHEMAS,
@@ -61,6 +63,12 @@ def _tiny_mission() -> Mission:
     )
     item = Item("psi1", Eventually(Conj((predicate,)), 0.0, 5.0, Pos(5, 3)),
                 "F[0,5] dist(r1, [1, 0]) < 0.5", Pos(5, 3))
+    separation = Predicate(
+        lhs=Dist(RobotPos("r1"), RobotPos("r2")), op=">", rhs=Num(0.3), negated=False,
+        text="dist(r1, r2) > 0.3", pos=Pos(6, 12),
+    )
+    apart = Item("apart", Always(Conj((separation,)), 0.0, math.inf, Pos(6, 10)),
+                 "G dist(r1, r2) > 0.3", Pos(6, 3))
     return Mission(
         name="tiny",
         events=("alarm",),
@@ -68,7 +76,7 @@ def _tiny_mission() -> Mission:
             RobotSpec("r1", "create2", (0.0, 0.0, 0.0), None),
             RobotSpec("r2", "holonomic", (1.0, 2.0, 0.5), (0.6, 0.6, 0.5)),
         ),
-        spec=Spec((item,)),
+        spec=Spec((item, apart)),
         sim=SimSettings(duration_s=10.0, rate_hz=10.0, events=()),
         source_path="tiny.yaml",
         source_text=SOURCE,
@@ -82,10 +90,7 @@ ACTIVATIONS = (
 
 
 def _examples() -> dict[str, dict]:
-    propositions = (
-        Proposition("psi1", "psi1", REACH, 0.0, 5.0, (0,), ("r1",), None),
-        Proposition("apart#0", "apart", HOLD, 0.0, math.inf, (1,), ("r1", "r2"), None),
-    )
+    mission = _tiny_mission()
     return {
         "event": event_payload(True),
         "events": events_payload(3.5, {"alarm": True, "door": False}),
@@ -95,8 +100,8 @@ def _examples() -> dict[str, dict]:
         "mocap": mocap_payload(1.0, 2.0, 3.0, -1.0),
         "feedback": feedback_payload(2.0, "infeasible", ["psi1"], "r1 cannot reach [1, 0]"),
         "estop": estop_payload(False),
-        "mission": mission_payload(_tiny_mission(), propositions, 1_700_000_000_123_456_789,
-                                   10.0),
+        "mission": mission_payload(mission, abstract(mission).propositions,
+                                   1_700_000_000_123_456_789, 10.0),
     }
 
 
@@ -143,9 +148,38 @@ def test_mission_payload_describes_the_mission():
     assert payload["robots"][0] == {"id": "r1", "model": "create2", "start": [0.0, 0.0, 0.0],
                                     "max_speed": None}
     assert payload["robots"][1]["max_speed"] == [0.6, 0.6, 0.5]
-    assert payload["items"] == [{"name": "psi1", "text": "F[0,5] dist(r1, [1, 0]) < 0.5"}]
-    assert payload["propositions"][1]["b"] is None
-    assert payload["propositions"][1]["robots"] == ["r1", "r2"]
+    assert payload["items"] == [{"name": "psi1", "text": "F[0,5] dist(r1, [1, 0]) < 0.5"},
+                                {"name": "apart", "text": "G dist(r1, r2) > 0.3"}]
+    assert payload["propositions"] == [
+        {"name": "psi1", "item": "psi1", "kind": REACH, "a": 0.0, "b": 5.0, "robots": ["r1"],
+         "predicate": "dist(r1, [1, 0]) < 0.5"},
+        {"name": "apart", "item": "apart", "kind": HOLD, "a": 0.0, "b": None,
+         "robots": ["r1", "r2"], "predicate": "dist(r1, r2) > 0.3"},
+    ]
+
+
+def test_mission_payload_joins_a_propositions_predicates_with_and():
+    mission = parse_mission_text(
+        "name: two\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\nspec: |\n"
+        "  both: F[0,5] (dist(r1, [1, 0]) < 0.5 & r1.theta > 1)\n"
+        "  keep: G[0,5] (r1.x < 2 & r1.y < 2)\n"
+    )
+    abstraction = abstract(mission)
+    payload = mission_payload(mission, abstraction.propositions, 0, 10.0, abstraction)
+    assert [entry["predicate"] for entry in payload["propositions"]] == [
+        "dist(r1, [1, 0]) < 0.5 & r1.theta > 1", "r1.x < 2", "r1.y < 2"]
+    # Without the abstraction the mission is abstracted again, to the same texts.
+    assert mission_payload(mission, abstraction.propositions, 0, 10.0) == payload
+    assert mission_payload(mission, (), 0, 10.0)["propositions"] == []
+
+
+def test_a_mission_payload_without_predicate_texts_decodes():
+    """Senders built before the field existed leave it out."""
+    payload = copy.deepcopy(EXAMPLES["mission"])
+    for entry in payload["propositions"]:
+        del entry["predicate"]
+    assert decode("mission", json.dumps(payload)) == payload
+    assert _oracle_accepts("mission", payload)
 
 
 def test_mission_is_re_parsed_from_the_payload_source():
@@ -258,6 +292,8 @@ def test_every_ill_typed_field_is_named(kind, field):
         ("mission", lambda p: p.update(rate_hz=0), "field 'rate_hz' must be > 0"),
         ("mission", lambda p: p["propositions"][0].pop("kind"),
          "missing field 'propositions[0].kind'"),
+        ("mission", lambda p: p["propositions"][1].update(predicate=["dist(r1, r2) > 0.3"]),
+         "field 'propositions[1].predicate' must be string, got array"),
     ],
 )
 def test_nested_and_ranged_fields_are_checked(kind, change, reason):

@@ -23,7 +23,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from eventstl.spec.abstraction import Activation, Proposition
+from eventstl.spec.abstraction import Abstraction, Activation, Proposition, abstract
 from eventstl.spec.ast import Mission
 from eventstl.spec.mission import parse_mission_text
 
@@ -40,9 +40,11 @@ _TIME_S = {"type": "number", "description": "mission time, s since t0"}
 _END_S = {"type": ["number", "null"], "description": "s after t_int; null means no end (inf)"}
 
 
-def _object(properties: dict[str, Any]) -> dict[str, Any]:
-    """An object schema whose listed properties are all required (others are allowed)."""
-    return {"type": "object", "properties": properties, "required": list(properties)}
+def _object(properties: dict[str, Any], optional: dict[str, Any] | None = None
+            ) -> dict[str, Any]:
+    """An object schema requiring `properties`, describing `optional` ones (others allowed)."""
+    return {"type": "object", "properties": {**properties, **(optional or {})},
+            "required": list(properties)}
 
 
 def _payload_schema(kind: str, description: str, fields: dict[str, Any]) -> dict[str, Any]:
@@ -159,7 +161,13 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                         "a": _NUMBER,
                         "b": _END_S,
                         "robots": {"type": "array", "items": _STRING},
-                    }
+                    },
+                    optional={
+                        "predicate": {
+                            "type": "string",
+                            "description": "its predicates as written, joined by ' & '",
+                        },
+                    },
                 ),
             },
             "rate_hz": {"type": "number", "exclusiveMinimum": 0},
@@ -471,9 +479,19 @@ def estop_payload(stop: bool) -> dict[str, Any]:
 
 
 def mission_payload(
-    mission: Mission, propositions: Sequence[Proposition], t0_ns: int, rate_hz: float
+    mission: Mission,
+    propositions: Sequence[Proposition],
+    t0_ns: int,
+    rate_hz: float,
+    abstraction: Abstraction | None = None,
 ) -> dict[str, Any]:
-    """The mission as the base station serves it; `t0_ns` is mission start (Unix ns)."""
+    """The mission as the base station serves it; `t0_ns` is mission start (Unix ns).
+
+    Each proposition carries its predicates' text, looked up in `abstraction` (the one the
+    propositions come from); without it the mission is abstracted again (about 1 ms).
+    """
+    if abstraction is None and propositions:
+        abstraction = abstract(mission)
     return {
         "v": WIRE_VERSION,
         "name": mission.name,
@@ -500,6 +518,7 @@ def mission_payload(
                 "a": float(proposition.a),
                 "b": _end_to_wire(proposition.b),
                 "robots": list(proposition.robots),
+                "predicate": abstraction.predicate_text(proposition),
             }
             for proposition in propositions
         ],
