@@ -301,6 +301,24 @@ def test_plot_bad_input_exits_2(eventstl, good_run, tmp_path, capsys):
     assert f"{unwritable}: error: cannot write the figure" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("name", ["fig.txt", "fig", "fig.png.bak"])
+def test_plot_refuses_a_figure_format_it_cannot_write(eventstl, good_run, tmp_path, capsys,
+                                                      name):
+    out = tmp_path / name
+    assert eventstl(["plot", str(good_run), "-o", str(out)]) == 2
+    assert capsys.readouterr().err == (
+        f"error: -o {out}: the figure format is taken from the extension; "
+        "use .png, .pdf or .svg\n")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("suffix", [".pdf", ".SVG"])
+def test_plot_writes_pdf_and_svg(eventstl, good_run, tmp_path, suffix):
+    out = tmp_path / f"fig{suffix}"
+    assert eventstl(["plot", str(good_run), "-o", str(out)]) == 0
+    assert out.read_bytes().lstrip().startswith(b"%PDF" if suffix == ".pdf" else b"<?xml")
+
+
 def test_plot_needs_an_output(eventstl, good_run, capsys):
     with pytest.raises(SystemExit) as stopped:
         eventstl(["plot", str(good_run)])

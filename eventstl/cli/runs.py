@@ -8,13 +8,14 @@ import json
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
 from eventstl.base_station.recorder import RunLog, read_run
-from eventstl.sim.plot import plot_run
+from eventstl.sim.plot import FIGURE_SUFFIXES, plot_run
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
@@ -46,10 +47,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     plot = subparsers.add_parser(
         "plot",
         help="draw a recorded run: paths, goal regions, snapshots, timeline, robustness",
-        description="Draw the run recorded in RUN.mcap to a PNG, like the paper's figures.",
+        description="Draw the run recorded in RUN.mcap to a figure like the paper's (PNG, PDF "
+        "or SVG, by the extension of FIG).",
     )
     plot.add_argument("run_log", metavar="RUN.mcap", help="run log written by sim or base")
-    plot.add_argument("-o", "--out", metavar="FIG.png", required=True, help="PNG to write")
+    plot.add_argument("-o", "--out", metavar="FIG.png", required=True,
+                      help="figure to write: .png, .pdf or .svg")
     plot.set_defaults(run=run_plot)
 
 
@@ -69,6 +72,9 @@ def run_verify(args: argparse.Namespace) -> int:
 
 
 def run_plot(args: argparse.Namespace) -> int:
+    if Path(args.out).suffix.lower() not in FIGURE_SUFFIXES:
+        raise MissionError(f"-o {args.out}: the figure format is taken from the extension; "
+                           "use .png, .pdf or .svg")
     log = read_run(args.run_log)
     _warn_if_cut_short(log, "the figure shows what was recorded")
     trace = log.trace()

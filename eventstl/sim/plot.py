@@ -59,6 +59,7 @@ UNDECIDED_COLOUR = "#8c8c8c"
 EVENT_COLOURS = ("#f39c34", "#5b9bd5", "#a569bd", "#d4ac0d", "#48c9b0")
 FEEDBACK_COLOUR = "#e67e22"
 SEPARATION_COLOUR = "#a04000"
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")  # the figure formats eventstl offers
 FIGURE_HEIGHT_IN = 8.5
 PANELS_WIDTH_IN = 7.5
 
@@ -89,7 +90,7 @@ def plot_run(
     feedback: Sequence[dict] | None = None,
     snapshot_times: Sequence[float] | None = None,
 ) -> None:
-    """Draw the run to a PNG at `out_path`.
+    """Draw the run to `out_path`; its extension picks the format (one of FIGURE_SUFFIXES).
 
     `plans` and `feedback` are the logged `plan` and `feedback` payloads (DESIGN.md wire
     table); `snapshot_times` (s) default to the start, every event onset and the end.
