@@ -10,7 +10,7 @@ from PIL import Image
 
 from eventstl.sim.plot import VERDICT_COLOURS, plot_run
 from eventstl.spec.mission import load_mission, parse_mission_text
-from eventstl.spec.monitor import VIOLATED, Trace
+from eventstl.spec.monitor import VIOLATED, Trace, evaluate
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PERIOD_S = 0.1
@@ -57,6 +57,20 @@ def test_a_violation_shows_in_red(tmp_path):
     times, states = straight_lines([(0.0, 0.0, 0.0)], [(1.0, 1.0)], 30.0, arrive_s=12.0)
     out = tmp_path / "missed.png"
     plot_run(mission, Trace(times, states, {"alarm": times >= 5.0}), out)
+    assert pixels_of(read_png(out), VERDICT_COLOURS[VIOLATED]) > 500
+
+
+def test_a_report_given_is_drawn_instead_of_evaluating_again(tmp_path):
+    mission = load_mission(EXAMPLES / "paper_single.yaml")
+    traces = {}
+    for name, goal in (("reached", (5.0, 4.5)), ("missed", (1.0, 1.0))):
+        times, states = straight_lines([(0.0, 0.0, 0.0)], [goal], 30.0, arrive_s=12.0)
+        traces[name] = Trace(times, states, {"alarm": times >= 5.0})
+    missed_report = evaluate(mission, traces["missed"])
+    assert missed_report.verdict == VIOLATED
+    out = tmp_path / "given.png"
+    plot_run(mission, traces["reached"], out, report=missed_report)
+    # The verdicts drawn are the report's (violated), not the satisfied trace's own.
     assert pixels_of(read_png(out), VERDICT_COLOURS[VIOLATED]) > 500
 
 

@@ -89,13 +89,16 @@ def plot_run(
     plans: Sequence[dict] | None = None,
     feedback: Sequence[dict] | None = None,
     snapshot_times: Sequence[float] | None = None,
+    report: MonitorReport | None = None,
 ) -> None:
     """Draw the run to `out_path`; its extension picks the format (one of FIGURE_SUFFIXES).
 
     `plans` and `feedback` are the logged `plan` and `feedback` payloads (DESIGN.md wire
     table); `snapshot_times` (s) default to the start, every event onset and the end.
+    `report` is `evaluate(mission, trace)` when the caller has it already (it is not re-run).
     """
-    report = evaluate(mission, trace)
+    if report is None:
+        report = evaluate(mission, trace)
     times = trace.times_s
     if snapshot_times is None:
         snapshot_times = _default_snapshot_times(trace)
