@@ -26,6 +26,7 @@ from eventstl.base_station.recorder import (
 )
 from eventstl.spec.abstraction import Activation, abstract
 from eventstl.spec.mission import load_mission
+from eventstl.spec.monitor import ROBUSTNESS_CAP
 from eventstl.wire.messages import (
     events_payload,
     feedback_payload,
@@ -215,6 +216,17 @@ def test_a_complete_log_gets_no_warning(eventstl, good_run, capsys):
     assert code == 0 and report["truncated"] is False
     eventstl(["verify", str(good_run)])
     assert "warning" not in capsys.readouterr().err
+
+
+def test_an_item_whose_trigger_never_fired_is_called_vacuous(eventstl, tmp_path, capsys):
+    run = record_run(tmp_path / "calm.mcap", duration_s=12.0)  # the alarm would come at 17 s
+    _, report = verify_json(eventstl, capsys, str(run))
+    psi3 = report["items"]["psi3"]  # G(alarm -> F[0,10] ...)
+    assert psi3["vacuous"] is True and psi3["robustness"] == ROBUSTNESS_CAP
+    eventstl(["verify", str(run)])
+    rows = [line for line in capsys.readouterr().out.splitlines() if "psi" in line]
+    assert [("vacuous (never triggered)" in row) for row in rows] == [False, False, True, False]
+    assert str(ROBUSTNESS_CAP) not in "".join(rows) and "1e+06" not in "".join(rows)
 
 
 def test_verify_against_another_mission(eventstl, good_run, tmp_path, capsys):

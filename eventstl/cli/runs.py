@@ -104,7 +104,7 @@ def verdict_table(mission: Mission, report: MonitorReport) -> Table:
             notes.append(f"violated by t = {item.first_violation_t:g} s")
         if item.deadline_beyond_end_s is not None:
             notes.append(f"window runs to t = {item.deadline_beyond_end_s:g} s, past the end")
-        robustness = "vacuous" if item.vacuous else f"{item.robustness:+.3f}"
+        robustness = "vacuous (never triggered)" if item.vacuous else f"{item.robustness:+.3f}"
         style = VERDICT_STYLES.get(item.verdict, "yellow")
         table.add_row(name, f"[{style}]{item.verdict}[/]", robustness, "; ".join(notes))
     return table
