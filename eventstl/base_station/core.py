@@ -72,7 +72,7 @@ class BaseStationCore:
     def mission_payload(self) -> dict[str, Any]:
         return mission_payload(
             self.mission, self.compiled.abstraction.propositions, self.t0_ns,
-            self.mission.sim.rate_hz,
+            self.mission.sim.rate_hz, abstraction=self.compiled.abstraction,
         )
 
     def set_event(self, name: str, value: bool) -> bool:

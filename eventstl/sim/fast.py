@@ -53,6 +53,7 @@ def write_outputs(out_dir: Path, mcap_path: Path, extra: dict) -> RunOutputs:
     report = {
         **verdicts.to_dict(),
         "mission": run.mission.name,
+        "log_truncated": run.truncated,
         "feedback": [
             {key: value for key, value in record.items() if key != "v"} for record in run.feedback
         ],
@@ -61,7 +62,8 @@ def write_outputs(out_dir: Path, mcap_path: Path, extra: dict) -> RunOutputs:
     report_path = out_dir / "report.json"
     report_path.write_text(json.dumps(report, indent=2) + "\n")
     figure_path = out_dir / "trajectory.png"
-    plot_run(run.mission, trace, figure_path, plans=run.plans, feedback=run.feedback)
+    plot_run(run.mission, trace, figure_path, plans=run.plans, feedback=run.feedback,
+             report=verdicts)
     return RunOutputs(out_dir, mcap_path, report_path, figure_path, report)
 
 
