@@ -473,6 +473,27 @@ def test_fetch_mission_says_it_waits_and_gives_up_when_stopped(zenoh_client):
     assert waits == [True]
 
 
+def test_fetch_mission_asks_about_once_a_second_when_queries_come_back_unanswered(
+        zenoh_router, zenoh_client):
+    """A router whose fleet has no base station ends each query at once (as with a wrong
+    `--fleet`): the robot must still ask only about once a second, not spin."""
+    queries: list[float] = []
+    queryable = zenoh_router.session.declare_queryable(
+        KEYS.mission, lambda _query: queries.append(time.monotonic()))
+    stop = threading.Event()
+    fetcher = threading.Thread(target=fetch_mission, args=(zenoh_client(), KEYS, stop),
+                               daemon=True)
+    try:
+        fetcher.start()
+        time.sleep(2.0)
+    finally:
+        stop.set()
+        fetcher.join(timeout=10)
+        queryable.undeclare()
+    assert not fetcher.is_alive()
+    assert 1 <= len(queries) <= 4, f"{len(queries)} mission queries in 2 s"
+
+
 def test_robot_command_waits_for_a_router_then_a_base_and_exits_0_on_sigint(free_port):
     endpoint = f"tcp/127.0.0.1:{free_port}"
     robot = subprocess.Popen(

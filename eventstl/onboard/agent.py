@@ -118,6 +118,7 @@ def fetch_mission(
     """
     waited = False
     while not stop.is_set():
+        asked_s = time.monotonic()
         for reply in session.get(keys.mission, timeout=MISSION_QUERY_TIMEOUT_S):
             if reply.ok is None:
                 continue
@@ -129,6 +130,9 @@ def fetch_mission(
         if not waited and on_wait is not None:
             on_wait()
         waited = True
+        # A router with no base station of this fleet answers at once: without the wait this
+        # loop would spin and flood the router with queries.
+        stop.wait(max(0.0, asked_s + MISSION_QUERY_TIMEOUT_S - time.monotonic()))
     return None
 
 
