@@ -30,11 +30,11 @@ from eventstl.base_station.station import BaseStation
 from eventstl.drivers.create2 import Create2Driver
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.drivers.oi import Opcode
-from eventstl.onboard.agent import RobotAgent, fetch_mission, robot_mission
+from eventstl.onboard.agent import RobotAgent, robot_mission
 from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import estop_payload, event_payload
-from eventstl.wire.session import open_session, put_json
+from eventstl.wire.session import fetch_mission, open_session, put_json
 
 KEYS = FleetKeys("bench-latency")
 MISSION_TEXT = """\
@@ -123,7 +123,7 @@ class _Stack:
         self.base_thread.start()
         self.robot_session = open_session("client", connect=self.endpoint,
                                           connect_timeout_s=10.0)
-        payload = fetch_mission(self.robot_session, KEYS, threading.Event())
+        payload = fetch_mission(self.robot_session, KEYS)
         mission = robot_mission(payload, "r1")
         self.fake = FakeCreate2(mission.robot("r1").start)
         driver = Create2Driver(self.fake.port_path, start_pose=mission.robot("r1").start,

@@ -31,7 +31,6 @@ from eventstl.onboard.agent import (
     MODE_NO_POSE,
     MODE_WAITING,
     RobotAgent,
-    fetch_mission,
     robot_mission,
 )
 from eventstl.spec.errors import MissionError
@@ -46,7 +45,7 @@ from eventstl.wire.messages import (
     mocap_payload,
     robot_state_payload,
 )
-from eventstl.wire.session import declare_json_subscriber, open_session, put_json
+from eventstl.wire.session import declare_json_subscriber, fetch_mission, open_session, put_json
 
 KEYS = FleetKeys("agent-test")
 MISSION_TEXT = """\
@@ -137,7 +136,7 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
         cleanups.append(lambda: base_thread.join(timeout=10))
         cleanups.append(base.stop)
         robot_session = zenoh_client()
-        payload = fetch_mission(robot_session, KEYS, threading.Event())
+        payload = fetch_mission(robot_session, KEYS)
         mission = robot_mission(payload, "r1")
         fake = FakeCreate2(mission.robot("r1").start)
         cleanups.append(fake.close)
@@ -459,39 +458,6 @@ def test_robot_command_drives_and_on_sigterm_stops_leaves_passive_and_goes(
 def test_robot_mission_refuses_a_malformed_source():
     with pytest.raises(MissionError):
         robot_mission({"source": "name: [", "source_path": "x.yaml"}, "r1")
-
-
-def test_fetch_mission_says_it_waits_and_gives_up_when_stopped(zenoh_client):
-    stop = threading.Event()
-    waits: list[bool] = []
-
-    def on_wait() -> None:
-        waits.append(True)
-        stop.set()
-
-    assert fetch_mission(zenoh_client(), KEYS, stop, on_wait=on_wait) is None
-    assert waits == [True]
-
-
-def test_fetch_mission_asks_about_once_a_second_when_queries_come_back_unanswered(
-        zenoh_router, zenoh_client):
-    """A router whose fleet has no base station ends each query at once (as with a wrong
-    `--fleet`): the robot must still ask only about once a second, not spin."""
-    queries: list[float] = []
-    queryable = zenoh_router.session.declare_queryable(
-        KEYS.mission, lambda _query: queries.append(time.monotonic()))
-    stop = threading.Event()
-    fetcher = threading.Thread(target=fetch_mission, args=(zenoh_client(), KEYS, stop),
-                               daemon=True)
-    try:
-        fetcher.start()
-        time.sleep(2.0)
-    finally:
-        stop.set()
-        fetcher.join(timeout=10)
-        queryable.undeclare()
-    assert not fetcher.is_alive()
-    assert 1 <= len(queries) <= 4, f"{len(queries)} mission queries in 2 s"
 
 
 def test_robot_command_waits_for_a_router_then_a_base_and_exits_0_on_sigint(free_port):

@@ -23,7 +23,7 @@ from eventstl.base_station.station import (
     robot_items,
 )
 from eventstl.cli import fleet
-from eventstl.onboard.agent import fetch_mission, robot_mission
+from eventstl.onboard.agent import robot_mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
@@ -33,7 +33,7 @@ from eventstl.wire.messages import (
     feedback_payload,
     robot_state_payload,
 )
-from eventstl.wire.session import declare_json_subscriber, open_session, put_json
+from eventstl.wire.session import declare_json_subscriber, fetch_mission, open_session, put_json
 
 KEYS = FleetKeys("station-test")
 MISSION_TEXT = """\
@@ -110,7 +110,7 @@ def test_robot_items_are_those_whose_propositions_involve_the_robot(compiled):
 
 def test_base_serves_the_mission_with_its_t0(start_station, zenoh_client):
     station = start_station()
-    payload = fetch_mission(zenoh_client(), KEYS, threading.Event())
+    payload = fetch_mission(zenoh_client(), KEYS)
     assert payload["t0"] == station.t0_ns
     assert payload["name"] == "station-test"
     assert [robot["id"] for robot in payload["robots"]] == ["r1", "r2"]
@@ -208,7 +208,7 @@ def test_mission_time_starts_after_the_start_delay(start_station, zenoh_client, 
     client = zenoh_client()
     plans = Collected(client, KEYS.plan, "plan")
     station = start_station(start_delay_s=0.6)
-    payload = fetch_mission(client, KEYS, threading.Event())
+    payload = fetch_mission(client, KEYS)
     assert payload["t0"] == station.t0_ns
     assert station.mission_time() < 0.0 and plans.all() == []
     assert wait_until(lambda: plans.all())
@@ -298,7 +298,7 @@ def test_base_command_with_a_zenoh_config_records_and_exits_0_on_sigterm(tmp_pat
     try:
         client = open_session("client", connect=endpoint, connect_timeout_s=30.0)
         with client:
-            payload = fetch_mission(client, KEYS, threading.Event())
+            payload = fetch_mission(client, KEYS)
             events = Collected(client, KEYS.events, "events")
             put_json(client, KEYS.event("alarm"), "event", event_payload(True))
             assert wait_until(lambda: any(message["values"]["alarm"] for message in events.all()))

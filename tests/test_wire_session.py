@@ -4,20 +4,40 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 
 import pytest
 
 from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import parse_mission_text
 from eventstl.wire import keys as wire_keys
 from eventstl.wire.keys import FleetKeys
-from eventstl.wire.messages import BadPayload, DropCounter, estop_payload, robot_state_payload
+from eventstl.wire.messages import (
+    BadPayload,
+    DropCounter,
+    encode,
+    estop_payload,
+    mission_payload,
+    robot_state_payload,
+)
 from eventstl.wire.session import (
     ZenohUnavailable,
     declare_json_subscriber,
+    fetch_mission,
     open_session,
     put_json,
+    query_mission,
     session_config,
 )
+
+MISSION_KEYS = FleetKeys("session-test")
+MISSION = parse_mission_text("""\
+name: session-test
+robots:
+  r1: {model: create2, start: [0.5, 0.0, 0.0]}
+spec: |
+  F[0,10] dist(r1, [2, 0]) < 0.5
+""", "session-test.yaml")
 
 
 def test_client_config_waits_for_its_router_and_scouting_is_off():
@@ -121,3 +141,80 @@ def test_peer_sessions_talk_through_the_router(zenoh_router, wait_until):
 def test_put_json_refuses_a_malformed_payload(zenoh_client):
     with pytest.raises(BadPayload):
         put_json(zenoh_client(), FleetKeys().estop, "estop", {"v": 1, "stop": "yes"})
+
+
+# --- asking the base station for its mission -------------------------------------------------
+
+
+def _serve(session, data: bytes):
+    return session.declare_queryable(
+        MISSION_KEYS.mission, lambda query: query.reply(MISSION_KEYS.mission, data))
+
+
+def test_query_mission_returns_the_served_payload_with_its_t0(zenoh_router, zenoh_client):
+    t0_ns = time.time_ns()
+    _serve(zenoh_router.session, encode("mission", mission_payload(MISSION, (), t0_ns, 20.0)))
+    payload = query_mission(zenoh_client(), MISSION_KEYS)
+    assert payload is not None
+    assert payload["t0"] == t0_ns and payload["source"] == MISSION.source_text
+
+
+def test_query_mission_without_a_base_station_is_none(zenoh_client):
+    assert query_mission(zenoh_client(), MISSION_KEYS) is None
+
+
+def test_a_malformed_mission_payload_is_a_mission_error(zenoh_router, zenoh_client):
+    _serve(zenoh_router.session, b'{"v": 1, "name": 3}')
+    with pytest.raises(MissionError, match=f"mission on {MISSION_KEYS.mission} is malformed"):
+        query_mission(zenoh_client(), MISSION_KEYS)
+
+
+def test_fetch_mission_says_it_waits_and_gives_up_when_stopped(zenoh_client):
+    stop = threading.Event()
+    waits: list[bool] = []
+
+    def on_wait() -> None:
+        waits.append(True)
+        stop.set()
+
+    assert fetch_mission(zenoh_client(), MISSION_KEYS, stop, on_wait=on_wait) is None
+    assert waits == [True]
+
+
+def test_fetch_mission_gives_up_after_its_timeout(zenoh_client):
+    assert fetch_mission(zenoh_client(), MISSION_KEYS, timeout_s=0.5) is None
+
+
+def test_fetch_mission_asks_about_once_a_second_when_queries_come_back_unanswered(
+        zenoh_router, zenoh_client):
+    """A router whose fleet has no base station ends each query at once (as with a wrong
+    `--fleet`): fetch_mission must still ask only about once a second, not spin."""
+    queries: list[float] = []
+    queryable = zenoh_router.session.declare_queryable(
+        MISSION_KEYS.mission, lambda _query: queries.append(time.monotonic()))
+    stop = threading.Event()
+    fetcher = threading.Thread(target=fetch_mission, args=(zenoh_client(), MISSION_KEYS, stop),
+                               daemon=True)
+    try:
+        fetcher.start()
+        time.sleep(2.0)
+    finally:
+        stop.set()
+        fetcher.join(timeout=10)
+        queryable.undeclare()
+    assert not fetcher.is_alive()
+    assert 1 <= len(queries) <= 4, f"{len(queries)} mission queries in 2 s"
+
+
+def test_fetch_mission_gets_a_mission_served_after_it_started_asking(zenoh_router,
+                                                                     zenoh_client):
+    answers: list[dict | None] = []
+    fetcher = threading.Thread(
+        target=lambda: answers.append(fetch_mission(zenoh_client(), MISSION_KEYS,
+                                                    timeout_s=30.0)),
+        daemon=True)
+    fetcher.start()
+    time.sleep(0.3)
+    _serve(zenoh_router.session, encode("mission", mission_payload(MISSION, (), 7, 20.0)))
+    fetcher.join(timeout=30)
+    assert [answer["t0"] for answer in answers] == [7]

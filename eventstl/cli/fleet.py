@@ -39,6 +39,7 @@ from eventstl.wire.messages import DropCounter, estop_payload, event_payload
 from eventstl.wire.session import (
     ZenohUnavailable,
     declare_json_subscriber,
+    fetch_mission,
     open_session,
     put_json,
 )
@@ -330,13 +331,7 @@ def run_robot(args: argparse.Namespace) -> int:
         RobotNotAnswering,
         RobotTripped,
     )
-    from eventstl.onboard.agent import (
-        MAX_RATE_HZ,
-        MIN_RATE_HZ,
-        RobotAgent,
-        fetch_mission,
-        robot_mission,
-    )
+    from eventstl.onboard.agent import MAX_RATE_HZ, MIN_RATE_HZ, RobotAgent, robot_mission
 
     robot_id = check_chunk(args.id, "robot id")
     if not MIN_RATE_HZ <= args.rate <= MAX_RATE_HZ:

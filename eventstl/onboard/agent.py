@@ -54,19 +54,17 @@ from eventstl.onboard.controller import RobotController
 from eventstl.spec.abstraction import HOLD, REACH, Activation, abstract
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
-from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
     WIRE_VERSION,
-    BadPayload,
     DropCounter,
-    decode,
     encode,
     feedback_payload,
+    mission_from_payload,
     plan_activations,
     robot_state_payload,
 )
-from eventstl.wire.session import declare_json_subscriber
+from eventstl.wire.session import MISSION_QUERY_TIMEOUT_S, declare_json_subscriber, query_mission
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +79,6 @@ REPAIR_PERIOD_S = 1.0
 ESTOP_LOCK_WAIT_S = 0.2
 """How long the estop callback waits for the loop to release the robot (it may be busy
 reconnecting); if it cannot, the latched estop stops the wheels on the next tick."""
-MISSION_QUERY_TIMEOUT_S = 1.0
 TICK_HISTORY = 4096
 POSE_SOURCES = ("odometry", "mocap")
 
@@ -105,44 +102,13 @@ _HOLD_KINDS = {
 _HOLD_ORDER = tuple(_HOLD_KINDS)
 
 
-def fetch_mission(
-    session: zenoh.Session,
-    keys: FleetKeys,
-    stop: threading.Event,
-    on_wait: Callable[[], None] | None = None,
-) -> dict[str, Any] | None:
-    """The base station's mission payload, asking every second until one answers.
-
-    `on_wait()` is called once, after the first unanswered query. Returns None if `stop` is
-    set first; raises MissionError if the base station's payload is malformed.
-    """
-    waited = False
-    while not stop.is_set():
-        asked_s = time.monotonic()
-        for reply in session.get(keys.mission, timeout=MISSION_QUERY_TIMEOUT_S):
-            if reply.ok is None:
-                continue
-            try:
-                return decode("mission", reply.ok.payload.to_bytes())
-            except BadPayload as error:
-                raise MissionError(f"the base station's mission on {keys.mission} is "
-                                   f"malformed: {error.reason}") from None
-        if not waited and on_wait is not None:
-            on_wait()
-        waited = True
-        # A router with no base station of this fleet answers at once: without the wait this
-        # loop would spin and flood the router with queries.
-        stop.wait(max(0.0, asked_s + MISSION_QUERY_TIMEOUT_S - time.monotonic()))
-    return None
-
-
 def robot_mission(payload: dict[str, Any], robot_id: str) -> Mission:
     """The mission of a mission payload, checked to be one this robot can run.
 
     Raises MissionError if the source does not parse, `robot_id` is not one of its robots,
     or the robot is not a Create 2.
     """
-    mission = parse_mission_text(payload["source"], payload["source_path"])
+    mission = mission_from_payload(payload)
     if robot_id not in mission.robot_names:
         raise MissionError(
             f"robot {robot_id!r} is not in mission {mission.name!r} "
@@ -234,7 +200,7 @@ class RobotAgent:
         self._bases: set[str] = set()
         self._bases_gone = False  # every base token went away since the mission was fetched
         self._mission_check_due = False  # a base came back: which run does it serve?
-        self._mission_reply: bytes | None = None
+        self._base_run: dict[str, Any] | MissionError | None = None  # its answer
         self._estopped = False
         self._mocap: tuple[float, float, float] | None = None
         self._mocap_received_s = -math.inf
@@ -244,6 +210,7 @@ class RobotAgent:
         self._battery: float | None = None
         self._holds: dict[str, str] = {}
         self._next_repair_s = -math.inf
+        self._mission_query: threading.Thread | None = None
         self._next_mission_query_s = -math.inf
         self._foreign_run: str | None = None  # why the base's run is not one this agent can join
         self._closed = False
@@ -337,19 +304,11 @@ class RobotAgent:
                 if self._bases_gone:
                     self._bases_gone = False
                     self._mission_check_due = True
-                    self._mission_reply = None
+                    self._base_run = None
                 self._bases.add(base)
             else:
                 self._bases.discard(base)
                 self._bases_gone = not self._bases
-        self._wake.set()
-
-    def _on_mission_reply(self, reply: zenoh.Reply) -> None:
-        if reply.ok is None:
-            return
-        with self._lock:
-            if self._mission_check_due:
-                self._mission_reply = reply.ok.payload.to_bytes()
         self._wake.set()
 
     def _on_mocap(self, _key: str, payload: dict[str, Any]) -> None:
@@ -455,39 +414,54 @@ class RobotAgent:
         return None
 
     def _follow_base_run(self, now_s: float) -> bool:
-        """After a base station came back: ask for its mission (every MISSION_QUERY_TIMEOUT_S
-        until it answers, without blocking the loop), then follow its run. True while the
-        answer is awaited."""
+        """After a base station came back: ask for its mission (on a worker thread, every
+        MISSION_QUERY_TIMEOUT_S until it answers, so the loop never blocks), then follow its
+        run. True while the answer is awaited."""
         with self._lock:
-            due, reply = self._mission_check_due, self._mission_reply
-            if reply is not None:
+            due, answer = self._mission_check_due, self._base_run
+            if answer is not None:
                 self._mission_check_due = False
-                self._mission_reply = None
+                self._base_run = None
         if not due:
             return False
-        if reply is None:
-            if now_s >= self._next_mission_query_s:
+        if answer is None:
+            asking = self._mission_query is not None and self._mission_query.is_alive()
+            if not asking and now_s >= self._next_mission_query_s:
                 self._next_mission_query_s = now_s + MISSION_QUERY_TIMEOUT_S
-                self._session.get(self.keys.mission, self._on_mission_reply,
-                                  timeout=MISSION_QUERY_TIMEOUT_S)
+                self._mission_query = threading.Thread(
+                    target=self._ask_base_run, name=f"{self.robot_id}-mission-query",
+                    daemon=True)
+                self._mission_query.start()
             return True
-        self._join_run(reply)
+        self._join_run(answer)
         return False
 
-    def _join_run(self, reply: bytes) -> None:
+    def _ask_base_run(self) -> None:
+        """One mission query (worker thread); an answer is left for the loop."""
+        try:
+            answer: dict[str, Any] | MissionError | None = query_mission(self._session,
+                                                                          self.keys)
+        except MissionError as error:
+            answer = error
+        if answer is None:
+            return
+        with self._lock:
+            if self._mission_check_due:
+                self._base_run = answer
+        self._wake.set()
+
+    def _join_run(self, answer: dict[str, Any] | MissionError) -> None:
         """Take the t0 of the base station's run if it runs this agent's mission; otherwise
         note why the robot must stay stopped."""
-        try:
-            payload = decode("mission", reply)
-        except BadPayload as error:
-            self._foreign_run = f"the base station's mission is malformed ({error.reason})"
+        if isinstance(answer, MissionError):
+            self._foreign_run = answer.message
             return
-        if payload["source"] != self.mission.source_text:
+        if answer["source"] != self.mission.source_text:
             self._foreign_run = (f"the base station now runs another mission "
-                                 f"({payload['name']!r}); restart this agent to join it")
+                                 f"({answer['name']!r}); restart this agent to join it")
             return
         self._foreign_run = None
-        t0_ns = int(payload["t0"])
+        t0_ns = int(answer["t0"])
         if t0_ns != self.t0_ns:
             log.info("the base station started a new run of %r: mission time now counts "
                      "from t0 = %d ns (was %d ns)", self.mission.name, t0_ns, self.t0_ns)
@@ -548,6 +522,8 @@ class RobotAgent:
         self.stop()
         with self._driver_lock:
             self.driver.shutdown()
+        if self._mission_query is not None:
+            self._mission_query.join()  # it uses the session, which the caller closes next
         for declared in reversed(self._declared):
             declared.undeclare()
         self._state_publisher.undeclare()

@@ -40,12 +40,12 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from eventstl.sim.fast import RunOutputs, write_outputs
-from eventstl.sim.world import ROLE_WORLD, check_create2_only, query_mission, read_ports_file
+from eventstl.sim.world import ROLE_WORLD, check_create2_only, read_ports_file
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import event_payload
-from eventstl.wire.session import ZenohUnavailable, open_session, put_json
+from eventstl.wire.session import ZenohUnavailable, open_session, put_json, query_mission
 
 STARTUP_TIMEOUT_S = 90.0
 """How long the base, the world and every robot together may take to come up (s)."""
@@ -321,9 +321,10 @@ class StackRun:
     def start_world_and_robots(self, session: zenoh.Session) -> int:
         """Start the world, then one agent per robot on its pty; returns t0 (Unix ns) once
         every robot's liveliness token is up."""
-        _, t0_ns = self.stack.wait_for(lambda: query_mission(session, self.keys),
-                                       "the base station did not serve the mission",
-                                       self.deadline)
+        served = self.stack.wait_for(lambda: query_mission(session, self.keys),
+                                     "the base station did not serve the mission",
+                                     self.deadline)
+        t0_ns = int(served["t0"])
         self.stack.start("world", ROLE_WORLD, [
             "-m", "eventstl.sim.world", "--connect", self.endpoint, "--fleet", self.keys.fleet,
             "--ports", str(self.ports_path),

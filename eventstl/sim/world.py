@@ -27,42 +27,13 @@ from eventstl.drivers.fake_create import FakeCreate2, FakeCreateFleet
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, FleetKeys
-from eventstl.wire.messages import BadPayload, decode, mission_from_payload, mocap_payload
-from eventstl.wire.session import ZenohUnavailable, open_session, put_json
+from eventstl.wire.messages import mission_from_payload, mocap_payload
+from eventstl.wire.session import ZenohUnavailable, fetch_mission, open_session, put_json
 
 ROLE_WORLD = "world"
 WORLD_ID = "sim"
 DEFAULT_MOCAP_RATE_HZ = 50.0
 DEFAULT_TIMEOUT_S = 30.0
-MISSION_QUERY_TIMEOUT_S = 1.0
-
-
-def query_mission(session: zenoh.Session, keys: FleetKeys) -> tuple[Mission, int] | None:
-    """Ask once for the mission the base station serves: (mission, t0 Unix ns), or None if no
-    base station answers. A mission that does not parse raises MissionError."""
-    for reply in session.get(keys.mission, timeout=MISSION_QUERY_TIMEOUT_S):
-        if reply.ok is None:
-            continue
-        try:
-            payload = decode("mission", reply.ok.payload.to_bytes())
-        except BadPayload as error:
-            raise MissionError(f"the base station's mission is malformed: {error.reason}") \
-                from None
-        return mission_from_payload(payload), int(payload["t0"])
-    return None
-
-
-def fetch_mission(session: zenoh.Session, keys: FleetKeys, timeout_s: float
-                  ) -> tuple[Mission, int]:
-    """Like `query_mission`, asking again until `timeout_s` passes, then MissionError."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        answer = query_mission(session, keys)
-        if answer is not None:
-            return answer
-        if time.monotonic() >= deadline:
-            raise MissionError(f"no base station served {keys.mission} within {timeout_s:g} s")
-        time.sleep(0.1)
 
 
 def check_create2_only(mission: Mission) -> None:
@@ -152,7 +123,10 @@ def run_world(connect: str, fleet: str, ports_file: Path, rate_hz: float,
     except ZenohUnavailable as error:
         raise MissionError(f"no Zenoh router answered at {connect}: {error}") from None
     with session:
-        mission, t0_ns = fetch_mission(session, keys, timeout_s)
+        payload = fetch_mission(session, keys, timeout_s=timeout_s)
+        if payload is None:
+            raise MissionError(f"no base station served {keys.mission} within {timeout_s:g} s")
+        mission, t0_ns = mission_from_payload(payload), int(payload["t0"])
         with stop_on_signals() as stop, World(mission) as world:
             token = session.liveliness().declare_token(keys.alive(ROLE_WORLD, WORLD_ID))
             write_ports_file(ports_file, world.ports)

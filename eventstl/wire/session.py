@@ -1,4 +1,5 @@
-"""Opening Zenoh sessions the same way in every process, and JSON put/subscribe on them.
+"""Opening Zenoh sessions the same way in every process, JSON put/subscribe on them, and
+asking the base station for its mission.
 
 Multicast scouting is off unless asked for: sessions find each other only through the
 endpoints they are given, so tests on free ports never talk to another run on the machine.
@@ -9,6 +10,8 @@ from __future__ import annotations
 
 import json
 import re
+import threading
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,10 +19,12 @@ from typing import Any
 import zenoh
 
 from eventstl.spec.errors import MissionError
-from eventstl.wire.keys import DEFAULT_ENDPOINT
-from eventstl.wire.messages import DropCounter, encode
+from eventstl.wire.keys import DEFAULT_ENDPOINT, FleetKeys
+from eventstl.wire.messages import BadPayload, DropCounter, decode, encode
 
 MODES = ("client", "peer", "router")
+MISSION_QUERY_TIMEOUT_S = 1.0
+"""How long one mission query waits for the base station, and how often `fetch_mission` asks."""
 
 # Zenoh appends the Rust source location to its messages; users do not need it.
 _RUST_LOCATION = re.compile(r" at /\S+\.rs:\d+\.?")
@@ -151,3 +156,58 @@ def declare_json_subscriber(
             on_payload(key, payload)
 
     return session.declare_subscriber(key_expr, on_sample)
+
+
+def query_mission(session: zenoh.Session, keys: FleetKeys,
+                  timeout_s: float = MISSION_QUERY_TIMEOUT_S) -> dict[str, Any] | None:
+    """Ask once for the mission payload the base station serves (with its t0, Unix ns).
+
+    None if no base station answers within `timeout_s` (a router with no base station of
+    this fleet ends the query at once). A malformed payload raises MissionError.
+    """
+    for reply in session.get(keys.mission, timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            return decode("mission", reply.ok.payload.to_bytes())
+        except BadPayload as error:
+            raise MissionError(f"the base station's mission on {keys.mission} is malformed: "
+                               f"{error.reason}") from None
+    return None
+
+
+def fetch_mission(
+    session: zenoh.Session,
+    keys: FleetKeys,
+    stop: threading.Event | None = None,
+    on_wait: Callable[[], None] | None = None,
+    *,
+    timeout_s: float | None = None,
+) -> dict[str, Any] | None:
+    """The base station's mission payload, asking every MISSION_QUERY_TIMEOUT_S until one
+    answers.
+
+    `on_wait()` is called once, after the first unanswered query. Returns None if `stop` is
+    set first or `timeout_s` (default: no limit) passes; a malformed payload raises
+    MissionError.
+    """
+    stop = stop if stop is not None else threading.Event()
+    deadline_s = None if timeout_s is None else time.monotonic() + timeout_s
+    waited = False
+    while not stop.is_set():
+        asked_s = time.monotonic()
+        payload = query_mission(session, keys)
+        if payload is not None:
+            return payload
+        if not waited and on_wait is not None:
+            on_wait()
+        waited = True
+        # A router with no base station of this fleet answers at once: without the wait this
+        # loop would spin and flood the router with queries.
+        next_query_s = asked_s + MISSION_QUERY_TIMEOUT_S
+        if deadline_s is not None:
+            if time.monotonic() >= deadline_s:
+                return None
+            next_query_s = min(next_query_s, deadline_s)
+        stop.wait(max(0.0, next_query_s - time.monotonic()))
+    return None
