@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
-import threading
 
 from eventstl.drivers.fake_create import FakeCreate2
+from eventstl.signals import Termination
 from eventstl.spec.errors import MissionError
 
 _EPILOG = """\
@@ -51,12 +50,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if not all(math.isfinite(value) for value in args.start):
         raise MissionError(f"--start must be three finite numbers, got {args.start}")
-    stop = threading.Event()
-    previous = {
-        signum: signal.signal(signum, lambda *_: stop.set())
-        for signum in (signal.SIGINT, signal.SIGTERM)
-    }
-    try:
+    with Termination() as termination:
         try:
             robot = FakeCreate2(tuple(args.start), link=args.link)
         except OSError as error:
@@ -65,9 +59,5 @@ def run(args: argparse.Namespace) -> int:
             where = f"{robot.port_path} (link {args.link})" if args.link else robot.port_path
             sys.stdout.write(f"simulated Create 2 on {where}\n")
             sys.stdout.flush()
-            while not stop.wait(0.5):
-                pass
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+            termination.requested.wait()
     return 0

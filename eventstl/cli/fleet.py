@@ -11,13 +11,10 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from types import FrameType
 from typing import Any
 
 import zenoh
@@ -26,6 +23,7 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from eventstl.signals import Termination
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import (
     DEFAULT_ENDPOINT,
@@ -91,39 +89,6 @@ def _open_client(args: argparse.Namespace) -> zenoh.Session | None:
         return open_session("client", connect=args.connect, connect_timeout_s=args.timeout)
     except ZenohUnavailable:
         return None
-
-
-class _Termination:
-    """SIGINT/SIGTERM as a flag plus callbacks, so loops end at a tick boundary and the cleanup
-    (wheels stopped, robot in Passive, MCAP summary written) runs in order, instead of an
-    exception raised in the middle of a serial write or a Zenoh call. Main thread only."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self) -> None:
-        self.requested = threading.Event()
-        self._callbacks: list[Callable[[], None]] = []
-        self._previous: dict[int, Any] = {}
-
-    def on_request(self, callback: Callable[[], None]) -> None:
-        """Call `callback` when a signal comes (at once if one already came)."""
-        self._callbacks.append(callback)
-        if self.requested.is_set():
-            callback()
-
-    def _handle(self, signum: int, frame: FrameType | None) -> None:
-        self.requested.set()
-        for callback in self._callbacks:
-            callback()
-
-    def __enter__(self) -> _Termination:
-        for signum in self.SIGNALS:
-            self._previous[signum] = signal.signal(signum, self._handle)
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        for signum, previous in self._previous.items():
-            signal.signal(signum, previous)
 
 
 def _log_to_stderr(name: str) -> None:
@@ -233,7 +198,7 @@ def run_base(args: argparse.Namespace) -> int:
         sys.stderr.write(f"eventstl base: cannot listen on {where}: {error}\n")
         return 1
     recorder = None
-    with session, _Termination() as termination:
+    with session, Termination() as termination:
         if args.record is not None:
             try:
                 recorder = RunRecorder(args.record)
@@ -308,7 +273,7 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run_robot)
 
 
-def _wait_for_router(endpoint: str, termination: _Termination,
+def _wait_for_router(endpoint: str, termination: Termination,
                      config: str | None = None) -> zenoh.Session | None:
     """A client session on `endpoint` (or as the Zenoh `config` file says), retrying until a
     router answers; None on Ctrl-C."""
@@ -338,7 +303,7 @@ def run_robot(args: argparse.Namespace) -> int:
         raise MissionError(f"--rate must be within {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, "
                            f"got {args.rate:g}")
     keys = FleetKeys(args.fleet)
-    with _Termination() as termination:
+    with Termination() as termination:
         session = _wait_for_router(args.connect, termination, args.config)
         if session is None:
             return 0

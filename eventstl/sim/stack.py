@@ -29,8 +29,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -39,6 +38,7 @@ import zenoh
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+from eventstl.signals import Termination
 from eventstl.sim.fast import RunOutputs, write_outputs
 from eventstl.sim.world import ROLE_WORLD, check_create2_only, read_ports_file
 from eventstl.spec.ast import Mission, ScheduledEvent
@@ -108,6 +108,8 @@ class Stack:
 
     logs_dir: Path
     children: list[Child] = field(default_factory=list)
+    interrupted: threading.Event = field(default_factory=threading.Event)
+    """Set (from any thread) to make the next `check()` raise KeyboardInterrupt."""
 
     def start(self, name: str, role: str, argv: Sequence[str]) -> Child:
         """Start `python argv` as child `name` (its stdout and stderr go to logs/NAME.log)."""
@@ -129,7 +131,10 @@ class Stack:
         return child
 
     def check(self) -> None:
-        """Raise if any child has exited: a running stack never loses a process."""
+        """Raise if any child has exited (a running stack never loses a process), or
+        KeyboardInterrupt once `interrupted` is set."""
+        if self.interrupted.is_set():
+            raise KeyboardInterrupt
         for child in self.children:
             code = child.process.poll()
             if code is not None:
@@ -212,23 +217,6 @@ def check_stack_mission(mission: Mission, speed: float) -> None:
             f"--speed {speed:g}: the full stack runs in real time only (the simulated Create 2s, "
             "the robots' control loops and the base station all use the wall clock); "
             "use `eventstl sim --fast` to run faster than real time")
-
-
-@contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM to the launcher unwinds like Ctrl-C, so the children are stopped in order."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 class _AliveRobots:
@@ -396,8 +384,11 @@ def run_stack(
     mission_done = False
     columns = (TextColumn("[bold]sim {task.description}"), BarColumn(),
                TextColumn("t = {task.completed:.1f} / {task.total:.0f} s"), TimeElapsedColumn())
-    with _sigterm_as_interrupt(), Progress(*columns, console=console, transient=True,
-                                           disable=not console.is_terminal) as bar:
+    # SIGINT and SIGTERM unwind the launcher like Ctrl-C, at its next poll, so the children
+    # are stopped in order; one during the final stop is honoured once the children are gone.
+    with Termination() as termination, Progress(*columns, console=console, transient=True,
+                                                disable=not console.is_terminal) as bar:
+        termination.on_request(run.stack.interrupted.set)
         task = bar.add_task("starting", total=duration_s)
         try:
             session = run.start_base()
@@ -415,6 +406,8 @@ def run_stack(
                 session.close()
         finally:
             codes = run.stack.stop_all(mission_done)
+        if run.stack.interrupted.is_set():
+            raise KeyboardInterrupt
     extra = {
         "simulator": "stack",
         "duration_s": duration_s,

@@ -13,17 +13,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
-import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import zenoh
 
 from eventstl.drivers.fake_create import FakeCreate2, FakeCreateFleet
+from eventstl.signals import Termination
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, FleetKeys
@@ -97,19 +94,6 @@ class World:
         self.close()
 
 
-@contextmanager
-def stop_on_signals() -> Iterator[threading.Event]:
-    """An Event set by SIGINT or SIGTERM while inside the block (main thread only)."""
-    stop = threading.Event()
-    previous = {signum: signal.signal(signum, lambda *_: stop.set())
-                for signum in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield stop
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-
-
 def run_world(connect: str, fleet: str, ports_file: Path, rate_hz: float,
               timeout_s: float) -> int:
     """Serve the world until SIGTERM or SIGINT; returns the exit code.
@@ -127,17 +111,17 @@ def run_world(connect: str, fleet: str, ports_file: Path, rate_hz: float,
         if payload is None:
             raise MissionError(f"no base station served {keys.mission} within {timeout_s:g} s")
         mission, t0_ns = mission_from_payload(payload), int(payload["t0"])
-        with stop_on_signals() as stop, World(mission) as world:
+        with Termination() as termination, World(mission) as world:
             token = session.liveliness().declare_token(keys.alive(ROLE_WORLD, WORLD_ID))
             write_ports_file(ports_file, world.ports)
             for name, port in world.ports.items():
                 sys.stderr.write(f"world: simulated Create 2 of {name} on {port}\n")
             period_s = 1.0 / rate_hz
             next_time = time.monotonic()
-            while not stop.is_set():
+            while not termination.requested.is_set():
                 world.publish_poses(session, keys, t0_ns)
                 next_time += period_s
-                stop.wait(max(0.0, next_time - time.monotonic()))
+                termination.requested.wait(max(0.0, next_time - time.monotonic()))
             token.undeclare()
     return 0
 
