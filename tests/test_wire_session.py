@@ -24,6 +24,7 @@ from eventstl.wire.session import (
     ZenohUnavailable,
     declare_json_subscriber,
     fetch_mission,
+    open_client,
     open_session,
     put_json,
     query_mission,
@@ -86,6 +87,20 @@ def test_bad_settings_are_mission_errors_without_rust_locations(tmp_path):
 def test_client_with_a_timeout_and_no_router_is_unavailable(free_port):
     with pytest.raises(ZenohUnavailable):
         open_session("client", connect=f"tcp/127.0.0.1:{free_port}", connect_timeout_s=0.3)
+
+
+def test_open_client_is_none_without_a_router_and_a_session_with_one(free_port, zenoh_router,
+                                                                     wait_until):
+    assert open_client(f"tcp/127.0.0.1:{free_port}", 0.3) is None
+    session = open_client(zenoh_router.endpoint, 10.0)
+    assert session is not None
+    with session:
+        seen: list[bytes] = []
+        zenoh_router.session.declare_subscriber("test/open-client",
+                                                lambda sample: seen.append(
+                                                    sample.payload.to_bytes()))
+        assert wait_until(lambda: session.put("test/open-client", b"hi") or seen)
+    assert seen[0] == b"hi"
 
 
 def test_second_router_on_a_busy_port_is_unavailable(zenoh_router):

@@ -38,6 +38,7 @@ from eventstl.wire.session import (
     ZenohUnavailable,
     declare_json_subscriber,
     fetch_mission,
+    open_client,
     open_session,
     put_json,
 )
@@ -81,14 +82,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     _add_stop(subparsers, "estop", stop=True, help_text="stop every robot of the fleet now")
     _add_stop(subparsers, "resume", stop=False, help_text="release an estop")
     _add_status(subparsers)
-
-
-def _open_client(args: argparse.Namespace) -> zenoh.Session | None:
-    """A client session on `--connect`, or None if no router answers within `--timeout`."""
-    try:
-        return open_session("client", connect=args.connect, connect_timeout_s=args.timeout)
-    except ZenohUnavailable:
-        return None
 
 
 def _log_to_stderr(name: str) -> None:
@@ -279,13 +272,12 @@ def _wait_for_router(endpoint: str, termination: Termination,
     router answers; None on Ctrl-C."""
     said = False
     while not termination.requested.is_set():
-        try:
-            return open_session("client", connect=endpoint, config_file=config,
-                                connect_timeout_s=ROUTER_RETRY_S, lease_ms=LEASE_MS)
-        except ZenohUnavailable:
-            if not said:
-                sys.stderr.write(f"waiting for a Zenoh router at {config or endpoint}...\n")
-                said = True
+        session = open_client(endpoint, ROUTER_RETRY_S, config_file=config, lease_ms=LEASE_MS)
+        if session is not None:
+            return session
+        if not said:
+            sys.stderr.write(f"waiting for a Zenoh router at {config or endpoint}...\n")
+            said = True
     return None
 
 
@@ -396,7 +388,7 @@ def run_event(args: argparse.Namespace) -> int:
     key = keys.event(args.name)
     value = bool(args.event_value)
     shown = f"{args.name}={str(value).lower()}"
-    session = _open_client(args)
+    session = open_client(args.connect, args.timeout)
     if session is None:
         sys.stderr.write(f"no base station answered at {args.connect} "
                          f"(no Zenoh router there): {shown} not sent\n")
@@ -444,7 +436,7 @@ def _add_stop(subparsers: argparse._SubParsersAction, name: str, stop: bool,
 def run_stop(args: argparse.Namespace) -> int:
     keys = FleetKeys(args.fleet)
     what = "estop" if args.stop else "resume"
-    session = _open_client(args)
+    session = open_client(args.connect, args.timeout)
     if session is None:
         sys.stderr.write(f"no Zenoh router answered at {args.connect}: {what} not sent\n")
         return 1
@@ -615,7 +607,7 @@ def _render(view: _FleetView, now_s: float, drops: DropCounter) -> Group:
 
 def run_status(args: argparse.Namespace) -> int:
     keys = FleetKeys(args.fleet)
-    session = _open_client(args)
+    session = open_client(args.connect, args.timeout)
     silence = f"nothing answered at {args.connect} (fleet {args.fleet!r})"
     if session is None:
         sys.stderr.write(f"{silence}: no Zenoh router there\n")

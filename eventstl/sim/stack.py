@@ -45,7 +45,7 @@ from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import event_payload
-from eventstl.wire.session import ZenohUnavailable, open_session, put_json, query_mission
+from eventstl.wire.session import open_client, put_json, query_mission
 
 STARTUP_TIMEOUT_S = 90.0
 """How long the base, the world and every robot together may take to come up (s)."""
@@ -61,6 +61,8 @@ BASE_DURATION_GRACE_S = 10.0
 if this launcher could not stop it (s)."""
 POLL_S = 0.05
 FREE_CHECK_S = 0.3
+ROUTER_ATTEMPT_S = 0.5
+"""How long one attempt to reach the starting base station's router waits (s)."""
 LOG_TAIL_LINES = 25
 EXIT_BAD_INPUT = 2
 
@@ -245,27 +247,12 @@ class _AliveRobots:
 def check_endpoint_free(endpoint: str) -> None:
     """Refuse to start where a Zenoh router already answers: the world and the robots would
     join that other run (its base station or simulation) instead of ours."""
-    try:
-        session = open_session("client", connect=endpoint, connect_timeout_s=FREE_CHECK_S)
-    except ZenohUnavailable:
+    session = open_client(endpoint, FREE_CHECK_S)
+    if session is None:
         return
     session.close()
     raise MissionError(f"a Zenoh router already answers at {endpoint} (another base station "
                        "or simulation?): stop it, or run on another endpoint with --listen")
-
-
-def _open_client(stack: Stack, endpoint: str, deadline: float) -> zenoh.Session:
-    """A client session to the base station's router, once the router listens."""
-
-    def attempt() -> zenoh.Session | None:
-        try:
-            return open_session("client", connect=endpoint, connect_timeout_s=0.5)
-        except ZenohUnavailable:
-            return None
-
-    session = stack.wait_for(attempt, f"the base station did not listen on {endpoint}",
-                             deadline)
-    return session  # type: ignore[return-value]
 
 
 def _send_due_events(session: zenoh.Session, keys: FleetKeys,
@@ -304,7 +291,9 @@ class StackRun:
             "--start-delay", f"{START_DELAY_S:g}",
             "--duration", f"{duration_s + RECORD_PAST_END_S + BASE_DURATION_GRACE_S:g}",
         ])
-        return _open_client(self.stack, self.endpoint, self.deadline)
+        return self.stack.wait_for(lambda: open_client(self.endpoint, ROUTER_ATTEMPT_S),
+                                   f"the base station did not listen on {self.endpoint}",
+                                   self.deadline)
 
     def start_world_and_robots(self, session: zenoh.Session) -> int:
         """Start the world, then one agent per robot on its pty; returns t0 (Unix ns) once

@@ -131,6 +131,22 @@ def open_session(
         raise ZenohUnavailable(zenoh_reason(error)) from None
 
 
+def open_client(
+    connect: str | Sequence[str] | None,
+    timeout_s: float,
+    *,
+    config_file: str | Path | None = None,
+    lease_ms: int | None = None,
+) -> zenoh.Session | None:
+    """A client session on `connect` (or as the Zenoh `config_file` says, used as it is), or
+    None if no router answers within `timeout_s`. Bad settings raise MissionError."""
+    try:
+        return open_session("client", connect=connect, config_file=config_file,
+                            lease_ms=lease_ms, connect_timeout_s=timeout_s)
+    except ZenohUnavailable:
+        return None
+
+
 def put_json(session: zenoh.Session, key: str, kind: str, payload: dict[str, Any]) -> None:
     """Validate and put one payload of `kind` on `key` (raises BadPayload if it is wrong)."""
     session.put(key, encode(kind, payload), encoding=zenoh.Encoding.APPLICATION_JSON)
