@@ -207,7 +207,9 @@ def test_malformed_payloads_on_every_key_are_dropped_counted_and_reported(
 def test_mission_time_starts_after_the_start_delay(start_station, zenoh_client, wait_until):
     client = zenoh_client()
     plans = Collected(client, KEYS.plan, "plan")
-    station = start_station(start_delay_s=0.6)
+    # Long enough for a mission query that misses the just-declared queryable and the retry
+    # a second later, on a loaded machine.
+    station = start_station(start_delay_s=2.5)
     payload = fetch_mission(client, KEYS)
     assert payload["t0"] == station.t0_ns
     assert station.mission_time() < 0.0 and plans.all() == []

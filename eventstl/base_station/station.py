@@ -41,6 +41,7 @@ from eventstl.base_station.recorder import (
     RunRecorder,
     robot_state_topic,
 )
+from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import DropCounter, encode, estop_payload, feedback_payload
 from eventstl.wire.session import declare_json_subscriber, put_json
@@ -106,8 +107,7 @@ class BaseStation:
         self._recorder = recorder
         self._on_feedback = on_feedback
         self._lock = threading.Lock()
-        self._wake = threading.Event()
-        self._stop = threading.Event()
+        self._ticker = Ticker(self.rate_hz)
         self._closed = False
         self._pending: list[tuple[str, list[str], str]] = []
         self._lost_robots: set[str] = set()
@@ -166,7 +166,7 @@ class BaseStation:
             events = ", ".join(self.mission.events) or "none"
             self.drops.drop(key, f"the mission has no event {name!r} (events: {events})")
             return
-        self._wake.set()
+        self._ticker.wake()
 
     def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
         with self._lock:
@@ -199,7 +199,7 @@ class BaseStation:
             f"station's (limit {CLOCK_SKEW_LIMIT_S:g} s): synchronise the clocks (chrony/NTP); "
             "its deadlines and activations are off by that much",
         ))
-        self._wake.set()
+        self._ticker.wake()
 
     def _on_feedback_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -238,7 +238,7 @@ class BaseStation:
             # At once, from this callback: the agent may get a plan any moment now.
             put_json(self._session, self.keys.estop, "estop", estop_payload(True))
             log.info("robot %s joined during an estop: the stop was put again", robot)
-        self._wake.set()
+        self._ticker.wake()
 
     # ---- the loop (one thread) -------------------------------------------------------------
 
@@ -248,29 +248,19 @@ class BaseStation:
         An event change wakes the loop for an extra tick at once, so an event reaches the
         plan without waiting for the next period.
         """
-        period_s = 1.0 / self.rate_hz
-        next_tick_s = time.monotonic()
-        while True:
-            if self._wake.wait(max(0.0, next_tick_s - time.monotonic())):
-                self._wake.clear()
-            if self._stop.is_set():
-                return
+        while self._ticker.wait():
             t = self.mission_time()
             if t < 0.0:
                 self._publish_notes(t)
-                next_tick_s = time.monotonic() + min(period_s, -t)
+                self._ticker.defer(min(self._ticker.period_s, -t))
                 continue
             self.tick(t)
             if duration_s is not None and t >= duration_s:
                 return
-            now_s = time.monotonic()
-            if now_s >= next_tick_s:
-                next_tick_s = max(next_tick_s + period_s, now_s)
 
     def stop(self) -> None:
-        """Make `run()` return (from any thread, e.g. a signal handler)."""
-        self._stop.set()
-        self._wake.set()
+        """Make `run()` return (from any thread, e.g. a signal's callback)."""
+        self._ticker.stop()
 
     def tick(self, t: float) -> None:
         """One planner step at mission time t (s) and everything it publishes."""

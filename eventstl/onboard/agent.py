@@ -54,6 +54,7 @@ from eventstl.onboard.controller import RobotController
 from eventstl.spec.abstraction import HOLD, REACH, Activation, abstract
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
+from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
     WIRE_VERSION,
@@ -190,8 +191,7 @@ class RobotAgent:
         self._on_feedback = on_feedback
         self._lock = threading.Lock()
         self._driver_lock = threading.Lock()
-        self._wake = threading.Event()
-        self._stop = threading.Event()
+        self._ticker = Ticker(self.rate_hz)
         # Written by callbacks under _lock:
         self._others = np.array([value for robot in mission.robots for value in robot.start])
         self._activations: tuple[Activation, ...] = ()
@@ -264,7 +264,7 @@ class RobotAgent:
             self._activations = activations
             self._plan_received_s = time.monotonic()
         if changed:
-            self._wake.set()
+            self._ticker.wake()
 
     def _on_events(self, _key: str, payload: dict[str, Any]) -> None:
         with self._lock:
@@ -293,7 +293,7 @@ class RobotAgent:
                             "stopped", error)
             finally:
                 self._driver_lock.release()
-        self._wake.set()
+        self._ticker.wake()
 
     def _on_base_token(self, sample: zenoh.Sample) -> None:
         base = self.keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}")
@@ -309,7 +309,7 @@ class RobotAgent:
             else:
                 self._bases.discard(base)
                 self._bases_gone = not self._bases
-        self._wake.set()
+        self._ticker.wake()
 
     def _on_mocap(self, _key: str, payload: dict[str, Any]) -> None:
         with self._lock:
@@ -320,22 +320,12 @@ class RobotAgent:
 
     def run(self) -> None:
         """Tick at `rate_hz` until `stop()`; a new plan wakes the loop for a tick at once."""
-        period_s = 1.0 / self.rate_hz
-        next_tick_s = time.monotonic()
-        while True:
-            if self._wake.wait(max(0.0, next_tick_s - time.monotonic())):
-                self._wake.clear()
-            if self._stop.is_set():
-                return
+        while self._ticker.wait():
             self.tick()
-            now_s = time.monotonic()
-            if now_s >= next_tick_s:
-                next_tick_s = max(next_tick_s + period_s, now_s)
 
     def stop(self) -> None:
-        """Make `run()` return (from any thread, e.g. a signal handler)."""
-        self._stop.set()
-        self._wake.set()
+        """Make `run()` return (from any thread, e.g. a signal's callback)."""
+        self._ticker.stop()
 
     def tick(self) -> None:
         """One control step: sense, decide, drive, publish."""
@@ -448,7 +438,7 @@ class RobotAgent:
         with self._lock:
             if self._mission_check_due:
                 self._base_run = answer
-        self._wake.set()
+        self._ticker.wake()
 
     def _join_run(self, answer: dict[str, Any] | MissionError) -> None:
         """Take the t0 of the base station's run if it runs this agent's mission; otherwise

@@ -23,6 +23,7 @@ from eventstl.drivers.fake_create import FakeCreate2, FakeCreateFleet
 from eventstl.signals import Termination
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
+from eventstl.ticker import Ticker
 from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, FleetKeys
 from eventstl.wire.messages import mission_from_payload, mocap_payload
 from eventstl.wire.session import ZenohUnavailable, fetch_mission, open_session, put_json
@@ -116,12 +117,10 @@ def run_world(connect: str, fleet: str, ports_file: Path, rate_hz: float,
             write_ports_file(ports_file, world.ports)
             for name, port in world.ports.items():
                 sys.stderr.write(f"world: simulated Create 2 of {name} on {port}\n")
-            period_s = 1.0 / rate_hz
-            next_time = time.monotonic()
-            while not termination.requested.is_set():
+            ticker = Ticker(rate_hz)
+            termination.on_request(ticker.stop)
+            while ticker.wait():
                 world.publish_poses(session, keys, t0_ns)
-                next_time += period_s
-                termination.requested.wait(max(0.0, next_time - time.monotonic()))
             token.undeclare()
     return 0
 
