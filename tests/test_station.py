@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from eventstl.base_station.core import compile_mission
+from eventstl.base_station.core import BaseStationCore, compile_mission
 from eventstl.base_station.recorder import RunRecorder, read_run
 from eventstl.base_station.station import (
     CLOCK_SKEW_SAMPLES,
@@ -97,6 +97,13 @@ def start_station(zenoh_client, compiled) -> Iterator[Callable[..., BaseStation]
             station.stop()
             thread.join(timeout=10)
             station.close()
+
+
+def test_the_core_keeps_each_robots_latest_pose_and_refuses_strangers(compiled):
+    core = BaseStationCore(compiled, t0_ns=0)
+    assert core.robot_state("r2", 2.0, 3.0, 0.5)
+    assert not core.robot_state("r9", 7.0, 7.0, 7.0)
+    assert core.poses.tolist() == [0.0, 0.0, 0.0, 2.0, 3.0, 0.5]
 
 
 def _active_items(plan: dict, robot: str) -> set[str]:

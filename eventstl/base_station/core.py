@@ -63,7 +63,8 @@ class BaseStationCore:
         )
         self.events = {name: False for name in self.mission.events}
         self.poses = np.array([value for robot in self.mission.robots for value in robot.start])
-        self.last_state_t: dict[str, float | None] = dict.fromkeys(self.mission.robot_names)
+        self._pose_slices = {robot.name: slice(3 * k, 3 * k + 3)
+                             for k, robot in enumerate(self.mission.robots)}
         self._events_changed = True
         self._last_plan_t: float | None = None
         self._last_plan_seq = -1
@@ -84,13 +85,12 @@ class BaseStationCore:
             self._events_changed = True
         return True
 
-    def robot_state(self, robot: str, t: float, x_m: float, y_m: float, theta_rad: float) -> bool:
-        """Record a robot's pose at mission time t (s); False for a robot not in the mission."""
-        if robot not in self.last_state_t:
+    def robot_state(self, robot: str, x_m: float, y_m: float, theta_rad: float) -> bool:
+        """Record a robot's latest pose; False for a robot not in the mission."""
+        where = self._pose_slices.get(robot)
+        if where is None:
             return False
-        index = self.mission.robot_index(robot)
-        self.poses[3 * index:3 * index + 3] = (x_m, y_m, theta_rad)
-        self.last_state_t[robot] = t
+        self.poses[where] = (x_m, y_m, theta_rad)
         return True
 
     def tick(self, t: float) -> BaseTick:

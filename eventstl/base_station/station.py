@@ -179,8 +179,7 @@ class BaseStation:
             return
         lag_s = self.mission_time() - payload["t"]
         with self._lock:
-            self.core.robot_state(robot, payload["t"], payload["x"], payload["y"],
-                                  payload["theta"])
+            self.core.robot_state(robot, payload["x"], payload["y"], payload["theta"])
             self._check_skew(robot, lag_s)
         if self._recorder is not None:
             self._recorder.write(robot_state_topic(robot), payload)

@@ -108,7 +108,7 @@ def run_fast(
                     base.set_event(name, value)
                 next_event += 1
             for index, robot in enumerate(mission.robots):
-                base.robot_state(robot.name, t, *x[3 * index:3 * index + 3])
+                base.robot_state(robot.name, *x[3 * index:3 * index + 3])
             tick = base.tick(t)
             if tick.plan is not None:
                 recorder.write(PLAN_TOPIC, tick.plan, log_time(t))
