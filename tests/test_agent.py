@@ -183,7 +183,6 @@ def test_an_event_changes_the_activations_and_starts_the_wheels(start_stack, wai
     assert [activation.robot for activation in answer] == ["r1"]
     assert answer[0].t_int > 0.0
     assert stack.agent.mode in CONTROLLING
-    assert wait_until(lambda: stack.agent.events == {"alarm": True})
 
 
 def test_the_agent_publishes_its_state_and_its_liveliness(start_stack, zenoh_client, wait_until):
@@ -304,7 +303,7 @@ def test_garbage_on_every_key_is_dropped_and_counted(start_stack, wait_until):
         stack.client.put(key, b"\x00\xff{garbage")
     stack.put(KEYS.robot_state("r9"), "robot_state",
               robot_state_payload(0.0, 0.0, 0.0, 0.0, "ok", None))
-    listened = {KEYS.plan, KEYS.events, KEYS.robot_state("r2"), KEYS.estop, KEYS.mocap("r1"),
+    listened = {KEYS.plan, KEYS.robot_state("r2"), KEYS.estop, KEYS.mocap("r1"),
                 KEYS.robot_state("r9")}
     assert wait_until(lambda: listened <= set(stack.agent.drops.snapshot()))
     assert "'r9' is not in mission" in \

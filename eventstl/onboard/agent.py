@@ -175,7 +175,6 @@ class RobotAgent:
         self.drops = DropCounter()
         self.tick_durations_s: deque[float] = deque(maxlen=TICK_HISTORY)
         self.mode = MODE_WAITING
-        self.events: dict[str, bool] = {}
         abstraction = abstract(mission)
         self.controller = RobotController(mission, abstraction, robot_id)
         self._own_props = {
@@ -222,8 +221,6 @@ class RobotAgent:
         liveliness = session.liveliness()
         self._declared: list[Any] = [
             declare_json_subscriber(session, self.keys.plan, "plan", self._on_plan, self.drops),
-            declare_json_subscriber(session, self.keys.events, "events", self._on_events,
-                                    self.drops),
             declare_json_subscriber(session, self.keys.any_robot_state, "robot_state",
                                     self._on_robot_state, self.drops),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
@@ -265,10 +262,6 @@ class RobotAgent:
             self._plan_received_s = time.monotonic()
         if changed:
             self._ticker.wake()
-
-    def _on_events(self, _key: str, payload: dict[str, Any]) -> None:
-        with self._lock:
-            self.events = dict(payload["values"])
 
     def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
         robot = self.keys.chunk_after(key, "robot")
