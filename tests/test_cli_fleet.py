@@ -237,6 +237,21 @@ def test_help_describes_each_command_and_its_options(argv, phrase, capsys):
     assert "tcp/127.0.0.1:7447" in out
 
 
+def test_building_the_fleet_parser_loads_neither_the_agent_nor_the_base_station():
+    """Every command builds the whole parser first: `eventstl estop` must not wait for the
+    controller, the QP solver and the serial driver to import."""
+    probe = ("import argparse, sys\n"
+             "from eventstl.cli import fleet\n"
+             "fleet.add_parser(argparse.ArgumentParser().add_subparsers())\n"
+             "heavy = ('eventstl.onboard.agent', 'eventstl.base_station.station', 'piqp',\n"
+             "         'eventstl.drivers.create2')\n"
+             "print(sorted(name for name in heavy if name in sys.modules))\n")
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
+
+
 _LIVE_STATUS = """
 import argparse, sys
 from eventstl.cli import fleet

@@ -23,6 +23,7 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from eventstl.onboard.limits import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, POSE_SOURCES
 from eventstl.signals import Termination
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import (
@@ -233,8 +234,6 @@ def run_base(args: argparse.Namespace) -> int:
 
 
 def _add_robot(subparsers: argparse._SubParsersAction) -> None:
-    from eventstl.onboard.agent import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, POSE_SOURCES
-
     parser = subparsers.add_parser(
         "robot", help="one onboard agent: fetches the mission, drives its Create 2",
         description="Run robot ID's onboard agent: wait for the Zenoh router and the base "
@@ -288,7 +287,7 @@ def run_robot(args: argparse.Namespace) -> int:
         RobotNotAnswering,
         RobotTripped,
     )
-    from eventstl.onboard.agent import MAX_RATE_HZ, MIN_RATE_HZ, RobotAgent, robot_mission
+    from eventstl.onboard.agent import RobotAgent, robot_mission
 
     robot_id = check_chunk(args.id, "robot id")
     if not MIN_RATE_HZ <= args.rate <= MAX_RATE_HZ:

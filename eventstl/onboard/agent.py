@@ -51,6 +51,7 @@ from eventstl.drivers.create2 import (
     RobotTripped,
 )
 from eventstl.onboard.controller import RobotController
+from eventstl.onboard.limits import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, POSE_SOURCES
 from eventstl.spec.abstraction import HOLD, REACH, Activation, abstract
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
@@ -69,11 +70,6 @@ from eventstl.wire.session import MISSION_QUERY_TIMEOUT_S, declare_json_subscrib
 
 log = logging.getLogger(__name__)
 
-DEFAULT_RATE_HZ = 20.0
-MIN_RATE_HZ = 5.0
-"""Below this the stop on a lost base would come later than 0.5 s after it is detectable."""
-MAX_RATE_HZ = 66.0
-"""The Create 2 streams sensors every 15 ms; faster ticks would see no new data."""
 PLAN_TIMEOUT_S = 0.4
 MOCAP_TIMEOUT_S = 0.5
 REPAIR_PERIOD_S = 1.0
@@ -81,7 +77,6 @@ ESTOP_LOCK_WAIT_S = 0.2
 """How long the estop callback waits for the loop to release the robot (it may be busy
 reconnecting); if it cannot, the latched estop stops the wheels on the next tick."""
 TICK_HISTORY = 4096
-POSE_SOURCES = ("odometry", "mocap")
 
 MODE_NOT_ANSWERING = "not_answering"
 MODE_TRIPPED = "tripped"
