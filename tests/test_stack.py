@@ -27,6 +27,7 @@ import zenoh
 from conftest import free_tcp_port
 
 from eventstl.base_station.recorder import read_run
+from eventstl.cli import fleet
 from eventstl.sim import stack as stack_module
 from eventstl.sim.stack import (
     Stack,
@@ -262,7 +263,7 @@ def test_deploy_zenoh_configs_have_the_documented_settings():
     assert json.loads(robot.get_json("connect/endpoints")) == ["tcp/192.168.50.1:7447"]
     for config in (base, robot):
         assert json.loads(config.get_json("scouting/multicast/enabled")) is False
-        assert json.loads(config.get_json("transport/link/tx/lease")) == 2000
+        assert json.loads(config.get_json("transport/link/tx/lease")) == fleet.LEASE_MS
 
 
 def _retargeted(source: Path, old: str, new: str, target: Path) -> Path:

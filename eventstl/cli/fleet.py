@@ -49,7 +49,10 @@ DEFAULT_STATUS_WINDOW_S = 1.5
 STATUS_REFRESH_S = 0.25
 DEFAULT_PORT = "/dev/ttyUSB0"
 LEASE_MS = 1000
-"""Zenoh lease of the base and the robots: a frozen process is noticed in about 1 s, not 10."""
+"""Zenoh lease of the base and the robots: a frozen process (or a dead link) is noticed in
+about 1 s, not Zenoh's 10 s. The end-to-end fleet tests (tests/test_e2e_fleet.py) ran the
+commands with this lease, so deploy/zenoh-*.json5 set the same 1000 ms: the lab then behaves
+as tested. Shorter would report Wi-Fi hiccups as lost robots."""
 ROUTER_RETRY_S = 1.0
 """How long a robot waits for its router per attempt, between checks for Ctrl-C."""
 
