@@ -243,7 +243,10 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
         "station, fetch the mission, open the Create 2 on --port and drive it with the CBF "
         "controller at --rate, publishing robot/ID/state. The wheels stop when the plan "
         "heartbeat is missing for 0.4 s or the base station goes, on estop (until resume), "
-        "and on a bump, cliff or wheel drop (until it clears). Mission time is Unix time "
+        "and on a bump, cliff or wheel drop (until it clears). When a base station comes back "
+        "(restarted: a new run), the agent asks for its mission again: the same mission is "
+        "followed from the new run's t0; another mission keeps the robot stopped until the "
+        "agent is restarted. Mission time is Unix time "
         "minus the mission's t0: keep the clocks synchronised (chrony or NTP). Ctrl-C/SIGTERM "
         "stops the wheels and leaves the robot in Passive; exit 0. Exit 2 for a robot the "
         "mission does not have, or one that is not a Create 2.",
