@@ -416,9 +416,9 @@ class RobotAgent:
 
     def _ask_base_run(self) -> None:
         """One mission query (worker thread); an answer is left for the loop."""
+        answer: dict[str, Any] | MissionError | None
         try:
-            answer: dict[str, Any] | MissionError | None = query_mission(self._session,
-                                                                          self.keys)
+            answer = query_mission(self._session, self.keys)
         except MissionError as error:
             answer = error
         if answer is None:
