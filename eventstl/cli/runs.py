@@ -15,7 +15,6 @@ from rich.console import Console
 from rich.table import Table
 
 from eventstl.base_station.recorder import RunLog, read_run
-from eventstl.sim.plot import FIGURE_SUFFIXES, plot_run
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
@@ -72,6 +71,9 @@ def run_verify(args: argparse.Namespace) -> int:
 
 
 def run_plot(args: argparse.Namespace) -> int:
+    # matplotlib is imported here, not at the top: it costs every other command ~0.7 s.
+    from eventstl.sim.plot import FIGURE_SUFFIXES, plot_run
+
     if Path(args.out).suffix.lower() not in FIGURE_SUFFIXES:
         raise MissionError(f"-o {args.out}: the figure format is taken from the extension; "
                            "use .png, .pdf or .svg")
