@@ -276,9 +276,10 @@ class BaseStation:
         self.tick_durations_s.append(time.perf_counter() - started_s)
 
     def _publish(self, kind: str, topic: str, payload: dict[str, Any], t: float) -> None:
-        self._publishers[kind].put(encode(kind, payload))
+        data = encode(kind, payload)
+        self._publishers[kind].put(data)
         if self._recorder is not None:
-            self._recorder.write(topic, payload, self.t0_ns + int(round(t * 1e9)))
+            self._recorder.write_encoded(topic, kind, data, self.t0_ns + int(round(t * 1e9)))
 
     def _send_feedback(self, record: dict[str, Any], t: float) -> None:
         self._publish("feedback", FEEDBACK_TOPIC, record, t)
