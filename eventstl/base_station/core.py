@@ -17,7 +17,12 @@ from eventstl.base_station.automaton import Automaton, build_automaton
 from eventstl.base_station.planner import Plan, Planner
 from eventstl.spec.abstraction import Abstraction, abstract
 from eventstl.spec.ast import Mission
-from eventstl.wire.messages import WIRE_VERSION, events_payload, mission_payload, plan_payload
+from eventstl.wire.messages import (
+    events_payload,
+    feedback_from_record,
+    mission_payload,
+    plan_payload,
+)
 
 PLAN_HEARTBEAT_S = 0.2
 """The plan is re-sent at least this often (5 Hz) so robots can tell the base is alive."""
@@ -106,5 +111,5 @@ class BaseStationCore:
                 or t - self._last_events_t >= EVENTS_HEARTBEAT_S - 1e-9):
             events = events_payload(t, self.events)
             self._last_events_t, self._events_changed = t, False
-        feedback = [{"v": WIRE_VERSION, **record} for record in decision.feedback]
+        feedback = [feedback_from_record(record) for record in decision.feedback]
         return BaseTick(plan=plan, events=events, feedback=feedback, decision=decision)

@@ -58,9 +58,9 @@ from eventstl.spec.errors import MissionError
 from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
-    WIRE_VERSION,
     DropCounter,
     encode,
+    feedback_from_record,
     feedback_payload,
     mission_from_payload,
     plan_activations,
@@ -366,7 +366,7 @@ class RobotAgent:
                     holds[MODE_NOT_ANSWERING] = str(error)
         feedback = self._hold_feedback(t, holds)
         if result is not None:
-            feedback.extend({"v": WIRE_VERSION, **record} for record in result.feedback)
+            feedback.extend(feedback_from_record(record) for record in result.feedback)
         self.mode = next((mode for mode in _HOLD_ORDER if mode in holds),
                          MODE_WAITING if result is None else result.status)
         self._state_publisher.put(encode("robot_state", robot_state_payload(

@@ -31,7 +31,7 @@ from eventstl.onboard.models import make_model
 from eventstl.sim.plot import plot_run
 from eventstl.spec.ast import ScheduledEvent
 from eventstl.spec.monitor import evaluate
-from eventstl.wire.messages import WIRE_VERSION, robot_state_payload
+from eventstl.wire.messages import feedback_from_record, robot_state_payload
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ def run_fast(
                     log_time(t),
                 )
                 for record in result.feedback:
-                    recorder.write(FEEDBACK_TOPIC, {"v": WIRE_VERSION, **record}, log_time(t))
+                    recorder.write(FEEDBACK_TOPIC, feedback_from_record(record), log_time(t))
                 relaxed_steps += result.status not in (STATUS_OK, STATUS_IDLE)
             if step < steps:
                 x = np.concatenate([

@@ -474,6 +474,12 @@ def feedback_payload(t_s: float, kind: str, items: Sequence[str], message: str) 
             "message": message}
 
 
+def feedback_from_record(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The wire payload of a feedback record from the planner or a controller (which carry
+    `t`, `kind`, `items`, `message` and may add `robots`, `events`)."""
+    return {"v": WIRE_VERSION, **record}
+
+
 def estop_payload(stop: bool) -> dict[str, Any]:
     return {"v": WIRE_VERSION, "stop": bool(stop)}
 
