@@ -28,6 +28,7 @@ from typing import Any
 
 from eventstl import __version__
 from eventstl.cli.fleet import add_connect_option, add_fleet_option
+from eventstl.cli.ports import serial_device_problem
 from eventstl.wire.keys import FleetKeys
 
 UDEV_LINK = "/dev/create2"
@@ -138,6 +139,10 @@ def check_port(port: str) -> list[Check]:
                   f"sudo usermod -aG {SERIAL_GROUP} $USER, then log out and in again")
         return [Check("serial port", Level.FAIL, f"{where} is not readable and writable by "
                       f"{_user_name()}", advice)]
+    problem = serial_device_problem(port)
+    if problem is not None:
+        return [Check("serial port", Level.FAIL, f"{where}: {problem}",
+                      "give --port the Create 2's device")]
     checks = [Check("serial port", Level.OK, f"{where} present, read/write")]
     if port.startswith("/dev/ttyUSB") or port.startswith("/dev/ttyACM"):
         if Path(UDEV_LINK).exists():

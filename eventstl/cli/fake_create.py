@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 from eventstl.cli.numbers import number_in
@@ -49,13 +48,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not all(math.isfinite(value) for value in args.start):
-        raise MissionError(f"--start must be three finite numbers, got {args.start}")
     with Termination() as termination:
         try:
             robot = FakeCreate2(tuple(args.start), link=args.link)
         except OSError as error:
-            raise MissionError(f"cannot link the pty: {error}", path=args.link) from error
+            # strerror only: the error names the driver's temporary link beside PATH
+            reason = error.strerror or str(error)
+            raise MissionError(f"cannot make the link to the pty: {reason}",
+                               path=args.link) from None
         with robot:
             where = f"{robot.port_path} (link {args.link})" if args.link else robot.port_path
             sys.stdout.write(f"simulated Create 2 on {where}\n")

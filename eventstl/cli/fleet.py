@@ -25,7 +25,9 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
 from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, TIMEOUT_S
+from eventstl.cli.ports import check_serial_device
 from eventstl.cli.security import (
     add_security_options,
     connection_watch,
@@ -80,7 +82,7 @@ ROUTER_RETRY_S = 1.0
 
 def add_connect_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--connect", metavar="EP", default=None,
+        "--connect", metavar="EP", type=CONNECT_ENDPOINT, default=None,
         help=f"Zenoh endpoint of the base station or a router (default {DEFAULT_ENDPOINT}, "
         f"with --secure {DEFAULT_SECURE_ENDPOINT})",
     )
@@ -157,7 +159,7 @@ def _add_base(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("mission", metavar="MISSION", help="mission file (YAML)")
     parser.add_argument(
-        "--listen", metavar="EP", default=None,
+        "--listen", metavar="EP", type=LISTEN_ENDPOINT, default=None,
         help=f"Zenoh endpoint to listen on (default {DEFAULT_ENDPOINT}, with --secure "
         f"{DEFAULT_SECURE_ENDPOINT})",
     )
@@ -458,6 +460,7 @@ def run_robot(args: argparse.Namespace) -> int:
     keys = FleetKeys(args.fleet)
     security = security_from_args(args, robot_id)
     journal = RunJournal(args.state_dir or default_state_dir(), args.fleet, robot_id)
+    check_serial_device(args.port)
     driver = Create2Driver(args.port, args.mode, frame_wait_s=0.0, not_answering_after_s=0.5,
                            connect_timeout_s=1.0, calibration=calibration)
     try:
@@ -537,6 +540,7 @@ def run_robot_stop(args: argparse.Namespace) -> int:
 
     from eventstl.drivers.deadman import stop_wheels
 
+    check_serial_device(args.port)
     try:
         stop_wheels(args.port)
     except (serial.SerialException, OSError) as error:

@@ -14,6 +14,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from eventstl.cli.endpoints import LISTEN_ENDPOINT
 from eventstl.sim.profiles import resolve_profile
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
@@ -56,7 +57,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--no-events", action="store_true",
                         help="ignore the mission's sim.events: no event ever happens")
-    parser.add_argument("--listen", metavar="EP", default=None,
+    parser.add_argument("--listen", metavar="EP", type=LISTEN_ENDPOINT, default=None,
                         help="full stack only: Zenoh endpoint of the base station "
                         "(default tcp/127.0.0.1:7447, with --secure tls/127.0.0.1:7447)")
     parser.add_argument("--secure", metavar="DIR", default=None,

@@ -1,0 +1,81 @@
+"""Bad command-line input, as a user types it: the real `eventstl` command in a subprocess must
+say what is wrong with the flag and exit 2, never a traceback or Zenoh's Rust debug text."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
+
+PHYSICAL = str(Path(__file__).resolve().parent.parent / "examples" / "paper_physical.yaml")
+
+
+def eventstl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "eventstl", *args], capture_output=True,
+                          text=True, timeout=timeout_s, check=False)
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["base", PHYSICAL, "--listen", "tcp/127.0.0.1:99999"],
+     "the port must be a number in 0-65535, got '99999'"),
+    (["base", PHYSICAL, "--listen", "garbage"], "expected PROTOCOL/HOST:PORT"),
+    (["sim", PHYSICAL, "--listen", "udpx/127.0.0.1:7447"], "unknown protocol 'udpx'"),
+    (["estop", "--connect", "tcp/127.0.0.1"], "expected tcp/HOST:PORT"),
+    (["status", "--connect", "tcp/::1:7447"], "an IPv6 address goes in brackets"),
+    (["event", "set", "alarm", "--connect", "tcp/1.2.3:7447"], "1.2.3 is not an IPv4 address"),
+    (["robot", "r1", "--connect", "tcp/127.0.0.1:0"], "a number in 1-65535, got '0'"),
+    (["doctor", "--no-base", "--connect", "tcp/bad_host:7447"],
+     "'bad_host' is not a host name or IP address"),
+])
+def test_a_malformed_endpoint_is_bad_input_saying_what_is_wrong(argv, expected):
+    result = eventstl(*argv)
+    assert result.returncode == 2, result.stderr
+    flag = "--listen" if "--listen" in argv else "--connect"
+    assert f"error: argument {flag}:" in result.stderr and expected in result.stderr
+    assert "Traceback" not in result.stderr and "Json5Err" not in result.stderr
+
+
+@pytest.mark.parametrize("text", [
+    "tcp/127.0.0.1:7447", "tls/base.lab.local:7447", "tcp/[::1]:7447", "udp/10.0.0.2:7447",
+    "tcp/0.0.0.0:7447?iface=eth0", "unixsock-stream//tmp/zenoh.sock",
+])
+def test_well_formed_endpoints_pass_unchanged(text):
+    assert CONNECT_ENDPOINT(text) == text and LISTEN_ENDPOINT(text) == text
+
+
+def test_a_router_may_listen_on_port_0_to_pick_one():
+    assert LISTEN_ENDPOINT("tcp/127.0.0.1:0") == "tcp/127.0.0.1:0"
+
+
+@pytest.mark.parametrize("argv", [
+    ["robot", "r1", "--port", "/dev/null"], ["robot-stop", "--port", "/dev/null"],
+])
+def test_a_port_that_is_no_serial_device_says_so(argv):
+    result = eventstl(*argv)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.startswith("/dev/null: error: not a serial device")
+    assert "ioctl" not in result.stderr
+
+
+def test_a_folder_as_port_says_so(tmp_path):
+    result = eventstl("robot-stop", "--port", str(tmp_path))
+    assert result.returncode == 2
+    assert "not a serial device (a folder)" in result.stderr
+
+
+def test_doctor_fails_a_port_that_is_no_serial_device():
+    result = eventstl("doctor", "--no-base", "--port", "/dev/null")
+    assert result.returncode == 1
+    assert "/dev/null: not a serial device" in result.stdout + result.stderr
+
+
+def test_fake_create_names_only_the_link_it_could_not_make(tmp_path):
+    blocked = tmp_path / "missing-folder" / "create0"
+    result = eventstl("fake-create", "--link", str(blocked))
+    assert result.returncode == 2
+    assert result.stderr.strip() == (f"{blocked}: error: cannot make the link to the pty: "
+                                     "No such file or directory")
