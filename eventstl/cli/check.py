@@ -19,6 +19,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from eventstl.cli.interruptible import run_in_child
 from eventstl.spec.abstraction import COND, Abstraction, Proposition, abstract, condition_text
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
@@ -54,32 +55,43 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    # Spot is imported here, not at the top: the CLI must load on robot computers without it.
-    from eventstl.base_station.apriori import apriori_feedback
-    from eventstl.base_station.automaton import build_product
-
     mission = load_mission(args.mission)
     abstraction = abstract(mission)
-    automaton = build_product(abstraction, monolithic=args.monolithic)
-    start = time.perf_counter()
-    feedback = apriori_feedback(mission, abstraction, automaton)
-    feedback_time_s = time.perf_counter() - start
+    # Spot is imported here, not at the top (the CLI must load on robot computers without
+    # it), and before the child is forked, which then has it already.
+    import eventstl.base_station.apriori  # noqa: F401
+    # Spot holds the GIL while it works: in a child process, so Ctrl-C ends `check` at once.
+    report, dot, warned = run_in_child(analyse, mission, abstraction, args.monolithic,
+                                       args.dot is not None)
     if args.dot:
         try:
-            Path(args.dot).write_text(automaton.to_dot())
+            Path(args.dot).write_text(dot)
         except OSError as failure:
             reason = failure.strerror or str(failure)
             raise MissionError(f"cannot write --dot file: {reason}", args.dot) from None
-    report = check_report(mission, abstraction, automaton, feedback, feedback_time_s)
     if args.json:
         sys.stdout.write(json.dumps(report, indent=2) + "\n")
     elif sys.stdout.isatty():
         print_rich(report, Console())
     else:
         sys.stdout.write(plain_text(report))
-    if args.strict and any(entry.severity == "warning" for entry in feedback):
-        return 1
-    return 0
+    return 1 if args.strict and warned else 0
+
+
+def analyse(mission: Mission, abstraction: Abstraction, monolithic: bool, dot: bool
+            ) -> tuple[dict[str, Any], str | None, bool]:
+    """Build the automata and the a-priori feedback: the report, the Graphviz text (if `dot`)
+    and whether the feedback has a warning."""
+    from eventstl.base_station.apriori import apriori_feedback
+    from eventstl.base_station.automaton import build_product
+
+    automaton = build_product(abstraction, monolithic=monolithic)
+    start = time.perf_counter()
+    feedback = apriori_feedback(mission, abstraction, automaton)
+    feedback_time_s = time.perf_counter() - start
+    report = check_report(mission, abstraction, automaton, feedback, feedback_time_s)
+    warned = any(entry.severity == "warning" for entry in feedback)
+    return report, automaton.to_dot() if dot else None, warned
 
 
 def check_report(
