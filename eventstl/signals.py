@@ -24,6 +24,8 @@ from types import FrameType
 from typing import Any
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+EXIT_INTERRUPTED = 130
+"""Exit code of a command stopped by Ctrl-C: 128 + SIGINT, as shells report it."""
 _REQUEST = b"!"
 
 

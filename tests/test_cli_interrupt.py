@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -36,15 +37,15 @@ def wait_for(condition, timeout_s: float = 90.0, poll_s: float = 0.1) -> None:
         time.sleep(poll_s)
 
 
-def interrupt(process: subprocess.Popen[str]) -> tuple[str, str]:
-    """SIGINT, then the output; asserts the exit code and that it came within REACT_S."""
+def interrupt(process: subprocess.Popen[str], react_s: float = REACT_S) -> tuple[str, str]:
+    """SIGINT, then the output; asserts the exit code and that it came within `react_s`."""
     process.send_signal(signal.SIGINT)
     try:
-        out, err = process.communicate(timeout=REACT_S)
+        out, err = process.communicate(timeout=react_s)
     except subprocess.TimeoutExpired:
         process.kill()
         out, err = process.communicate()
-        raise AssertionError(f"still running {REACT_S:g} s after SIGINT:\n{err}") from None
+        raise AssertionError(f"still running {react_s:g} s after SIGINT:\n{err}") from None
     assert process.returncode == EXIT_INTERRUPTED, err
     assert "Traceback" not in err
     return out, err
@@ -60,3 +61,66 @@ def test_ctrl_c_ends_check_during_a_long_automaton_build(tmp_path):
     time.sleep(2.0)  # well inside Spot's translation, which holds the GIL
     interrupt(check)
     assert not Path(f"/proc/{worker}").exists()
+
+
+LONG_MISSION = """\
+name: long
+robots:
+  r1: {model: create2, start: [0.0, 0.0, 0.0]}
+spec: |
+  reach: F[0,300] dist(r1, [1, 0]) < 0.3
+  stay: G[0,400] r1.x < 5
+sim: {duration: 400, rate_hz: 10}
+"""
+
+
+def _interrupted_outputs(out_dir: Path) -> dict:
+    """report.json of an interrupted run, after checking that the log and the figure exist."""
+    assert (out_dir / "run.mcap").stat().st_size > 0
+    assert (out_dir / "trajectory.png").stat().st_size > 0
+    report = json.loads((out_dir / "report.json").read_text())
+    assert report["interrupted"] is True
+    assert 0.0 < report["end_s"] < report["duration_s"] == 400
+    assert report["items"]["reach"]["verdict"] in ("satisfied", "undecided")
+    return report
+
+
+def test_ctrl_c_ends_a_fast_sim_and_writes_the_outputs_of_what_ran(tmp_path):
+    mission = tmp_path / "long.yaml"
+    mission.write_text(LONG_MISSION)
+    out_dir = tmp_path / "out"
+    sim = start("sim", str(mission), "--fast", "--out", str(out_dir))
+    wait_for(lambda: (out_dir / "run.mcap").exists())
+    time.sleep(1.0)
+    _, err = interrupt(sim, react_s=60.0)  # writes the outputs first
+    assert "interrupted: writing the outputs of what ran" in err
+    _interrupted_outputs(out_dir)
+
+
+def test_ctrl_c_ends_a_full_stack_sim_and_writes_the_outputs_of_what_ran(tmp_path, free_port):
+    mission = tmp_path / "long.yaml"
+    mission.write_text(LONG_MISSION)
+    out_dir = tmp_path / "out"
+    errors = tmp_path / "stderr"
+    with errors.open("w") as stderr:
+        sim = subprocess.Popen(
+            [sys.executable, "-m", "eventstl", "sim", str(mission), "--out", str(out_dir),
+             "--listen", f"tcp/127.0.0.1:{free_port}"], stdout=subprocess.PIPE,
+            stderr=stderr, text=True)
+        # Not a terminal: plain progress lines, one every few seconds once the mission runs.
+        wait_for(lambda: re.search(r"sim: t = [1-9]", errors.read_text()), timeout_s=180.0)
+        stack = children(sim)
+        assert len(stack) == 3  # base, world, one robot
+        sim.send_signal(signal.SIGINT)
+        try:
+            sim.wait(timeout=90.0)  # stops the stack in order, then writes the outputs
+        except subprocess.TimeoutExpired:
+            sim.kill()
+            raise
+    err = errors.read_text()
+    assert sim.returncode == EXIT_INTERRUPTED, err
+    assert "interrupted: stopping the stack" in err and "Traceback" not in err
+    assert "interrupted at t = " in sim.stdout.read()
+    report = _interrupted_outputs(out_dir)
+    assert report["simulator"] == "stack" and report["exit_codes"]["base"] == 0
+    assert not [pid for pid in stack if Path(f"/proc/{pid}").exists()]

@@ -13,6 +13,7 @@ import os
 import sys
 
 from eventstl import __version__
+from eventstl.signals import EXIT_INTERRUPTED
 from eventstl.spec.errors import MissionError
 
 # Subcommand modules in the order `--help` lists them; each defines add_parser(subparsers).
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"{error}\n")
         return 2
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
     except ModuleNotFoundError as error:
         if error.name != "spot":
             raise

@@ -6,16 +6,16 @@ from __future__ import annotations
 
 import argparse
 import re
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from eventstl.cli.endpoints import LISTEN_ENDPOINT
+from eventstl.signals import EXIT_INTERRUPTED, Termination
 from eventstl.sim.profiles import resolve_profile
+from eventstl.sim.progress import RunProgress
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
@@ -113,6 +113,9 @@ def print_summary(outputs: RunOutputs, console: Console) -> None:
         robustness = "vacuous" if item["vacuous"] else f"{item['robustness']:.3f}"
         table.add_row(name, item["verdict"], robustness)
     console.print(table)
+    if report["interrupted"]:
+        console.print(f"interrupted at t = {report['end_s']:g} of {report['duration_s']:g} s: "
+                      "the verdicts cover what ran", markup=False, highlight=False)
     error = report.get("estimation_error")
     if error is not None:
         console.print(f"judged on the true poses; estimation error p95 "
@@ -156,13 +159,19 @@ def run(args: argparse.Namespace) -> int:
         from eventstl.sim.fast import run_fast
 
         compiled = compile_mission(mission)
-        columns = (TextColumn("[bold]sim --fast"), BarColumn(),
-                   TextColumn("t = {task.completed:.1f} / {task.total:.0f} s"), TimeElapsedColumn())
-        with Progress(*columns, console=console, transient=True,
-                      disable=not sys.stderr.isatty()) as bar:
-            task = bar.add_task("sim", total=mission.sim.duration_s)
-            outputs = run_fast(compiled, out_dir, schedule,
-                               progress=lambda t, _: bar.update(task, completed=t), world=world)
+        # Ctrl-C (and SIGTERM) end the run at the next tick; the outputs cover what ran.
+        with Termination() as termination, \
+                RunProgress(console, "sim --fast", mission.sim.duration_s) as progress:
+            termination.on_request(lambda: console.print(
+                "interrupted: writing the outputs of what ran", markup=False, highlight=False))
+            try:
+                outputs = run_fast(compiled, out_dir, schedule,
+                                   progress=lambda t, _: progress.update(t), world=world,
+                                   stop=termination.requested)
+            except MissionError:
+                if termination.requested.is_set():  # before every robot had a state
+                    raise KeyboardInterrupt from None
+                raise
     else:
         from eventstl.sim.stack import run_stack
 
@@ -176,4 +185,6 @@ def run(args: argparse.Namespace) -> int:
                             foxglove=args.foxglove, world_args=world_args,
                             robot_args=robot_args)
     print_summary(outputs, Console())
+    if outputs.report["interrupted"]:
+        return EXIT_INTERRUPTED
     return 0 if outputs.report["satisfied"] else 1

@@ -12,6 +12,7 @@ robots' estimates.
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -90,12 +91,15 @@ def run_fast(
     progress: Callable[[float, float], None] | None = None,
     world: WorldProfile = IDEAL,
     plot: bool = True,
+    stop: threading.Event | None = None,
 ) -> RunOutputs:
     """Simulate the mission for its `sim.duration_s` at `sim.rate_hz` and write the outputs.
 
     `schedule` replaces the mission's scheduled events (an empty tuple: no events at all);
     `progress(t, duration)` is called every tick; `world` is the profile of the simulated world
-    (see `FastWorld`); `plot=False` skips the figure (a sweep draws its own).
+    (see `FastWorld`); `plot=False` skips the figure (a sweep draws its own). Once `stop` is
+    set (Ctrl-C) the run ends after the tick in progress, and the outputs and the report
+    (`interrupted`) cover what ran.
     """
     mission = compiled.mission
     out_dir = Path(out_dir)
@@ -116,6 +120,7 @@ def run_fast(
     relaxed_steps = 0
     relaxed_safety_steps = 0  # robot-steps whose QP gave way on a safety (HOLD) row
     next_event = 0
+    interrupted = False
 
     def log_time(t: float) -> int:
         return t0_ns + int(round(t * 1e9))
@@ -176,8 +181,12 @@ def run_fast(
                 sim.advance(t, commands, dt)
             if progress is not None:
                 progress(t, mission.sim.duration_s)
+            if stop is not None and stop.is_set() and step < steps:
+                interrupted = True
+                break
     extra = {
         "simulator": "fast",
+        "interrupted": interrupted,
         "world": world.name,
         "seed": world.seed,
         "duration_s": mission.sim.duration_s,

@@ -14,7 +14,8 @@ cable and localises from that motion capture. This launcher is a Zenoh client to
 scheduled events on `event/{name}` exactly as `eventstl event set` does and shows the mission
 time. At the end it stops the base station (its log ends with the mission), the robots, then
 the world, and verifies the recording like `--fast` does; on a failure or Ctrl-C the robots
-stop first and the base last. Children's output goes to OUT/logs/NAME.log.
+stop first and the base last, and after Ctrl-C the outputs cover what ran (report.json says
+`interrupted`). Children's output goes to OUT/logs/NAME.log.
 
 Why no `--speed`: the simulated Creates, the onboard control loops and the base station all run
 on the wall clock (mission time is now - t0 on every process, the Create's sensor stream comes
@@ -38,10 +39,10 @@ from typing import IO
 
 import zenoh
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from eventstl.signals import Termination
 from eventstl.sim.fast import RunOutputs, write_outputs
+from eventstl.sim.progress import RunProgress
 from eventstl.sim.world import MOCAP_IDENTITY, ROLE_WORLD, check_create2_only, read_ports_file
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
@@ -410,7 +411,8 @@ def run_stack(
     control, and `listen` defaults to tls/127.0.0.1:7447; `foxglove` ([HOST:]PORT) has the base
     serve the run live to Foxglove. `world_args` (`--world PROFILE`, `--seed N`) go to the
     world process, `robot_args` to every robot's agent. Raises MissionError for what the stack
-    cannot run (or a child that refused its input), StackFailed (exit 1) when a process fails.
+    cannot run (or a child that refused its input), StackFailed (exit 1) when a process fails,
+    KeyboardInterrupt for Ctrl-C before every robot had reported (nothing to judge).
     """
     check_stack_mission(mission, speed)
     console = console if console is not None else Console(stderr=True)
@@ -433,14 +435,16 @@ def run_stack(
     duration_s = mission.sim.duration_s
     started_s = time.monotonic()
     mission_done = False
-    columns = (TextColumn("[bold]sim {task.description}"), BarColumn(),
-               TextColumn("t = {task.completed:.1f} / {task.total:.0f} s"), TimeElapsedColumn())
+    ready_t_s = None
     # SIGINT and SIGTERM unwind the launcher like Ctrl-C, at its next poll, so the children
-    # are stopped in order; one during the final stop is honoured once the children are gone.
-    with Termination() as termination, Progress(*columns, console=console, transient=True,
-                                                disable=not console.is_terminal) as bar:
+    # are stopped in order and the outputs cover what ran; one during the final stop is
+    # honoured once the children are gone.
+    with Termination() as termination, RunProgress(console, "sim", duration_s) as progress:
         termination.on_request(run.stack.interrupted.set)
-        task = bar.add_task("starting", total=duration_s)
+        termination.on_request(lambda: console.print(
+            "interrupted: stopping the stack, then writing the outputs of what ran",
+            markup=False, highlight=False))
+        progress.stage("starting the stack")
         try:
             session = run.start_base()
             if foxglove is not None:
@@ -452,18 +456,20 @@ def run_stack(
                 if ready_t_s > 0.0:
                     console.print(f"[yellow]warning:[/] the robots came up {ready_t_s:.1f} s "
                                   "after the mission started (a slow or busy machine)")
-                bar.update(task, description="mission")
-                run.follow_mission(session, t0_ns, schedule, lambda t_s: bar.update(
-                    task, completed=min(max(t_s, 0.0), duration_s)))
+                progress.stage("mission")
+                run.follow_mission(session, t0_ns, schedule, progress.update)
                 mission_done = True
             finally:
                 session.close()
+        except KeyboardInterrupt:
+            if not run.stack.interrupted.is_set():
+                raise
         finally:
             codes = run.stack.stop_all(mission_done)
-        if run.stack.interrupted.is_set():
-            raise KeyboardInterrupt
+    interrupted = run.stack.interrupted.is_set()
     extra = {
         "simulator": "stack",
+        "interrupted": interrupted,
         "duration_s": duration_s,
         "rate_hz": mission.sim.rate_hz,
         "endpoint": run.listen,
@@ -474,4 +480,9 @@ def run_stack(
         "logs": str(logs_dir),
         "events": [{"t": event.t, **dict(event.values)} for event in schedule],
     }
-    return write_outputs(out_dir, run.mcap_path, extra)
+    try:
+        return write_outputs(out_dir, run.mcap_path, extra)
+    except MissionError:
+        if interrupted:  # stopped before every robot had reported: nothing to judge
+            raise KeyboardInterrupt from None
+        raise
