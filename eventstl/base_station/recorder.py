@@ -6,14 +6,18 @@ CLI can open a log, and the log alone is enough for `verify` and `plot`
 `write_other` logs channels beside them that `read_run` skips (the Foxglove scene of
 scene.py, written through foxglove_out.FoxgloveTee).
 `read_run` turns a log into plain payload lists and, for the monitor, a uniformly sampled
-`Trace`. A log whose recording was killed has no summary; `read_run` then streams its records
-and keeps every message up to where the data ends (`RunLog.truncated`).
+`Trace`. A log whose recording was killed has no summary, and a damaged one fails its
+index; `read_run` then walks its records one by one, keeps every message of every chunk it
+can read (chunks are independent, so a damaged one loses its own messages only:
+`RunLog.lost_s`) and says where the readable data ends (`RunLog.truncated`).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import math
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
@@ -22,9 +26,11 @@ from types import TracebackType
 from typing import Any, BinaryIO, Protocol
 
 import numpy as np
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, DataEnd, Header, Message
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message
+from mcap.stream_reader import breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -268,7 +274,8 @@ class RunLog:
     """One recorded run: the mission and every logged payload, each list in log-time order.
 
     `truncated` is True for a log salvaged from a recording that was cut short (no summary,
-    or damaged data): it holds the messages up to the cut, `recorded_until_s` says where.
+    or damaged data at its end): it holds the messages up to the cut, `recorded_until_s`
+    says where.
     `segments` are the files read, in order (more than one when a restarted base station
     continued the run).
     """
@@ -284,6 +291,9 @@ class RunLog:
     segments: tuple[str, ...] = ()
     truths: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     """Per robot, the true poses a simulator logged (empty for a real run)."""
+    lost_s: tuple[tuple[float, float | None], ...] = ()
+    """Mission-time (from, to) spans (s) of damaged chunks in the middle of the log: what
+    was logged between is lost, the chunks after were read (to None: nothing followed)."""
 
     @property
     def t0_ns(self) -> int:
@@ -376,55 +386,139 @@ def _indexed_messages(stream: BinaryIO) -> list[tuple[str, int, bytes]]:
             for _, channel, message in reader.iter_messages(log_time_order=True)]
 
 
-def _streamed_messages(stream: BinaryIO, path_text: str) -> tuple[list[tuple[str, int, bytes]],
-                                                                    bool]:
-    """The messages of a log read record by record, and whether the data section was complete.
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, content length (bytes)
+MAX_CHUNK_BYTES = 1 << 30
+"""The most a chunk may claim to decompress to: a damaged size cannot make the reader
+allocate more."""
 
-    Reading stops at the first record that cannot be read (the end of a cut file, a chunk
-    being written when the recorder died, damaged bytes); everything before it is kept.
+
+@dataclass(frozen=True)
+class _Salvage:
+    """What could be read of a log record by record.
+
+    `messages` are (topic, log time ns, data) in log-time order; `complete` says the data
+    section was read to its end; `lost_ns` are the (after, before) log times (ns) around each
+    stretch of damaged records that readable ones follow (None: the log's start or end);
+    `cut` says why the readable data ends early, if it does.
     """
-    file_size = stream.seek(0, 2)
-    if file_size == 0:
+
+    messages: list[tuple[str, int, bytes]]
+    complete: bool
+    lost_ns: list[tuple[int | None, int | None]]
+    cut: str | None
+
+
+def _parsed(opcode: int, content: bytes) -> list[Any]:
+    """The records of one framed record (a chunk's, decompressed and CRC-checked, or the one
+    record itself); raises if it is damaged. Records `read_run` has no use for give []."""
+    stream = ReadDataStream(io.BytesIO(content))
+    if opcode == Opcode.CHUNK:
+        chunk = Chunk.read(stream)
+        if chunk.uncompressed_size > MAX_CHUNK_BYTES:
+            raise ValueError(f"a chunk claims {chunk.uncompressed_size} bytes")
+        return breakup_chunk(chunk, validate_crc=True)
+    readers = {Opcode.HEADER: Header.read, Opcode.CHANNEL: Channel.read,
+               Opcode.DATA_END: DataEnd.read, Opcode.FOOTER: Footer.read}
+    if opcode == Opcode.MESSAGE:
+        return [Message.read(stream, len(content))]
+    return [readers[opcode](stream)] if opcode in readers else []
+
+
+def _salvaged_messages(data: bytes, path_text: str) -> _Salvage:
+    """Every message of the log that can be read, walking its records one by one.
+
+    MCAP chunks are independent: a damaged one (flipped bytes, a bad length) loses its own
+    messages only. The walk skips it to the next record that reads as a chunk, and notes the
+    stretch lost; the data ends early only where nothing readable follows (a file cut short,
+    the chunk being written when the recorder died).
+    """
+    if not data:
         raise MissionError("the run log is empty: the recording was cut short before anything "
                            "was saved", path_text)
-    stream.seek(0)
-    # No record is longer than the file: a damaged length cannot make the reader allocate more.
-    records = StreamReader(stream, validate_crcs=True, record_size_limit=file_size).records
+    if not data.startswith(MCAP_MAGIC):
+        raise MissionError("not an MCAP run log (it does not start with the MCAP magic)",
+                           path_text)
     channels: dict[int, Channel] = {}
-    messages: list[tuple[str, int, bytes]] = []
-    started = complete = False
-    try:
+    found: list[tuple[int, int, bytes]] = []  # channel id, log time ns, data
+    damaged_at: list[tuple[int, int]] = []  # (index into found, file offset) of each stretch
+    position, complete, cut, started = len(MCAP_MAGIC), False, None, False
+    while position < len(data):
+        records = None
+        if position + _RECORD_HEAD.size <= len(data):
+            opcode, length = _RECORD_HEAD.unpack_from(data, position)
+            end = position + _RECORD_HEAD.size + length
+            if end <= len(data):
+                try:
+                    records = _parsed(opcode, data[position + _RECORD_HEAD.size:end])
+                except Exception:  # noqa: BLE001 - mcap and zstandard fail in many ways
+                    records = None
+        if records is None:
+            if complete:
+                break  # a damaged summary: the data section was read whole
+            if not started:
+                raise MissionError("not an MCAP run log (its header cannot be read)", path_text)
+            resume = _next_chunk(data, position + 1)
+            if resume is None:
+                cut = (f"its record at byte {position:,} of {len(data):,} is cut short or "
+                       "damaged, and nothing readable follows")
+                break
+            damaged_at.append((len(found), position))
+            position = resume
+            continue
         for record in records:
             if isinstance(record, Header):
                 started = True
             elif isinstance(record, Channel):
                 channels[record.id] = record
-            elif isinstance(record, Message) and record.channel_id in channels:
-                messages.append((channels[record.channel_id].topic, record.log_time,
-                                 record.data))
+            elif isinstance(record, Message):
+                found.append((record.channel_id, record.log_time, record.data))
             elif isinstance(record, DataEnd):
-                complete = True
+                complete = True  # the summary follows: its channels may name lost ones
+            elif isinstance(record, Footer):
                 break
-    # As in _indexed_messages, a cut or damaged record fails inside mcap (and zstandard) in
-    # many ways (EndOfFile, struct.error, ZstdError, CRC errors...): here each means "the
-    # readable data ends here".
-    except Exception as error:
         if not started:
-            detail = str(error) or type(error).__name__
-            raise MissionError(f"not an MCAP run log ({detail})", path_text) from None
+            raise MissionError("not an MCAP run log (it has no header)", path_text)
+        position = end
+    lost = []
+    for index, _ in damaged_at:
+        after = found[index - 1][1] if index > 0 else None
+        before = found[index][1] if index < len(found) else None
+        lost.append((after, before))
+    messages = [(channels[channel].topic, log_time, payload)
+                for channel, log_time, payload in found if channel in channels]
     messages.sort(key=lambda message: message[1])
-    return messages, complete
+    return _Salvage(messages, complete, lost, cut)
+
+
+def _next_chunk(data: bytes, start: int) -> int | None:
+    """The offset of the first record at or after `start` that reads as a whole chunk."""
+    position = data.find(bytes([Opcode.CHUNK]), start)
+    while position != -1:
+        if position + _RECORD_HEAD.size <= len(data):
+            _, length = _RECORD_HEAD.unpack_from(data, position)
+            end = position + _RECORD_HEAD.size + length
+            if end <= len(data):
+                try:
+                    _parsed(Opcode.CHUNK, data[position + _RECORD_HEAD.size:end])
+                    return position
+                except Exception:  # noqa: BLE001 - not a chunk after all
+                    pass
+        position = data.find(bytes([Opcode.CHUNK]), position + 1)
+    return None
 
 
 @dataclass(frozen=True)
 class _Segment:
     """One file of a run log, decoded: its mission payload and its other payloads in
-    log-time order as (topic, kind, payload)."""
+    log-time order as (topic, kind, payload); `lost_s` the mission-time (from, to) spans of
+    its damaged chunks (None: to its end)."""
 
     path: str
     mission_payload: dict[str, Any]
     payloads: list[tuple[str, str, dict[str, Any]]]
     complete: bool
+    lost_s: tuple[tuple[float, float | None], ...] = ()
 
 
 def _read_segment(path: str | Path) -> _Segment:
@@ -435,14 +529,15 @@ def _read_segment(path: str | Path) -> _Segment:
         raise MissionError(f"cannot read the run log: {error.strerror}", path_text) from None
     with stream:
         try:
-            records, complete = _indexed_messages(stream), True
+            salvage = _Salvage(_indexed_messages(stream), True, [], None)
         # A cut or corrupted file fails inside mcap (and zstandard) in many ways: McapError,
         # struct.error, ZstdError, UnicodeDecodeError, KeyError... all mean "no usable index".
         except Exception:
-            records, complete = _streamed_messages(stream, path_text)
+            stream.seek(0)
+            salvage = _salvaged_messages(stream.read(), path_text)
     mission_payload: dict[str, Any] | None = None
     payloads: list[tuple[str, str, dict[str, Any]]] = []
-    for topic, log_time_ns, data in records:
+    for topic, log_time_ns, data in salvage.messages:
         kind = topic_kind(topic)
         if kind is None:
             continue
@@ -457,12 +552,22 @@ def _read_segment(path: str | Path) -> _Segment:
         elif mission_payload is None:
             mission_payload = payload
     if mission_payload is None:
-        if not complete:
+        if salvage.lost_ns:
+            raise MissionError(f"the run log's {MISSION_TOPIC} message is in a damaged chunk "
+                               "(later chunks read), and nothing of the run is judged "
+                               "without it", path_text)
+        if salvage.cut is not None:
+            raise MissionError(f"the run log ends before its {MISSION_TOPIC} message can be "
+                               f"read: {salvage.cut}", path_text)
+        if not salvage.complete:
             raise MissionError(f"the run log ends before its {MISSION_TOPIC} message: the "
                                "recording was cut short before anything was saved", path_text)
         raise MissionError(f"the run log has no {MISSION_TOPIC} message; is it an eventstl "
                            "run log?", path_text)
-    return _Segment(path_text, mission_payload, payloads, complete)
+    t0_ns = int(mission_payload["t0"])
+    lost_s = tuple(((after - t0_ns) / 1e9, None if before is None else (before - t0_ns) / 1e9)
+                   for after, before in salvage.lost_ns if after is not None)
+    return _Segment(path_text, mission_payload, payloads, salvage.complete, lost_s)
 
 
 def _same_run(first: dict[str, Any], other: dict[str, Any]) -> bool:
@@ -509,4 +614,5 @@ def read_run(path: str | Path) -> RunLog:
         truncated=not segments[-1].complete,
         segments=tuple(segment.path for segment in segments),
         truths=truths,
+        lost_s=tuple(span for segment in segments for span in segment.lost_s),
     )

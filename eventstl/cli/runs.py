@@ -67,6 +67,7 @@ def run_verify(args: argparse.Namespace) -> int:
     if args.json:
         document = {"run": log.path, "segments": list(log.segments), "mission": mission.name,
                     "truncated": log.truncated,
+                    "lost_s": [list(span) for span in log.lost_s],
                     "state_gaps": {robot: [list(gap) for gap in gaps]
                                    for robot, gaps in log.state_gaps().items()},
                     **report.to_dict(), **judged.to_dict()}
@@ -144,6 +145,10 @@ def _warn_if_cut_short(log: RunLog, consequence: str) -> None:
         more = f" and {len(gaps) - 5} more" if len(gaps) > 5 else ""
         sys.stderr.write(f"{log.path}: warning: robot {robot}'s states have gaps at t = "
                          f"{shown}{more} s: what it did then is not in the log\n")
+    for start_s, end_s in log.lost_s:
+        span = f"t = {start_s:g}-{end_s:g} s" if end_s is not None else f"after t = {start_s:g} s"
+        sys.stderr.write(f"{log.path}: warning: a damaged chunk lost what was logged in "
+                         f"{span}; the chunks after it were read; {consequence}\n")
     if log.truncated:
         sys.stderr.write(f"{log.path}: warning: the log was cut short at "
                          f"t = {log.recorded_until_s:g} s; {consequence}\n")

@@ -69,6 +69,7 @@ def write_outputs(out_dir: Path, mcap_path: Path, extra: dict, plot: bool = True
         **judged.to_dict(),
         "mission": run.mission.name,
         "log_truncated": run.truncated,
+        "log_lost_s": [list(span) for span in run.lost_s],
         "feedback": [
             {key: value for key, value in record.items() if key != "v"} for record in run.feedback
         ],
