@@ -123,3 +123,41 @@ def test_a_mission_without_events(tmp_path, robots):
     image = read_png(out)
     assert image.shape[0] >= 800 and image.std() > 20
     assert pixels_of(image, VERDICT_COLOURS[VIOLATED]) == 0
+
+
+SHAPES_MISSION = """\
+name: shapes
+robots:
+  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.6, 0.6, 0.5]}
+  r3: {model: holonomic, start: [0, 0.6, 0], max_speed: [0.6, 0.6, 0.5]}
+spec: |
+  either: F[0,10] dist(r1, [1.5, 0]) < 0.3 | F[0,10] dist(r1, [-1.5, 0]) < 0.3
+  up: F[0,10] r3.y > 2
+sim: {duration: 12, rate_hz: 10}
+"""
+
+
+def svg_text(path: Path) -> str:
+    return path.read_text().replace("&gt;", ">")
+
+
+def test_half_planes_are_drawn_and_the_halves_of_an_or_are_told_apart(tmp_path):
+    import matplotlib
+
+    mission = parse_mission_text(SHAPES_MISSION, "shapes.yaml")
+    times, states = straight_lines([(0.0, 0.0, 0.0), (0.0, 0.6, 0.0)], [(1.5, 0.0), (0.0, 2.5)],
+                                   12.0, arrive_s=8.0)
+    out = tmp_path / "shapes.svg"
+    with matplotlib.rc_context({"svg.fonttype": "none"}):  # labels as text, to read them
+        plot_run(mission, Trace(times, states, {}), out)
+    text = svg_text(out)
+    # Each half of `either` is labelled with its own disk, on the map and in the legend.
+    for label in ("either [1.5, 0]", "either [-1.5, 0]", "r1 to either [1.5, 0]",
+                  "r1 to either [-1.5, 0]"):
+        assert label in text, label
+    assert "r1 to either<" not in text
+    # The half-plane goal: its boundary labelled on the map, r3's distance to it plotted.
+    assert "up (r3: y > 2)" in text and "r3 to up" in text
+    png = tmp_path / "shapes.png"
+    plot_run(mission, Trace(times, states, {}), png)
+    assert pixels_of(read_png(png), VERDICT_COLOURS[VIOLATED]) == 0  # both items met

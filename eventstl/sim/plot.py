@@ -21,8 +21,9 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle
+from matplotlib.patches import Circle, Rectangle
 
+from eventstl.base_station.scene import HalfPlane, half_plane
 from eventstl.spec.ast import (
     Always,
     And,
@@ -86,6 +87,34 @@ class _Region:
         names = (item for owner, item in self.goals if robot in (None, owner))
         return tuple(dict.fromkeys(names))
 
+    @property
+    def where(self) -> str:
+        """The disk, as a label tells it apart from the item's other disks."""
+        return f"[{self.center[0]:g}, {self.center[1]:g}]"
+
+
+@dataclass(frozen=True)
+class _Plane:
+    """A half-plane of the spec (`r3.y > 2`) and the items that name it."""
+
+    plane: HalfPlane
+    items: tuple[str, ...]
+
+    @property
+    def where(self) -> str:
+        """`y > 2`: the side where the predicate holds, as a label says it."""
+        return f"{self.plane.axis} {'>' if self.plane.above else '<'} {self.plane.bound:g}"
+
+    def edge(self, trace: Trace, index: int) -> np.ndarray:
+        """The robot's signed distance to the boundary (m), negative on the predicate's side."""
+        value = trace.states[:, 3 * index + (0 if self.plane.axis == "x" else 1)]
+        return (self.plane.bound - value) if self.plane.above else (value - self.plane.bound)
+
+
+def _labels(names: tuple[str, ...], where: str, shared: set[str]) -> str:
+    """Item names, each told apart by `where` when the item has several shapes (A | B)."""
+    return ", ".join(f"{name} {where}" if name in shared else name for name in names)
+
 
 def plot_run(
     mission: Mission,
@@ -112,12 +141,14 @@ def plot_run(
         name: matplotlib.colormaps["tab10"](index % 10)
         for index, name in enumerate(mission.robot_names)
     }
-    regions = _regions(mission)
+    regions, planes = _regions(mission), _planes(mission)
+    several = _several_shapes(regions, planes)
 
     rows = len(mission.spec.items) + len(trace.events)
     extra_in = ROW_HEIGHT_IN * max(0, rows - ROWS_IN_BASE_HEIGHT)
     height_in = FIGURE_HEIGHT_IN + 2 * extra_in  # the timeline and the robustness panels
-    map_width_in = float(np.clip(0.85 * FIGURE_HEIGHT_IN * _map_aspect(trace, regions), 5.5, 11))
+    aspect = _map_aspect(trace, regions, planes)
+    map_width_in = float(np.clip(0.85 * FIGURE_HEIGHT_IN * aspect, 5.5, 11))
     figure = Figure(figsize=(map_width_in + PANELS_WIDTH_IN, height_in), layout="constrained")
     left, right = figure.subfigures(1, 2, width_ratios=[map_width_in, PANELS_WIDTH_IN])
     panel_names = ["timeline", "goals"]
@@ -133,9 +164,9 @@ def plot_run(
     for name in time_panels[1:]:
         axes[name].sharex(axes["timeline"])
 
-    _draw_map(left.subplots(), mission, trace, regions, colours, snapshots)
+    _draw_map(left.subplots(), mission, trace, regions, planes, several, colours, snapshots)
     _draw_timeline(axes["timeline"], mission, trace, report, plans, feedback, snapshots)
-    _draw_goal_distances(axes["goals"], mission, trace, regions, colours)
+    _draw_goal_distances(axes["goals"], mission, trace, regions, planes, several, colours)
     if "separation" in axes:
         _draw_separation(axes["separation"], mission, trace)
     _draw_robustness(axes["robustness"], report)
@@ -178,6 +209,27 @@ def _regions(mission: Mission) -> list[_Region]:
     ]
 
 
+def _planes(mission: Mission) -> list[_Plane]:
+    """Half-plane predicates of the spec (`r3.y > 2`), one per distinct half-plane."""
+    found: dict[HalfPlane, dict[str, None]] = {}
+    for item in mission.spec.items:
+        for pred in spec_predicates(Spec((item,))):
+            plane = half_plane(pred)
+            if plane is not None:
+                found.setdefault(plane, {})[item.name] = None
+    return [_Plane(plane, tuple(items)) for plane, items in found.items()]
+
+
+def _several_shapes(regions: list[_Region], planes: list[_Plane]) -> set[tuple[str, str]]:
+    """(robot, item) pairs with more than one shape (`A | B`): their labels say which is which."""
+    counts: dict[tuple[str, str], int] = {}
+    pairs = [goal for region in regions for goal in region.goals]
+    pairs += [(plane.plane.robot, item) for plane in planes for item in plane.items]
+    for pair in pairs:
+        counts[pair] = counts.get(pair, 0) + 1
+    return {pair for pair, count in counts.items() if count > 1}
+
+
 def _separations(mission: Mission) -> list[float]:
     """The distances (m) the spec keeps between robots, largest first."""
     distances = set()
@@ -188,13 +240,15 @@ def _separations(mission: Mission) -> list[float]:
     return sorted(distances, reverse=True)
 
 
-def _map_aspect(trace: Trace, regions: list[_Region]) -> float:
+def _map_aspect(trace: Trace, regions: list[_Region], planes: list[_Plane]) -> float:
     """Width over height of everything the map shows."""
     xs = [trace.states[:, 0::3].ravel()]
     ys = [trace.states[:, 1::3].ravel()]
     for region in regions:
         xs.append(np.array([region.center[0] - region.radius, region.center[0] + region.radius]))
         ys.append(np.array([region.center[1] - region.radius, region.center[1] + region.radius]))
+    for plane in planes:
+        (xs if plane.plane.axis == "x" else ys).append(np.array([plane.plane.bound]))
     x, y = np.concatenate(xs), np.concatenate(ys)
     margin = 4 * ROBOT_RADIUS_M
     return (np.ptp(x) + margin) / (np.ptp(y) + margin)
@@ -205,9 +259,14 @@ def _draw_map(
     mission: Mission,
     trace: Trace,
     regions: list[_Region],
+    planes: list[_Plane],
+    several: set[tuple[str, str]],
     colours: dict,
     snapshots: list[int],
 ) -> None:
+    told_apart = {item for _, item in several}
+    for plane in planes:
+        _draw_plane(axes, plane, colours[plane.plane.robot], told_apart)
     for region in regions:
         robots = region.robots
         colour = colours[robots[0]] if len(robots) == 1 else "#666666"
@@ -221,7 +280,7 @@ def _draw_map(
             Circle(region.center, region.radius, fill=False, edgecolor=colour, linewidth=1.3)
         )
         axes.annotate(
-            ", ".join(region.items()),
+            _labels(region.items(), region.where, told_apart),
             (region.center[0], region.center[1] + region.radius),
             xytext=(0, 3),
             textcoords="offset points",
@@ -285,6 +344,31 @@ def _draw_map(
         title_fontsize=9,
     )
     axes.set_title("paths, goal regions, robots at the snapshot times", fontsize=10)
+
+
+HALF_PLANE_EXTENT_M = 1e4
+"""How far a half-plane's shading reaches (m): past any map; it does not move the limits."""
+
+
+def _draw_plane(axes: Axes, plane: _Plane, colour, told_apart: set[str]) -> None:
+    """The boundary of a half-plane (dashed) and its side where the predicate holds (shaded),
+    labelled with its items."""
+    bound, far = plane.plane.bound, HALF_PLANE_EXTENT_M
+    start = bound if plane.plane.above else bound - far
+    if plane.plane.axis == "x":
+        axes.axvline(bound, color=colour, linestyle="--", linewidth=1.3)
+        side = Rectangle((start, -far), far, 2 * far)
+        anchor, transform, rotation = (bound, 0.98), axes.get_xaxis_transform(), 90
+    else:
+        axes.axhline(bound, color=colour, linestyle="--", linewidth=1.3)
+        side = Rectangle((-far, start), 2 * far, far)
+        anchor, transform, rotation = (0.02, bound), axes.get_yaxis_transform(), 0
+    side.set(facecolor=colour, alpha=0.08, edgecolor="none")
+    axes.add_artist(side)  # not add_patch: the shading must not widen the map's limits
+    label = f"{_labels(plane.items, plane.where, told_apart)} ({plane.plane.robot}: {plane.where})"
+    axes.annotate(label, anchor, xycoords=transform, xytext=(2, 3), textcoords="offset points",
+                  ha="left", va="top" if rotation else "bottom", rotation=rotation, fontsize=9,
+                  color="#333333")
 
 
 def _draw_robot(
@@ -482,26 +566,41 @@ def _draw_timeline(
 
 
 def _draw_goal_distances(
-    axes: Axes, mission: Mission, trace: Trace, regions: list[_Region], colours: dict
+    axes: Axes,
+    mission: Mission,
+    trace: Trace,
+    regions: list[_Region],
+    planes: list[_Plane],
+    several: set[tuple[str, str]],
+    colours: dict,
 ) -> None:
     styles = ("-", "--", ":", "-.")
     drawn: dict[str, int] = {}
+    curves = []  # (robot, edge m, label)
     for region in regions:
         if not region.inside:
             continue
         for robot in region.robots:
             index = mission.robot_index(robot)
             offset = trace.states[:, 3 * index : 3 * index + 2] - np.asarray(region.center)
-            edge = np.hypot(offset[:, 0], offset[:, 1]) - region.radius
-            axes.plot(
-                trace.times_s,
-                edge,
-                color=colours[robot],
-                linestyle=styles[drawn.get(robot, 0) % len(styles)],
-                linewidth=1.5,
-                label=f"{robot} to {', '.join(region.items(robot))}",
-            )
-            drawn[robot] = drawn.get(robot, 0) + 1
+            told_apart = {item for owner, item in several if owner == robot}
+            curves.append((robot, np.hypot(offset[:, 0], offset[:, 1]) - region.radius,
+                           _labels(region.items(robot), region.where, told_apart)))
+    for plane in planes:
+        robot = plane.plane.robot
+        told_apart = {item for owner, item in several if owner == robot}
+        curves.append((robot, plane.edge(trace, mission.robot_index(robot)),
+                       _labels(plane.items, plane.where, told_apart)))
+    for robot, edge, label in curves:
+        axes.plot(
+            trace.times_s,
+            edge,
+            color=colours[robot],
+            linestyle=styles[drawn.get(robot, 0) % len(styles)],
+            linewidth=1.5,
+            label=f"{robot} to {label}",
+        )
+        drawn[robot] = drawn.get(robot, 0) + 1
     if drawn:
         bottom, top = axes.get_ylim()
         axes.axhspan(-10.0, 0.0, color=VERDICT_COLOURS[SATISFIED], alpha=0.08)
