@@ -79,3 +79,37 @@ def test_fake_create_names_only_the_link_it_could_not_make(tmp_path):
     assert result.returncode == 2
     assert result.stderr.strip() == (f"{blocked}: error: cannot make the link to the pty: "
                                      "No such file or directory")
+
+
+FLEET_OPTIONS = ("--connect", "--fleet", "--secure", "--identity")
+"""Told once for every fleet command, below the README's command table."""
+
+
+def test_the_readme_command_table_lists_every_flag_of_every_command():
+    import argparse
+
+    from eventstl.cli import build_parser
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    table = readme[readme.index("| command | what it does |"):readme.index("Shell completion")]
+    after = readme[readme.index("Shell completion"):]
+    assert all(f"`{option}" in after for option in FLEET_OPTIONS)
+
+    def commands(prefix: str, parser: argparse.ArgumentParser):
+        groups = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if not groups:
+            yield prefix, parser
+        for group in groups:
+            for name, child in group.choices.items():
+                yield from commands(f"{prefix} {name}".strip(), child)
+
+    missing = []
+    for name, parser in commands("", build_parser()):
+        row = " ".join(line for line in table.splitlines() if f"`eventstl {name}" in line)
+        assert row, f"no row for `eventstl {name}`"
+        for action in parser._actions:
+            names = [option for option in action.option_strings if option not in ("-h", "--help")]
+            if names and not any(option in row for option in names) and \
+                    not set(names) & set(FLEET_OPTIONS):
+                missing.append(f"{name} {'/'.join(names)}")
+    assert not missing, f"flags missing from the README command table: {missing}"
