@@ -156,7 +156,7 @@ def test_verify_a_satisfied_run(eventstl, good_run, capsys):
     # r1 ends 0.2 m inside the 0.5 m disk around [0, -1] and stays: alarm on to the end keeps
     # re-arming psi3, whose last window runs past the log.
     assert report["items"]["psi3"]["robustness"] == pytest.approx(0.3, abs=0.01)
-    assert report["items"]["psi3"]["complete"] is False
+    assert report["items"]["psi3"]["windows_in_log"] is False
     assert report["period_s"] == pytest.approx(0.1)
 
 

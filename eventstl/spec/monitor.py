@@ -167,8 +167,10 @@ class ItemVerdict:
 
     `satisfied` is True only when the trace decides it (verdict "satisfied"); `complete` is False
     when a window the item needs reaches past the last sample, `deadline_beyond_end_s` being the
-    latest such window end (s). `first_violation_t` is the earliest time (s) at which the
-    recorded prefix already violates the item.
+    latest such window end (s): a reach met early is satisfied all the same. In JSON `complete`
+    is `windows_in_log`, so that `satisfied` beside it does not read as a contradiction.
+    `first_violation_t` is the earliest time (s) at which the recorded prefix already violates
+    the item.
     """
 
     robustness: float
@@ -185,7 +187,7 @@ class ItemVerdict:
             "robustness": self.robustness,
             "satisfied": self.satisfied,
             "verdict": self.verdict,
-            "complete": self.complete,
+            "windows_in_log": self.complete,
             "vacuous": self.vacuous,
             "first_violation_t": self.first_violation_t,
             "deadline_beyond_end_s": self.deadline_beyond_end_s,
@@ -225,7 +227,7 @@ class MonitorReport:
         return {
             "satisfied": self.satisfied,
             "verdict": self.verdict,
-            "complete": self.complete,
+            "windows_in_log": self.complete,
             "period_s": self.period_s,
             "end_s": self.end_s,
             "resampled": self.resampled,
