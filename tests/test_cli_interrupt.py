@@ -124,3 +124,47 @@ def test_ctrl_c_ends_a_full_stack_sim_and_writes_the_outputs_of_what_ran(tmp_pat
     report = _interrupted_outputs(out_dir)
     assert report["simulator"] == "stack" and report["exit_codes"]["base"] == 0
     assert not [pid for pid in stack if Path(f"/proc/{pid}").exists()]
+
+
+def _started_with_file_output(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path, Path]:
+    """The command with its stdout and stderr in files (read while it runs)."""
+    out, err = tmp_path / "stdout", tmp_path / "stderr"
+    with out.open("w") as stdout, err.open("w") as stderr:
+        process = subprocess.Popen([sys.executable, "-m", "eventstl", *args], stdout=stdout,
+                                   stderr=stderr, text=True)
+    return process, out, err
+
+
+def _sigint_and_wait(process: subprocess.Popen, react_s: float) -> None:
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=react_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        raise
+    assert process.returncode == EXIT_INTERRUPTED
+
+
+def test_ctrl_c_ends_a_sweep_with_the_summary_of_the_runs_that_finished(tmp_path):
+    out_dir = tmp_path / "sweep"
+    physical = Path(__file__).resolve().parents[1] / "examples" / "paper_physical.yaml"
+    sweep, _, err = _started_with_file_output(tmp_path, "sweep", str(physical), "--seeds", "40",
+                                              "--jobs", "2", "--out", str(out_dir))
+    wait_for(lambda: "sweep 1/40" in err.read_text(), timeout_s=180.0)
+    workers = children(sweep)
+    _sigint_and_wait(sweep, react_s=60.0)
+    assert "interrupted: writing the summary of the" in err.read_text()
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["interrupted"] is True and 1 <= summary["runs"] < 40
+    assert (out_dir / "sweep.png").stat().st_size > 0
+    assert not [pid for pid in workers if Path(f"/proc/{pid}").exists()]
+
+
+def test_ctrl_c_ends_bench_keeping_the_benchmarks_that_finished(tmp_path):
+    bench, out, err = _started_with_file_output(tmp_path, "bench", "--only", "drivers",
+                                                "--only", "prep")
+    wait_for(lambda: "== prep" in out.read_text(), timeout_s=180.0)  # drivers finished
+    _sigint_and_wait(bench, react_s=REACT_S)
+    assert "interrupted during prep; results of drivers kept" in err.read_text()
+    assert "adapter tick" in out.read_text()  # what drivers measured
+    assert "Traceback" not in err.read_text()

@@ -13,6 +13,7 @@ import json
 import sys
 from pathlib import Path
 
+from eventstl.signals import EXIT_INTERRUPTED
 from eventstl.spec.errors import MissionError
 
 
@@ -60,12 +61,21 @@ def run(args: argparse.Namespace) -> int:
             raise MissionError(f"unknown benchmark {name!r} (known: {known})")
         paths = [path for path in paths if path.stem in wanted]
     results = {}
+    interrupted = None  # the benchmark Ctrl-C stopped, if one did
     for path in paths:
         name = path.stem.removeprefix("bench_")
         if not args.json:
             sys.stdout.write(f"== {name}\n")
             sys.stdout.flush()
-        results[name] = _load(path).run(json=args.json)
+        try:
+            results[name] = _load(path).run(json=args.json)
+        except KeyboardInterrupt:  # Ctrl-C: keep what the finished benchmarks measured
+            interrupted = name
+            break
+    if interrupted is not None:
+        sys.stderr.write(f"interrupted during {interrupted}; results of "
+                         f"{', '.join(results) or 'no benchmark'} kept\n")
     if args.json:
-        sys.stdout.write(json.dumps(results, indent=2, sort_keys=True) + "\n")
-    return 0
+        document = {**results, **({} if interrupted is None else {"interrupted": interrupted})}
+        sys.stdout.write(json.dumps(document, indent=2, sort_keys=True) + "\n")
+    return 0 if interrupted is None else EXIT_INTERRUPTED

@@ -14,6 +14,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from eventstl.cli.sim import add_world_arguments
+from eventstl.signals import EXIT_INTERRUPTED
 from eventstl.sim.profiles import resolve_profile
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
@@ -81,9 +82,11 @@ def run(args: argparse.Namespace) -> int:
     with Progress(*columns, console=console, transient=True, disable=not interactive) as bar:
         task = bar.add_task("sweep", total=len(jobs), failed=0)
         failed = 0
+        finished: list[RunResult] = []
 
         def on_result(done: int, result: RunResult) -> None:
             nonlocal failed
+            finished.append(result)
             failed += not result.satisfied
             bar.update(task, completed=done, failed=failed)
             if not interactive:
@@ -93,10 +96,18 @@ def run(args: argparse.Namespace) -> int:
                                  f"({result.seconds:.1f} s)\n")
                 sys.stderr.flush()
 
-        results = run_jobs(jobs, min(jobs_count, len(jobs)), on_result)
+        try:
+            results, interrupted = run_jobs(jobs, min(jobs_count, len(jobs)), on_result), False
+        except KeyboardInterrupt:  # Ctrl-C: the summary and figure of the runs that finished
+            if not finished:
+                raise
+            sys.stderr.write(f"interrupted: writing the summary of the {len(finished)} runs "
+                             "that finished\n")
+            results, interrupted = sorted(finished, key=lambda done: jobs.index(done.job)), True
     elapsed_s = time.perf_counter() - started
     summary = summarize(results)
     summary["elapsed_s"] = elapsed_s
+    summary["interrupted"] = interrupted
     summary_path = write_summary(out_dir, summary, world, mission.name)
     figure_path = out_dir / "sweep.png"
     plot_sweep(results, figure_path, f"{mission.name}, world {world.name}: "
@@ -109,6 +120,10 @@ def run(args: argparse.Namespace) -> int:
               f"runs satisfied ({100 * summary['success_rate']:.1f}%), "
               f"{summary['safety_violations']} with a safety violation, "
               f"{summary['feedback_before_violation']}/{summary['violated']} violations "
-              f"preceded by feedback; {elapsed_s:.1f} s")
+              f"preceded by feedback; {elapsed_s:.1f} s"
+              + (f" (interrupted after {len(results)} of {len(jobs)} runs)" if interrupted
+                 else ""))
         print(f"wrote {summary_path}, {figure_path}")
+    if interrupted:
+        return EXIT_INTERRUPTED
     return 0 if summary["violated"] == 0 else 1

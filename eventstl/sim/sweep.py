@@ -17,6 +17,7 @@ import json
 import math
 import multiprocessing
 import re
+import signal
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -170,7 +171,9 @@ def _completed(jobs: list[SweepJob], processes: int) -> Iterator[tuple[int, RunR
         return
     # fork: workers inherit the imported modules (Spot, PIQP) instead of importing them again.
     context = multiprocessing.get_context("fork")
-    with context.Pool(processes) as pool:
+    # Workers ignore Ctrl-C: the parent answers it, keeping the runs that finished, and the
+    # pool's exit stops them.
+    with context.Pool(processes, signal.signal, (signal.SIGINT, signal.SIG_IGN)) as pool:
         yield from pool.imap_unordered(_run_indexed, enumerate(jobs))
 
 
