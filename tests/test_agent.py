@@ -218,6 +218,20 @@ def test_estop_stops_at_once_latches_and_resume_restarts(start_stack, wait_until
     stack.feedback.first("resume")
 
 
+def test_a_base_that_ends_its_run_is_not_reported_lost(start_stack, wait_until):
+    stack = start_stack()
+    _driving(stack, wait_until)
+    stack.base.stop()
+    stack.base_thread.join(timeout=10)
+    stack.base.end_run()  # a clean end (duration or Ctrl-C) says so before the token goes
+    stack.base.close()
+    stack.base_session.close()
+    assert wait_until(stack.stopped, timeout_s=3.0)
+    assert wait_until(lambda: stack.agent.mode == Hold.RUN_ENDED.value)
+    assert "ended the run" in stack.feedback.first("run_ended")["message"]
+    assert not stack.feedback.of("base_lost")
+
+
 def test_losing_the_base_station_stops_the_wheels_and_its_return_resumes(
         start_stack, zenoh_client, compiled, wait_until):
     stack = start_stack()

@@ -36,6 +36,7 @@ FAULTS = {
     "base_gone": ({"base_present": False}, Hold.BASE_LOST),
     "foreign_run": ({"base_problem": "another mission"}, Hold.BASE_LOST),
     "stale_plan": ({"plan_received_s": STALE_PLAN_S}, Hold.BASE_LOST),
+    "run_ended": ({"base_present": False, "run_ended": True}, Hold.RUN_ENDED),
     "skew": ({"skew_s": 0.25}, Hold.CLOCK_SKEW),
     "stale_mocap": ({"mocap": True, "mocap_received_s": STALE_MOCAP_S}, Hold.NO_POSE),
     "pose_lost": ({"pose_lost": "restarted"}, Hold.POSE_UNKNOWN),
@@ -67,6 +68,8 @@ def test_every_combination_of_faults_holds_for_each_and_the_mode_is_the_first(co
     for names in itertools.combinations(FAULTS, count):
         if {"stale_plan", "base_gone"} <= set(names):
             continue  # the base_lost message names one cause; both are covered apart
+        if "run_ended" in names and {"stale_plan", "base_gone", "foreign_run"} & set(names):
+            continue  # a base that ended its run is gone: its other troubles are moot
         fields = [FAULTS[name][0] for name in names]
         expected = {FAULTS[name][1] for name in names}
         decision = RobotSafety("r1").decide(_inputs(*fields))
@@ -85,7 +88,8 @@ def test_waiting_never_drives_and_a_lost_base_is_no_fault_before_the_plan_or_t0(
     decision = RobotSafety("r1").decide(_inputs(fields, WAITING[waiting]))  # waiting's win
     assert not decision.may_drive
     overridden = (fault, waiting) in {("stale_plan", "no_plan"), ("stale_mocap", "no_first_fix")}
-    base_not_due = hold is Hold.BASE_LOST and waiting in ("no_plan", "before_t0")
+    base_not_due = hold in (Hold.BASE_LOST, Hold.RUN_ENDED) and waiting in ("no_plan",
+                                                                          "before_t0")
     expected = set() if overridden or base_not_due else {hold}
     assert set(decision.holds) == expected
     assert decision.mode("ok") == (hold.value if expected else WAITING_MODE)
@@ -163,3 +167,14 @@ def test_an_unknown_pose_holds_until_told_and_is_unknown_again_after_a_reconnect
     assert safety.decide(_inputs({"pose_set": True})).may_drive  # told again: nothing held
     again = safety.decide(_inputs({"pose_set": True, "pose_lost": "link re-connected"}))
     assert set(again.holds) == {Hold.POSE_UNKNOWN}  # lost after it was told
+
+
+def test_a_base_that_ended_its_run_is_no_lost_base():
+    safety = RobotSafety("r1")
+    assert safety.decide(_inputs()).may_drive
+    ended = safety.decide(_inputs({"base_present": False, "run_ended": True}))
+    assert not ended.may_drive and ended.mode() == "run_ended"
+    assert ended.feedback == [("run_ended", "r1 holds its wheels: the base station ended the "
+                                            "run; waiting for the next one")]
+    # Said, but the base is still there: nothing to hold for.
+    assert safety.decide(_inputs({"run_ended": True})).may_drive

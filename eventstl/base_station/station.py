@@ -69,7 +69,13 @@ from eventstl.base_station.recorder import (
 from eventstl.onboard.limits import MAX_RATE_HZ
 from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
-from eventstl.wire.messages import DropCounter, encode, estop_payload, feedback_payload
+from eventstl.wire.messages import (
+    RUN_ENDED_FEEDBACK,
+    DropCounter,
+    encode,
+    estop_payload,
+    feedback_payload,
+)
 from eventstl.wire.ratelimit import RateLimit
 from eventstl.wire.session import declare_json_subscriber, put_json
 
@@ -491,9 +497,12 @@ class BaseStation:
 
     def end_run(self) -> None:
         """The run is over (its duration, or a clean stop): the next base station of this
-        fleet starts a new run instead of continuing this one."""
+        fleet starts a new run instead of continuing this one; the robots are told."""
         if self._fleet_state is not None:
             self._fleet_state.close_run()
+        t = (time.time_ns() - self.t0_ns) / 1e9
+        self._send_feedback(feedback_payload(t, RUN_ENDED_FEEDBACK, (), f"the base station "
+                                             f"ended the run at t = {t:.1f} s"), t)
 
     def _publish(self, kind: str, topic: str, payload: dict[str, Any], t: float) -> None:
         data = encode(kind, payload)

@@ -90,6 +90,7 @@ from eventstl.spec.errors import MissionError
 from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
+    RUN_ENDED_FEEDBACK,
     DropCounter,
     PlanBounds,
     encode,
@@ -227,6 +228,7 @@ class RobotAgent:
         self._skew = ClockSkew()
         self._bases: set[str] = set()
         self._bases_gone = False  # every base token went away since the mission was fetched
+        self._run_ended = False  # the base said it ended its run (RUN_ENDED_FEEDBACK)
         self._mission_check_due = False  # a base came back: which run does it serve?
         self._base_run: dict[str, Any] | MissionError | None = None  # its answer
         self._estopped = False
@@ -258,6 +260,8 @@ class RobotAgent:
                                     self._on_robot_state, self.drops),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
                                     self.drops),
+            declare_json_subscriber(session, self.keys.feedback, "feedback",
+                                    self._on_fleet_feedback, self.drops),
             liveliness.declare_subscriber(self.keys.any_alive(ROLE_BASE), self._on_base_token,
                                           history=True),
         ]
@@ -330,12 +334,18 @@ class RobotAgent:
                 self._driver_lock.release()
         self._ticker.wake()
 
+    def _on_fleet_feedback(self, _key: str, payload: dict[str, Any]) -> None:
+        if payload["kind"] == RUN_ENDED_FEEDBACK:
+            with self._lock:
+                self._run_ended = True
+
     def _on_base_token(self, sample: zenoh.Sample) -> None:
         base = self.keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}")
         if base is None:
             return
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
+                self._run_ended = False
                 if self._bases_gone:
                     self._bases_gone = False
                     self._mission_check_due = True
@@ -388,6 +398,7 @@ class RobotAgent:
                     tripped=faults.get(Hold.TRIPPED),
                     hazards=tuple(hazards(state)) if state is not None else (),
                     estopped=self._estopped, base_present=bool(self._bases),
+                    run_ended=self._run_ended,
                     base_problem=self._base_problem(checking_run),
                     plan_received_s=self._plan_received_s,
                     deadman_tripped=deadman.tripped, deadman_alive=deadman.alive,

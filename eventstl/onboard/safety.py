@@ -42,6 +42,7 @@ class Hold(Enum):
     ESTOP = "estop"
     DEADMAN = "deadman"
     BASE_LOST = "base_lost"
+    RUN_ENDED = "run_ended"
     CLOCK_SKEW = "clock_skew"
     NO_POSE = "no_pose"
     POSE_UNKNOWN = "pose_unknown"
@@ -69,6 +70,7 @@ HOLD_FEEDBACK: dict[Hold, HoldFeedback] = {
     Hold.DEADMAN: HoldFeedback("deadman", "deadman_cleared",
                                "the control loop is beating again and has a fresh plan"),
     Hold.BASE_LOST: HoldFeedback("base_lost", "base_back", "the base station's plan is back"),
+    Hold.RUN_ENDED: HoldFeedback("run_ended", "base_back", "a base station's plan is back"),
     Hold.CLOCK_SKEW: HoldFeedback("clock_skew_hold", "clock_skew_ok",
                                   "the clock agrees with the base station's again"),
     Hold.NO_POSE: HoldFeedback("no_pose", "pose_back", "motion-capture poses are back"),
@@ -94,6 +96,9 @@ class SafetyInputs:
     estopped: bool = False
     base_present: bool = True
     """A base station's liveliness token is up."""
+    run_ended: bool = False
+    """The base station said it ended its run: its plans stopping and its token going are
+    then no fault."""
     base_problem: str | None = None
     """Why the base station's run cannot be followed (asking which run it serves, another
     mission), None if it can."""
@@ -200,7 +205,10 @@ class RobotSafety:
             holds[Hold.DEADMAN] = deadman
         waiting = inputs.plan_received_s is None or inputs.t < 0.0
         base = self._base_problem(inputs)
-        if not waiting and base is not None:
+        if not waiting and base is not None and inputs.run_ended:
+            holds[Hold.RUN_ENDED] = (f"{me} holds its wheels: the base station ended the run; "
+                                     "waiting for the next one")
+        elif not waiting and base is not None:
             holds[Hold.BASE_LOST] = f"{me} stopped: {base}"
         feedback: list[tuple[str, str]] = []
         skew_s = inputs.skew_s

@@ -629,6 +629,11 @@ def truth_payload(t_s: float, x_m: float, y_m: float, theta_rad: float) -> dict[
             "theta": float(theta_rad)}
 
 
+RUN_ENDED_FEEDBACK = "run_ended"
+"""Feedback kind the base station sends when it ends its run cleanly (duration, Ctrl-C), just
+before it goes: its robots then hold saying so, instead of reporting the base as lost."""
+
+
 def feedback_payload(t_s: float, kind: str, items: Sequence[str], message: str) -> dict[str, Any]:
     return {"v": WIRE_VERSION, "t": float(t_s), "kind": kind, "items": list(items),
             "message": message}
