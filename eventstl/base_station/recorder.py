@@ -409,20 +409,37 @@ class _Salvage:
     cut: str | None
 
 
-def _parsed(opcode: int, content: bytes) -> list[Any]:
-    """The records of one framed record (a chunk's, decompressed and CRC-checked, or the one
-    record itself); raises if it is damaged. Records `read_run` has no use for give []."""
+_READERS = {Opcode.HEADER: Header.read, Opcode.CHANNEL: Channel.read,
+            Opcode.DATA_END: DataEnd.read, Opcode.FOOTER: Footer.read}
+"""The records outside chunks that `read_run` uses; it skips the others."""
+
+
+def _record_at(data: bytes, position: int, chunk_only: bool = False
+               ) -> tuple[int, list[Any]] | None:
+    """The end of the record framed at `position` and what it holds (a chunk's records,
+    decompressed and CRC-checked, or the record itself; [] for records `read_run` skips),
+    None if it is cut short or damaged (or, with `chunk_only`, no chunk)."""
+    if position + _RECORD_HEAD.size > len(data):
+        return None
+    opcode, length = _RECORD_HEAD.unpack_from(data, position)
+    end = position + _RECORD_HEAD.size + length
+    if end > len(data) or (chunk_only and opcode != Opcode.CHUNK):
+        return None
+    content = data[position + _RECORD_HEAD.size:end]
     stream = ReadDataStream(io.BytesIO(content))
-    if opcode == Opcode.CHUNK:
-        chunk = Chunk.read(stream)
-        if chunk.uncompressed_size > MAX_CHUNK_BYTES:
-            raise ValueError(f"a chunk claims {chunk.uncompressed_size} bytes")
-        return breakup_chunk(chunk, validate_crc=True)
-    readers = {Opcode.HEADER: Header.read, Opcode.CHANNEL: Channel.read,
-               Opcode.DATA_END: DataEnd.read, Opcode.FOOTER: Footer.read}
-    if opcode == Opcode.MESSAGE:
-        return [Message.read(stream, len(content))]
-    return [readers[opcode](stream)] if opcode in readers else []
+    # A damaged record fails inside mcap (and zstandard) in many ways: struct.error,
+    # ZstdError, CRCValidationError, UnicodeDecodeError...; each means "not readable".
+    try:
+        if opcode == Opcode.CHUNK:
+            chunk = Chunk.read(stream)
+            if chunk.uncompressed_size > MAX_CHUNK_BYTES:
+                return None
+            return end, breakup_chunk(chunk, validate_crc=True)
+        if opcode == Opcode.MESSAGE:
+            return end, [Message.read(stream, len(content))]
+        return end, [_READERS[opcode](stream)] if opcode in _READERS else []
+    except Exception:
+        return None
 
 
 def _salvaged_messages(data: bytes, path_text: str) -> _Salvage:
@@ -441,19 +458,11 @@ def _salvaged_messages(data: bytes, path_text: str) -> _Salvage:
                            path_text)
     channels: dict[int, Channel] = {}
     found: list[tuple[int, int, bytes]] = []  # channel id, log time ns, data
-    damaged_at: list[tuple[int, int]] = []  # (index into found, file offset) of each stretch
+    damaged_at: list[int] = []  # for each damaged stretch, how many messages came before it
     position, complete, cut, started = len(MCAP_MAGIC), False, None, False
     while position < len(data):
-        records = None
-        if position + _RECORD_HEAD.size <= len(data):
-            opcode, length = _RECORD_HEAD.unpack_from(data, position)
-            end = position + _RECORD_HEAD.size + length
-            if end <= len(data):
-                try:
-                    records = _parsed(opcode, data[position + _RECORD_HEAD.size:end])
-                except Exception:  # noqa: BLE001 - mcap and zstandard fail in many ways
-                    records = None
-        if records is None:
+        read = _record_at(data, position)
+        if read is None:
             if complete:
                 break  # a damaged summary: the data section was read whole
             if not started:
@@ -463,9 +472,10 @@ def _salvaged_messages(data: bytes, path_text: str) -> _Salvage:
                 cut = (f"its record at byte {position:,} of {len(data):,} is cut short or "
                        "damaged, and nothing readable follows")
                 break
-            damaged_at.append((len(found), position))
+            damaged_at.append(len(found))
             position = resume
             continue
+        end, records = read
         for record in records:
             if isinstance(record, Header):
                 started = True
@@ -481,7 +491,7 @@ def _salvaged_messages(data: bytes, path_text: str) -> _Salvage:
             raise MissionError("not an MCAP run log (it has no header)", path_text)
         position = end
     lost = []
-    for index, _ in damaged_at:
+    for index in damaged_at:
         after = found[index - 1][1] if index > 0 else None
         before = found[index][1] if index < len(found) else None
         lost.append((after, before))
@@ -494,18 +504,9 @@ def _salvaged_messages(data: bytes, path_text: str) -> _Salvage:
 def _next_chunk(data: bytes, start: int) -> int | None:
     """The offset of the first record at or after `start` that reads as a whole chunk."""
     position = data.find(bytes([Opcode.CHUNK]), start)
-    while position != -1:
-        if position + _RECORD_HEAD.size <= len(data):
-            _, length = _RECORD_HEAD.unpack_from(data, position)
-            end = position + _RECORD_HEAD.size + length
-            if end <= len(data):
-                try:
-                    _parsed(Opcode.CHUNK, data[position + _RECORD_HEAD.size:end])
-                    return position
-                except Exception:  # noqa: BLE001 - not a chunk after all
-                    pass
+    while position != -1 and _record_at(data, position, chunk_only=True) is None:
         position = data.find(bytes([Opcode.CHUNK]), position + 1)
-    return None
+    return None if position == -1 else position
 
 
 @dataclass(frozen=True)
