@@ -13,9 +13,11 @@ from rich.console import Console
 from rich.table import Table
 
 from eventstl.cli.endpoints import LISTEN_ENDPOINT
+from eventstl.cli.interruptible import run_in_child
 from eventstl.signals import EXIT_INTERRUPTED, Termination
 from eventstl.sim.profiles import resolve_profile
 from eventstl.sim.progress import RunProgress
+from eventstl.spec.abstraction import abstract
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
@@ -131,6 +133,13 @@ def print_summary(outputs: RunOutputs, console: Console) -> None:
     console.print(written, markup=False, highlight=False)
 
 
+def _cache_automata(mission: Mission) -> None:
+    """Build the mission's automata into the automaton cache (run in a child process)."""
+    from eventstl.base_station.automaton import build_product
+
+    build_product(abstract(mission))
+
+
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     schedule = parse_schedule(args, mission)
@@ -158,20 +167,18 @@ def run(args: argparse.Namespace) -> int:
         from eventstl.base_station.core import compile_mission
         from eventstl.sim.fast import run_fast
 
+        # Spot holds the GIL while it builds, deaf to Ctrl-C: the automata are built (into the
+        # cache) in a child process that Ctrl-C kills, then compiled from the cache here.
+        run_in_child(_cache_automata, mission)
         compiled = compile_mission(mission)
         # Ctrl-C (and SIGTERM) end the run at the next tick; the outputs cover what ran.
         with Termination() as termination, \
                 RunProgress(console, "sim --fast", mission.sim.duration_s) as progress:
             termination.on_request(lambda: console.print(
                 "interrupted: writing the outputs of what ran", markup=False, highlight=False))
-            try:
-                outputs = run_fast(compiled, out_dir, schedule,
-                                   progress=lambda t, _: progress.update(t), world=world,
-                                   stop=termination.requested)
-            except MissionError:
-                if termination.requested.is_set():  # before every robot had a state
-                    raise KeyboardInterrupt from None
-                raise
+            outputs = run_fast(compiled, out_dir, schedule,
+                               progress=lambda t, _: progress.update(t), world=world,
+                               stop=termination.requested)
     else:
         from eventstl.sim.stack import run_stack
 
