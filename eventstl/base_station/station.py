@@ -501,8 +501,8 @@ class BaseStation:
         if self._fleet_state is not None:
             self._fleet_state.close_run()
         t = (time.time_ns() - self.t0_ns) / 1e9
-        self._send_feedback(feedback_payload(t, RUN_ENDED_FEEDBACK, (), f"the base station "
-                                             f"ended the run at t = {t:.1f} s"), t)
+        self._publish("feedback", FEEDBACK_TOPIC, feedback_payload(
+            t, RUN_ENDED_FEEDBACK, (), f"the base station ended the run at t = {t:.1f} s"), t)
 
     def _publish(self, kind: str, topic: str, payload: dict[str, Any], t: float) -> None:
         data = encode(kind, payload)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from eventstl.cli.numbers import number_in
@@ -48,6 +49,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not all(math.isfinite(value) for value in args.start):  # a caller other than argparse
+        raise MissionError(f"--start must be three finite numbers, got {args.start}")
     with Termination() as termination:
         try:
             robot = FakeCreate2(tuple(args.start), link=args.link)
