@@ -211,3 +211,16 @@ def test_frames_survive_interleaved_junk_without_a_header_byte(frames, junk):
         stream += oi.encode_stream_frame(ids, {35: mode, 43: counts})
     decoded = StreamDecoder(ids).feed(stream)
     assert [(values[43], values[35]) for values in decoded] == frames
+
+
+def test_packet_enum_names_every_table_row_and_decodes_by_name():
+    assert set(oi.PACKETS) == set(oi.Packet)
+    assert oi.PACKETS[oi.Packet.LEFT_ENCODER_COUNTS].name == "left_encoder_counts"
+    assert oi.PACKETS[oi.Packet.CURRENT_MA].signed
+    frame = oi.encode_stream_frame(
+        [oi.Packet.OI_MODE, oi.Packet.LEFT_ENCODER_COUNTS],
+        {oi.Packet.OI_MODE: 2, oi.Packet.LEFT_ENCODER_COUNTS: 65535},
+    )
+    (values,) = oi.StreamDecoder().feed(frame)
+    assert values[oi.Packet.OI_MODE] == oi.OIMode.SAFE
+    assert values[oi.Packet.LEFT_ENCODER_COUNTS] == 65535

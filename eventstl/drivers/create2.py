@@ -46,13 +46,18 @@ import serial
 from eventstl.drivers import oi
 from eventstl.drivers.calibration import WheelCalibration
 from eventstl.drivers.odometry import WHEELBASE_M, EncoderOdometry, Pose
-from eventstl.drivers.oi import OIMode, Opcode
+from eventstl.drivers.oi import OIMode, Opcode, Packet
 
 log = logging.getLogger(__name__)
 
 # Bumps/drops, the four cliffs, charging state, voltage, current, charge, capacity, OI mode,
 # left and right encoders: a 35-byte frame every 15 ms (a slot holds 172 bytes at 115200 baud).
-STREAM_PACKETS: tuple[int, ...] = (7, 9, 10, 11, 12, 21, 22, 23, 25, 26, 35, 43, 44)
+STREAM_PACKETS: tuple[Packet, ...] = (
+    Packet.BUMPS_WHEEL_DROPS, Packet.CLIFF_LEFT, Packet.CLIFF_FRONT_LEFT, Packet.CLIFF_FRONT_RIGHT,
+    Packet.CLIFF_RIGHT, Packet.CHARGING_STATE, Packet.VOLTAGE_MV, Packet.CURRENT_MA,
+    Packet.BATTERY_CHARGE_MAH, Packet.BATTERY_CAPACITY_MAH, Packet.OI_MODE,
+    Packet.LEFT_ENCODER_COUNTS, Packet.RIGHT_ENCODER_COUNTS,
+)
 MODES = {"safe": OIMode.SAFE, "full": OIMode.FULL}
 _MODE_OPCODES = {OIMode.SAFE: Opcode.SAFE, OIMode.FULL: Opcode.FULL}
 _MAX_WHEEL_SPEED_M_S = oi.MAX_WHEEL_SPEED_MM_S / 1000.0
@@ -389,7 +394,7 @@ class Create2Driver:
         frames_before = self._frames_seen
         while True:
             now = self._clock()
-            if self._frames_seen > frames_before and self._values.get(35) == self.mode:
+            if self._frames_seen > frames_before and self._values.get(Packet.OI_MODE) == self.mode:
                 return self._state()
             if now - start >= self._connect_timeout_s:
                 break
@@ -449,20 +454,23 @@ class Create2Driver:
 
     def _apply(self, values: dict[int, int], now: float) -> None:
         max_step_m = _MAX_WHEEL_SPEED_M_S * (now - self._last_frame_time + _ODOMETRY_SLACK_S)
-        self._odometry.update(values[43], values[44], max_step_m)
+        self._odometry.update(
+            values[Packet.LEFT_ENCODER_COUNTS], values[Packet.RIGHT_ENCODER_COUNTS], max_step_m
+        )
         self._values.update(values)
         self._last_frame_time = now
         self._frames_seen += 1
-        if values.get(35) != OIMode.PASSIVE:
+        if values.get(Packet.OI_MODE) != OIMode.PASSIVE:
             self._passive_since = None
         elif self._passive_since is None:
             self._passive_since = now
 
     def _state(self) -> Create2State:
         values = self._values
-        bits = values.get(7, 0)
+        bits = values.get(Packet.BUMPS_WHEEL_DROPS, 0)
         x, y, theta = self._odometry.pose
-        capacity = values.get(26, 0)
+        charge = values.get(Packet.BATTERY_CHARGE_MAH, 0)
+        capacity = values.get(Packet.BATTERY_CAPACITY_MAH, 0)
         return Create2State(
             t=self._last_frame_time,
             age_s=self._clock() - self._last_frame_time,
@@ -473,19 +481,19 @@ class Create2Driver:
             bump_right=bool(bits & oi.BUMP_RIGHT),
             wheel_drop_left=bool(bits & oi.WHEEL_DROP_LEFT),
             wheel_drop_right=bool(bits & oi.WHEEL_DROP_RIGHT),
-            cliff_left=bool(values.get(9, 0)),
-            cliff_front_left=bool(values.get(10, 0)),
-            cliff_front_right=bool(values.get(11, 0)),
-            cliff_right=bool(values.get(12, 0)),
-            oi_mode=_oi_mode(values.get(35, 0)),
-            charging_state=values.get(21, 0),
-            voltage_mv=values.get(22, 0),
-            current_ma=values.get(23, 0),
-            charge_mah=values.get(25, 0),
+            cliff_left=bool(values.get(Packet.CLIFF_LEFT, 0)),
+            cliff_front_left=bool(values.get(Packet.CLIFF_FRONT_LEFT, 0)),
+            cliff_front_right=bool(values.get(Packet.CLIFF_FRONT_RIGHT, 0)),
+            cliff_right=bool(values.get(Packet.CLIFF_RIGHT, 0)),
+            oi_mode=_oi_mode(values.get(Packet.OI_MODE, 0)),
+            charging_state=values.get(Packet.CHARGING_STATE, 0),
+            voltage_mv=values.get(Packet.VOLTAGE_MV, 0),
+            current_ma=values.get(Packet.CURRENT_MA, 0),
+            charge_mah=charge,
             capacity_mah=capacity,
-            battery_fraction=min(1.0, values.get(25, 0) / capacity) if capacity else 0.0,
-            encoder_left=values.get(43, 0),
-            encoder_right=values.get(44, 0),
+            battery_fraction=min(1.0, charge / capacity) if capacity else 0.0,
+            encoder_left=values.get(Packet.LEFT_ENCODER_COUNTS, 0),
+            encoder_right=values.get(Packet.RIGHT_ENCODER_COUNTS, 0),
         )
 
 

@@ -141,6 +141,63 @@ ALLOWED_MODES: dict[int, frozenset[OIMode]] = {
 }
 
 
+class Packet(IntEnum):
+    """Sensor packet ids (the OI spec's packets 7-58), named as the packet table names them."""
+
+    BUMPS_WHEEL_DROPS = 7
+    WALL = 8
+    CLIFF_LEFT = 9
+    CLIFF_FRONT_LEFT = 10
+    CLIFF_FRONT_RIGHT = 11
+    CLIFF_RIGHT = 12
+    VIRTUAL_WALL = 13
+    WHEEL_OVERCURRENTS = 14
+    DIRT_DETECT = 15
+    UNUSED_16 = 16
+    IR_OMNI = 17
+    BUTTONS = 18
+    DISTANCE_MM = 19
+    ANGLE_DEG = 20
+    CHARGING_STATE = 21
+    VOLTAGE_MV = 22
+    CURRENT_MA = 23
+    TEMPERATURE_C = 24
+    BATTERY_CHARGE_MAH = 25
+    BATTERY_CAPACITY_MAH = 26
+    WALL_SIGNAL = 27
+    CLIFF_LEFT_SIGNAL = 28
+    CLIFF_FRONT_LEFT_SIGNAL = 29
+    CLIFF_FRONT_RIGHT_SIGNAL = 30
+    CLIFF_RIGHT_SIGNAL = 31
+    UNUSED_32 = 32
+    UNUSED_33 = 33
+    CHARGING_SOURCES = 34
+    OI_MODE = 35
+    SONG_NUMBER = 36
+    SONG_PLAYING = 37
+    STREAM_PACKET_COUNT = 38
+    REQUESTED_VELOCITY_MM_S = 39
+    REQUESTED_RADIUS_MM = 40
+    REQUESTED_RIGHT_VELOCITY_MM_S = 41
+    REQUESTED_LEFT_VELOCITY_MM_S = 42
+    LEFT_ENCODER_COUNTS = 43
+    RIGHT_ENCODER_COUNTS = 44
+    LIGHT_BUMPER = 45
+    LIGHT_BUMP_LEFT_SIGNAL = 46
+    LIGHT_BUMP_FRONT_LEFT_SIGNAL = 47
+    LIGHT_BUMP_CENTER_LEFT_SIGNAL = 48
+    LIGHT_BUMP_CENTER_RIGHT_SIGNAL = 49
+    LIGHT_BUMP_FRONT_RIGHT_SIGNAL = 50
+    LIGHT_BUMP_RIGHT_SIGNAL = 51
+    IR_LEFT = 52
+    IR_RIGHT = 53
+    LEFT_MOTOR_CURRENT_MA = 54
+    RIGHT_MOTOR_CURRENT_MA = 55
+    MAIN_BRUSH_CURRENT_MA = 56
+    SIDE_BRUSH_CURRENT_MA = 57
+    STASIS = 58
+
+
 @dataclass(frozen=True)
 class PacketSpec:
     """One sensor packet: its id, name, size in bytes and whether it is a signed integer."""
@@ -153,60 +210,61 @@ class PacketSpec:
 
 def _packet_table() -> dict[int, PacketSpec]:
     rows = [
-        (7, "bumps_wheel_drops", 1, False),
-        (8, "wall", 1, False),
-        (9, "cliff_left", 1, False),
-        (10, "cliff_front_left", 1, False),
-        (11, "cliff_front_right", 1, False),
-        (12, "cliff_right", 1, False),
-        (13, "virtual_wall", 1, False),
-        (14, "wheel_overcurrents", 1, False),
-        (15, "dirt_detect", 1, False),
-        (16, "unused_16", 1, False),
-        (17, "ir_omni", 1, False),
-        (18, "buttons", 1, False),
-        (19, "distance_mm", 2, True),
-        (20, "angle_deg", 2, True),
-        (21, "charging_state", 1, False),
-        (22, "voltage_mv", 2, False),
-        (23, "current_ma", 2, True),
-        (24, "temperature_c", 1, True),
-        (25, "battery_charge_mah", 2, False),
-        (26, "battery_capacity_mah", 2, False),
-        (27, "wall_signal", 2, False),
-        (28, "cliff_left_signal", 2, False),
-        (29, "cliff_front_left_signal", 2, False),
-        (30, "cliff_front_right_signal", 2, False),
-        (31, "cliff_right_signal", 2, False),
-        (32, "unused_32", 1, False),
-        (33, "unused_33", 2, False),
-        (34, "charging_sources", 1, False),
-        (35, "oi_mode", 1, False),
-        (36, "song_number", 1, False),
-        (37, "song_playing", 1, False),
-        (38, "stream_packet_count", 1, False),
-        (39, "requested_velocity_mm_s", 2, True),
-        (40, "requested_radius_mm", 2, True),
-        (41, "requested_right_velocity_mm_s", 2, True),
-        (42, "requested_left_velocity_mm_s", 2, True),
-        (43, "left_encoder_counts", 2, False),
-        (44, "right_encoder_counts", 2, False),
-        (45, "light_bumper", 1, False),
-        (46, "light_bump_left_signal", 2, False),
-        (47, "light_bump_front_left_signal", 2, False),
-        (48, "light_bump_center_left_signal", 2, False),
-        (49, "light_bump_center_right_signal", 2, False),
-        (50, "light_bump_front_right_signal", 2, False),
-        (51, "light_bump_right_signal", 2, False),
-        (52, "ir_left", 1, False),
-        (53, "ir_right", 1, False),
-        (54, "left_motor_current_ma", 2, True),
-        (55, "right_motor_current_ma", 2, True),
-        (56, "main_brush_current_ma", 2, True),
-        (57, "side_brush_current_ma", 2, True),
-        (58, "stasis", 1, False),
+        (Packet.BUMPS_WHEEL_DROPS, 1, False),
+        (Packet.WALL, 1, False),
+        (Packet.CLIFF_LEFT, 1, False),
+        (Packet.CLIFF_FRONT_LEFT, 1, False),
+        (Packet.CLIFF_FRONT_RIGHT, 1, False),
+        (Packet.CLIFF_RIGHT, 1, False),
+        (Packet.VIRTUAL_WALL, 1, False),
+        (Packet.WHEEL_OVERCURRENTS, 1, False),
+        (Packet.DIRT_DETECT, 1, False),
+        (Packet.UNUSED_16, 1, False),
+        (Packet.IR_OMNI, 1, False),
+        (Packet.BUTTONS, 1, False),
+        (Packet.DISTANCE_MM, 2, True),
+        (Packet.ANGLE_DEG, 2, True),
+        (Packet.CHARGING_STATE, 1, False),
+        (Packet.VOLTAGE_MV, 2, False),
+        (Packet.CURRENT_MA, 2, True),
+        (Packet.TEMPERATURE_C, 1, True),
+        (Packet.BATTERY_CHARGE_MAH, 2, False),
+        (Packet.BATTERY_CAPACITY_MAH, 2, False),
+        (Packet.WALL_SIGNAL, 2, False),
+        (Packet.CLIFF_LEFT_SIGNAL, 2, False),
+        (Packet.CLIFF_FRONT_LEFT_SIGNAL, 2, False),
+        (Packet.CLIFF_FRONT_RIGHT_SIGNAL, 2, False),
+        (Packet.CLIFF_RIGHT_SIGNAL, 2, False),
+        (Packet.UNUSED_32, 1, False),
+        (Packet.UNUSED_33, 2, False),
+        (Packet.CHARGING_SOURCES, 1, False),
+        (Packet.OI_MODE, 1, False),
+        (Packet.SONG_NUMBER, 1, False),
+        (Packet.SONG_PLAYING, 1, False),
+        (Packet.STREAM_PACKET_COUNT, 1, False),
+        (Packet.REQUESTED_VELOCITY_MM_S, 2, True),
+        (Packet.REQUESTED_RADIUS_MM, 2, True),
+        (Packet.REQUESTED_RIGHT_VELOCITY_MM_S, 2, True),
+        (Packet.REQUESTED_LEFT_VELOCITY_MM_S, 2, True),
+        (Packet.LEFT_ENCODER_COUNTS, 2, False),
+        (Packet.RIGHT_ENCODER_COUNTS, 2, False),
+        (Packet.LIGHT_BUMPER, 1, False),
+        (Packet.LIGHT_BUMP_LEFT_SIGNAL, 2, False),
+        (Packet.LIGHT_BUMP_FRONT_LEFT_SIGNAL, 2, False),
+        (Packet.LIGHT_BUMP_CENTER_LEFT_SIGNAL, 2, False),
+        (Packet.LIGHT_BUMP_CENTER_RIGHT_SIGNAL, 2, False),
+        (Packet.LIGHT_BUMP_FRONT_RIGHT_SIGNAL, 2, False),
+        (Packet.LIGHT_BUMP_RIGHT_SIGNAL, 2, False),
+        (Packet.IR_LEFT, 1, False),
+        (Packet.IR_RIGHT, 1, False),
+        (Packet.LEFT_MOTOR_CURRENT_MA, 2, True),
+        (Packet.RIGHT_MOTOR_CURRENT_MA, 2, True),
+        (Packet.MAIN_BRUSH_CURRENT_MA, 2, True),
+        (Packet.SIDE_BRUSH_CURRENT_MA, 2, True),
+        (Packet.STASIS, 1, False),
     ]
-    return {row[0]: PacketSpec(*row) for row in rows}
+    return {packet: PacketSpec(packet, packet.name.lower(), size, signed)
+            for packet, size, signed in rows}
 
 
 PACKETS: dict[int, PacketSpec] = _packet_table()

@@ -14,10 +14,11 @@ from dataclasses import dataclass
 import serial
 
 from eventstl.drivers.create2 import RobotDisconnected, RobotNotAnswering
-from eventstl.drivers.oi import OIMode, Opcode, decode_packets, encode_command, packet_size
+from eventstl.drivers.oi import OIMode, Opcode, Packet, decode_packets, encode_command, packet_size
 
 BAUD = 115200
-PROBE_PACKETS: tuple[int, ...] = (35, 21, 22, 25, 26)
+PROBE_PACKETS: tuple[Packet, ...] = (Packet.OI_MODE, Packet.CHARGING_STATE, Packet.VOLTAGE_MV,
+                                      Packet.BATTERY_CHARGE_MAH, Packet.BATTERY_CAPACITY_MAH)
 """OI mode, charging state, voltage (mV), charge (mAh), capacity (mAh)."""
 _SETTLE_S = 0.05  # after Start or a stream pause, before the query: bytes in flight arrive
 
@@ -78,6 +79,7 @@ def probe_create2(port: str, timeout_s: float = 1.0) -> Create2Probe:
         raise RobotNotAnswering(f"the Create 2 on {port} answered no sensor query within "
                                 f"{timeout_s:g} s, before or after Start")
     values = decode_packets(PROBE_PACKETS, reply)
-    mode = OIMode(values[35])
-    return Create2Probe(found if found is not None else mode, mode, values[21], values[22],
-                        values[25], values[26])
+    mode = OIMode(values[Packet.OI_MODE])
+    return Create2Probe(found if found is not None else mode, mode, values[Packet.CHARGING_STATE],
+                        values[Packet.VOLTAGE_MV], values[Packet.BATTERY_CHARGE_MAH],
+                        values[Packet.BATTERY_CAPACITY_MAH])

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from eventstl.drivers import oi
 from eventstl.drivers.odometry import MM_PER_COUNT, WHEELBASE_M, Pose, arc_step, wrap_angle
-from eventstl.drivers.oi import OICommand, OIMode, Opcode
+from eventstl.drivers.oi import OICommand, OIMode, Opcode, Packet
 
 WHEELBASE_MM = WHEELBASE_M * 1000.0
 ROBOT_RADIUS_MM = 174.0  # half the Create 2's 348 mm diameter
@@ -36,6 +36,16 @@ RESET_BANNER = (
     b"battery-current-zero 252\r\n2016-01-01-0000-L   \r\n"
 )
 COMMAND_LOG_LENGTH = 2000
+_REQUESTED_PACKETS = (Packet.REQUESTED_VELOCITY_MM_S, Packet.REQUESTED_RADIUS_MM,
+                      Packet.REQUESTED_RIGHT_VELOCITY_MM_S, Packet.REQUESTED_LEFT_VELOCITY_MM_S)
+"""What the last drive command asked for, reported back as sent (zeroed by a halt)."""
+_CLIFF_PACKETS = (
+    (Packet.CLIFF_LEFT, Packet.CLIFF_LEFT_SIGNAL),
+    (Packet.CLIFF_FRONT_LEFT, Packet.CLIFF_FRONT_LEFT_SIGNAL),
+    (Packet.CLIFF_FRONT_RIGHT, Packet.CLIFF_FRONT_RIGHT_SIGNAL),
+    (Packet.CLIFF_RIGHT, Packet.CLIFF_RIGHT_SIGNAL),
+)
+"""(flag, signal) packets of the left, front-left, front-right and right cliff sensors."""
 
 
 @dataclass(frozen=True)
@@ -128,7 +138,7 @@ class SimulatedCreate2:
         self._passive_since: float | None = None  # when the BRC counter last started
         self._asleep = False
         self._wheel_mm_s = (0.0, 0.0)  # (right, left) the wheels actually turn at
-        self._requested = {39: 0, 40: 0, 41: 0, 42: 0}
+        self._requested = dict.fromkeys(_REQUESTED_PACKETS, 0)
         self._noise_mm_s = (0.0, 0.0)
         self._next_noise_time = self._time
         self._encoder_counts = [0.0, 0.0]  # (left, right), unwrapped
@@ -346,15 +356,17 @@ class SimulatedCreate2:
             fastest = max(abs(right), abs(left))
             if fastest > oi.MAX_WHEEL_SPEED_MM_S:
                 right, left = (w * oi.MAX_WHEEL_SPEED_MM_S / fastest for w in (right, left))
-        self._requested[39], self._requested[40] = velocity, _int16(data[2:4])
+        self._requested[Packet.REQUESTED_VELOCITY_MM_S] = velocity
+        self._requested[Packet.REQUESTED_RADIUS_MM] = _int16(data[2:4])
         self._set_wheels(right, left)
         return b""
 
     def _drive_direct(self, data: bytes) -> bytes:
         right = _clamp(_int16(data[0:2]), oi.MAX_WHEEL_SPEED_MM_S)
         left = _clamp(_int16(data[2:4]), oi.MAX_WHEEL_SPEED_MM_S)
-        self._requested[39] = (right + left) // 2
-        self._requested[40] = oi.DRIVE_STRAIGHT_RADII[1] if right == left else 0
+        self._requested[Packet.REQUESTED_VELOCITY_MM_S] = (right + left) // 2
+        straight = right == left
+        self._requested[Packet.REQUESTED_RADIUS_MM] = oi.DRIVE_STRAIGHT_RADII[1] if straight else 0
         self._set_wheels(right, left)
         return b""
 
@@ -365,7 +377,8 @@ class SimulatedCreate2:
         return b""
 
     def _set_wheels(self, right_mm_s: float, left_mm_s: float) -> None:
-        self._requested[41], self._requested[42] = round(right_mm_s), round(left_mm_s)
+        self._requested[Packet.REQUESTED_RIGHT_VELOCITY_MM_S] = round(right_mm_s)
+        self._requested[Packet.REQUESTED_LEFT_VELOCITY_MM_S] = round(left_mm_s)
         self._target_mm_s = (self._quantise(right_mm_s), self._quantise(left_mm_s))
         if not (self._motor_lag_s or self._accel_limit_mm_s2):
             self._wheel_mm_s = self._target_mm_s
@@ -456,12 +469,12 @@ class SimulatedCreate2:
         """Every single packet's value now; reading 19/20 restarts their since-last-read sums."""
         members = {member for pid in packet_ids for member in oi.member_packets(pid)}
         values = self._sensor_values()
-        if 19 in members:
-            values[19] = round(self._distance_mm)
-            self._distance_mm -= values[19]
-        if 20 in members:
-            values[20] = round(self._angle_deg)
-            self._angle_deg -= values[20]
+        if Packet.DISTANCE_MM in members:
+            values[Packet.DISTANCE_MM] = round(self._distance_mm)
+            self._distance_mm -= values[Packet.DISTANCE_MM]
+        if Packet.ANGLE_DEG in members:
+            values[Packet.ANGLE_DEG] = round(self._angle_deg)
+            self._angle_deg -= values[Packet.ANGLE_DEG]
         return values
 
     def _sensor_values(self) -> dict[int, int]:
@@ -478,31 +491,31 @@ class SimulatedCreate2:
         values = dict.fromkeys(oi.PACKETS, 0)
         values.update(
             {
-                7: bits,
-                21: 0,
-                22: round(
+                Packet.BUMPS_WHEEL_DROPS: bits,
+                Packet.CHARGING_STATE: 0,
+                Packet.VOLTAGE_MV: round(
                     BATTERY_EMPTY_MV
                     + (BATTERY_FULL_MV - BATTERY_EMPTY_MV) * self.battery_fraction()
                     + BATTERY_RESISTANCE_OHM * current
                 ),
-                23: round(current),
-                24: TEMPERATURE_C,
-                25: round(self._charge_mah),
-                26: round(self._capacity_mah),
-                35: int(self._mode),
-                36: self._song_number,
-                37: int(self._time < self._song_end_time),
-                38: len(self._stream_ids),
-                43: math.floor(self._encoder_counts[0]) % (1 << 16),
-                44: math.floor(self._encoder_counts[1]) % (1 << 16),
-                54: round(MOTOR_CURRENT_MA_PER_MM_S * abs(left)),
-                55: round(MOTOR_CURRENT_MA_PER_MM_S * abs(right)),
-                58: int(right + left > 0.0),
+                Packet.CURRENT_MA: round(current),
+                Packet.TEMPERATURE_C: TEMPERATURE_C,
+                Packet.BATTERY_CHARGE_MAH: round(self._charge_mah),
+                Packet.BATTERY_CAPACITY_MAH: round(self._capacity_mah),
+                Packet.OI_MODE: int(self._mode),
+                Packet.SONG_NUMBER: self._song_number,
+                Packet.SONG_PLAYING: int(self._time < self._song_end_time),
+                Packet.STREAM_PACKET_COUNT: len(self._stream_ids),
+                Packet.LEFT_ENCODER_COUNTS: math.floor(self._encoder_counts[0]) % (1 << 16),
+                Packet.RIGHT_ENCODER_COUNTS: math.floor(self._encoder_counts[1]) % (1 << 16),
+                Packet.LEFT_MOTOR_CURRENT_MA: round(MOTOR_CURRENT_MA_PER_MM_S * abs(left)),
+                Packet.RIGHT_MOTOR_CURRENT_MA: round(MOTOR_CURRENT_MA_PER_MM_S * abs(right)),
+                Packet.STASIS: int(right + left > 0.0),
             }
         )
-        for offset, cliff in enumerate(self._cliffs):
-            values[9 + offset] = int(cliff)
-            values[28 + offset] = CLIFF_SIGNAL_DROP if cliff else CLIFF_SIGNAL_FLOOR
+        for (flag, signal), cliff in zip(_CLIFF_PACKETS, self._cliffs, strict=True):
+            values[flag] = int(cliff)
+            values[signal] = CLIFF_SIGNAL_DROP if cliff else CLIFF_SIGNAL_FLOOR
         values.update(self._requested)
         return values
 
