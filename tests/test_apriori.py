@@ -20,9 +20,9 @@ from eventstl.base_station.apriori import (
     timing_feedback,
 )
 from eventstl.base_station.automaton import build_product
+from eventstl.geometry import REACH_MARGIN_M, Disk
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.mission import load_mission, parse_mission_text
-from eventstl.spec.predicates import Disk
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -280,13 +280,14 @@ def timing_for(**deadlines: float) -> dict[str, Feedback]:
 def test_goals_out_of_reach_before_their_deadlines() -> None:
     late = timing_for(far=2, turn=2, react=3, spin=5)
     assert sorted(late) == ["far", "react", "spin", "turn"]
-    # r1 (a Create 2, 0.5 m/s) from [0, 0] to within 0.5 of [5, 5]
-    assert late["far"].data["needed_s"] == pytest.approx((math.hypot(5, 5) - 0.5) / 0.5)
+    # r1 (a Create 2, 0.5 m/s) from [0, 0] to within 0.5 of [5, 5], the arrival margin inside
+    assert late["far"].data["needed_s"] == pytest.approx(
+        (math.hypot(5, 5) - 0.5 + REACH_MARGIN_M) / 0.5)
     assert "from its start" in late["far"].message
     # r2 turns at 0.5 rad/s from heading 0 to within 0.1 of pi
     assert late["turn"].data["needed_s"] == pytest.approx((math.pi - 0.1) / 0.5, abs=0.01)
     # after the alarm r1 may be anywhere in far's region: its far side is 7.81 m from react's
-    expected = (math.hypot(5, 6) + 0.5 - 0.5) / 0.5
+    expected = (math.hypot(5, 6) + 0.5 - 0.5 + REACH_MARGIN_M) / 0.5
     assert late["react"].data["needed_s"] == pytest.approx(expected)
     assert "far side of far's region" in late["react"].message
     assert "after alarm" in late["react"].message

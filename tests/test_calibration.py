@@ -11,7 +11,7 @@ import pytest
 from eventstl.drivers.calibration import Segment, WheelCalibration, fit_calibration, run_calibration
 from eventstl.drivers.create2 import Create2Driver
 from eventstl.drivers.fake_create import FakeCreate2
-from eventstl.drivers.odometry import WHEELBASE_M
+from eventstl.geometry import CREATE2_WHEELBASE_M
 
 RIGHT_SCALE, LEFT_SCALE, TURN_SCALE = 1.04, 0.94, 360.0 / 420.0
 
@@ -60,6 +60,6 @@ def test_calibration_of_a_simulated_create_fits_its_errors_and_corrects_its_driv
     assert fitted.right_scale == pytest.approx(RIGHT_SCALE, abs=0.03)
     assert fitted.left_scale == pytest.approx(LEFT_SCALE, abs=0.03)
     # A turn over-counted by 420/360 is a wheelbase that much wider.
-    assert fitted.wheelbase_m == pytest.approx(WHEELBASE_M / TURN_SCALE, rel=0.04)
+    assert fitted.wheelbase_m == pytest.approx(CREATE2_WHEELBASE_M / TURN_SCALE, rel=0.04)
     assert abs(raw_drift) > 0.15  # uncalibrated, the unequal wheels curve the path
     assert abs(corrected_drift) < 0.25 * abs(raw_drift)

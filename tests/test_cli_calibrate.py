@@ -12,7 +12,7 @@ from eventstl.cli import main
 from eventstl.cli.calibrate import with_calibration
 from eventstl.drivers.calibration import WheelCalibration
 from eventstl.drivers.fake_create import FakeCreate2
-from eventstl.drivers.odometry import WHEELBASE_M
+from eventstl.geometry import CREATE2_WHEELBASE_M
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import mocap_payload
@@ -72,7 +72,7 @@ def test_calibrate_fits_a_simulated_create_and_writes_the_fleet_file(zenoh_route
     fitted = yaml.safe_load(fleet_file.read_text())["robots"]["r1"]["calibration"]
     assert fitted["right_scale"] == pytest.approx(1.05, abs=0.03)
     assert fitted["left_scale"] == pytest.approx(0.95, abs=0.03)
-    assert fitted["wheelbase_m"] == pytest.approx(WHEELBASE_M / 0.9, rel=0.05)
+    assert fitted["wheelbase_m"] == pytest.approx(CREATE2_WHEELBASE_M / 0.9, rel=0.05)
 
 
 def test_calibrate_without_motion_capture_says_so(zenoh_router, capsys) -> None:

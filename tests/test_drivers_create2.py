@@ -24,9 +24,9 @@ from eventstl.drivers.create2 import (
     wheel_speeds_mm_s,
 )
 from eventstl.drivers.fake_create import FakeCreate2
-from eventstl.drivers.odometry import WHEELBASE_M, wrap_angle
 from eventstl.drivers.oi import OIMode, Opcode
 from eventstl.drivers.sim_create2 import RESET_BANNER
+from eventstl.geometry import CREATE2_WHEELBASE_M, wrap_angle
 
 TIMEOUT_S = 10.0
 ODOMETRY_TOLERANCE_M = 0.003  # a few encoder counts (0.44 mm each)
@@ -142,8 +142,8 @@ def test_one_second_straight_at_100_mm_s(fake, driver):
 
 def test_turn_in_place_gives_the_right_angle(fake, driver):
     state = drive_for(driver, fake, 1.5, 0.0, 1.0)
-    wheel_m_s = round(0.5 * WHEELBASE_M * 1.0 * 1000) / 1000  # what Drive Direct can carry
-    expected = wrap_angle(2 * wheel_m_s / WHEELBASE_M * drive_durations(fake)[-1])
+    wheel_m_s = round(0.5 * CREATE2_WHEELBASE_M * 1.0 * 1000) / 1000  # what Drive Direct can carry
+    expected = wrap_angle(2 * wheel_m_s / CREATE2_WHEELBASE_M * drive_durations(fake)[-1])
     assert abs(wrap_angle(state.theta_rad - expected)) < 0.01
     assert math.hypot(state.x_m, state.y_m) < 1e-3
     assert_odometry_matches(state, fake)
@@ -174,7 +174,7 @@ def test_wheel_order_and_limits(fake, driver, wait_until):
 def test_wheel_speeds_keep_the_turn_radius_when_scaled():
     right, left = wheel_speeds_mm_s(0.6, 3.0)
     assert max(abs(right), abs(left)) == pytest.approx(500.0)
-    radius = 0.5 * (right + left) / ((right - left) / (WHEELBASE_M * 1000))
+    radius = 0.5 * (right + left) / ((right - left) / (CREATE2_WHEELBASE_M * 1000))
     assert radius == pytest.approx(0.6 / 3.0 * 1000)
 
 

@@ -20,8 +20,8 @@ import serial
 from eventstl.cli import fake_create as fake_create_cli
 from eventstl.drivers import oi
 from eventstl.drivers.fake_create import FakeCreate2, FakeCreateFleet
-from eventstl.drivers.odometry import MM_PER_COUNT
 from eventstl.drivers.oi import OIMode, Opcode
+from eventstl.geometry import CREATE2_MM_PER_COUNT
 from eventstl.spec.errors import MissionError
 
 TIMEOUT_S = 10.0
@@ -185,7 +185,7 @@ def test_pycreate2_one_second_at_100_mm_s_counts_about_225(fake):
         after = robot.get_sensors()
         drives = [c for c in fake.command_log() if c.opcode == Opcode.DRIVE_DIRECT]
         driven_s = drives[-1].t - drives[-2].t  # the fake's own clock
-        expected_counts = 100.0 * driven_s / MM_PER_COUNT
+        expected_counts = 100.0 * driven_s / CREATE2_MM_PER_COUNT
         for wheel in ("encoder_counts_left", "encoder_counts_right"):
             counts = getattr(after, wheel) - getattr(before, wheel)
             assert abs(counts - expected_counts) <= 1.0

@@ -6,16 +6,10 @@ import math
 
 import pytest
 
-from eventstl.drivers.odometry import (
-    MM_PER_COUNT,
-    WHEELBASE_M,
-    EncoderOdometry,
-    arc_step,
-    encoder_delta,
-    wrap_angle,
-)
+from eventstl.drivers.odometry import EncoderOdometry, arc_step, encoder_delta
+from eventstl.geometry import CREATE2_MM_PER_COUNT, CREATE2_WHEELBASE_M, wrap_angle
 
-COUNTS_PER_M = 1000.0 / MM_PER_COUNT
+COUNTS_PER_M = 1000.0 / CREATE2_MM_PER_COUNT
 
 
 @pytest.mark.parametrize(
@@ -29,15 +23,16 @@ def test_encoder_delta_wraps_at_16_bits(new, old, delta):
 def test_arc_step_straight_turn_and_quarter_circle():
     assert arc_step((0.0, 0.0, 0.0), 0.1, 0.1) == pytest.approx((0.1, 0.0, 0.0))
     turn = arc_step((1.0, 1.0, 0.0), 0.1, -0.1)
-    assert turn == pytest.approx((1.0, 1.0, 0.2 / WHEELBASE_M))
+    assert turn == pytest.approx((1.0, 1.0, 0.2 / CREATE2_WHEELBASE_M))
     # a quarter circle of radius 1 m, counter-clockwise
-    inner, outer = (1.0 - WHEELBASE_M / 2) * math.pi / 2, (1.0 + WHEELBASE_M / 2) * math.pi / 2
+    half = CREATE2_WHEELBASE_M / 2
+    inner, outer = (1.0 - half) * math.pi / 2, (1.0 + half) * math.pi / 2
     assert arc_step((0.0, 0.0, 0.0), outer, inner) == pytest.approx((1.0, 1.0, math.pi / 2))
 
 
 def test_wrap_angle_range():
     assert wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
-    assert -math.pi <= wrap_angle(math.pi) < math.pi
+    assert wrap_angle(-math.pi) == math.pi  # (-pi, pi], as atan2
 
 
 def test_odometry_integrates_across_the_wrap():

@@ -7,9 +7,9 @@ import math
 import pytest
 
 from eventstl.drivers import oi
-from eventstl.drivers.odometry import MM_PER_COUNT, WHEELBASE_M
 from eventstl.drivers.oi import OIMode, Opcode
 from eventstl.drivers.sim_create2 import RESET_BANNER, SimulatedCreate2
+from eventstl.geometry import CREATE2_MM_PER_COUNT, CREATE2_WHEELBASE_M
 
 
 def command(opcode: int, *data: int) -> bytes:
@@ -142,11 +142,12 @@ def test_drive_on_a_radius_turns_about_that_radius():
     robot.receive(drive(200, 500), 0.0)
     right, left = robot.wheel_speeds_mm_s()
     assert 0.5 * (right + left) == pytest.approx(200.0)
-    assert 0.5 * (right + left) / ((right - left) / (WHEELBASE_M * 1000)) == pytest.approx(500.0)
+    turn_rate = (right - left) / (CREATE2_WHEELBASE_M * 1000)
+    assert 0.5 * (right + left) / turn_rate == pytest.approx(500.0)
     robot.receive(drive(500, 20), 0.0)  # tighter than the wheels allow: scaled to 500 mm/s max
     right, left = robot.wheel_speeds_mm_s()
     assert max(abs(right), abs(left)) == pytest.approx(500.0)
-    assert (right + left) / (right - left) * WHEELBASE_M * 500 == pytest.approx(20.0)
+    assert (right + left) / (right - left) * CREATE2_WHEELBASE_M * 500 == pytest.approx(20.0)
 
 
 def test_one_second_at_100_mm_s_rolls_225_counts_and_10_cm():
@@ -154,7 +155,7 @@ def test_one_second_at_100_mm_s_rolls_225_counts_and_10_cm():
     robot.receive(drive_direct(100, 100), 5.0)
     robot.receive(drive_direct(0, 0), 6.0)
     left, right = robot.encoder_counts()
-    assert left == right == math.floor(100.0 / MM_PER_COUNT)  # 224.9 counts
+    assert left == right == math.floor(100.0 / CREATE2_MM_PER_COUNT)  # 224.9 counts
     x, y, theta = robot.pose()
     assert (x, y, theta) == pytest.approx((0.1, 0.0, 0.0), abs=1e-9)
 
@@ -164,7 +165,7 @@ def test_turn_in_place_turns_the_right_angle():
     speed = 100.0
     robot.receive(drive_direct(100, -100), 0.0)
     robot.advance(1.5)
-    expected = 2 * speed / 1000 * 1.5 / WHEELBASE_M  # rad, counter-clockwise
+    expected = 2 * speed / 1000 * 1.5 / CREATE2_WHEELBASE_M  # rad, counter-clockwise
     x, y, theta = robot.pose()
     assert theta == pytest.approx(expected - 2 * math.pi if expected > math.pi else expected)
     assert math.hypot(x, y) < 1e-9
@@ -183,11 +184,11 @@ def test_encoders_wrap_at_16_bits_and_count_backwards():
     robot.receive(drive_direct(-500, -500), 0.0)
     robot.advance(0.1)
     left, right = robot.encoder_counts()
-    assert left == right == 65536 + math.floor(-50.0 / MM_PER_COUNT)
+    assert left == right == 65536 + math.floor(-50.0 / CREATE2_MM_PER_COUNT)
     robot.receive(drive_direct(500, 500), 0.1)
     robot.advance(0.1 + 200.0)  # 100 m: 224,900 counts, several wraps
     left, _ = robot.encoder_counts()
-    assert left == math.floor((-50.0 + 100_000.0) / MM_PER_COUNT) % 65536
+    assert left == math.floor((-50.0 + 100_000.0) / CREATE2_MM_PER_COUNT) % 65536
 
 
 def test_distance_and_angle_are_since_the_last_read():
@@ -198,7 +199,7 @@ def test_distance_and_angle_are_since_the_last_read():
     assert first[19] == 50 and second[19] == 50
     robot.receive(drive_direct(100, -100), 1.0)
     turned = sensor(robot, 20, 2.0)[20] + sensor(robot, 20, 3.0)[20]
-    assert turned == round(math.degrees(2 * 200 / (WHEELBASE_M * 1000)))
+    assert turned == round(math.degrees(2 * 200 / (CREATE2_WHEELBASE_M * 1000)))
 
 
 def test_speed_quantisation_rounds_to_the_step():
@@ -212,7 +213,7 @@ def test_slip_moves_the_body_less_than_the_encoders_count():
     robot.receive(drive_direct(100, 100), 0.0)
     robot.advance(1.0)
     assert robot.pose()[0] == pytest.approx(0.08)
-    assert robot.encoder_counts()[0] == math.floor(100.0 / MM_PER_COUNT)
+    assert robot.encoder_counts()[0] == math.floor(100.0 / CREATE2_MM_PER_COUNT)
 
 
 def test_speed_noise_is_seeded():
@@ -402,12 +403,12 @@ def test_acceleration_limit_ramps_the_speed():
     robot.advance(0.4)
     assert robot.wheel_speeds_mm_s() == pytest.approx((200.0, 200.0))
     assert robot.pose()[0] == pytest.approx(0.5 * 0.5 * 0.4**2, abs=1e-3)
-    assert robot.encoder_counts()[0] == pytest.approx(40.0 / MM_PER_COUNT, abs=2)
+    assert robot.encoder_counts()[0] == pytest.approx(40.0 / CREATE2_MM_PER_COUNT, abs=2)
 
 
 def test_turn_scale_turns_the_body_less_than_the_wheels_say():
     robot = in_mode(OIMode.SAFE, turn_scale=360.0 / 420.0)
-    quarter_s = (math.pi / 2) * (WHEELBASE_M * 1000.0 / 2) / 100.0
+    quarter_s = (math.pi / 2) * (CREATE2_WHEELBASE_M * 1000.0 / 2) / 100.0
     robot.receive(drive_direct(100, -100), 0.0)
     robot.advance(quarter_s)
     assert robot.pose()[2] == pytest.approx(math.pi / 2 * 360.0 / 420.0)

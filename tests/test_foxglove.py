@@ -40,6 +40,7 @@ from eventstl.base_station.recorder import (
 )
 from eventstl.base_station.scene import STATUS_SCHEMA, RegionState, SceneFeed
 from eventstl.cli import main
+from eventstl.geometry import CREATE2_BODY_RADIUS_M
 from eventstl.sim.fast import run_fast
 from eventstl.spec.abstraction import Activation
 from eventstl.spec.errors import MissionError
@@ -128,7 +129,7 @@ def test_a_fast_run_records_the_foxglove_channels_beside_the_wire_ones(tmp_path)
     _, last_scene = messages["/scene"][-1]
     body = entity(last_scene, "robot/r1")
     assert body.frame_id == "r1" and body.frame_locked
-    assert body.cylinders[0].size.x == pytest.approx(0.34)
+    assert body.cylinders[0].size.x == pytest.approx(2 * CREATE2_BODY_RADIUS_M)
     goal = entity(last_scene, "prop/psi1/0")
     assert goal.frame_id == "world"
     assert (goal.cylinders[0].pose.position.x, goal.cylinders[0].pose.position.y) == (-2, 1)

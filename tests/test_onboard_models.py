@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from eventstl.onboard.models import Create2Model, HolonomicModel, make_model, wrap_angle
+from eventstl.geometry import wrap_angle
+from eventstl.onboard.models import Create2Model, HolonomicModel, make_model
 from eventstl.spec.ast import RobotSpec
 
 angles = st.floats(-math.pi, math.pi)

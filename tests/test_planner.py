@@ -13,10 +13,10 @@ import pytest
 from eventstl.base_station.automaton import build_product
 from eventstl.base_station.obligations import Obligations
 from eventstl.base_station.planner import Planner
+from eventstl.geometry import Disk
 from eventstl.spec.abstraction import HOLD, REACH, Proposition, abstract
 from eventstl.spec.ast import EventRef
 from eventstl.spec.mission import load_mission, parse_mission_text
-from eventstl.spec.predicates import Disk
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

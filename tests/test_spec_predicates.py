@@ -9,10 +9,11 @@ import zlib
 import numpy as np
 import pytest
 
+from eventstl.geometry import Disk
 from eventstl.spec.ast import Pos, Predicate, StateVar
 from eventstl.spec.errors import MissionError
 from eventstl.spec.parser import parse_spec
-from eventstl.spec.predicates import Disk, Separation, compile_predicate
+from eventstl.spec.predicates import Separation, compile_predicate
 
 ROBOTS = ("r1", "r2", "r3")
 

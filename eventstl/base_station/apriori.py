@@ -55,6 +55,7 @@ from eventstl.base_station.automaton import (
     explicit_product,
     set_bits,
 )
+from eventstl.geometry import Disk, disk_travel_m
 from eventstl.spec.abstraction import (
     COND,
     HOLD,
@@ -65,7 +66,7 @@ from eventstl.spec.abstraction import (
     spot_ap,
 )
 from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef, Mission
-from eventstl.spec.predicates import CompiledPredicate, Disk, Separation
+from eventstl.spec.predicates import CompiledPredicate, Separation
 
 WARNING = "warning"
 INFO = "info"
@@ -1015,8 +1016,8 @@ def _disk_lateness(
                             _far_point(shape, disk.center),
                         )
                     )
-    worst = max(origins, key=lambda origin: _distance_to_disk(origin[1], disk))
-    distance = _distance_to_disk(worst[1], disk)
+    worst = max(origins, key=lambda origin: disk_travel_m(origin[1], disk))
+    distance = disk_travel_m(worst[1], disk)
     needed_s = distance / speed
     if needed_s <= prop.b + GEOMETRY_TOLERANCE:
         return None
@@ -1072,11 +1073,6 @@ def _heading_lateness(
 
 def _after_trigger(prop: Proposition) -> str:
     return "" if prop.trigger is None else f" after {condition_text(prop.trigger)}"
-
-
-def _distance_to_disk(point: tuple[float, float], disk: Disk) -> float:
-    gap = math.dist(point, disk.center) - disk.radius
-    return max(0.0, gap if disk.inside else -gap)
 
 
 def _far_point(disk: Disk, away_from: tuple[float, float]) -> tuple[float, float]:

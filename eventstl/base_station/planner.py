@@ -28,11 +28,11 @@ import numpy as np
 
 from eventstl.base_station.automaton import Automaton, Edge, ProductAutomaton, set_bits
 from eventstl.base_station.obligations import Obligations, Window
+from eventstl.geometry import REACH_MARGIN_M, Disk, arrival_margin_m, disk_travel_m
 from eventstl.spec.abstraction import (
     COND,
     HOLD,
     REACH,
-    REACH_MARGIN,
     Abstraction,
     Activation,
     Proposition,
@@ -50,14 +50,12 @@ from eventstl.spec.ast import (
     Or,
     Temporal,
 )
-from eventstl.spec.predicates import Disk, PredicateValues
+from eventstl.spec.predicates import PredicateValues
 
 MAX_GOALS_PER_ROBOT = 5
 """Orders of at most this many goals are tried (5! = 120) in the event-risk check."""
 RISK_CHECK_PERIOD_S = 0.5
 """How often the planner asks "what if an event were sensed now?" (s)."""
-GOAL_MARGIN_M = 0.05
-"""How far inside a goal disk a robot must get to count as arrived, for travel estimates."""
 CHOICE_CACHE_SIZE = 4096
 """Joint choices remembered per (states, inputs, deadline order); cleared when full."""
 
@@ -296,13 +294,13 @@ class Planner:
         return all(h[i] >= level for i in self._props[index].predicates)
 
     def _arrival(self, prop: Proposition) -> float:
-        """The h a REACH proposition must reach to count as met: REACH_MARGIN, or half a small
+        """The h a REACH proposition must reach to count as met: REACH_MARGIN_M, or half a small
         goal disk's radius (m) so that a tiny disk can still be met."""
         if prop.kind != REACH:
             return 0.0
         disks = [self._predicates[i].shape for i in prop.predicates]
-        radii = [disk.radius for disk in disks if isinstance(disk, Disk) and disk.inside]
-        return min([REACH_MARGIN] + [0.5 * radius for radius in radii])
+        return min([REACH_MARGIN_M] + [arrival_margin_m(disk) for disk in disks
+                                       if isinstance(disk, Disk)])
 
     def _prop_holds(self, index: int, t: float, h: list[float]) -> bool:
         prop = self._props[index]
@@ -577,13 +575,13 @@ class Planner:
         }
 
 
-    def _goal_disk(self, prop: Proposition) -> tuple[str, tuple[float, float], float] | None:
-        """(robot, centre, radius m) when a REACH proposition is one robot inside one disk."""
+    def _goal_disk(self, prop: Proposition) -> Disk | None:
+        """The disk when a REACH proposition is one robot inside one disk."""
         if prop.kind != REACH or len(prop.predicates) != 1:
             return None
         shape = self._predicates[prop.predicates[0]].shape
         if isinstance(shape, Disk) and shape.inside:
-            return shape.robot, shape.center, shape.radius
+            return shape
         return None
 
     def _event_risks(self, t: float, x: np.ndarray, events: Mapping[str, bool]) -> list[dict]:
@@ -613,7 +611,7 @@ class Planner:
                     continue
                 if (self._can_visit_in_time(robot, open_goals.get(robot, []), t, x)
                         and not self._can_visit_in_time(robot, robot_goals, t, x)):
-                    risky.setdefault(event, []).extend(goal[3] for goal in robot_goals)
+                    risky.setdefault(event, []).extend(item for _, _, item in robot_goals)
         newly = frozenset(risky) - self._risky
         self._risky = frozenset(risky)
         records = []
@@ -632,10 +630,10 @@ class Planner:
 
     def _goals(
         self, t: float, opens: Callable[[int], bool]
-    ) -> dict[str, list[tuple[tuple[float, float], float, float, str]]]:
-        """Per robot, (centre, radius m, deadline s, item) of the goal disks it must still
-        visit: open obligations, plus the propositions `opens(index)` says would open now."""
-        goals: dict[str, list[tuple[tuple[float, float], float, float, str]]] = {}
+    ) -> dict[str, list[tuple[Disk, float, str]]]:
+        """Per robot, (disk, deadline s, item) of the goal disks it must still visit: open
+        obligations, plus the propositions `opens(index)` says would open now."""
+        goals: dict[str, list[tuple[Disk, float, str]]] = {}
         for index, prop in enumerate(self._props):
             disk = self._goal_disks[index]
             if disk is None or prop.item in self._disjunctive_items:
@@ -648,14 +646,13 @@ class Planner:
             else:
                 continue
             if math.isfinite(deadline):
-                robot, center, radius = disk
-                goals.setdefault(robot, []).append((center, radius, deadline, prop.item))
+                goals.setdefault(disk.robot, []).append((disk, deadline, prop.item))
         return goals
 
     def _can_visit_in_time(
         self,
         robot: str,
-        goals: list[tuple[tuple[float, float], float, float, str]],
+        goals: list[tuple[Disk, float, str]],
         t: float,
         x: np.ndarray,
     ) -> bool:
@@ -665,9 +662,10 @@ class Planner:
         speed = self._robot_speed[robot]
         for order in itertools.permutations(goals[:MAX_GOALS_PER_ROBOT]):
             here, now, in_time = start, t, True
-            for center, radius, deadline, _ in order:
+            for disk, deadline, _ in order:
+                center = disk.center
                 gap = math.dist(here, center)
-                travel = max(0.0, gap - radius + GOAL_MARGIN_M)
+                travel = disk_travel_m(here, disk)
                 now += travel / speed
                 if now > deadline:
                     in_time = False

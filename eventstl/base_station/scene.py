@@ -52,9 +52,10 @@ from foxglove.messages import (
 )
 
 from eventstl.base_station.core import CompiledMission
+from eventstl.geometry import CREATE2_BODY_RADIUS_M, Disk
 from eventstl.spec.abstraction import HOLD, REACH, Proposition
 from eventstl.spec.ast import Num, Predicate, StateVar
-from eventstl.spec.predicates import LARGEST_VALUE, Disk, Separation
+from eventstl.spec.predicates import LARGEST_VALUE, Separation
 
 SCENE_TOPIC = "/scene"
 TF_TOPIC = "/tf"
@@ -62,7 +63,6 @@ LOG_TOPIC = "/log"
 STATUS_TOPIC = "/status"
 WORLD_FRAME = "world"
 
-ROBOT_RADIUS_M = 0.17
 """A Create 2 is 34 cm across."""
 ROBOT_HEIGHT_M = 0.09
 REGION_HEIGHT_M = 0.01
@@ -329,12 +329,13 @@ class SceneFeed:
         """The body in the robot's own frame, so it moves with `/tf` between scene updates."""
         body = CylinderPrimitive(
             pose=_pose(0.0, 0.0, ROBOT_HEIGHT_M / 2),
-            size=Vector3(x=2 * ROBOT_RADIUS_M, y=2 * ROBOT_RADIUS_M, z=ROBOT_HEIGHT_M),
+            size=Vector3(x=2 * CREATE2_BODY_RADIUS_M, y=2 * CREATE2_BODY_RADIUS_M,
+                         z=ROBOT_HEIGHT_M),
             bottom_scale=1.0, top_scale=1.0, color=_colour(_ROBOT_RGBA),
         )
         heading = ArrowPrimitive(
-            pose=_pose(0.0, 0.0, ROBOT_HEIGHT_M + 0.01), shaft_length=0.7 * ROBOT_RADIUS_M,
-            shaft_diameter=0.03, head_length=0.3 * ROBOT_RADIUS_M, head_diameter=0.08,
+            pose=_pose(0.0, 0.0, ROBOT_HEIGHT_M + 0.01), shaft_length=0.7 * CREATE2_BODY_RADIUS_M,
+            shaft_diameter=0.03, head_length=0.3 * CREATE2_BODY_RADIUS_M, head_diameter=0.08,
             color=_colour(_HEADING_RGBA),
         )
         return SceneEntity(timestamp=stamp, frame_id=robot, id=f"robot/{robot}",

@@ -20,7 +20,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from eventstl.drivers.odometry import WHEELBASE_M, Pose, wrap_angle
+from eventstl.drivers.odometry import Pose
+from eventstl.geometry import CREATE2_WHEELBASE_M, wrap_angle
 
 SETTLE_S = 0.5
 """Wait after each stop so the robot is still (and the latest mocap fix is of the still robot)."""
@@ -34,7 +35,7 @@ class WheelCalibration:
 
     right_scale: float = 1.0
     left_scale: float = 1.0
-    wheelbase_m: float = WHEELBASE_M
+    wheelbase_m: float = CREATE2_WHEELBASE_M
 
     def __post_init__(self) -> None:
         for name in ("right_scale", "left_scale"):
@@ -46,7 +47,8 @@ class WheelCalibration:
     def command(self, right_mm_s: float, left_mm_s: float) -> tuple[float, float]:
         """The (right, left) speeds to send for the nominal robot to do (right, left)."""
         mean = 0.5 * (right_mm_s + left_mm_s)
-        half_difference = 0.5 * (right_mm_s - left_mm_s) * self.wheelbase_m / WHEELBASE_M
+        half_difference = (0.5 * (right_mm_s - left_mm_s) * self.wheelbase_m
+                           / CREATE2_WHEELBASE_M)
         return (mean + half_difference) / self.right_scale, \
             (mean - half_difference) / self.left_scale
 
@@ -102,7 +104,7 @@ def run_calibration(
     """Drive a square of side_m (four legs, four quarter turns to the left) and one full spin
     at speed_mm_s per wheel; returns every segment with its true poses."""
     leg_s = side_m / (speed_mm_s / 1000.0)
-    quarter_s = (math.pi / 2.0) * (WHEELBASE_M / 2.0) / (speed_mm_s / 1000.0)
+    quarter_s = (math.pi / 2.0) * (CREATE2_WHEELBASE_M / 2.0) / (speed_mm_s / 1000.0)
     plan = [(speed_mm_s, speed_mm_s, leg_s), (speed_mm_s, -speed_mm_s, quarter_s)] * 4
     plan.append((speed_mm_s, -speed_mm_s, 4.0 * quarter_s))
     segments = []

@@ -45,8 +45,13 @@ import serial
 
 from eventstl.drivers import oi
 from eventstl.drivers.calibration import WheelCalibration
-from eventstl.drivers.odometry import WHEELBASE_M, EncoderOdometry, Pose
+from eventstl.drivers.odometry import EncoderOdometry, Pose
 from eventstl.drivers.oi import OIMode, Opcode, Packet
+from eventstl.geometry import (
+    CREATE2_MAX_WHEEL_SPEED_M_S,
+    CREATE2_MAX_WHEEL_SPEED_MM_S,
+    CREATE2_WHEELBASE_M,
+)
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +65,6 @@ STREAM_PACKETS: tuple[Packet, ...] = (
 )
 MODES = {"safe": OIMode.SAFE, "full": OIMode.FULL}
 _MODE_OPCODES = {OIMode.SAFE: Opcode.SAFE, OIMode.FULL: Opcode.FULL}
-_MAX_WHEEL_SPEED_M_S = oi.MAX_WHEEL_SPEED_MM_S / 1000.0
 _ODOMETRY_SLACK_S = 0.05  # wheel travel allowed beyond the time between frames
 _RESEND_PERIOD_S = 0.25  # while connecting or recovering, resend the mode this often
 
@@ -171,11 +175,11 @@ class _Create2WithoutDestructor(pycreate2.Create2):
 def wheel_speeds_mm_s(v_m_s: float, omega_rad_s: float) -> tuple[float, float]:
     """(right, left) wheel speeds in mm/s for a unicycle command, both scaled down together when
     one would exceed 500 mm/s, so the path's curvature is kept."""
-    right = v_m_s + 0.5 * WHEELBASE_M * omega_rad_s
-    left = v_m_s - 0.5 * WHEELBASE_M * omega_rad_s
+    right = v_m_s + 0.5 * CREATE2_WHEELBASE_M * omega_rad_s
+    left = v_m_s - 0.5 * CREATE2_WHEELBASE_M * omega_rad_s
     fastest = max(abs(right), abs(left))
-    if fastest > _MAX_WHEEL_SPEED_M_S:
-        right, left = (w * _MAX_WHEEL_SPEED_M_S / fastest for w in (right, left))
+    if fastest > CREATE2_MAX_WHEEL_SPEED_M_S:
+        right, left = (w * CREATE2_MAX_WHEEL_SPEED_M_S / fastest for w in (right, left))
     return right * 1000.0, left * 1000.0
 
 
@@ -289,7 +293,7 @@ class Create2Driver:
             raise ValueError(f"wheel speeds must be finite, got {right_mm_s}, {left_mm_s}")
         if self.calibration is not None:
             right_mm_s, left_mm_s = self.calibration.command(right_mm_s, left_mm_s)
-        limit = oi.MAX_WHEEL_SPEED_MM_S
+        limit = CREATE2_MAX_WHEEL_SPEED_MM_S
         right = min(max(round(right_mm_s), -limit), limit)
         left = min(max(round(left_mm_s), -limit), limit)
         create = self._require_open()
@@ -453,7 +457,9 @@ class Create2Driver:
             "button, or pulse its BRC pin", silent_s)
 
     def _apply(self, values: dict[int, int], now: float) -> None:
-        max_step_m = _MAX_WHEEL_SPEED_M_S * (now - self._last_frame_time + _ODOMETRY_SLACK_S)
+        max_step_m = CREATE2_MAX_WHEEL_SPEED_M_S * (
+            now - self._last_frame_time + _ODOMETRY_SLACK_S
+        )
         self._odometry.update(
             values[Packet.LEFT_ENCODER_COUNTS], values[Packet.RIGHT_ENCODER_COUNTS], max_step_m
         )

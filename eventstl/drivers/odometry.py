@@ -5,23 +5,18 @@ from __future__ import annotations
 
 import math
 
-WHEELBASE_M = 0.235
-WHEEL_DIAMETER_MM = 72.0
-COUNTS_PER_REVOLUTION = 508.8
-MM_PER_COUNT = math.pi * WHEEL_DIAMETER_MM / COUNTS_PER_REVOLUTION
+from eventstl.geometry import CREATE2_MM_PER_COUNT, CREATE2_WHEELBASE_M, wrap_angle
+
 ENCODER_MODULUS = 1 << 16
 
 Pose = tuple[float, float, float]
 
 
-def wrap_angle(theta_rad: float) -> float:
-    """The same angle in [-pi, pi)."""
-    return (theta_rad + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def arc_step(pose: Pose, right_m: float, left_m: float, wheelbase_m: float = WHEELBASE_M) -> Pose:
+def arc_step(
+    pose: Pose, right_m: float, left_m: float, wheelbase_m: float = CREATE2_WHEELBASE_M
+) -> Pose:
     """Pose after the wheels roll right_m and left_m along a circular arc (exact for constant
-    wheel speeds over the step); theta is wrapped to [-pi, pi)."""
+    wheel speeds over the step); theta is wrapped to (-pi, pi]."""
     x, y, theta = pose
     distance = 0.5 * (right_m + left_m)
     turn = (right_m - left_m) / wheelbase_m
@@ -51,7 +46,9 @@ class EncoderOdometry:
     after a robot reset), the baseline moves there.
     """
 
-    def __init__(self, pose: Pose = (0.0, 0.0, 0.0), wheelbase_m: float = WHEELBASE_M) -> None:
+    def __init__(
+        self, pose: Pose = (0.0, 0.0, 0.0), wheelbase_m: float = CREATE2_WHEELBASE_M
+    ) -> None:
         self._pose: Pose = (float(pose[0]), float(pose[1]), wrap_angle(float(pose[2])))
         self._wheelbase_m = wheelbase_m
         self._last_counts: tuple[int, int] | None = None
@@ -93,6 +90,6 @@ class EncoderOdometry:
 def _step_m(old_counts: tuple[int, int], new_counts: tuple[int, int]) -> tuple[float, float]:
     """(left, right) metres rolled between two encoder readings."""
     return (
-        encoder_delta(new_counts[0], old_counts[0]) * MM_PER_COUNT / 1000.0,
-        encoder_delta(new_counts[1], old_counts[1]) * MM_PER_COUNT / 1000.0,
+        encoder_delta(new_counts[0], old_counts[0]) * CREATE2_MM_PER_COUNT / 1000.0,
+        encoder_delta(new_counts[1], old_counts[1]) * CREATE2_MM_PER_COUNT / 1000.0,
     )

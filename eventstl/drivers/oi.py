@@ -19,8 +19,6 @@ PASSIVE_SLEEP_S = 300.0
 and then ignores the serial port (no stream, no commands) until BRC is pulsed (or its Clean
 button pressed). Safe and Full mode never sleep."""
 STREAM_HEADER = 19
-MAX_WHEEL_SPEED_MM_S = 500
-MAX_DRIVE_RADIUS_MM = 2000
 MAX_PWM = 255
 MAX_SONG_NOTES = 16
 SONG_SLOTS = 5  # songs 0-4

@@ -16,11 +16,19 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from eventstl.drivers import oi
-from eventstl.drivers.odometry import MM_PER_COUNT, WHEELBASE_M, Pose, arc_step, wrap_angle
+from eventstl.drivers.odometry import Pose, arc_step
 from eventstl.drivers.oi import OICommand, OIMode, Opcode, Packet
+from eventstl.geometry import (
+    CREATE2_BODY_RADIUS_M,
+    CREATE2_MAX_DRIVE_RADIUS_MM,
+    CREATE2_MAX_WHEEL_SPEED_MM_S,
+    CREATE2_MM_PER_COUNT,
+    CREATE2_WHEELBASE_M,
+    wrap_angle,
+)
 
-WHEELBASE_MM = WHEELBASE_M * 1000.0
-ROBOT_RADIUS_MM = 174.0  # half the Create 2's 348 mm diameter
+WHEELBASE_MM = CREATE2_WHEELBASE_M * 1000.0
+ROBOT_RADIUS_MM = CREATE2_BODY_RADIUS_M * 1000.0
 MOTOR_PERIOD_S = oi.STREAM_PERIOD_S  # speed noise is redrawn on this grid
 MOTOR_STEP_S = 0.005  # wheels that lag their command are integrated at most this long a step
 IDLE_CURRENT_MA = 180.0
@@ -118,7 +126,7 @@ class SimulatedCreate2:
             raise ValueError("motor lag and acceleration limit must be >= 0, turn_scale > 0")
         self._motor_lag_s = motor_lag_s
         self._accel_limit_mm_s2 = accel_limit_mm_s2
-        self._ground_wheelbase_m = WHEELBASE_M / turn_scale
+        self._ground_wheelbase_m = CREATE2_WHEELBASE_M / turn_scale
         self._wheel_scales = (float(wheel_scales[0]), float(wheel_scales[1]))
         if not 0.0 < frame_spacing_s[0] <= frame_spacing_s[1]:
             raise ValueError("frame spacing must be (shortest, longest) s, 0 < shortest")
@@ -231,8 +239,8 @@ class SimulatedCreate2:
             self._follow_target(dt)
         right_mm_s, left_mm_s = self._wheel_mm_s
         right_mm, left_mm = right_mm_s * dt, left_mm_s * dt
-        self._encoder_counts[0] += left_mm / MM_PER_COUNT
-        self._encoder_counts[1] += right_mm / MM_PER_COUNT
+        self._encoder_counts[0] += left_mm / CREATE2_MM_PER_COUNT
+        self._encoder_counts[1] += right_mm / CREATE2_MM_PER_COUNT
         self._distance_mm += 0.5 * (right_mm + left_mm)
         self._angle_deg += math.degrees((right_mm - left_mm) / WHEELBASE_MM)
         keep = 1.0 - self._slip_fraction
@@ -341,7 +349,7 @@ class SimulatedCreate2:
         return RESET_BANNER
 
     def _drive(self, data: bytes) -> bytes:
-        velocity = _clamp(_int16(data[0:2]), oi.MAX_WHEEL_SPEED_MM_S)
+        velocity = _clamp(_int16(data[0:2]), CREATE2_MAX_WHEEL_SPEED_MM_S)
         radius = _int16(data[2:4])
         if radius in oi.DRIVE_STRAIGHT_RADII or radius == 0:
             right = left = float(velocity)
@@ -350,20 +358,20 @@ class SimulatedCreate2:
         elif radius == oi.DRIVE_TURN_CLOCKWISE:
             right, left = float(-velocity), float(velocity)
         else:
-            radius = _clamp(radius, oi.MAX_DRIVE_RADIUS_MM)
+            radius = _clamp(radius, CREATE2_MAX_DRIVE_RADIUS_MM)
             right = velocity * (radius + 0.5 * WHEELBASE_MM) / radius
             left = velocity * (radius - 0.5 * WHEELBASE_MM) / radius
             fastest = max(abs(right), abs(left))
-            if fastest > oi.MAX_WHEEL_SPEED_MM_S:
-                right, left = (w * oi.MAX_WHEEL_SPEED_MM_S / fastest for w in (right, left))
+            if fastest > CREATE2_MAX_WHEEL_SPEED_MM_S:
+                right, left = (w * CREATE2_MAX_WHEEL_SPEED_MM_S / fastest for w in (right, left))
         self._requested[Packet.REQUESTED_VELOCITY_MM_S] = velocity
         self._requested[Packet.REQUESTED_RADIUS_MM] = _int16(data[2:4])
         self._set_wheels(right, left)
         return b""
 
     def _drive_direct(self, data: bytes) -> bytes:
-        right = _clamp(_int16(data[0:2]), oi.MAX_WHEEL_SPEED_MM_S)
-        left = _clamp(_int16(data[2:4]), oi.MAX_WHEEL_SPEED_MM_S)
+        right = _clamp(_int16(data[0:2]), CREATE2_MAX_WHEEL_SPEED_MM_S)
+        left = _clamp(_int16(data[2:4]), CREATE2_MAX_WHEEL_SPEED_MM_S)
         self._requested[Packet.REQUESTED_VELOCITY_MM_S] = (right + left) // 2
         straight = right == left
         self._requested[Packet.REQUESTED_RADIUS_MM] = oi.DRIVE_STRAIGHT_RADII[1] if straight else 0
@@ -371,8 +379,9 @@ class SimulatedCreate2:
         return b""
 
     def _drive_pwm(self, data: bytes) -> bytes:
-        right = _clamp(_int16(data[0:2]), oi.MAX_PWM) * oi.MAX_WHEEL_SPEED_MM_S / oi.MAX_PWM
-        left = _clamp(_int16(data[2:4]), oi.MAX_PWM) * oi.MAX_WHEEL_SPEED_MM_S / oi.MAX_PWM
+        per_pwm = CREATE2_MAX_WHEEL_SPEED_MM_S / oi.MAX_PWM
+        right = _clamp(_int16(data[0:2]), oi.MAX_PWM) * per_pwm
+        left = _clamp(_int16(data[2:4]), oi.MAX_PWM) * per_pwm
         self._set_wheels(right, left)
         return b""
 
@@ -526,7 +535,7 @@ class SimulatedCreate2:
         return self._mode
 
     def pose(self) -> Pose:
-        """True pose (x m, y m, theta rad in [-pi, pi))."""
+        """True pose (x m, y m, theta rad in (-pi, pi])."""
         return self._pose
 
     def set_pose(self, pose: Pose) -> None:

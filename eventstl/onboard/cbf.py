@@ -24,14 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eventstl.spec.abstraction import REACH_MARGIN
+from eventstl.geometry import REACH_MARGIN_M
 
 
 @dataclass(frozen=True)
 class TemplateSettings:
     """Margins and gains of the templates; h units are those of the predicate (m, rad)."""
 
-    reach_margin: float = REACH_MARGIN
+    reach_margin: float = REACH_MARGIN_M
     """How far above 0 a REACH barrier drives h by its deadline."""
     hold_margin: float = 0.02
     """How far above 0 a HOLD barrier keeps h."""

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from eventstl.geometry import REACH_MARGIN_M, Disk, disk_travel_m
 from eventstl.onboard.cbf import (
     TemplateSettings,
     compose_lse,
@@ -31,9 +32,9 @@ from eventstl.onboard.qp import (
     SOLVED,
     CbfQp,
 )
-from eventstl.spec.abstraction import HOLD, REACH, REACH_MARGIN, Abstraction, Activation
+from eventstl.spec.abstraction import HOLD, REACH, Abstraction, Activation
 from eventstl.spec.ast import Mission
-from eventstl.spec.predicates import CompiledPredicate, Disk, Separation
+from eventstl.spec.predicates import CompiledPredicate, Separation
 
 MIN_LOOK_AHEAD_M = 0.02
 """The shortest control-point lead a Create 2 gets (m); see _look_ahead_for."""
@@ -104,8 +105,8 @@ class _Term:
 
     predicate: CompiledPredicate
     share: float
-    disk: tuple[tuple[float, float], float, bool] | None
-    """(centre, radius m, inside) when h is a disk around a point for this robot."""
+    disk: Disk | None
+    """When h is a disk around a point for this robot."""
     robot_slices: tuple[slice, ...]
     leads_m: tuple[float, ...]
     """Control-point lead of each robot of the predicate (0 for holonomic robots)."""
@@ -159,19 +160,17 @@ def activations_by_robot(activations: Sequence[Activation]) -> dict[str, list[Ac
     return grouped
 
 
-def _own_disk(
-    predicate: CompiledPredicate, robot: str
-) -> tuple[tuple[float, float], float, bool] | None:
+def _own_disk(predicate: CompiledPredicate, robot: str) -> Disk | None:
     shape = predicate.shape
     if not isinstance(shape, Disk) or shape.robot != robot:
         return None
-    return (shape.center, shape.radius, shape.inside)
+    return shape
 
 
 def _look_ahead_for(abstraction: Abstraction, robot: str) -> float:
     """A Create 2 control-point distance (m) that still fits the robot's smallest goal disk.
 
-    The REACH template asks the control point to be REACH_MARGIN + l inside a goal disk, so
+    The REACH template asks the control point to be REACH_MARGIN_M + l inside a goal disk, so
     the default l = 0.1 m cannot meet a disk of radius 0.15 m or less and the QP would fight
     it at full wheel speed. Smaller goals get a shorter lead (slower sideways corrections),
     kept to 70% of what the disk allows and at least MIN_LOOK_AHEAD_M.
@@ -186,7 +185,7 @@ def _look_ahead_for(abstraction: Abstraction, robot: str) -> float:
     ]
     if not radii:
         return CREATE2_LOOK_AHEAD_M
-    fitting = 0.7 * min(radii) - REACH_MARGIN
+    fitting = 0.7 * min(radii) - REACH_MARGIN_M
     return min(CREATE2_LOOK_AHEAD_M, max(MIN_LOOK_AHEAD_M, fitting))
 
 
@@ -530,7 +529,7 @@ class RobotController:
         )
         self._add_goal(term, h, tuple(own_gradient.tolist()), offset)
         self._check_deadline(t, x, activation, term, h, gradient, offset, feedback)
-        if h < REACH_MARGIN:
+        if h < REACH_MARGIN_M:
             self._goals.append((activation.item, activation.prop))
             self._progress += h
         self._add_row(
@@ -633,9 +632,8 @@ class RobotController:
         self, term: _Term, h: float, own_gradient: tuple[float, float, float], offset: float
     ) -> None:
         margin = self.settings.templates.reach_margin
-        if term.disk is not None and term.disk[2]:
-            center, radius, _ = term.disk
-            self._nominal.add_disk(center, radius - margin - offset)
+        if term.disk is not None and term.disk.inside:
+            self._nominal.add_disk(term.disk.center, term.disk.radius - margin - offset)
         else:
             self._nominal.add_gradient_goal(h, own_gradient, 2.0 * margin + offset)
 
@@ -652,19 +650,18 @@ class RobotController:
     ) -> None:
         """Feedback when the predicate's set is farther than the robot can go before t_int + b.
 
-        Disks use the geometric distance of the axle; other predicates the first-order
-        estimate |h| / (fastest rate of h the robots involved can produce).
+        Disks use the geometric distance of the axle to where the disk counts as met; other
+        predicates the first-order estimate |h| / (fastest rate of h the robots involved can
+        produce).
         """
         key = (activation.item, activation.prop)
         remaining = activation.t_int + activation.b - t
         if math.isinf(remaining):
             return
         if term.disk is not None:
-            center, radius, inside = term.disk
             own = x[self._slice]
-            distance = math.hypot(own[0] - center[0], own[1] - center[1])
-            gap = max(distance - radius, 0.0) if inside else max(radius - distance, 0.0)
-            needed = gap / self.model.max_speed_m_s
+            travel_m = disk_travel_m((float(own[0]), float(own[1])), term.disk)
+            needed = travel_m / self.model.max_speed_m_s
         else:
             shortfall = -(h + offset)
             if shortfall <= 0.0:

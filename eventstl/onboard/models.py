@@ -21,20 +21,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from eventstl.spec.ast import CREATE2_MAX_WHEEL_SPEED_M_S, CREATE2_WHEELBASE_M, RobotSpec
+from eventstl.geometry import CREATE2_MAX_WHEEL_SPEED_M_S, CREATE2_WHEELBASE_M, wrap_angle
+from eventstl.spec.ast import RobotSpec
 
 CREATE2_LOOK_AHEAD_M = 0.1
 """Control point ahead of the Create 2 axle, m. Smaller needs more turning for a sideways
-step (omega = lateral speed / l); larger costs goal margin. 0.1 m is inside the 0.17 m body."""
+step (omega = lateral speed / l); larger costs goal margin. 0.1 m is inside the 0.174 m body."""
 
 HEADING_GAIN_PER_S = 3.0
 """Create 2 go-to-goal law: turn rate per rad of bearing error, 1/s."""
-
-
-def wrap_angle(theta: float) -> float:
-    """theta in (-pi, pi], rad."""
-    wrapped = math.remainder(theta, 2.0 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 class HolonomicModel:

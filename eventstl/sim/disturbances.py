@@ -21,7 +21,8 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
-from eventstl.onboard.models import Create2Model, RobotModel, wrap_angle
+from eventstl.geometry import wrap_angle
+from eventstl.onboard.models import Create2Model, RobotModel
 from eventstl.sim.profiles import MocapProfile, NetworkProfile, WorldProfile
 
 NOISE_PERIOD_S = 0.015

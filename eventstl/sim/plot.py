@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
+from eventstl.geometry import CREATE2_BODY_RADIUS_M, Disk
 from eventstl.spec.ast import (
     Always,
     And,
@@ -50,9 +51,8 @@ from eventstl.spec.monitor import (
     evaluate,
     spec_predicates,
 )
-from eventstl.spec.predicates import Disk, Separation, compile_predicate
+from eventstl.spec.predicates import Separation, compile_predicate
 
-ROBOT_RADIUS_M = 0.17  # a Create 2 is 34 cm across
 ROBOT_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 VERDICT_COLOURS = {SATISFIED: "#2e9e44", VIOLATED: "#d1342f"}
 UNDECIDED_COLOUR = "#8c8c8c"
@@ -196,7 +196,7 @@ def _map_aspect(trace: Trace, regions: list[_Region]) -> float:
         xs.append(np.array([region.center[0] - region.radius, region.center[0] + region.radius]))
         ys.append(np.array([region.center[1] - region.radius, region.center[1] + region.radius]))
     x, y = np.concatenate(xs), np.concatenate(ys)
-    margin = 4 * ROBOT_RADIUS_M
+    margin = 4 * CREATE2_BODY_RADIUS_M
     return (np.ptp(x) + margin) / (np.ptp(y) + margin)
 
 
@@ -294,7 +294,7 @@ def _draw_robot(
     axes.add_patch(
         Circle(
             (x, y),
-            ROBOT_RADIUS_M,
+            CREATE2_BODY_RADIUS_M,
             facecolor=colour,
             alpha=shade * 0.6,
             edgecolor="black",
@@ -303,8 +303,8 @@ def _draw_robot(
         )
     )
     axes.plot(
-        [x, x + ROBOT_RADIUS_M * math.cos(theta)],
-        [y, y + ROBOT_RADIUS_M * math.sin(theta)],
+        [x, x + CREATE2_BODY_RADIUS_M * math.cos(theta)],
+        [y, y + CREATE2_BODY_RADIUS_M * math.sin(theta)],
         color="black",
         linewidth=1.5,
         zorder=6,

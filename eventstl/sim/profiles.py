@@ -20,8 +20,8 @@ from typing import Any
 
 from yaml.nodes import Node
 
+from eventstl.geometry import CREATE2_MAX_WHEEL_SPEED_M_S
 from eventstl.onboard.margins import PoseErrorBounds
-from eventstl.spec.ast import CREATE2_MAX_WHEEL_SPEED_M_S
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import _compose, _Reader
 

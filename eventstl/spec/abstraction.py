@@ -53,12 +53,6 @@ from eventstl.spec.predicates import CompiledPredicate, compile_predicate
 REACH = "reach"  # F[a,b] phi, and the goal of phi1 U[a,b] phi2: phi must hold once in the window
 HOLD = "hold"  # G[a,b] phi, and the hold part of an until: phi must hold all through the window
 COND = "cond"  # the predicate antecedent of G(phi -> psi): observed, never a CBF target
-REACH_MARGIN = 0.05
-"""A REACH proposition counts as met at run time once h >= this (units of h: m, rad).
-
-The onboard REACH template drives h to this margin by its deadline, and the planner keeps the
-CBF on until the robot is that far inside, rather than dropping it on the boundary where a
-little odometry drift would undo it. The monitor still judges h >= 0."""
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from eventstl.geometry import CREATE2_MAX_WHEEL_SPEED_M_S, CREATE2_WHEELBASE_M
+
 
 @dataclass(frozen=True)
 class Pos:
@@ -225,10 +227,6 @@ class RobotGroup:
 
     name: str
     robots: tuple[str, ...]
-
-
-CREATE2_WHEELBASE_M = 0.235
-CREATE2_MAX_WHEEL_SPEED_M_S = 0.5
 
 
 @dataclass(frozen=True)

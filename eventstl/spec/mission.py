@@ -33,8 +33,8 @@ import yaml
 from yaml.constructor import SafeConstructor
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
+from eventstl.geometry import CREATE2_MAX_WHEEL_SPEED_M_S
 from eventstl.spec.ast import (
-    CREATE2_MAX_WHEEL_SPEED_M_S,
     Mission,
     RobotGroup,
     RobotSpec,

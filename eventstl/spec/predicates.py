@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from eventstl.geometry import Disk
 from eventstl.spec.ast import (
     BinOp,
     Call,
@@ -53,16 +54,6 @@ _FIELD_OFFSET = {"x": 0, "y": 1, "theta": 2}
 DualFn = Callable[[list], tuple]
 # A vectorised compiled node: trace (T, 3N) -> values (T,).
 TraceFn = Callable[[np.ndarray], np.ndarray]
-
-
-@dataclass(frozen=True)
-class Disk:
-    """`dist(robot, center) < radius` (inside) or `> radius` (outside); m."""
-
-    robot: str
-    center: tuple[float, float]
-    radius: float
-    inside: bool
 
 
 @dataclass(frozen=True)
