@@ -13,13 +13,13 @@ from hypothesis import strategies as st
 
 from eventstl.base_station.apriori import (
     CompatibilityChecker,
-    Feedback,
     _disk_region_point,
     apriori_feedback,
     compatibility_oracle,
     timing_feedback,
 )
 from eventstl.base_station.automaton import build_product
+from eventstl.feedback import Feedback
 from eventstl.geometry import REACH_MARGIN_M, Disk
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.mission import load_mission, parse_mission_text

@@ -24,6 +24,7 @@ from eventstl.base_station.recorder import (
     RunRecorder,
     robot_state_topic,
 )
+from eventstl.feedback import FeedbackKind
 from eventstl.spec.abstraction import Activation, abstract
 from eventstl.spec.mission import load_mission
 from eventstl.spec.monitor import ROBUSTNESS_CAP
@@ -71,7 +72,7 @@ def run_messages(duration_s: float = 40.0, r2_path=R2_PATH) -> list[tuple[str, d
         messages.append((EVENTS_TOPIC, events_payload(ALARM_ONSET_S, {"alarm": True}),
                          _log_time(ALARM_ONSET_S)))
         messages.append((FEEDBACK_TOPIC,
-                         feedback_payload(ALARM_ONSET_S, "note", ["psi3"],
+                         feedback_payload(ALARM_ONSET_S, FeedbackKind.EVENT_RISK, ["psi3"],
                                           "alarm: r1 heads to [0, -1]"),
                          _log_time(ALARM_ONSET_S)))
     for second in range(int(duration_s) + 1):

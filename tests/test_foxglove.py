@@ -40,6 +40,7 @@ from eventstl.base_station.recorder import (
 )
 from eventstl.base_station.scene import STATUS_SCHEMA, RegionState, SceneFeed
 from eventstl.cli import main
+from eventstl.feedback import FeedbackKind
 from eventstl.geometry import CREATE2_BODY_RADIUS_M
 from eventstl.sim.fast import run_fast
 from eventstl.spec.abstraction import Activation
@@ -166,7 +167,7 @@ def test_goal_half_plane_and_separation_are_coloured_by_state(tmp_path, compiled
         log.write(PLAN_TOPIC, plan_payload(2.2, 3, [1, 0, 0], [1, 0, 0], active[1:]),
                   3_200_000_000)
         log.write(EVENTS_TOPIC, events_payload(2.3, {"alarm": True}), 3_300_000_000)
-        log.write(FEEDBACK_TOPIC, feedback_payload(2.3, "spec_violated", ["apart"],
+        log.write(FEEDBACK_TOPIC, feedback_payload(2.3, FeedbackKind.SPEC_VIOLATED, ["apart"],
                                                    "r1 and r2 came too close"), 3_300_000_000)
     messages = decoded_messages(path)
     scenes = [scene for _, scene in messages["/scene"]]

@@ -25,6 +25,7 @@ from eventstl.base_station.recorder import (
     segment_path,
     topic_kind,
 )
+from eventstl.feedback import FeedbackKind
 from eventstl.spec.abstraction import Activation, abstract
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
@@ -80,7 +81,8 @@ def _write_messages(recorder: RunRecorder, mission) -> None:
                    _log_time(ALARM_ONSET_S))
     activation = Activation("psi1", "psi1", "r1", 0.0, 0.0, 15.0, -2.2)
     recorder.write(PLAN_TOPIC, plan_payload(0.0, 0, (0,), (1,), [activation]), _log_time(0.0))
-    recorder.write(FEEDBACK_TOPIC, feedback_payload(1.0, "note", ["psi3"], "waiting"),
+    recorder.write(FEEDBACK_TOPIC,
+                   feedback_payload(1.0, FeedbackKind.EVENT_RISK, ["psi3"], "waiting"),
                    _log_time(1.0))
     for step in range(int(DURATION_S * STATE_RATE_HZ) + 3):
         t_s = step / STATE_RATE_HZ
@@ -139,7 +141,7 @@ def test_read_run_reconstructs_the_run(run_path, mission):
     assert run.states["r2"][0]["battery"] is None
     assert [event["values"]["alarm"] for event in run.events] == [False, True]
     assert run.plans[0]["active"][0]["item"] == "psi1"
-    assert run.feedback == [feedback_payload(1.0, "note", ["psi3"], "waiting")]
+    assert run.feedback == [feedback_payload(1.0, FeedbackKind.EVENT_RISK, ["psi3"], "waiting")]
 
 
 def test_trace_resamples_onto_the_mission_grid(run_path):

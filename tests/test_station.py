@@ -26,6 +26,7 @@ from eventstl.base_station.station import (
     robot_items,
 )
 from eventstl.cli import fleet
+from eventstl.feedback import FeedbackKind
 from eventstl.onboard.agent import robot_mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
@@ -431,7 +432,8 @@ def test_record_writes_a_run_log_that_read_run_reads(zenoh_client, compiled, tmp
             put_json(client, KEYS.robot_state("r2"), "robot_state",
                      robot_state_payload(t, 1, -1, 1.57, "ok", None))
         put_json(client, KEYS.feedback, "feedback",
-                 feedback_payload(station.mission_time(), "hazard", ["answer"], "r1 bumped"))
+                 feedback_payload(station.mission_time(), FeedbackKind.HAZARD, ["answer"],
+                                  "r1 bumped"))
         assert wait_until(lambda: station.core.events["alarm"]
                           and len(station.tick_durations_s) > 5)
         station.stop()

@@ -15,6 +15,7 @@ from pathlib import Path
 import jsonschema
 import pytest
 
+from eventstl.feedback import FeedbackKind
 from eventstl.spec.abstraction import HOLD, REACH, Activation, abstract
 from eventstl.spec.ast import (
     Always,
@@ -106,7 +107,8 @@ def _examples() -> dict[str, dict]:
         "mocap": mocap_payload(1.0, 2.0, 3.0, -1.0),
         "set_pose": set_pose_payload(1.2, -0.35, 1.57),
         "truth": truth_payload(1.0, 2.0, 3.0, -1.0),
-        "feedback": feedback_payload(2.0, "infeasible", ["psi1"], "r1 cannot reach [1, 0]"),
+        "feedback": feedback_payload(2.0, FeedbackKind.QP_INFEASIBLE, ["psi1"],
+                                     "r1 cannot reach [1, 0]"),
         "estop": estop_payload(False),
         "mission": mission_payload(mission, abstract(mission).propositions,
                                    1_700_000_000_123_456_789, 10.0),

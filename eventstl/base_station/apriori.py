@@ -42,8 +42,8 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Iterable
+from dataclasses import dataclass
 
 import numpy as np
 import spot
@@ -55,6 +55,7 @@ from eventstl.base_station.automaton import (
     explicit_product,
     set_bits,
 )
+from eventstl.feedback import Feedback, FeedbackKind, Severity
 from eventstl.geometry import Disk, disk_travel_m
 from eventstl.spec.abstraction import (
     COND,
@@ -67,9 +68,6 @@ from eventstl.spec.abstraction import (
 )
 from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef, Mission
 from eventstl.spec.predicates import CompiledPredicate, Separation
-
-WARNING = "warning"
-INFO = "info"
 
 SEARCH_RANDOM_STARTS = 6
 SEARCH_SWEEPS = 60
@@ -84,36 +82,6 @@ MAX_JOINT_ITEMS = 4
 """Groups of at most this many items crowding one place are checked jointly (module doc)."""
 MAX_GAME_ITEMS = 12
 """Realizability games over more items tied by conflicts than this are skipped."""
-
-
-@dataclass(frozen=True)
-class Feedback:
-    """One piece of a-priori feedback, in plain words and as data.
-
-    `kind` is conflict, inadmissible_events, realizability or timing; `severity` warning or
-    info; `data` holds the numbers behind the message (JSON-ready).
-    """
-
-    kind: str
-    severity: str
-    items: tuple[str, ...]
-    robots: tuple[str, ...]
-    propositions: tuple[str, ...]
-    events: tuple[str, ...]
-    message: str
-    data: Mapping[str, object] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, object]:
-        return {
-            "kind": self.kind,
-            "severity": self.severity,
-            "items": list(self.items),
-            "robots": list(self.robots),
-            "propositions": list(self.propositions),
-            "events": list(self.events),
-            "message": self.message,
-            "data": dict(self.data),
-        }
 
 
 @dataclass(frozen=True)
@@ -644,8 +612,8 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
                  "a part of it")
     message = f"{head}; {_when_it_arises(props, group.items)} ({share})"
     return Feedback(
-        kind="conflict",
-        severity=WARNING,
+        kind=FeedbackKind.CONFLICT,
+        severity=Severity.WARNING,
         items=group.items,
         robots=tuple(dict.fromkeys(r for c in group.conflicts for r in c.robots)),
         propositions=tuple(prop.name for prop in props),
@@ -758,8 +726,8 @@ def _inadmissible_in(
     if len(inputs) > MAX_INPUTS_ENUMERATED:
         return [
             Feedback(
-                kind="inadmissible_events",
-                severity=INFO,
+                kind=FeedbackKind.INADMISSIBLE_EVENTS,
+                severity=Severity.INFO,
                 items=(),
                 robots=(),
                 propositions=(),
@@ -825,8 +793,8 @@ def _inadmissible_in(
             why = "the spec itself forbids it"
         feedback.append(
             Feedback(
-                kind="inadmissible_events",
-                severity=WARNING,
+                kind=FeedbackKind.INADMISSIBLE_EVENTS,
+                severity=Severity.WARNING,
                 items=tuple(dict.fromkeys(item for items in blockers for item in items)),
                 robots=(),
                 propositions=(),
@@ -924,8 +892,8 @@ def realizability_feedback(
             "the goals meets it whatever the events do"
         )
     return Feedback(
-        kind="realizability",
-        severity=WARNING if defeated else INFO,
+        kind=FeedbackKind.REALIZABILITY,
+        severity=Severity.WARNING if defeated else Severity.INFO,
         items=tuple(item for items in defeated for item in items),
         robots=(),
         propositions=tuple(abstraction.controllable),
@@ -984,8 +952,8 @@ def timing_feedback(mission: Mission, abstraction: Abstraction) -> list[Feedback
                 robot, needed_s, explanation = late
                 feedback.append(
                     Feedback(
-                        kind="timing",
-                        severity=WARNING,
+                        kind=FeedbackKind.TIMING,
+                        severity=Severity.WARNING,
                         items=(prop.item,),
                         robots=(robot,),
                         propositions=(prop.name,),

@@ -28,6 +28,7 @@ import numpy as np
 
 from eventstl.base_station.automaton import Automaton, Edge, ProductAutomaton, set_bits
 from eventstl.base_station.obligations import Obligations, Window
+from eventstl.feedback import FeedbackKind
 from eventstl.geometry import REACH_MARGIN_M, Disk, arrival_margin_m, disk_travel_m
 from eventstl.spec.abstraction import (
     COND,
@@ -405,7 +406,7 @@ class Planner:
                               and not valuation >> bit & 1})
         return {
             "t": t,
-            "kind": "spec_violated",
+            "kind": FeedbackKind.SPEC_VIOLATED,
             "items": false_holds or list(items),
             "robots": [],
             "message": f"no transition of the automaton of {', '.join(items)} allows the "
@@ -567,7 +568,7 @@ class Planner:
         more = "" if len(missed) <= 3 else f" and {len(missed) - 3} more"
         return {
             "t": t,
-            "kind": "deadline_missed",
+            "kind": FeedbackKind.DEADLINE_MISSED,
             "items": [prop.item],
             "robots": list(prop.robots),
             "message": f"{prop.item}: the obligation opened at t = {when}{more} s "
@@ -619,7 +620,7 @@ class Planner:
             items = sorted(set(risky[event]))
             records.append({
                 "t": t,
-                "kind": "event_risk",
+                "kind": FeedbackKind.EVENT_RISK,
                 "items": items,
                 "robots": [],
                 "events": [event],

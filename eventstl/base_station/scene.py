@@ -52,6 +52,7 @@ from foxglove.messages import (
 )
 
 from eventstl.base_station.core import CompiledMission
+from eventstl.feedback import VIOLATION_KINDS, FeedbackKind
 from eventstl.geometry import CREATE2_BODY_RADIUS_M, Disk
 from eventstl.spec.abstraction import HOLD, REACH, Proposition
 from eventstl.spec.ast import Num, Predicate, StateVar
@@ -71,8 +72,7 @@ HALF_PLANE_MARGIN_M = 2.0
 LINE_WIDTH_M = 0.03
 LABEL_SIZE_M = 0.15
 
-ERROR_FEEDBACK = frozenset({"spec_violated", "deadline_missed"})
-INFO_FEEDBACK = frozenset({"robot_rejoined"})
+INFO_FEEDBACK = frozenset({FeedbackKind.ROBOT_REJOINED})
 
 
 class RegionState(Enum):
@@ -434,7 +434,7 @@ class SceneFeed:
 
     def _log(self, payload: dict[str, Any], log_time_ns: int) -> FoxgloveMessage:
         kind = payload["kind"]
-        level = (LogLevel.Error if kind in ERROR_FEEDBACK else
+        level = (LogLevel.Error if kind in VIOLATION_KINDS else
                  LogLevel.Info if kind in INFO_FEEDBACK else LogLevel.Warning)
         items = ", ".join(payload["items"])
         message = f"[{kind}]{' ' + items + ':' if items else ''} {payload['message']}"

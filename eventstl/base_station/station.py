@@ -66,6 +66,7 @@ from eventstl.base_station.recorder import (
     robot_state_topic,
     truth_topic,
 )
+from eventstl.feedback import FeedbackKind
 from eventstl.onboard.limits import MAX_RATE_HZ
 from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
@@ -95,16 +96,6 @@ PENDING_NOTES = 256
 TICK_HISTORY = 4096
 """How many tick durations are kept for `tick_durations_s`."""
 
-KIND_ROBOT_LOST = "robot_lost"
-KIND_ROBOT_REJOINED = "robot_rejoined"
-KIND_CLOCK_SKEW = "clock_skew"
-KIND_BAD_PAYLOAD = "bad_payload"
-KIND_DUPLICATE_ROBOT = "duplicate_robot"
-KIND_DUPLICATE_RESOLVED = "duplicate_resolved"
-KIND_ROBOT_MISSING = "robot_missing"
-KIND_STATE_GAP = "state_gap"
-KIND_OUT_OF_STEP = "robot_out_of_step"
-KIND_IN_STEP = "robot_in_step"
 OUT_OF_STEP_S = 1.0
 """A robot whose mission time stays this far off (s) is held still: no transport delay or
 NTP error is that large, an agent still counting from another run's t0 is."""
@@ -181,7 +172,7 @@ class BaseStation:
         self._lock = threading.Lock()
         self._ticker = Ticker(self.rate_hz)
         self._closed = False
-        self._pending: deque[tuple[str, list[str], str]] = deque(maxlen=PENDING_NOTES)
+        self._pending: deque[tuple[FeedbackKind, list[str], str]] = deque(maxlen=PENDING_NOTES)
         self._lost_robots: set[str] = set()
         self._fleet_state = fleet_state
         self._run_log = run_log
@@ -285,7 +276,7 @@ class BaseStation:
             self._check_gap(robot, payload["t"])
             if robot in self._missing:
                 self._missing.discard(robot)
-                self._pending.append((KIND_ROBOT_REJOINED, self._items_of[robot],
+                self._pending.append((FeedbackKind.ROBOT_REJOINED, self._items_of[robot],
                                       f"robot {robot} reports its state again"))
         if self._recorder is not None:
             self._recorder.write(robot_state_topic(robot), payload)
@@ -308,7 +299,7 @@ class BaseStation:
         self._skew_reported.add(robot)
         direction = "behind" if lag_s > 0 else "ahead of"
         self._pending.append((
-            KIND_CLOCK_SKEW, self._items_of[robot],
+            FeedbackKind.CLOCK_SKEW, self._items_of[robot],
             f"robot {robot}'s mission time is {abs(lag_s):.2f} s {direction} the base "
             f"station's (limit {CLOCK_SKEW_LIMIT_S:g} s): synchronise the clocks (chrony/NTP); "
             "its deadlines and activations are off by that much",
@@ -324,14 +315,14 @@ class BaseStation:
         if not out and min(abs(lag) for lag in lags) > OUT_OF_STEP_S:
             self._hold(robot, Hold.OUT_OF_STEP, True)
             self._pending.append((
-                KIND_OUT_OF_STEP, self._items_of[robot],
+                FeedbackKind.ROBOT_OUT_OF_STEP, self._items_of[robot],
                 f"robot {robot}'s mission time is {abs(lags[-1]):.1f} s off the base "
                 f"station's: an agent of another run (another t0) or a clock far off; it is "
                 "refused and held still until it is back in step",
             ))
         elif out and max(abs(lag) for lag in lags) <= CLOCK_SKEW_LIMIT_S:
             self._hold(robot, Hold.OUT_OF_STEP, False)
-            self._pending.append((KIND_IN_STEP, self._items_of[robot],
+            self._pending.append((FeedbackKind.ROBOT_IN_STEP, self._items_of[robot],
                                   f"robot {robot} is back in step: it is released"))
 
     def _hold(self, robot: str, reason: Hold, held: bool) -> None:
@@ -351,14 +342,14 @@ class BaseStation:
             self._hold(robot, Hold.DUPLICATE, True)
             named = ", ".join(sorted(session or "(no session id)" for session in sessions))
             self._pending.append((
-                KIND_DUPLICATE_ROBOT, self._items_of[robot],
+                FeedbackKind.DUPLICATE_ROBOT, self._items_of[robot],
                 f"{len(sessions)} agents run as robot {robot} (Zenoh sessions {named}): both "
                 f"are refused and held still until only one is left; check each robot "
                 f"computer's id (or stop an agent left over from an earlier run)",
             ))
         elif len(sessions) <= 1 and duplicate:
             self._hold(robot, Hold.DUPLICATE, False)
-            self._pending.append((KIND_DUPLICATE_RESOLVED, self._items_of[robot],
+            self._pending.append((FeedbackKind.DUPLICATE_RESOLVED, self._items_of[robot],
                                   f"one agent runs as robot {robot} again: it is released"))
 
     def _check_gap(self, robot: str, t: float) -> None:
@@ -367,7 +358,7 @@ class BaseStation:
         self._last_state_t[robot] = t if last_t is None else max(t, last_t)
         if last_t is not None and t - last_t > STATE_GAP_S:
             self._pending.append((
-                KIND_STATE_GAP, self._items_of[robot],
+                FeedbackKind.STATE_GAP, self._items_of[robot],
                 f"robot {robot} sent no state from t = {last_t:.2f} to {t:.2f} s: the log has "
                 f"a {t - last_t:.2f} s gap in its poses",
             ))
@@ -384,7 +375,7 @@ class BaseStation:
                 since = ("since the base station started" if last_s is None
                          else "since its last one")
                 self._pending.append((
-                    KIND_ROBOT_MISSING, self._items_of[robot],
+                    FeedbackKind.ROBOT_MISSING, self._items_of[robot],
                     f"robot {robot} is missing: no state for {silent_s:.0f} s {since}; it "
                     f"cannot meet {', '.join(self._items_of[robot]) or 'any item'}",
                 ))
@@ -419,7 +410,7 @@ class BaseStation:
                 self.alive_robots.add(robot)
                 if robot in self._lost_robots:
                     self._lost_robots.discard(robot)
-                    self._pending.append((KIND_ROBOT_REJOINED, self._items_of[robot],
+                    self._pending.append((FeedbackKind.ROBOT_REJOINED, self._items_of[robot],
                                           f"robot {robot} is back"))
                 else:
                     log.info("robot %s joined", robot)
@@ -428,7 +419,7 @@ class BaseStation:
                 self._lost_robots.add(robot)
                 items = self._items_of[robot]
                 self._pending.append((
-                    KIND_ROBOT_LOST, items,
+                    FeedbackKind.ROBOT_LOST, items,
                     f"robot {robot} is lost (its liveliness token went away); it can no longer "
                     f"meet {', '.join(items) or 'any item'}",
                 ))
@@ -534,7 +525,7 @@ class BaseStation:
                           for key, count, record in new[:BAD_PAYLOAD_KEYS_NAMED])
         more = len(new) - BAD_PAYLOAD_KEYS_NAMED
         self._send_feedback(feedback_payload(
-            t, KIND_BAD_PAYLOAD, [],
+            t, FeedbackKind.BAD_PAYLOAD, [],
             f"dropped {sum(count for _, count, _ in new)} bad payload(s): {named}"
             + (f"; and on {more} more key(s)" if more > 0 else ""),
         ), t)

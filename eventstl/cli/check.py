@@ -19,13 +19,13 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from eventstl.feedback import Feedback, FeedbackKind, Severity
 from eventstl.spec.abstraction import COND, Abstraction, Proposition, abstract, condition_text
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
 
 if TYPE_CHECKING:
-    from eventstl.base_station.apriori import Feedback
     from eventstl.base_station.automaton import ProductAutomaton
 
 PROPOSITION_COLUMNS = ("name", "item", "kind", "window s", "trigger", "robots", "predicate")
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         print_rich(report, Console())
     else:
         sys.stdout.write(plain_text(report))
-    if args.strict and any(entry.severity == "warning" for entry in feedback):
+    if args.strict and any(entry.severity == Severity.WARNING for entry in feedback):
         return 1
     return 0
 
@@ -91,7 +91,8 @@ def check_report(
 ) -> dict[str, Any]:
     """Everything `check` shows, as JSON-ready data (the `--json` output)."""
     realizable = next(
-        (entry.data["realizable"] for entry in feedback if entry.kind == "realizability"), None
+        (entry.data["realizable"] for entry in feedback
+         if entry.kind == FeedbackKind.REALIZABILITY), None
     )
     return {
         "mission": {

@@ -33,6 +33,7 @@ from eventstl.cli.security import (
     security_from_args,
 )
 from eventstl.drivers.calibration import WheelCalibration
+from eventstl.feedback import VIOLATION_KINDS, FeedbackKind, Severity
 from eventstl.onboard.limits import (
     DEFAULT_RATE_HZ,
     DEFAULT_SKEW_LIMIT_S,
@@ -200,15 +201,11 @@ def _mission_summary(compiled: Any, build_s: float) -> list[str]:
         f"(built in {build_s:.2f} s)",
     ]
     feedback = apriori_feedback(mission, compiled.abstraction, compiled.automaton)
-    warnings = [entry for entry in feedback if entry.severity == "warning"]
+    warnings = [entry for entry in feedback if entry.severity == Severity.WARNING]
     lines.append(f"a-priori feedback: {len(warnings)} warning(s), "
                  f"{len(feedback) - len(warnings)} note(s) (details: eventstl check)")
     lines.extend(f"  warning [{entry.kind}]: {entry.message}" for entry in warnings)
     return lines
-
-
-VIOLATION_KINDS = frozenset({"spec_violated", "deadline_missed"})
-"""Planner feedback that means the run has violated its mission: `base` then exits 1."""
 
 
 def run_base(args: argparse.Namespace) -> int:
@@ -682,8 +679,6 @@ def _add_pose(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_pose(args: argparse.Namespace) -> int:
-    from eventstl.onboard.agent import POSE_SET_KIND
-
     robot_id = check_chunk(args.id, "robot id")
     pose = (args.x, args.y, args.theta)  # finite, in range: checked by argparse
     keys = FleetKeys(args.fleet)
@@ -694,7 +689,7 @@ def run_pose(args: argparse.Namespace) -> int:
     confirmed = threading.Event()
 
     def on_feedback(_key: str, payload: dict[str, Any]) -> None:
-        if payload["kind"] == POSE_SET_KIND and payload.get("robots") == [robot_id]:
+        if payload["kind"] == FeedbackKind.POSE_SET and payload.get("robots") == [robot_id]:
             confirmed.set()
 
     with session:

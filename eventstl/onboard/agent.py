@@ -66,6 +66,7 @@ from eventstl.drivers.create2 import (
     RobotTripped,
 )
 from eventstl.drivers.deadman import Deadman, DeadmanError, DeadmanStatus
+from eventstl.feedback import FeedbackKind
 from eventstl.onboard.controller import ControllerSettings, RobotController
 from eventstl.onboard.journal import RunJournal
 from eventstl.onboard.limits import (
@@ -108,8 +109,6 @@ ESTOP_LOCK_WAIT_S = 0.2
 """How long the estop callback waits for the loop to release the robot (it may be busy
 reconnecting); if it cannot, the latched estop stops the wheels on the next tick."""
 TICK_HISTORY = 4096
-POSE_SET_KIND = "pose_set"
-"""Feedback when an operator told the robot its pose (`eventstl pose` waits for it)."""
 
 
 def robot_mission(payload: dict[str, Any], robot_id: str) -> Mission:
@@ -428,7 +427,7 @@ class RobotAgent:
             self._beat(released=driven and wheels == (0, 0))
         feedback = [self._feedback(t, kind, message) for kind, message in decision.feedback]
         if told_pose is not None:
-            feedback.append(self._feedback(t, POSE_SET_KIND, (
+            feedback.append(self._feedback(t, FeedbackKind.POSE_SET, (
                 f"{self.robot_id}'s odometry continues from the pose it was told: "
                 f"({told_pose[0]:.3f} m, {told_pose[1]:.3f} m, {told_pose[2]:.3f} rad)")))
         if result is not None:
@@ -589,7 +588,7 @@ class RobotAgent:
         return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
                 "re-entering its mode once the cause clears")
 
-    def _feedback(self, t: float, kind: str, message: str) -> dict[str, Any]:
+    def _feedback(self, t: float, kind: FeedbackKind, message: str) -> dict[str, Any]:
         return {**feedback_payload(t, kind, self._items, message), "robots": [self.robot_id]}
 
     # ---- shutdown ----------------------------------------------------------------------------

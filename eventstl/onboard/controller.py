@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from eventstl.feedback import FeedbackKind
 from eventstl.geometry import REACH_MARGIN_M, Disk, disk_travel_m
 from eventstl.onboard.cbf import (
     TemplateSettings,
@@ -473,7 +474,7 @@ class RobotController:
             feedback.append(
                 {
                     "t": t,
-                    "kind": "deadlock",
+                    "kind": FeedbackKind.DEADLOCK,
                     "items": items,
                     "robots": [self.robot_name, *blockers],
                     "message": (
@@ -682,7 +683,7 @@ class RobotController:
         feedback.append(
             {
                 "t": t,
-                "kind": "deadline_unreachable",
+                "kind": FeedbackKind.DEADLINE_UNREACHABLE,
                 "items": [activation.item],
                 "robots": [self.robot_name],
                 "message": (
@@ -708,7 +709,7 @@ class RobotController:
         feedback.append(
             {
                 "t": t,
-                "kind": "qp_infeasible",
+                "kind": FeedbackKind.QP_INFEASIBLE,
                 "items": list(violated_items),
                 "robots": [self.robot_name],
                 "message": (
@@ -728,7 +729,7 @@ class RobotController:
             feedback.append(
                 {
                     "t": t,
-                    "kind": "controller_stopped",
+                    "kind": FeedbackKind.CONTROLLER_STOPPED,
                     "items": list(items),
                     "robots": [self.robot_name],
                     "message": f"{self.robot_name} stopped: {reason}",

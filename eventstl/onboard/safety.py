@@ -22,6 +22,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
 
+from eventstl.feedback import FeedbackKind
 from eventstl.onboard.limits import DEFAULT_SKEW_LIMIT_S
 
 PLAN_TIMEOUT_S = 0.4
@@ -54,28 +55,30 @@ WAITING_MODE = "waiting"
 class HoldFeedback:
     """Feedback kinds of a hold: when it begins, when it ends (and the message then)."""
 
-    began: str
-    ended: str
+    began: FeedbackKind
+    ended: FeedbackKind
     ended_message: str
 
 
 HOLD_FEEDBACK: dict[Hold, HoldFeedback] = {
-    Hold.NOT_ANSWERING: HoldFeedback("robot_not_answering", "robot_answering",
-                                     "the Create 2 answers again"),
-    Hold.TRIPPED: HoldFeedback("robot_tripped", "robot_recovered",
+    Hold.NOT_ANSWERING: HoldFeedback(FeedbackKind.ROBOT_NOT_ANSWERING,
+                                     FeedbackKind.ROBOT_ANSWERING, "the Create 2 answers again"),
+    Hold.TRIPPED: HoldFeedback(FeedbackKind.ROBOT_TRIPPED, FeedbackKind.ROBOT_RECOVERED,
                                "the Create 2 is back in its mode"),
-    Hold.HAZARD: HoldFeedback("hazard", "hazard_cleared", "no bump, cliff or wheel drop any more"),
-    Hold.ESTOP: HoldFeedback("estop", "resume", "estop released"),
-    Hold.DEADMAN: HoldFeedback("deadman", "deadman_cleared",
+    Hold.HAZARD: HoldFeedback(FeedbackKind.HAZARD, FeedbackKind.HAZARD_CLEARED,
+                              "no bump, cliff or wheel drop any more"),
+    Hold.ESTOP: HoldFeedback(FeedbackKind.ESTOP, FeedbackKind.RESUME, "estop released"),
+    Hold.DEADMAN: HoldFeedback(FeedbackKind.DEADMAN, FeedbackKind.DEADMAN_CLEARED,
                                "the control loop is beating again and has a fresh plan"),
-    Hold.BASE_LOST: HoldFeedback("base_lost", "base_back", "the base station's plan is back"),
-    Hold.CLOCK_SKEW: HoldFeedback("clock_skew_hold", "clock_skew_ok",
+    Hold.BASE_LOST: HoldFeedback(FeedbackKind.BASE_LOST, FeedbackKind.BASE_BACK,
+                                 "the base station's plan is back"),
+    Hold.CLOCK_SKEW: HoldFeedback(FeedbackKind.CLOCK_SKEW_HOLD, FeedbackKind.CLOCK_SKEW_OK,
                                   "the clock agrees with the base station's again"),
-    Hold.NO_POSE: HoldFeedback("no_pose", "pose_back", "motion-capture poses are back"),
-    Hold.POSE_UNKNOWN: HoldFeedback("pose_unknown", "pose_known",
+    Hold.NO_POSE: HoldFeedback(FeedbackKind.NO_POSE, FeedbackKind.POSE_BACK,
+                               "motion-capture poses are back"),
+    Hold.POSE_UNKNOWN: HoldFeedback(FeedbackKind.POSE_UNKNOWN, FeedbackKind.POSE_KNOWN,
                                     "its odometry continues from the pose it was told"),
 }
-SKEW_WARNING_KIND = "clock_skew_warning"
 
 
 @dataclass(frozen=True)
@@ -128,7 +131,7 @@ class SafetyDecision:
     waiting: bool
     """Not a fault: no plan yet, mission time before 0, no first motion-capture fix, or the
     one tick that releases the deadman watchdog."""
-    feedback: list[tuple[str, str]] = field(default_factory=list)
+    feedback: list[tuple[FeedbackKind, str]] = field(default_factory=list)
     """(kind, message) for holds that began, changed or ended, and skew warnings."""
 
     @property
@@ -202,7 +205,7 @@ class RobotSafety:
         base = self._base_problem(inputs)
         if not waiting and base is not None:
             holds[Hold.BASE_LOST] = f"{me} stopped: {base}"
-        feedback: list[tuple[str, str]] = []
+        feedback: list[tuple[FeedbackKind, str]] = []
         skew_s = inputs.skew_s
         if skew_s is None or abs(skew_s) <= SKEW_WARN_S:
             self._skew_warned = False
@@ -211,9 +214,9 @@ class RobotSafety:
                                       f"{self.skew_limit_s:g} s): synchronise the clocks")
         elif not self._skew_warned:
             self._skew_warned = True
-            feedback.append((SKEW_WARNING_KIND, f"{me}: {self._skew_text(skew_s)} (warning above "
-                                                f"{SKEW_WARN_S:g} s, hold above "
-                                                f"{self.skew_limit_s:g} s)"))
+            feedback.append((FeedbackKind.CLOCK_SKEW_WARNING,
+                             f"{me}: {self._skew_text(skew_s)} (warning above "
+                             f"{SKEW_WARN_S:g} s, hold above {self.skew_limit_s:g} s)"))
         if inputs.mocap:
             if inputs.mocap_received_s is None:
                 waiting = True
@@ -260,7 +263,7 @@ class RobotSafety:
         direction = "ahead of" if skew_s > 0 else "behind"
         return f"the mission clock is {abs(skew_s) * 1000:.0f} ms {direction} the base station's"
 
-    def _transitions(self, holds: dict[Hold, str]) -> list[tuple[str, str]]:
+    def _transitions(self, holds: dict[Hold, str]) -> list[tuple[FeedbackKind, str]]:
         """Feedback for holds that began, changed or ended since the last tick."""
         feedback = []
         for hold in Hold:

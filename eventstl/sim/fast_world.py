@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from eventstl.feedback import FeedbackKind
 from eventstl.onboard.controller import activations_by_robot
 from eventstl.onboard.models import make_model
 from eventstl.onboard.prediction import CommandHistory
-from eventstl.onboard.safety import MOCAP_TIMEOUT_S, Hold
+from eventstl.onboard.safety import MOCAP_TIMEOUT_S
 from eventstl.sim.disturbances import Latest, Link, MocapStream, WheelPlant
 from eventstl.sim.profiles import WorldProfile
 from eventstl.spec.abstraction import Activation
@@ -122,10 +123,10 @@ class FastWorld:
         was, self._holding[index] = self._holding[index], hold
         name = self.names[index]
         if hold is not None and hold != NO_FIX_YET and was is None:
-            return [feedback_payload(t, Hold.NO_POSE.value, [], hold)]
+            return [feedback_payload(t, FeedbackKind.NO_POSE, [], hold)]
         if hold is None and was is not None and was != NO_FIX_YET:
             message = f"{name}: motion-capture poses are back"
-            return [feedback_payload(t, "pose_back", [], message)]
+            return [feedback_payload(t, FeedbackKind.POSE_BACK, [], message)]
         return []
 
     def advance(self, t: float, commands: Sequence[np.ndarray], dt: float) -> None:

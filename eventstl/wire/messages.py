@@ -23,6 +23,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from eventstl.feedback import FeedbackKind
 from eventstl.spec.abstraction import Abstraction, Activation, Proposition, abstract
 from eventstl.spec.ast import Mission
 from eventstl.spec.mission import parse_mission_text
@@ -629,8 +630,10 @@ def truth_payload(t_s: float, x_m: float, y_m: float, theta_rad: float) -> dict[
             "theta": float(theta_rad)}
 
 
-def feedback_payload(t_s: float, kind: str, items: Sequence[str], message: str) -> dict[str, Any]:
-    return {"v": WIRE_VERSION, "t": float(t_s), "kind": kind, "items": list(items),
+def feedback_payload(
+    t_s: float, kind: FeedbackKind, items: Sequence[str], message: str
+) -> dict[str, Any]:
+    return {"v": WIRE_VERSION, "t": float(t_s), "kind": kind.value, "items": list(items),
             "message": message}
 
 
