@@ -7,6 +7,7 @@ Depends on nothing else in eventstl.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -36,6 +37,8 @@ def wrap_angle(theta_rad: float) -> float:
 
 # --- goal disks ---------------------------------------------------------------------------
 
+GEOMETRY_TOLERANCE = 1e-9
+"""Touching disks count as meeting (h >= 0 is a closed set)."""
 REACH_MARGIN_M = 0.05
 """A REACH proposition counts as met at run time once h >= this (units of h: m, rad).
 
@@ -65,3 +68,64 @@ def disk_travel_m(point: tuple[float, float], disk: Disk) -> float:
     arrival margin); 0 when it is met already."""
     gap = math.dist(point, disk.center) - disk.radius
     return max(0.0, (gap if disk.inside else -gap) + arrival_margin_m(disk))
+
+
+def disk_region_point(disks: list[Disk]) -> tuple[float, float] | None:
+    """A point inside every inside-disk and outside every outside-disk, or None if none exists.
+
+    Exact: with an inside disk the region is compact, so if it is not empty its lowest point
+    exists; there only one circle (then it is that inside circle's bottom point) or two
+    circles (then it is one of their intersection points) bound it. Checking those finitely
+    many candidates decides emptiness. Outside-disks alone never cover the plane.
+    """
+    if not any(disk.inside for disk in disks):
+        right = max(disk.center[0] + disk.radius for disk in disks) + 1.0
+        return (right, disks[0].center[1])
+    candidates = []
+    for disk in disks:
+        candidates.append((disk.center[0], disk.center[1] - disk.radius))
+        candidates.append(disk.center)
+    for first, second in itertools.combinations(disks, 2):
+        candidates += circle_intersections(first, second)
+    for point in candidates:
+        if all(disk_contains(disk, point) for disk in disks):
+            return point
+    return None
+
+
+def disk_contains(disk: Disk, point: tuple[float, float]) -> bool:
+    distance = math.dist(point, disk.center)
+    tolerance = GEOMETRY_TOLERANCE * (1.0 + disk.radius)
+    if disk.inside:
+        return distance <= disk.radius + tolerance
+    return distance >= disk.radius - tolerance
+
+
+def circle_intersections(first: Disk, second: Disk) -> list[tuple[float, float]]:
+    (x1, y1), (x2, y2) = first.center, second.center
+    r1, r2 = first.radius, second.radius
+    d = math.hypot(x2 - x1, y2 - y1)
+    if d == 0.0 or d > r1 + r2 + GEOMETRY_TOLERANCE or d < abs(r1 - r2) - GEOMETRY_TOLERANCE:
+        return []
+    along = (d * d + r1 * r1 - r2 * r2) / (2.0 * d)
+    across = math.sqrt(max(0.0, r1 * r1 - along * along))
+    ux, uy = (x2 - x1) / d, (y2 - y1) / d
+    mx, my = x1 + along * ux, y1 + along * uy
+    return [(mx - across * uy, my + across * ux), (mx + across * uy, my - across * ux)]
+
+
+def minimal_empty_disk_sets(disks: list[tuple[int, Disk]]) -> list[list[tuple[int, Disk]]]:
+    """Every conflicting pair, or else one minimal conflicting subset (by deletion)."""
+    pairs = [
+        [first, second]
+        for first, second in itertools.combinations(disks, 2)
+        if disk_region_point([first[1], second[1]]) is None
+    ]
+    if pairs:
+        return pairs
+    subset = list(disks)
+    for entry in list(subset):
+        smaller = [other for other in subset if other is not entry]
+        if smaller and disk_region_point([disk for _, disk in smaller]) is None:
+            subset = smaller
+    return [subset]

@@ -11,16 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from eventstl.base_station.apriori import (
-    CompatibilityChecker,
-    _disk_region_point,
-    apriori_feedback,
-    compatibility_oracle,
-    timing_feedback,
-)
+from eventstl.base_station.apriori import apriori_feedback, timing_feedback
 from eventstl.base_station.automaton import build_product
+from eventstl.base_station.compatibility import CompatibilityChecker, compatibility_oracle
 from eventstl.feedback import Feedback
-from eventstl.geometry import REACH_MARGIN_M, Disk
+from eventstl.geometry import REACH_MARGIN_M, Disk, disk_region_point
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.mission import load_mission, parse_mission_text
 
@@ -207,7 +202,7 @@ disk_strategy = st.builds(
 @settings(max_examples=200, deadline=None)
 @given(st.lists(disk_strategy, min_size=1, max_size=4))
 def test_disk_regions_are_decided_exactly(disks: list[Disk]) -> None:
-    point = _disk_region_point(disks)
+    point = disk_region_point(disks)
     if point is not None:
         for disk in disks:
             distance = math.dist(point, disk.center)

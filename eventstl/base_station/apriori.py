@@ -33,8 +33,8 @@ Four checks, each a list of plain-words `Feedback` records:
    other goal and hold disks (the distance to a disk is convex, so the segments between them
    are covered), and any heading.
 
-`CompatibilityChecker` is also the planner's oracle: `checker(names)` says whether a set of
-propositions can hold together, so the planner never aims for an edge that needs a conflict.
+Whether a set of propositions can hold together is decided by `compatibility.py`'s
+`CompatibilityChecker`, which is also the planner's run-time oracle.
 """
 
 from __future__ import annotations
@@ -42,7 +42,6 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,8 +54,15 @@ from eventstl.base_station.automaton import (
     explicit_product,
     set_bits,
 )
+from eventstl.base_station.compatibility import (
+    CompatibilityChecker,
+    Conflict,
+    disk_phrase,
+    join_words,
+    number_text,
+)
 from eventstl.feedback import Feedback, FeedbackKind, Severity
-from eventstl.geometry import Disk, disk_travel_m
+from eventstl.geometry import GEOMETRY_TOLERANCE, Disk, disk_travel_m
 from eventstl.spec.abstraction import (
     COND,
     HOLD,
@@ -69,12 +75,6 @@ from eventstl.spec.abstraction import (
 from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef, Mission
 from eventstl.spec.predicates import CompiledPredicate, Separation
 
-SEARCH_RANDOM_STARTS = 6
-SEARCH_SWEEPS = 60
-SEARCH_MARGIN = 1e-4
-"""Projections aim this far (m or rad) inside each predicate's set, so the witness is robust."""
-GEOMETRY_TOLERANCE = 1e-9
-"""Touching disks count as meeting (h >= 0 is a closed set)."""
 MAX_INPUTS_ENUMERATED = 10
 """Inadmissible-input enumeration covers 2^inputs combinations per state; more is skipped."""
 HEADING_GRID_STEP_RAD = 1e-3
@@ -82,24 +82,6 @@ MAX_JOINT_ITEMS = 4
 """Groups of at most this many items crowding one place are checked jointly (module doc)."""
 MAX_GAME_ITEMS = 12
 """Realizability games over more items tied by conflicts than this are skipped."""
-
-
-@dataclass(frozen=True)
-class Conflict:
-    """A minimal set of propositions whose predicates cannot (exact) or may not hold together."""
-
-    propositions: tuple[str, ...]
-    items: tuple[str, ...]
-    robots: tuple[str, ...]
-    exact: bool
-    reason: str
-
-
-@dataclass(frozen=True)
-class _PredicateConflict:
-    mask: int  # bit i: abstraction.predicates[i]
-    exact: bool
-    reason: str
 
 
 def apriori_feedback(
@@ -120,274 +102,6 @@ def apriori_feedback(
 
 
 # --- (1) conflicting CBFs -----------------------------------------------------------------
-
-
-class CompatibilityChecker:
-    """Whether sets of propositions can hold together at one state x (all their h(x) >= 0).
-
-    Results are cached: every witness state found and every minimal conflict proven, so a set
-    inside a known witness's satisfied set or around a known conflict is answered at once.
-    Robots that no predicate couples are decided separately.
-    """
-
-    def __init__(self, mission: Mission, abstraction: Abstraction, seed: int = 0) -> None:
-        self._abstraction = abstraction
-        self._predicates = abstraction.predicates
-        self._props = {prop.name: prop for prop in abstraction.propositions}
-        self._order = {prop.name: number for number, prop in enumerate(abstraction.propositions)}
-        self._start = np.array([value for robot in mission.robots for value in robot.start])
-        robot_number = {name: number for number, name in enumerate(mission.robot_names)}
-        self._robot_names = mission.robot_names
-        self._predicate_robots = [
-            frozenset(robot_number[name] for name in compiled.robots)
-            for compiled in self._predicates
-        ]
-        self._robot_predicates: list[list[int]] = [[] for _ in mission.robots]
-        for index, robots in enumerate(self._predicate_robots):
-            for robot in robots:
-                self._robot_predicates[robot].append(index)
-        self._low, self._high = self._search_box(mission)
-        self._seed = seed
-        self._witness_masks: list[int] = []
-        self._conflicts: list[_PredicateConflict] = []
-        self._decided: dict[int, bool] = {}
-
-    def __call__(self, names: Iterable[str]) -> bool:
-        return self.predicates_compatible(self.predicate_mask(names))
-
-    def predicate_mask(self, names: Iterable[str]) -> int:
-        mask = 0
-        for name in names:
-            for index in self._props[name].predicates:
-                mask |= 1 << index
-        return mask
-
-    def predicates_compatible(self, mask: int) -> bool:
-        """Whether the predicates with bits in `mask` can all hold at one state."""
-        return all(self._component_compatible(part) for part in self._components(mask))
-
-    def conflicts_in(self, names: Iterable[str]) -> list[Conflict]:
-        """The minimal conflicts inside a set of propositions; empty iff they are compatible.
-
-        Every conflict found is reported; conflicts that overlap one already found are found
-        only if no other proposition of theirs is involved in it.
-        """
-        names = tuple(names)
-        rest = self.predicate_mask(names)
-        found: list[_PredicateConflict] = []
-        while not self.predicates_compatible(rest):
-            inside = [c for c in self._conflicts if c.mask & rest == c.mask]
-            if not inside:
-                break
-            found += [c for c in inside if c not in found]
-            for conflict in inside:
-                rest &= ~(1 << (conflict.mask.bit_length() - 1))
-        return [self._conflict(conflict, names) for conflict in found]
-
-    # -- decisions per independent group of robots
-
-    def _components(self, mask: int) -> list[int]:
-        """Split the predicates into groups that share no robot."""
-        groups: list[tuple[set[int], int]] = []
-        for index in set_bits(mask):
-            robots = set(self._predicate_robots[index])
-            merged_mask = 1 << index
-            keep = []
-            for group_robots, group_mask in groups:
-                if group_robots & robots:
-                    robots |= group_robots
-                    merged_mask |= group_mask
-                else:
-                    keep.append((group_robots, group_mask))
-            groups = keep + [(robots, merged_mask)]
-        return [group_mask for _, group_mask in groups]
-
-    def _component_compatible(self, mask: int) -> bool:
-        decided = self._decided.get(mask)
-        if decided is not None:
-            return decided
-        if any(witness & mask == mask for witness in self._witness_masks):
-            result = True
-        elif any(conflict.mask & mask == conflict.mask for conflict in self._conflicts):
-            result = False
-        else:
-            result = self._decide(mask)
-        self._decided[mask] = result
-        return result
-
-    def _decide(self, mask: int) -> bool:
-        exact = self._exact_conflicts(mask)
-        if exact:
-            self._conflicts += [c for c in exact if c not in self._conflicts]
-            return False
-        witness = self._search(mask)
-        if witness is not None:
-            self._witness_masks.append(self._satisfied_mask(witness, mask))
-            return True
-        # no witness: shrink to a minimal set with none (a subset found infeasible records
-        # its own conflict on the way)
-        for index in set_bits(mask):
-            smaller = mask & ~(1 << index)
-            if smaller and not self.predicates_compatible(smaller):
-                return False
-        texts = [self._predicates[index].predicate.text for index in set_bits(mask)]
-        if len(texts) == 1:
-            reason = f"no state was found where {texts[0]} holds"
-        else:
-            reason = f"no state was found where {_join(texts, 'and')} all hold"
-        self._conflicts.append(_PredicateConflict(mask, exact=False, reason=reason))
-        return False
-
-    def _satisfied_mask(self, x: np.ndarray, mask: int) -> int:
-        """The predicates a witness for `mask` satisfies, among those of the robots it moved
-        (the others are as at the start: evaluating them too would cost O(all) per witness)."""
-        robots = set().union(*(self._predicate_robots[i] for i in set_bits(mask)))
-        indices = {index for robot in robots for index in self._robot_predicates[robot]}
-        return mask | sum(
-            1 << index for index in indices if self._predicates[index].value(x) >= 0.0
-        )
-
-    # -- exact geometry of disks and separations
-
-    def _exact_conflicts(self, mask: int) -> list[_PredicateConflict]:
-        disks: dict[str, list[tuple[int, Disk]]] = {}
-        separations: list[tuple[int, Separation]] = []
-        for index in set_bits(mask):
-            shape = self._predicates[index].shape
-            if isinstance(shape, Disk):
-                disks.setdefault(shape.robot, []).append((index, shape))
-            elif isinstance(shape, Separation):
-                separations.append((index, shape))
-        found = []
-        for robot, robot_disks in disks.items():
-            if _disk_region_point([disk for _, disk in robot_disks]) is None:
-                for subset in _minimal_empty_disk_sets(robot_disks):
-                    phrases = [_disk_phrase(disk) for _, disk in subset]
-                    reason = f"{robot} cannot be {_join(phrases, 'and')} at once"
-                    subset_mask = sum(1 << index for index, _ in subset)
-                    found.append(_PredicateConflict(subset_mask, exact=True, reason=reason))
-        if found:
-            return found
-        for index, separation in separations:
-            first, second = separation.robots
-            for (index_a, disk_a), (index_b, disk_b) in itertools.product(
-                [(i, d) for i, d in disks.get(first, []) if d.inside],
-                [(i, d) for i, d in disks.get(second, []) if d.inside],
-            ):
-                farthest = math.dist(disk_a.center, disk_b.center) + disk_a.radius + disk_b.radius
-                if farthest < separation.distance - GEOMETRY_TOLERANCE:
-                    reason = (
-                        f"{first} {_disk_phrase(disk_a)} and {second} {_disk_phrase(disk_b)} "
-                        f"are at most {_number(farthest)} apart, so they cannot stay more than "
-                        f"{_number(separation.distance)} apart"
-                    )
-                    subset_mask = (1 << index) | (1 << index_a) | (1 << index_b)
-                    found.append(_PredicateConflict(subset_mask, exact=True, reason=reason))
-        return found
-
-    # -- witness search
-
-    def _search_box(self, mission: Mission) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds of the witness search: around the starts and every disk, theta in [-pi, pi]."""
-        xs = [robot.start[0] for robot in mission.robots]
-        ys = [robot.start[1] for robot in mission.robots]
-        reach = 1.0
-        for compiled in self._predicates:
-            if isinstance(compiled.shape, Disk):
-                xs.append(compiled.shape.center[0])
-                ys.append(compiled.shape.center[1])
-                reach = max(reach, compiled.shape.radius + 1.0)
-            elif isinstance(compiled.shape, Separation):
-                reach = max(reach, compiled.shape.distance + 1.0)
-        count = len(mission.robots)
-        low = np.tile([min(xs) - reach, min(ys) - reach, -math.pi], count)
-        high = np.tile([max(xs) + reach, max(ys) + reach, math.pi], count)
-        return low, high
-
-    def _search(self, mask: int) -> np.ndarray | None:
-        """A state where every predicate in `mask` holds, by multistart projected ascent.
-
-        Each sweep takes the predicates in turn and, for each that does not hold (h < 0),
-        projects x onto its linearisation at level SEARCH_MARGIN (x += (margin - h) g / |g|^2
-        over the group's robots, g the exact gradient), then clips x to the search box:
-        Kaczmarz's method for min_i h_i(x) >= 0, exact for half-planes and fast for disks. A
-        sweep that changes nothing has found a witness. Starts: the mission's start, each
-        robot at a point of its own disks, and random points, seeded by the set so the
-        answer does not depend on the order of questions.
-        """
-        indices = list(set_bits(mask))
-        robots = sorted(set().union(*(self._predicate_robots[i] for i in indices)))
-        if not robots:  # constant predicates: true or false everywhere
-            holds = all(self._predicates[i].value(self._start) >= 0.0 for i in indices)
-            return self._start if holds else None
-        free = np.array([3 * robot + offset for robot in robots for offset in range(3)])
-        low, high = self._low[free], self._high[free]
-        rng = np.random.default_rng([self._seed, mask])
-        starts = [self._goal_start(indices, robots, rng), self._start.copy()]
-        for _ in range(SEARCH_RANDOM_STARTS):
-            start = self._start.copy()
-            start[free] = rng.uniform(low, high)
-            starts.append(start)
-        for x in starts:
-            for _ in range(SEARCH_SWEEPS):
-                satisfied = True
-                for index in indices:
-                    value, gradient = self._predicates[index].value_and_gradient(x)
-                    if value >= 0.0:
-                        continue
-                    satisfied = False
-                    local = gradient[free]
-                    norm_squared = float(local @ local)
-                    if norm_squared > 1e-18:
-                        x[free] = np.clip(
-                            x[free] + (SEARCH_MARGIN - value) / norm_squared * local, low, high
-                        )
-                if satisfied:
-                    return x
-        return None
-
-    def _goal_start(
-        self, indices: list[int], robots: list[int], rng: np.random.Generator
-    ) -> np.ndarray:
-        """Each robot at a point of its own disks (jittered so robots sharing a goal differ)."""
-        start = self._start.copy()
-        for robot in robots:
-            disks = [
-                shape
-                for index in indices
-                if isinstance(shape := self._predicates[index].shape, Disk)
-                and shape.robot == self._robot_names[robot]
-            ]
-            point = _disk_region_point(disks) if disks else None
-            if point is not None:
-                radius = min((disk.radius for disk in disks if disk.inside), default=1.0)
-                start[3 * robot : 3 * robot + 2] = np.asarray(point) + rng.normal(
-                    0.0, 0.1 * radius, 2
-                )
-        return start
-
-    def _conflict(self, conflict: _PredicateConflict, names: tuple[str, ...]) -> Conflict:
-        """The propositions of `names` that cover the conflict's predicates."""
-        chosen: list[Proposition] = []
-        for index in set_bits(conflict.mask):
-            if any(index in prop.predicates for prop in chosen):
-                continue
-            for prop in self._abstraction.propositions:
-                if prop.name in names and index in prop.predicates:
-                    chosen.append(prop)
-                    break
-        chosen.sort(key=lambda prop: self._order[prop.name])
-        items = tuple(dict.fromkeys(prop.item for prop in chosen))
-        mentioned = set().union(*(self._predicate_robots[i] for i in set_bits(conflict.mask)))
-        robots = tuple(self._robot_names[number] for number in sorted(mentioned))
-        return Conflict(
-            tuple(prop.name for prop in chosen), items, robots, conflict.exact, conflict.reason
-        )
-
-
-def compatibility_oracle(mission: Mission, abstraction: Abstraction) -> CompatibilityChecker:
-    """The planner's `compatible(names) -> bool` (see CompatibilityChecker)."""
-    return CompatibilityChecker(mission, abstraction)
 
 
 @dataclass(frozen=True)
@@ -603,7 +317,7 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
     if len(group.items) == 1:
         head = f"{group.items[0]} {'can never hold' if exact else 'may never hold'}: {reasons}"
     else:
-        head = f"{_join(list(group.items), 'and')} may conflict: {reasons}"
+        head = f"{join_words(list(group.items), 'and')} may conflict: {reasons}"
     if group.within_item:
         noun = "it" if len(group.items) == 1 else "them together"
         share = f"{group.transitions} of {group.of} transitions ask for {noun}"
@@ -630,18 +344,18 @@ def _when_it_arises(props: list[Proposition], items: tuple[str, ...]) -> str:
     hold = list(dict.fromkeys(p.item for p in props if p.trigger is None and p.kind != REACH))
     if triggered:
         triggers = list(dict.fromkeys(_trigger_phrase(prop.trigger) for prop in triggered))
-        text = f"this arises if {_join(triggers, 'and')}"
+        text = f"this arises if {join_words(triggers, 'and')}"
         if reach:
-            text += f" before {_join(reach, 'or')} is met"
+            text += f" before {join_words(reach, 'or')} is met"
         if hold:
-            text += f" while {_join(hold, 'and')} must hold"
+            text += f" while {join_words(hold, 'and')} must hold"
         return text
     if len(items) == 1:
         return "it is asked for from the start"
     if reach and hold:
         return (
-            f"this arises whenever {_join(reach, 'or')} is pursued while "
-            f"{_join(hold, 'and')} must hold"
+            f"this arises whenever {join_words(reach, 'or')} is pursued while "
+            f"{join_words(hold, 'and')} must hold"
         )
     if reach:
         return (
@@ -732,7 +446,7 @@ def _inadmissible_in(
                 robots=(),
                 propositions=(),
                 events=abstraction.events,
-                message=f"inadmissible events not checked for {_join(list(items), 'and')}: "
+                message=f"inadmissible events not checked for {join_words(list(items), 'and')}: "
                 f"{len(inputs)} inputs are more than the {MAX_INPUTS_ENUMERATED} this check "
                 "enumerates",
             )
@@ -787,7 +501,7 @@ def _inadmissible_in(
             what = f"if {_input_phrase(formula, names)} {where}, no transition allows it"
         blockers = sorted(blocked_by[disallowed])
         if blockers:
-            needs = " or ".join(_join(list(items), "and") + " together" for items in blockers)
+            needs = " or ".join(join_words(list(items), "and") + " together" for items in blockers)
             why = f"only transitions that need {needs}, which conflict, would allow it"
         else:
             why = "the spec itself forbids it"
@@ -832,7 +546,7 @@ def _states_text(states: list[int], reachable: int, items: tuple[str, ...]) -> s
     shown = ", ".join(str(state) for state in states[:5])
     more = ", ..." if len(states) > 5 else ""
     noun = "state" if len(states) == 1 else "states"
-    return (f"in automaton {noun} {shown}{more} of {_join(list(items), 'and')} "
+    return (f"in automaton {noun} {shown}{more} of {join_words(list(items), 'and')} "
             f"({len(states)} of {reachable} reachable)")
 
 
@@ -864,7 +578,7 @@ def realizability_feedback(
             defeated.append(items)
     seconds = time.perf_counter() - start
     realizable = None if skipped and not defeated else not defeated
-    inputs = _join(list(abstraction.uncontrollable), "and")
+    inputs = join_words(list(abstraction.uncontrollable), "and")
     inputs = f"{inputs} as input{'s' if len(abstraction.uncontrollable) > 1 else ''}"
     if not abstraction.uncontrollable:
         inputs = "no inputs"
@@ -873,13 +587,13 @@ def realizability_feedback(
         noun = "conflict" if len(conflicts) == 1 else f"{len(conflicts)} conflicts"
         constraints = f", with the {noun} above forbidden"
     if defeated:
-        which = "; ".join(_join(list(items), "and") for items in defeated)
+        which = "; ".join(join_words(list(items), "and") for items in defeated)
         verdict = (
             f"the abstract spec is not realizable with {inputs}{constraints}: some "
             f"sequence of events defeats every strategy of the robots (items {which})"
         )
     elif skipped:
-        which = "; ".join(f"{_join(list(items[:3]), 'and')}{' ...' if len(items) > 3 else ''}"
+        which = "; ".join(f"{join_words(list(items[:3]), 'and')}{' ...' if len(items) > 3 else ''}"
                           for items in skipped)
         verdict = (
             f"realizability not checked for {len(skipped)} group(s) of more than "
@@ -991,8 +705,9 @@ def _disk_lateness(
         return None
     after = _after_trigger(prop)
     explanation = (
-        f"{disk.robot} needs at least {needed_s:.1f} s to get {_disk_phrase(disk)} {worst[0]} "
-        f"({_number(distance)} m at {_number(speed)} m/s), but has {_number(prop.b)} s{after}"
+        f"{disk.robot} needs at least {needed_s:.1f} s to get {disk_phrase(disk)} {worst[0]} "
+        f"({number_text(distance)} m at {number_text(speed)} m/s), but has "
+        f"{number_text(prop.b)} s{after}"
     )
     return disk.robot, needed_s, explanation
 
@@ -1033,8 +748,8 @@ def _heading_lateness(
         return None
     explanation = (
         f"{robot.name} needs at least {needed_s:.1f} s to turn until {compiled.predicate.text} "
-        f"{where} ({needed_rad:.2f} rad at {_number(rate)} rad/s), but has "
-        f"{_number(prop.b)} s{_after_trigger(prop)}"
+        f"{where} ({needed_rad:.2f} rad at {number_text(rate)} rad/s), but has "
+        f"{number_text(prop.b)} s{_after_trigger(prop)}"
     )
     return robot.name, needed_s, explanation
 
@@ -1050,87 +765,3 @@ def _far_point(disk: Disk, away_from: tuple[float, float]) -> tuple[float, float
     if length == 0.0:
         dx, dy, length = 1.0, 0.0, 1.0
     return (disk.center[0] + disk.radius * dx / length, disk.center[1] + disk.radius * dy / length)
-
-
-# --- disk geometry --------------------------------------------------------------------------
-
-
-def _disk_region_point(disks: list[Disk]) -> tuple[float, float] | None:
-    """A point inside every inside-disk and outside every outside-disk, or None if none exists.
-
-    Exact: with an inside disk the region is compact, so if it is not empty its lowest point
-    exists; there only one circle (then it is that inside circle's bottom point) or two
-    circles (then it is one of their intersection points) bound it. Checking those finitely
-    many candidates decides emptiness. Outside-disks alone never cover the plane.
-    """
-    if not any(disk.inside for disk in disks):
-        right = max(disk.center[0] + disk.radius for disk in disks) + 1.0
-        return (right, disks[0].center[1])
-    candidates = []
-    for disk in disks:
-        candidates.append((disk.center[0], disk.center[1] - disk.radius))
-        candidates.append(disk.center)
-    for first, second in itertools.combinations(disks, 2):
-        candidates += _circle_intersections(first, second)
-    for point in candidates:
-        if all(_disk_contains(disk, point) for disk in disks):
-            return point
-    return None
-
-
-def _disk_contains(disk: Disk, point: tuple[float, float]) -> bool:
-    distance = math.dist(point, disk.center)
-    tolerance = GEOMETRY_TOLERANCE * (1.0 + disk.radius)
-    if disk.inside:
-        return distance <= disk.radius + tolerance
-    return distance >= disk.radius - tolerance
-
-
-def _circle_intersections(first: Disk, second: Disk) -> list[tuple[float, float]]:
-    (x1, y1), (x2, y2) = first.center, second.center
-    r1, r2 = first.radius, second.radius
-    d = math.hypot(x2 - x1, y2 - y1)
-    if d == 0.0 or d > r1 + r2 + GEOMETRY_TOLERANCE or d < abs(r1 - r2) - GEOMETRY_TOLERANCE:
-        return []
-    along = (d * d + r1 * r1 - r2 * r2) / (2.0 * d)
-    across = math.sqrt(max(0.0, r1 * r1 - along * along))
-    ux, uy = (x2 - x1) / d, (y2 - y1) / d
-    mx, my = x1 + along * ux, y1 + along * uy
-    return [(mx - across * uy, my + across * ux), (mx + across * uy, my - across * ux)]
-
-
-def _minimal_empty_disk_sets(disks: list[tuple[int, Disk]]) -> list[list[tuple[int, Disk]]]:
-    """Every conflicting pair, or else one minimal conflicting subset (by deletion)."""
-    pairs = [
-        [first, second]
-        for first, second in itertools.combinations(disks, 2)
-        if _disk_region_point([first[1], second[1]]) is None
-    ]
-    if pairs:
-        return pairs
-    subset = list(disks)
-    for entry in list(subset):
-        smaller = [other for other in subset if other is not entry]
-        if smaller and _disk_region_point([disk for _, disk in smaller]) is None:
-            subset = smaller
-    return [subset]
-
-
-def _disk_phrase(disk: Disk) -> str:
-    point = f"[{_number(disk.center[0])}, {_number(disk.center[1])}]"
-    if disk.inside:
-        return f"within {_number(disk.radius)} of {point}"
-    return f"farther than {_number(disk.radius)} from {point}"
-
-
-# --- small text helpers -------------------------------------------------------------------
-
-
-def _number(value: float) -> str:
-    return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
-
-
-def _join(words: list[str], conjunction: str) -> str:
-    if len(words) <= 1:
-        return "".join(words)
-    return ", ".join(words[:-1]) + f" {conjunction} " + words[-1]

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from eventstl.base_station.apriori import compatibility_oracle
 from eventstl.base_station.automaton import ProductAutomaton, build_product
+from eventstl.base_station.compatibility import compatibility_oracle
 from eventstl.base_station.planner import Plan, Planner
 from eventstl.spec.abstraction import Abstraction, abstract
 from eventstl.spec.ast import Mission
