@@ -72,7 +72,7 @@ from eventstl.spec.abstraction import (
     condition_text,
     spot_ap,
 )
-from eventstl.spec.ast import Conj, EventAnd, EventExpr, EventNot, EventOr, EventRef, Mission
+from eventstl.spec.ast import Conj, EventExpr, EventRef, Mission, event_names
 from eventstl.spec.predicates import CompiledPredicate, Separation
 
 MAX_INPUTS_ENUMERATED = 10
@@ -377,18 +377,8 @@ def _trigger_events(props: list[Proposition]) -> tuple[str, ...]:
     names: list[str] = []
     for prop in props:
         if prop.trigger is not None and not isinstance(prop.trigger, Conj):
-            names += _event_names(prop.trigger)
+            names += event_names(prop.trigger)
     return tuple(dict.fromkeys(names))
-
-
-def _event_names(expr: EventExpr) -> list[str]:
-    if isinstance(expr, EventRef):
-        return [expr.name]
-    if isinstance(expr, EventNot):
-        return _event_names(expr.arg)
-    if isinstance(expr, (EventAnd, EventOr)):
-        return _event_names(expr.left) + _event_names(expr.right)
-    raise TypeError(f"not an event expression: {expr!r}")
 
 
 # --- (2) inadmissible environment behaviours ------------------------------------------------

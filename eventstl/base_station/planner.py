@@ -41,15 +41,12 @@ from eventstl.spec.abstraction import (
 from eventstl.spec.ast import (
     And,
     Conj,
-    EventAnd,
     EventExpr,
-    EventNot,
-    EventOr,
-    EventRef,
     Implies,
     Mission,
     Or,
     Temporal,
+    fold_events,
 )
 from eventstl.spec.predicates import PredicateValues
 
@@ -95,18 +92,14 @@ def _has_disjunction(formula: Temporal) -> bool:
 
 
 def _event_condition(expr: EventExpr) -> Callable[[Mapping[str, bool]], bool]:
-    if isinstance(expr, EventRef):
-        name = expr.name
-        return lambda events: bool(events.get(name, False))
-    if isinstance(expr, EventNot):
-        inner = _event_condition(expr.arg)
-        return lambda events: not inner(events)
-    left, right = _event_condition(expr.left), _event_condition(expr.right)
-    if isinstance(expr, EventAnd):
-        return lambda events: left(events) and right(events)
-    if isinstance(expr, EventOr):
-        return lambda events: left(events) or right(events)
-    raise TypeError(f"not an event condition: {expr!r}")
+    """The expression as a test on the events' values (unknown events are off)."""
+    return fold_events(
+        expr,
+        ref=lambda name: lambda events: bool(events.get(name, False)),
+        not_=lambda inner: lambda events: not inner(events),
+        and_=lambda left, right: lambda events: left(events) and right(events),
+        or_=lambda left, right: lambda events: left(events) or right(events),
+    )
 
 
 @dataclass

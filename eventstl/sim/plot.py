@@ -28,11 +28,7 @@ from eventstl.spec.ast import (
     Always,
     And,
     Conj,
-    EventAnd,
     EventExpr,
-    EventNot,
-    EventOr,
-    EventRef,
     Eventually,
     Implies,
     Item,
@@ -41,6 +37,7 @@ from eventstl.spec.ast import (
     Spec,
     Temporal,
     Until,
+    fold_events,
 )
 from eventstl.spec.monitor import (
     SATISFIED,
@@ -378,15 +375,8 @@ def _trigger_held(cond: EventExpr | Conj, mission: Mission, trace: Trace) -> np.
             compile_predicate(pred, mission.robot_names).values(trace.states) for pred in cond.preds
         ]
         return np.minimum.reduce(values) >= 0.0
-    if isinstance(cond, EventRef):
-        return trace.events[cond.name]
-    if isinstance(cond, EventNot):
-        return ~_trigger_held(cond.arg, mission, trace)
-    if isinstance(cond, EventAnd):
-        return _trigger_held(cond.left, mission, trace) & _trigger_held(cond.right, mission, trace)
-    if isinstance(cond, EventOr):
-        return _trigger_held(cond.left, mission, trace) | _trigger_held(cond.right, mission, trace)
-    raise TypeError(f"not a condition: {cond!r}")
+    return fold_events(cond, ref=lambda name: trace.events[name], not_=np.logical_not,
+                       and_=np.logical_and, or_=np.logical_or)
 
 
 def _runs(held: np.ndarray) -> list[tuple[int, int]]:

@@ -33,11 +33,7 @@ from eventstl.spec.ast import (
     Always,
     And,
     Conj,
-    EventAnd,
     EventExpr,
-    EventNot,
-    EventOr,
-    EventRef,
     Eventually,
     Implies,
     Item,
@@ -46,6 +42,7 @@ from eventstl.spec.ast import (
     Predicate,
     Temporal,
     Until,
+    fold_events,
 )
 from eventstl.spec.errors import MissionError
 from eventstl.spec.predicates import CompiledPredicate, compile_predicate
@@ -170,15 +167,13 @@ def condition_text(condition: EventExpr | Conj) -> str:
 
 
 def _event_ltl(expr: EventExpr, quote: bool = True) -> str:
-    if isinstance(expr, EventRef):
-        return spot_ap(expr.name) if quote else expr.name
-    if isinstance(expr, EventNot):
-        return f"!{_event_ltl(expr.arg, quote)}"
-    if isinstance(expr, EventAnd):
-        return f"({_event_ltl(expr.left, quote)} & {_event_ltl(expr.right, quote)})"
-    if isinstance(expr, EventOr):
-        return f"({_event_ltl(expr.left, quote)} | {_event_ltl(expr.right, quote)})"
-    raise TypeError(f"not an event expression: {expr!r}")
+    return fold_events(
+        expr,
+        ref=lambda name: spot_ap(name) if quote else name,
+        not_=lambda arg: f"!{arg}",
+        and_=lambda left, right: f"({left} & {right})",
+        or_=lambda left, right: f"({left} | {right})",
+    )
 
 
 def _predicate_key(pred: Predicate) -> tuple[object, ...]:

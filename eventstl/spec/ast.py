@@ -8,7 +8,9 @@ between threads and hashed for caching.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 from eventstl.geometry import CREATE2_MAX_WHEEL_SPEED_M_S, CREATE2_WHEELBASE_M
 
@@ -137,6 +139,38 @@ class EventOr:
 
 
 EventExpr = EventRef | EventNot | EventAnd | EventOr
+
+T = TypeVar("T")
+
+
+def fold_events(
+    expr: EventExpr,
+    ref: Callable[[str], T],
+    not_: Callable[[T], T],
+    and_: Callable[[T, T], T],
+    or_: Callable[[T, T], T],
+) -> T:
+    """An event expression evaluated bottom-up: `ref(name)` at each event, then `not_`,
+    `and_`, `or_` on the children's results. The one walk of this tree, so a new operator is
+    added here and every reader (text, truth values, signals, robustness) must handle it."""
+    if isinstance(expr, EventRef):
+        return ref(expr.name)
+    if isinstance(expr, EventNot):
+        return not_(fold_events(expr.arg, ref, not_, and_, or_))
+    if isinstance(expr, EventAnd):
+        return and_(fold_events(expr.left, ref, not_, and_, or_),
+                    fold_events(expr.right, ref, not_, and_, or_))
+    if isinstance(expr, EventOr):
+        return or_(fold_events(expr.left, ref, not_, and_, or_),
+                   fold_events(expr.right, ref, not_, and_, or_))
+    raise TypeError(f"not an event expression: {expr!r}")
+
+
+def event_names(expr: EventExpr) -> tuple[str, ...]:
+    """The events an expression mentions, in order of first mention, each once."""
+    names = fold_events(expr, lambda name: (name,), lambda arg: arg,
+                        lambda left, right: left + right, lambda left, right: left + right)
+    return tuple(dict.fromkeys(names))
 
 
 # --- temporal formulas --------------------------------------------------------------------

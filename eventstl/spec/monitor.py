@@ -40,11 +40,7 @@ from eventstl.spec.ast import (
     Always,
     And,
     Conj,
-    EventAnd,
     EventExpr,
-    EventNot,
-    EventOr,
-    EventRef,
     Eventually,
     Implies,
     Mission,
@@ -53,6 +49,8 @@ from eventstl.spec.ast import (
     Spec,
     Temporal,
     Until,
+    event_names,
+    fold_events,
 )
 from eventstl.spec.errors import MissionError
 from eventstl.spec.predicates import compile_predicate
@@ -459,16 +457,14 @@ class _Evaluator:
     def condition(self, cond: EventExpr | Conj) -> np.ndarray:
         if isinstance(cond, Conj):
             return self.conj(cond, in_condition=True)
-        if isinstance(cond, EventRef):
-            held = self.signals.events[cond.name][: self.length]
-            return np.where(held, ROBUSTNESS_CAP, -ROBUSTNESS_CAP)
-        if isinstance(cond, EventNot):
-            return -self.condition(cond.arg)
-        if isinstance(cond, EventAnd):
-            return np.minimum(self.condition(cond.left), self.condition(cond.right))
-        if isinstance(cond, EventOr):
-            return np.maximum(self.condition(cond.left), self.condition(cond.right))
-        raise TypeError(f"not a condition: {cond!r}")
+        return fold_events(
+            cond,
+            ref=lambda name: np.where(self.signals.events[name][: self.length],
+                                      ROBUSTNESS_CAP, -ROBUSTNESS_CAP),
+            not_=np.negative,
+            and_=np.minimum,
+            or_=np.maximum,
+        )
 
     def _offsets(self, formula: Eventually | Always | Until) -> tuple[int, int | None]:
         """First and last sample offsets of [a, b] (last None for b = inf)."""
@@ -573,18 +569,10 @@ def _conjunctions(formula: Temporal) -> Iterator[Conj]:
 def _events_of_formula(formula: Temporal) -> Iterator[str]:
     if isinstance(formula, Implies):
         if not isinstance(formula.cond, Conj):
-            yield from _events_of_condition(formula.cond)
+            yield from event_names(formula.cond)
         yield from _events_of_formula(formula.body)
     elif isinstance(formula, (And, Or)):
         yield from _events_of_formula(formula.left)
         yield from _events_of_formula(formula.right)
 
 
-def _events_of_condition(cond: EventExpr) -> Iterator[str]:
-    if isinstance(cond, EventRef):
-        yield cond.name
-    elif isinstance(cond, EventNot):
-        yield from _events_of_condition(cond.arg)
-    elif isinstance(cond, (EventAnd, EventOr)):
-        yield from _events_of_condition(cond.left)
-        yield from _events_of_condition(cond.right)
