@@ -23,9 +23,10 @@ from textual.screen import ModalScreen
 from textual.widgets import DataTable, Footer, RichLog, Static
 
 from eventstl.cli.console_state import EVENT_KEYS, ConsoleState, ConsoleView, StopState
-from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
+from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import DropCounter, estop_payload, event_payload
 from eventstl.wire.session import declare_json_subscriber, fetch_mission, put_json
+from eventstl.wire.watch import declare_fleet_watch
 
 REFRESH_S = 0.2
 _ROBOT_COLUMNS = ("robot", "alive", "x m", "y m", "theta rad", "mode", "battery", "last seen")
@@ -41,20 +42,15 @@ class ConsoleLink:
         self.state = state
         self.drops = DropCounter()
         self._stop = threading.Event()
-        liveliness = session.liveliness()
         self._declared = [
-            liveliness.declare_subscriber(keys.any_alive(ROLE_ROBOT), self._on_robot_token,
-                                          history=True),
-            liveliness.declare_subscriber(keys.any_alive(ROLE_BASE), self._on_base_token,
-                                          history=True),
-            declare_json_subscriber(session, keys.any_robot_state, "robot_state",
-                                    self._on_state, self.drops),
-            declare_json_subscriber(session, keys.plan, "plan",
-                                    lambda _key, payload: state.on_plan(payload,
-                                                                        time.monotonic()),
-                                    self.drops),
-            declare_json_subscriber(session, keys.events, "events",
-                                    lambda _key, payload: state.on_events(payload), self.drops),
+            *declare_fleet_watch(
+                session, keys, self.drops,
+                robot_token=state.on_robot_token,
+                base_token=lambda _base, alive: state.on_base_token(alive),
+                state=lambda robot, payload: state.on_state(robot, payload, time.monotonic()),
+                plan=lambda payload: state.on_plan(payload, time.monotonic()),
+                events=state.on_events,
+            ),
             declare_json_subscriber(session, keys.feedback, "feedback",
                                     lambda _key, payload: state.on_feedback(payload),
                                     self.drops),
@@ -66,20 +62,6 @@ class ConsoleLink:
         mission = fetch_mission(self._session, self._keys, self._stop)
         if mission is not None:
             self.state.on_mission(mission)
-
-    def _on_robot_token(self, sample: zenoh.Sample) -> None:
-        robot = self._keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_ROBOT}")
-        if robot is not None:
-            self.state.on_robot_token(robot, sample.kind == zenoh.SampleKind.PUT)
-
-    def _on_base_token(self, sample: zenoh.Sample) -> None:
-        if self._keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}") is not None:
-            self.state.on_base_token(sample.kind == zenoh.SampleKind.PUT)
-
-    def _on_state(self, key: str, payload: dict[str, Any]) -> None:
-        robot = self._keys.chunk_after(key, "robot")
-        if robot is not None:
-            self.state.on_state(robot, payload, time.monotonic())
 
     def set_event(self, name: str, value: bool) -> None:
         put_json(self._session, self._keys.event(name), "event", event_payload(value))

@@ -49,8 +49,6 @@ from eventstl.wire.keys import (
     DEFAULT_ENDPOINT,
     DEFAULT_FLEET,
     DEFAULT_SECURE_ENDPOINT,
-    ROLE_BASE,
-    ROLE_ROBOT,
     FleetKeys,
     check_chunk,
 )
@@ -65,6 +63,7 @@ from eventstl.wire.session import (
     open_session,
     put_json,
 )
+from eventstl.wire.watch import declare_fleet_watch
 
 DEFAULT_TIMEOUT_S = 3.0
 DEFAULT_STATUS_WINDOW_S = 1.5
@@ -757,50 +756,36 @@ class _FleetWatch:
         self._lock = threading.Lock()
         self._view = _FleetView()
         self.drops = DropCounter()
-        liveliness = session.liveliness()
-        self._subscribers = [
-            liveliness.declare_subscriber(keys.any_alive(ROLE_ROBOT), self._on_robot_token,
-                                          history=True),
-            liveliness.declare_subscriber(keys.any_alive(ROLE_BASE), self._on_base_token,
-                                          history=True),
-            declare_json_subscriber(session, keys.any_robot_state, "robot_state",
-                                    self._on_state, self.drops),
-            declare_json_subscriber(session, keys.plan, "plan", self._on_plan, self.drops),
-            declare_json_subscriber(session, keys.events, "events", self._on_events,
-                                    self.drops),
-        ]
+        self._subscribers = declare_fleet_watch(
+            session, keys, self.drops, robot_token=self._on_robot_token,
+            base_token=self._on_base_token, state=self._on_state, plan=self._on_plan,
+            events=self._on_events)
 
     def _robot(self, robot_id: str) -> _RobotView:
         return self._view.robots.setdefault(robot_id, _RobotView())
 
-    def _on_robot_token(self, sample: zenoh.Sample) -> None:
-        robot_id = self._keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_ROBOT}")
-        if robot_id is not None:
-            with self._lock:
-                self._robot(robot_id).alive = sample.kind == zenoh.SampleKind.PUT
+    def _on_robot_token(self, robot_id: str, alive: bool) -> None:
+        with self._lock:
+            self._robot(robot_id).alive = alive
 
-    def _on_base_token(self, sample: zenoh.Sample) -> None:
-        base_id = self._keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}")
-        if base_id is not None:
-            with self._lock:
-                if sample.kind == zenoh.SampleKind.PUT:
-                    self._view.bases.add(base_id)
-                else:
-                    self._view.bases.discard(base_id)
+    def _on_base_token(self, base_id: str, alive: bool) -> None:
+        with self._lock:
+            if alive:
+                self._view.bases.add(base_id)
+            else:
+                self._view.bases.discard(base_id)
 
-    def _on_state(self, key: str, payload: dict[str, Any]) -> None:
-        robot_id = self._keys.chunk_after(key, "robot")
-        if robot_id is not None:
-            with self._lock:
-                robot = self._robot(robot_id)
-                robot.state = payload
-                robot.seen_s = time.monotonic()
+    def _on_state(self, robot_id: str, payload: dict[str, Any]) -> None:
+        with self._lock:
+            robot = self._robot(robot_id)
+            robot.state = payload
+            robot.seen_s = time.monotonic()
 
-    def _on_plan(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_plan(self, payload: dict[str, Any]) -> None:
         with self._lock:
             self._view.plan = payload
 
-    def _on_events(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_events(self, payload: dict[str, Any]) -> None:
         with self._lock:
             self._view.events = payload
 

@@ -101,6 +101,7 @@ from eventstl.wire.messages import (
     robot_state_payload,
 )
 from eventstl.wire.session import MISSION_QUERY_TIMEOUT_S, declare_json_subscriber, query_mission
+from eventstl.wire.watch import declare_alive_subscriber
 
 log = logging.getLogger(__name__)
 
@@ -257,8 +258,7 @@ class RobotAgent:
                                     self._on_robot_state, self.drops),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
                                     self.drops),
-            liveliness.declare_subscriber(self.keys.any_alive(ROLE_BASE), self._on_base_token,
-                                          history=True),
+            declare_alive_subscriber(session, self.keys, ROLE_BASE, self._on_base_token),
         ]
         if pose_source == "mocap":
             self._declared.append(declare_json_subscriber(
@@ -329,12 +329,9 @@ class RobotAgent:
                 self._driver_lock.release()
         self._ticker.wake()
 
-    def _on_base_token(self, sample: zenoh.Sample) -> None:
-        base = self.keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}")
-        if base is None:
-            return
+    def _on_base_token(self, base: str, alive: bool) -> None:
         with self._lock:
-            if sample.kind == zenoh.SampleKind.PUT:
+            if alive:
                 if self._bases_gone:
                     self._bases_gone = False
                     self._mission_check_due = True

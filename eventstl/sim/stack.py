@@ -56,6 +56,7 @@ from eventstl.wire.keys import (
 from eventstl.wire.messages import event_payload
 from eventstl.wire.pki import CA_NAME, OPERATOR_IDENTITY, init_lab
 from eventstl.wire.session import Security, open_client, put_json, query_mission
+from eventstl.wire.watch import declare_alive_subscriber
 
 STARTUP_TIMEOUT_S = 90.0
 """How long the base, the world and every robot together may take to come up (s)."""
@@ -236,16 +237,13 @@ class _AliveRobots:
     """Which robots' liveliness tokens are up (a Zenoh thread adds and removes them)."""
 
     def __init__(self, session: zenoh.Session, keys: FleetKeys) -> None:
-        self._keys = keys
         self._lock = threading.Lock()
         self._alive: set[str] = set()
-        self._subscriber = session.liveliness().declare_subscriber(
-            keys.any_alive(ROLE_ROBOT), self._on_token, history=True)
+        self._subscriber = declare_alive_subscriber(session, keys, ROLE_ROBOT, self._on_token)
 
-    def _on_token(self, sample: zenoh.Sample) -> None:
-        robot = self._keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_ROBOT}")
+    def _on_token(self, robot: str, alive: bool) -> None:
         with self._lock:
-            if sample.kind == zenoh.SampleKind.PUT:
+            if alive:
                 self._alive.add(robot)
             else:
                 self._alive.discard(robot)
