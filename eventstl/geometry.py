@@ -26,6 +26,20 @@ CREATE2_MAX_WHEEL_SPEED_M_S = CREATE2_MAX_WHEEL_SPEED_MM_S / 1000.0
 CREATE2_MAX_DRIVE_RADIUS_MM = 2000
 """The OI's largest turn radius for Drive (larger ones are straight specials)."""
 
+
+
+def wheel_speeds_mm_s(v_m_s: float, omega_rad_s: float) -> tuple[float, float]:
+    """(right, left) wheel speeds in mm/s for a unicycle command (forward m/s, turn rad/s
+    counter-clockwise), both scaled down together when one would exceed the wheels' limit, so
+    the path's curvature is kept. The one saturation of a Create 2 command."""
+    right = v_m_s + 0.5 * CREATE2_WHEELBASE_M * omega_rad_s
+    left = v_m_s - 0.5 * CREATE2_WHEELBASE_M * omega_rad_s
+    fastest = max(abs(right), abs(left))
+    if fastest > CREATE2_MAX_WHEEL_SPEED_M_S:
+        right, left = (w * CREATE2_MAX_WHEEL_SPEED_M_S / fastest for w in (right, left))
+    return right * 1000.0, left * 1000.0
+
+
 # --- angles -------------------------------------------------------------------------------
 
 

@@ -21,12 +21,11 @@ from eventstl.drivers.create2 import (
     RobotDisconnected,
     RobotNotAnswering,
     RobotTripped,
-    wheel_speeds_mm_s,
 )
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.drivers.oi import OIMode, Opcode
 from eventstl.drivers.sim_create2 import RESET_BANNER
-from eventstl.geometry import CREATE2_WHEELBASE_M, wrap_angle
+from eventstl.geometry import CREATE2_WHEELBASE_M, wheel_speeds_mm_s, wrap_angle
 
 TIMEOUT_S = 10.0
 ODOMETRY_TOLERANCE_M = 0.003  # a few encoder counts (0.44 mm each)
@@ -337,11 +336,12 @@ def test_shutdown_on_a_dead_link_still_closes(fake):
 _AGENT = textwrap.dedent(
     """
     import sys
-    from eventstl.drivers.create2 import Create2Driver, exit_on_termination_signals
-    with exit_on_termination_signals(), Create2Driver(sys.argv[1]) as robot:
+    from eventstl.drivers.create2 import Create2Driver
+    from eventstl.signals import Termination
+    with Termination() as stop, Create2Driver(sys.argv[1]) as robot:
         robot.drive(0.1, 0.0)
         print("driving", flush=True)
-        while True:
+        while not stop.requested.is_set():
             robot.read_state()
             robot.drive(0.1, 0.0)
     """
@@ -358,7 +358,7 @@ def test_a_signal_stops_the_wheels_and_leaves_passive(fake, wait_until, stop_sig
         assert agent.stdout.readline().strip() == "driving"
         assert wait_until(lambda: fake.wheel_speeds_mm_s() == (100.0, 100.0), TIMEOUT_S)
         agent.send_signal(stop_signal)
-        assert agent.wait(TIMEOUT_S) == 128 + stop_signal
+        assert agent.wait(TIMEOUT_S) == 0  # the loop ended at a tick and the driver closed
     finally:
         if agent.poll() is None:
             agent.kill()

@@ -67,8 +67,8 @@ def test_wheel_speeds_are_right_then_left_in_mm_s():
     assert (right, left) == (347, 253)
     assert all(isinstance(speed, int) for speed in (right, left))
     assert model.wheel_mm_s(np.array([-0.3, 0.0])) == (-300, -300)
-    # Clamped to the Drive Direct range even if asked for more.
-    assert model.wheel_mm_s(np.array([0.5, 1.0])) == (500, 382)
+    # Scaled into the Drive Direct range if asked for more, keeping the turn radius.
+    assert model.wheel_mm_s(np.array([0.5, 1.0])) == (500, 310)
 
 
 def test_wheel_rows_are_the_wheel_speeds():

@@ -35,9 +35,8 @@ import io
 import logging
 import math
 import select
-import signal
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import pycreate2
@@ -50,7 +49,7 @@ from eventstl.drivers.oi import OIMode, Opcode, Packet
 from eventstl.geometry import (
     CREATE2_MAX_WHEEL_SPEED_M_S,
     CREATE2_MAX_WHEEL_SPEED_MM_S,
-    CREATE2_WHEELBASE_M,
+    wheel_speeds_mm_s,
 )
 
 log = logging.getLogger(__name__)
@@ -98,14 +97,6 @@ class RobotAsleep(RobotNotAnswering):
 
 class RobotDisconnected(RobotNotAnswering):
     """The serial port failed (cable pulled, device gone); reconnect() reopens it."""
-
-
-class TerminationRequested(SystemExit):
-    """Raised by exit_on_termination_signals on SIGINT/SIGTERM; exit code 128 + signal."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(128 + signum)
-        self.signum = signum
 
 
 @dataclass(frozen=True)
@@ -170,17 +161,6 @@ class _Create2WithoutDestructor(pycreate2.Create2):
 
     def __del__(self) -> None:
         pass
-
-
-def wheel_speeds_mm_s(v_m_s: float, omega_rad_s: float) -> tuple[float, float]:
-    """(right, left) wheel speeds in mm/s for a unicycle command, both scaled down together when
-    one would exceed 500 mm/s, so the path's curvature is kept."""
-    right = v_m_s + 0.5 * CREATE2_WHEELBASE_M * omega_rad_s
-    left = v_m_s - 0.5 * CREATE2_WHEELBASE_M * omega_rad_s
-    fastest = max(abs(right), abs(left))
-    if fastest > CREATE2_MAX_WHEEL_SPEED_M_S:
-        right, left = (w * CREATE2_MAX_WHEEL_SPEED_M_S / fastest for w in (right, left))
-    return right * 1000.0, left * 1000.0
 
 
 class Create2Driver:
@@ -516,27 +496,3 @@ def _trip_reason(state: Create2State) -> str:
     if state.any_cliff:
         return "cliff"
     return f"mode is {state.oi_mode.name}"
-
-
-@contextlib.contextmanager
-def exit_on_termination_signals(
-    signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM),
-) -> Iterator[None]:
-    """Turn SIGINT/SIGTERM into TerminationRequested, so `with` blocks unwind and drivers shut
-    their robots down; later signals are ignored while unwinding. Main thread only. Put it
-    outside the driver: `with exit_on_termination_signals(), Create2Driver(port) as robot:`.
-    """
-    previous = {signum: signal.getsignal(signum) for signum in signals}
-
-    def handler(signum: int, frame: object) -> None:
-        for other in signals:
-            signal.signal(other, signal.SIG_IGN)
-        raise TerminationRequested(signum)
-
-    for signum in signals:
-        signal.signal(signum, handler)
-    try:
-        yield
-    finally:
-        for signum, old in previous.items():
-            signal.signal(signum, old)

@@ -21,7 +21,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from eventstl.geometry import CREATE2_MAX_WHEEL_SPEED_M_S, CREATE2_WHEELBASE_M, wrap_angle
+from eventstl.geometry import (
+    CREATE2_MAX_WHEEL_SPEED_M_S,
+    CREATE2_WHEELBASE_M,
+    wheel_speeds_mm_s,
+    wrap_angle,
+)
 from eventstl.spec.ast import RobotSpec
 
 CREATE2_LOOK_AHEAD_M = 0.1
@@ -178,11 +183,10 @@ class Create2Model:
         return max(abs(forward) * self.max_speed_m_s, abs(turn) * self.max_turn_rate_rad_s)
 
     def wheel_mm_s(self, u: np.ndarray) -> tuple[int, int]:
-        """(right, left) wheel speeds, integer mm/s within +-500, in Drive Direct's order."""
-        limit = round(self.max_wheel_speed_m_s * 1000.0)
-        right = round((u[0] + u[1] * self.half_wheelbase_m) * 1000.0)
-        left = round((u[0] - u[1] * self.half_wheelbase_m) * 1000.0)
-        return (min(max(right, -limit), limit), min(max(left, -limit), limit))
+        """(right, left) wheel speeds, integer mm/s within +-500, in Drive Direct's order,
+        saturated as the driver does (geometry.wheel_speeds_mm_s: the curvature is kept)."""
+        right, left = wheel_speeds_mm_s(float(u[0]), float(u[1]))
+        return round(right), round(left)
 
 
 RobotModel = HolonomicModel | Create2Model
