@@ -1,20 +1,17 @@
-# The lab's fleet: which computer runs what, and where each robot's Create 2 cable is.
+# The lab's fleet: the base station's address, and each robot's Create 2 cable and pose source.
 # install.sh reads it (`sudo deploy/install.sh robot r1 --fleet-file /path/to/fleet.yaml`) to
 # write /etc/eventstl/robot-r1.env, the settings of the eventstl-robot@r1 service. Robot ids
 # must be the ids of the mission files you run (`robots:` in the mission).
 fleet: default                   # key prefix eventstl/default/...; another name needs --fleet NAME everywhere
 base:
-  host: base.lab.local           # the base station computer (router, planner, recorder)
   endpoint: tls/192.168.50.1:7447  # what robots and `eventstl event|estop|status` connect to
                                    # (tls/: the secure setup; tcp/ with install.sh --open)
 robots:
-  r1:
-    host: create-r1.lab.local    # the computer riding on (or tethered to) robot r1
+  r1:                           # run `install.sh robot r1` on the computer riding on robot r1
     port: /dev/create2           # its Create 2 cable (deploy/99-create2.rules makes this name)
     pose: mocap                  # mocap (poses from the motion-capture bridge) or odometry
     # calibration: {right_scale: 1.0, left_scale: 1.0, wheelbase_m: 0.235}
     #                            # written by `eventstl calibrate r1 --fleet-file FILE`
   r2:
-    host: create-r2.lab.local
     port: /dev/create2
     pose: mocap

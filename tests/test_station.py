@@ -463,7 +463,6 @@ def _base_args(*argv: str):
 
 
 @pytest.mark.parametrize("options, message", [
-    (["--listen", "tcp/127.0.0.1:1", "--config", "zenoh.json5"], "not both"),
     (["--rate", "0"], r"--rate must be a number of Hz in \(0, 1000\]"),
     (["--duration", "-1"], "--duration must be >= 0"),
     (["--start-delay", "nan"], "--start-delay must be >= 0"),

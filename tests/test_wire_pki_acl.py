@@ -161,8 +161,6 @@ def test_fleet_commands_refuse_contradictory_or_missing_security_options(lab, tm
         (["estop", "--secure", str(lab), "--identity", "mallory"], "no certificate for identity"),
         (["estop", "--secure", str(lab), "--identity", "alice", "--connect", "tcp/127.0.0.1:9"],
          "tls/HOST:PORT"),
-        (["robot", "r1", "--secure", str(lab), "--config", str(tmp_path / "z.json5")],
-         "give --config or --secure, not both"),
     ):
         assert main(argv) == 2, argv
         assert complaint in capsys.readouterr().err, argv

@@ -63,12 +63,17 @@ def test_lease_option_sets_the_link_lease():
     assert json.loads(config.get_json("transport/link/tx/lease")) == 1000
 
 
-def test_config_file_wins_over_arguments(tmp_path):
+def test_arguments_given_overlay_the_config_file_and_defaults_do_not(tmp_path):
     path = tmp_path / "zenoh.json5"
-    path.write_text('{mode: "peer", connect: {endpoints: ["tcp/127.0.0.1:9"]}}')
-    config = session_config("client", connect="tcp/127.0.0.1:1", config_file=path)
-    assert json.loads(config.get_json("mode")) == "peer"
-    assert json.loads(config.get_json("connect/endpoints")) == ["tcp/127.0.0.1:9"]
+    path.write_text('{mode: "peer", connect: {endpoints: ["tcp/127.0.0.1:9"]}, '
+                    'listen: {endpoints: ["tcp/127.0.0.1:8"]}}')
+    config = session_config("client", connect="tcp/127.0.0.1:1", config_file=path, lease_ms=500)
+    assert json.loads(config.get_json("mode")) == "peer"  # the file's
+    assert json.loads(config.get_json("connect/endpoints")) == ["tcp/127.0.0.1:1"]  # the flag's
+    assert json.loads(config.get_json("listen/endpoints")) == ["tcp/127.0.0.1:8"]  # kept
+    assert json.loads(config.get_json("transport/link/tx/lease")) == 500
+    untouched = session_config("client", config_file=path)  # no default endpoint over the file's
+    assert json.loads(untouched.get_json("connect/endpoints")) == ["tcp/127.0.0.1:9"]
 
 
 def test_bad_settings_are_mission_errors_without_rust_locations(tmp_path):

@@ -162,7 +162,8 @@ def _add_base(subparsers: argparse._SubParsersAction) -> None:
         f"{DEFAULT_SECURE_ENDPOINT})",
     )
     parser.add_argument("--config", metavar="FILE", default=None,
-                        help="Zenoh JSON5 config file, used as it is (instead of --listen)")
+                        help="Zenoh JSON5 config file; --listen and --secure, if given, "
+                        "override its settings")
     parser.add_argument("--record", metavar="FILE", default=None,
                         help="write the run log (MCAP) to FILE, for verify and plot")
     parser.add_argument(
@@ -216,9 +217,6 @@ def run_base(args: argparse.Namespace) -> int:
     from eventstl.base_station.station import BaseStation
     from eventstl.spec.mission import load_mission
 
-    if args.listen is not None and args.config is not None:
-        raise MissionError("give --listen or --config, not both (the config file says where "
-                           "to listen)")
     _positive_rate(args.rate, "--rate")
     if args.duration is not None and not args.duration >= 0:
         raise MissionError(f"--duration must be >= 0 s, got {args.duration:g}")
@@ -365,7 +363,8 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("id", metavar="ID", help="robot name in the mission")
     add_connect_option(parser)
     parser.add_argument("--config", metavar="FILE", default=None,
-                        help="Zenoh JSON5 config file, used as it is (instead of --connect)")
+                        help="Zenoh JSON5 config file; --connect and --secure, if given, "
+                        "override its settings")
     add_fleet_option(parser)
     add_security_options(parser, "the robot id")
     parser.add_argument("--port", metavar="DEV", default=DEFAULT_PORT,

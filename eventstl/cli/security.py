@@ -38,9 +38,10 @@ def add_security_options(parser: argparse.ArgumentParser, identity: str) -> None
 def security_from_args(args: argparse.Namespace, identity: str,
                        endpoint_attr: str = "connect") -> Security | None:
     """The Security of `--secure/--identity` (None without --secure); fills in the default
-    endpoint `args.<endpoint_attr>` for the transport chosen. Bad PKI files raise MissionError.
+    endpoint `args.<endpoint_attr>` for the transport chosen, unless a `--config` file says
+    where. Bad PKI files raise MissionError.
     """
-    if getattr(args, endpoint_attr) is None:
+    if getattr(args, endpoint_attr) is None and getattr(args, "config", None) is None:
         setattr(args, endpoint_attr,
                 DEFAULT_ENDPOINT if args.secure is None else DEFAULT_SECURE_ENDPOINT)
     if args.secure is None:
@@ -48,9 +49,6 @@ def security_from_args(args: argparse.Namespace, identity: str,
             raise MissionError("--identity names a certificate of the lab PKI: give --secure "
                                "DIR as well")
         return None
-    if getattr(args, "config", None) is not None:
-        raise MissionError("give --config or --secure, not both (a Zenoh config file is "
-                           "used as it is)")
     return Security.from_directory(args.secure, args.identity or identity)
 
 

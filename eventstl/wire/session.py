@@ -104,36 +104,34 @@ def session_config(
     security: Security | None = None,
 ) -> zenoh.Config:
     """The zenoh.Config `open_session` uses; see there. Bad settings raise MissionError."""
-    if config_file is not None and security is not None:
-        raise MissionError("a Zenoh config file is used as it is: give it or the lab PKI "
-                           "(--secure), not both", str(config_file))
-    if config_file is not None:
-        try:
-            return zenoh.Config.from_file(str(config_file))
-        except zenoh.ZError as error:
-            raise MissionError(f"bad Zenoh config: {zenoh_reason(error)}", str(config_file)) \
-                from None
     if mode not in MODES:
         raise MissionError(f"Zenoh mode must be one of {', '.join(MODES)}, got {mode!r}")
     listen_endpoints = _endpoint_list(listen)
     connect_endpoints = _endpoint_list(connect)
-    default_endpoint = DEFAULT_ENDPOINT if security is None else DEFAULT_SECURE_ENDPOINT
-    if mode == "router" and listen_endpoints is None:
-        listen_endpoints = [default_endpoint]
-    if mode != "router" and connect_endpoints is None:
-        connect_endpoints = [default_endpoint]
-    settings: dict[str, Any] = {
-        "mode": mode,
-        "scouting/multicast/enabled": multicast_scouting,
-    }
-    if not multicast_scouting:
-        # Nothing to discover: without this a router waits 0.5 s for scouting replies on open.
-        settings["scouting/delay"] = 0
+    settings: dict[str, Any] = {}
+    if config_file is None:
+        default_endpoint = DEFAULT_ENDPOINT if security is None else DEFAULT_SECURE_ENDPOINT
+        if mode == "router" and listen_endpoints is None:
+            listen_endpoints = [default_endpoint]
+        if mode != "router" and connect_endpoints is None:
+            connect_endpoints = [default_endpoint]
+        settings["mode"] = mode
+        settings["scouting/multicast/enabled"] = multicast_scouting
+        if not multicast_scouting:
+            # Nothing to discover: else a router waits 0.5 s for scouting replies on open.
+            settings["scouting/delay"] = 0
+        config = zenoh.Config()
+    else:
+        try:
+            config = zenoh.Config.from_file(str(config_file))
+        except zenoh.ZError as error:
+            raise MissionError(f"bad Zenoh config: {zenoh_reason(error)}", str(config_file)) \
+                from None
     if listen_endpoints is not None:
         settings["listen/endpoints"] = listen_endpoints
     if connect_endpoints is not None:
         settings["connect/endpoints"] = connect_endpoints
-    if mode == "client":
+    if mode == "client" and (config_file is None or connect_timeout_s is not None):
         waits_forever = connect_timeout_s is None
         settings["connect/timeout_ms"] = -1 if waits_forever else int(connect_timeout_s * 1000)
         settings["connect/exit_on_failure"] = not waits_forever
@@ -143,7 +141,6 @@ def session_config(
         _check_tls_endpoints(listen_endpoints)
         _check_tls_endpoints(connect_endpoints)
         settings.update(security.settings())
-    config = zenoh.Config()
     for key, value in settings.items():
         try:
             config.insert_json5(key, json.dumps(value))
@@ -171,9 +168,11 @@ def open_session(
     `connect_timeout_s` is given, then raises ZenohUnavailable when it expires. `lease_ms`
     shortens how long others take to notice this process froze (Zenoh's default is 10 s).
     With `security` the session speaks TLS with mutual certificate authentication only
-    (default endpoint tls/127.0.0.1:7447). A JSON5 `config_file`, if given, is used as it is
-    and every other argument is ignored. Bad settings raise MissionError; unreachable or busy
-    endpoints, and a peer that refuses our certificate, raise ZenohUnavailable.
+    (default endpoint tls/127.0.0.1:7447). A JSON5 `config_file`, if given, is the base the
+    arguments given overlay (endpoints, lease, timeout, security; its mode and scouting are
+    kept, and no default endpoint replaces its own). Bad settings raise MissionError;
+    unreachable or busy endpoints, and a peer that refuses our certificate, raise
+    ZenohUnavailable.
     """
     config = session_config(
         mode,
@@ -199,7 +198,7 @@ def open_client(
     lease_ms: int | None = None,
     security: Security | None = None,
 ) -> zenoh.Session | None:
-    """A client session on `connect` (or as the Zenoh `config_file` says, used as it is), or
+    """A client session on `connect` (over what the Zenoh `config_file` says), or
     None if no router answers within `timeout_s`. Bad settings raise MissionError."""
     try:
         return open_session("client", connect=connect, config_file=config_file,
