@@ -75,6 +75,29 @@ VIOLATION_KINDS = frozenset({FeedbackKind.SPEC_VIOLATED, FeedbackKind.DEADLINE_M
 """Planner feedback that means the run has violated its mission: `base` then exits 1."""
 
 
+@dataclass(frozen=True)
+class FeedbackRecord:
+    """One run-time feedback record of the planner or a controller: at mission time `t` (s),
+    about `items`, naming the `robots` and `events` involved."""
+
+    t: float
+    kind: FeedbackKind
+    items: tuple[str, ...]
+    message: str
+    robots: tuple[str, ...] = ()
+    events: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, object]:
+        """The record as JSON data (the wire payload without its version; `events` only when
+        some are named)."""
+        record: dict[str, object] = {"t": float(self.t), "kind": self.kind.value,
+                                     "items": list(self.items), "robots": list(self.robots),
+                                     "message": self.message}
+        if self.events:
+            record["events"] = list(self.events)
+        return record
+
+
 class Severity(str, Enum):
     """How much an a-priori finding matters: a warning fails `check --strict`."""
 

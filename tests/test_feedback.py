@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from eventstl.feedback import VIOLATION_KINDS, FeedbackKind
-from eventstl.wire.messages import decode, encode, feedback_payload
+from eventstl.feedback import VIOLATION_KINDS, FeedbackKind, FeedbackRecord
+from eventstl.wire.messages import decode, encode, feedback_from_record, feedback_payload
 
 
 def test_a_kind_prints_and_serialises_as_its_plain_string():
@@ -28,3 +28,13 @@ def test_every_kind_is_a_distinct_snake_case_string():
     values = [kind.value for kind in FeedbackKind]
     assert len(set(values)) == len(values)
     assert all(value == value.lower() and " " not in value for value in values)
+
+
+def test_a_run_time_record_becomes_a_valid_wire_payload_naming_events_only_when_some():
+    record = FeedbackRecord(2.5, FeedbackKind.EVENT_RISK, ("goal",), "if alarm ...",
+                            events=("alarm",))
+    payload = decode("feedback", encode("feedback", feedback_from_record(record)))
+    assert payload == {"v": 1, "t": 2.5, "kind": "event_risk", "items": ["goal"], "robots": [],
+                       "events": ["alarm"], "message": "if alarm ..."}
+    plain = FeedbackRecord(1.0, FeedbackKind.DEADLOCK, ("go",), "stuck", robots=("r1", "r2"))
+    assert set(plain.to_dict()) == {"t", "kind", "items", "robots", "message"}

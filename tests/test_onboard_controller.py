@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.onboard.cbf import TemplateSettings
 from eventstl.onboard.controller import (
     STATUS_IDLE,
@@ -75,7 +76,7 @@ def run_closed_loop(
     propositions = {prop.name: prop for prop in abstraction.propositions}
     reached: dict[str, float] = {}
     statuses: list[str] = []
-    feedback: list[dict] = []
+    feedback: list[FeedbackRecord] = []
     safety_slack = 0.0
     detours = 0
     min_distance = math.inf
@@ -228,13 +229,13 @@ def test_conflicting_goals_give_the_least_violating_command_and_feedback():
     assert result.status == STATUS_RELAXED
     assert result.slack > 0.1
     assert np.all(np.abs(result.u) <= np.array([0.7, 0.7, 0.5]) + 1e-6)
-    kinds = {record["kind"]: record for record in result.feedback}
-    assert kinds["qp_infeasible"]["items"] == ["east", "west"]
-    unreachable = [r for r in result.feedback if r["kind"] == "deadline_unreachable"]
-    assert sorted(r["items"][0] for r in unreachable) == ["east", "west"]
+    kinds = {record.kind: record for record in result.feedback}
+    assert kinds[FeedbackKind.QP_INFEASIBLE].items == ("east", "west")
+    unreachable = [r for r in result.feedback if r.kind == FeedbackKind.DEADLINE_UNREACHABLE]
+    assert sorted(r.items[0] for r in unreachable) == ["east", "west"]
     for record in result.feedback:
-        assert set(record) == {"t", "kind", "items", "robots", "message"}
-        assert record["robots"] == ["r1"] and record["t"] == 0.5
+        assert set(record.to_dict()) == {"t", "kind", "items", "robots", "message"}
+        assert record.robots == ("r1",) and record.t == 0.5
     # Reported once, not every tick, while nothing changes.
     assert controller.step(0.6, x, plan).feedback == []
 
@@ -253,11 +254,11 @@ def test_reachable_goal_gives_no_deadline_feedback_until_time_runs_out():
     assert controller.step(0.0, x, plan).feedback == []
     # 2.5 m to go at (optimistically) hypot(0.5, 0.5) m/s needs 3.5 s: at t = 6.2, 3.8 s
     # remain; at t = 7, 3 s.
-    assert "deadline_unreachable" not in [r["kind"] for r in controller.step(6.2, x, plan).feedback]
-    late = [
-        r for r in controller.step(7.0, x, plan).feedback if r["kind"] == "deadline_unreachable"
-    ]
-    assert len(late) == 1 and late[0]["items"] == ["go"]
+    assert FeedbackKind.DEADLINE_UNREACHABLE not in [
+        r.kind for r in controller.step(6.2, x, plan).feedback]
+    late = [r for r in controller.step(7.0, x, plan).feedback
+            if r.kind == FeedbackKind.DEADLINE_UNREACHABLE]
+    assert len(late) == 1 and late[0].items == ("go",)
 
 
 def test_separation_is_shared_half_and_half():
@@ -350,7 +351,7 @@ def test_non_finite_state_stops_the_robot_and_says_why():
     result = controller.step(0.1, bad, plan)
     assert result.status == STATUS_STOPPED
     assert not result.u.any() and result.wheel_mm_s == (0, 0)
-    assert result.feedback[0]["kind"] == "controller_stopped"
+    assert result.feedback[0].kind == FeedbackKind.CONTROLLER_STOPPED
     assert controller.step(0.2, x, plan).status == STATUS_OK  # recovers on a good state
 
 
@@ -375,7 +376,7 @@ def test_a_solver_that_gives_up_stops_the_robot():
     ]
     result = controller.step(0.0, x, plan)
     assert result.status == STATUS_STOPPED and not result.u.any()
-    assert "PIQP_MAX_ITER_REACHED" in result.feedback[0]["message"]
+    assert "PIQP_MAX_ITER_REACHED" in result.feedback[0].message
     assert result.active_items == ("go", "avoid")
 
 
@@ -489,10 +490,10 @@ def test_a_deadlock_that_cannot_be_resolved_is_reported_before_the_deadline():
         )
     )
     run = run_closed_loop(mission, duration=15.0)
-    records = [record for record in run["feedback"] if record["kind"] == "deadlock"]
+    records = [record for record in run["feedback"] if record.kind == FeedbackKind.DEADLOCK]
     assert len(records) == 1
-    assert records[0]["robots"] == ["r1", "r2"] and records[0]["items"] == ["go1"]
-    assert records[0]["t"] < 12.0
+    assert records[0].robots == ("r1", "r2") and records[0].items == ("go1",)
+    assert records[0].t < 12.0
     validate("feedback", feedback_from_record(records[0]))
     assert run["min_distance"] >= 0.5
     assert run["safety_slack"] <= ControllerSettings().slack_tolerance

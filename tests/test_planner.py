@@ -13,6 +13,7 @@ import pytest
 from eventstl.base_station.automaton import build_product
 from eventstl.base_station.obligations import Obligations
 from eventstl.base_station.planner import Planner
+from eventstl.feedback import FeedbackKind
 from eventstl.geometry import Disk
 from eventstl.spec.abstraction import HOLD, REACH, Proposition, abstract
 from eventstl.spec.ast import EventRef
@@ -197,7 +198,7 @@ def test_bounded_always_is_vacuous_after_its_window(planner_for) -> None:
     planner.step(0.0, state_of(mission), {})
     close = state_of(mission, r2=(0.2, 0.0, 0.0))
     plan = planner.step(3.0, close, {})
-    assert not any(record["kind"] == "spec_violated" for record in plan.feedback)
+    assert not any(record.kind == FeedbackKind.SPEC_VIOLATED for record in plan.feedback)
     assert "goal" in props_of(plan, "r1")
     assert "apart" not in props_of(plan, "r1"), "no CBF for a window that has closed"
 
@@ -226,19 +227,20 @@ def test_event_that_would_leave_too_little_time_is_reported_once(planner_for) ->
     planner = planner_for(mission, disk_oracle)
     x = state_of(mission)
     feedback = planner.step(0.0, x, {"alarm": False}).feedback
-    records = [record for record in feedback if record["kind"] == "event_risk"]
+    records = [record for record in feedback if record.kind == FeedbackKind.EVENT_RISK]
     assert len(records) == 1
-    assert records[0]["events"] == ["alarm"] and records[0]["items"] == ["goal", "react"]
-    assert "if alarm is sensed now" in records[0]["message"]
+    assert records[0].events == ("alarm",) and records[0].items == ("goal", "react")
+    assert "if alarm is sensed now" in records[0].message
     later = planner.step(1.0, x, {"alarm": False}).feedback
-    assert not [r for r in later if r["kind"] == "event_risk"], "reported on change, not every tick"
+    assert not [r for r in later if r.kind == FeedbackKind.EVENT_RISK], \
+        "reported on change, not every tick"
 
 
 def test_event_with_time_to_spare_is_not_reported(planner_for) -> None:
     mission = parse_mission_text(RISK_MISSION.format(goal_deadline=30))
     planner = planner_for(mission, disk_oracle)
     plan = planner.step(0.0, state_of(mission), {"alarm": False})
-    assert not [r for r in plan.feedback if r["kind"] == "event_risk"]
+    assert not [r for r in plan.feedback if r.kind == FeedbackKind.EVENT_RISK]
 
 
 def test_reactions_are_not_pursued_before_their_event(planner_for) -> None:

@@ -28,7 +28,7 @@ import numpy as np
 
 from eventstl.base_station.automaton import Automaton, Edge, ProductAutomaton, set_bits
 from eventstl.base_station.obligations import Obligations, Window
-from eventstl.feedback import FeedbackKind
+from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.geometry import REACH_MARGIN_M, Disk, arrival_margin_m, disk_travel_m
 from eventstl.spec.abstraction import (
     COND,
@@ -77,7 +77,7 @@ class Plan:
     state: tuple[int, ...]
     next: tuple[int, ...]
     active: tuple[Activation, ...]
-    feedback: tuple[dict, ...]
+    feedback: tuple[FeedbackRecord, ...]
 
 
 def _has_disjunction(formula: Temporal) -> bool:
@@ -340,7 +340,7 @@ class Planner:
         """Advance to mission time t (s) with stacked state x and the sensed events."""
         h_values = self._predicate_values.values(x)
         h = h_values.tolist()
-        feedback: list[dict] = []
+        feedback: list[FeedbackRecord] = []
         for index in self._tracked:
             prop = self._props[index]
             trigger = self._triggers[index](events, h)
@@ -374,7 +374,7 @@ class Planner:
             active = self._last_key[2]  # the same objects: listeners can tell by identity
         return Plan(t, self._seq, self.state, next_state, active, tuple(feedback))
 
-    def _advance(self, valuation: int, t: float, feedback: list[dict]) -> None:
+    def _advance(self, valuation: int, t: float, feedback: list[FeedbackRecord]) -> None:
         """Move every component along an enabled edge (the one aimed for, if enabled)."""
         for number, automaton in enumerate(self._automata):
             state = self._state[number]
@@ -392,19 +392,16 @@ class Planner:
             distance = self._distance[number]
             self._state[number] = min(enabled, key=lambda dst: (distance[dst], dst != state))
 
-    def _violation_feedback(self, t: float, number: int, valuation: int) -> dict:
+    def _violation_feedback(self, t: float, number: int, valuation: int) -> FeedbackRecord:
         items = self.product.components[number].items
         false_holds = sorted({prop.item for prop, bit in zip(self._props, self._bits, strict=True)
                               if prop.kind == HOLD and prop.item in items
                               and not valuation >> bit & 1})
-        return {
-            "t": t,
-            "kind": FeedbackKind.SPEC_VIOLATED,
-            "items": false_holds or list(items),
-            "robots": [],
-            "message": f"no transition of the automaton of {', '.join(items)} allows the "
-            "current valuation: the run has violated the spec",
-        }
+        return FeedbackRecord(
+            t, FeedbackKind.SPEC_VIOLATED, tuple(false_holds or items),
+            f"no transition of the automaton of {', '.join(items)} allows the current "
+            "valuation: the run has violated the spec",
+        )
 
     def _choose(self, valuation: int) -> list[tuple[int, int] | None]:
         """Per component, the (destination, required mask) to aim for (module docstring)."""
@@ -556,17 +553,17 @@ class Planner:
         # A required REACH proposition with nothing open keeps mu holding for one more window.
         return Window(t_int=t, start=t + prop.a, end=t + prop.b)
 
-    def _missed_feedback(self, t: float, prop: Proposition, missed: list[float]) -> dict:
+    def _missed_feedback(
+        self, t: float, prop: Proposition, missed: list[float]
+    ) -> FeedbackRecord:
         when = ", ".join(f"{instant:.1f}" for instant in missed[:3])
         more = "" if len(missed) <= 3 else f" and {len(missed) - 3} more"
-        return {
-            "t": t,
-            "kind": FeedbackKind.DEADLINE_MISSED,
-            "items": [prop.item],
-            "robots": list(prop.robots),
-            "message": f"{prop.item}: the obligation opened at t = {when}{more} s "
-            f"passed its deadline (+{prop.b:g} s) unmet",
-        }
+        return FeedbackRecord(
+            t, FeedbackKind.DEADLINE_MISSED, (prop.item,),
+            f"{prop.item}: the obligation opened at t = {when}{more} s passed its deadline "
+            f"(+{prop.b:g} s) unmet",
+            robots=tuple(prop.robots),
+        )
 
 
     def _goal_disk(self, prop: Proposition) -> Disk | None:
@@ -578,7 +575,9 @@ class Planner:
             return shape
         return None
 
-    def _event_risks(self, t: float, x: np.ndarray, events: Mapping[str, bool]) -> list[dict]:
+    def _event_risks(
+        self, t: float, x: np.ndarray, events: Mapping[str, bool]
+    ) -> list[FeedbackRecord]:
         """Feedback for each event that, sensed now, would leave a robot too little time.
 
         For every event that is off, each robot's open REACH obligations plus those the event
@@ -608,18 +607,15 @@ class Planner:
                     risky.setdefault(event, []).extend(item for _, _, item in robot_goals)
         newly = frozenset(risky) - self._risky
         self._risky = frozenset(risky)
-        records = []
+        records: list[FeedbackRecord] = []
         for event in sorted(newly):
             items = sorted(set(risky[event]))
-            records.append({
-                "t": t,
-                "kind": FeedbackKind.EVENT_RISK,
-                "items": items,
-                "robots": [],
-                "events": [event],
-                "message": f"if {event} is sensed now the spec may be violated: "
-                f"{', '.join(items)} cannot all be met in time at maximum speed",
-            })
+            records.append(FeedbackRecord(
+                t, FeedbackKind.EVENT_RISK, tuple(items),
+                f"if {event} is sensed now the spec may be violated: {', '.join(items)} "
+                "cannot all be met in time at maximum speed",
+                events=(event,),
+            ))
         return records
 
     def _goals(

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from eventstl.feedback import FeedbackKind
+from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.geometry import REACH_MARGIN_M, Disk, disk_travel_m
 from eventstl.onboard.cbf import (
     TemplateSettings,
@@ -93,7 +93,7 @@ class ControlResult:
     wheel_mm_s: tuple[int, int] | None
     status: str
     slack: float
-    feedback: list[dict]
+    feedback: list[FeedbackRecord]
     active_items: tuple[str, ...]
     safety_slack: float = 0.0
     detour: bool = False
@@ -363,7 +363,7 @@ class RobotController:
         x = np.asarray(x, dtype=float)
         if x.shape != (self._state_size,):
             raise ValueError(f"state has shape {x.shape}, expected ({self._state_size},)")
-        feedback: list[dict] = []
+        feedback: list[FeedbackRecord] = []
         if not np.isfinite(x).all():
             return self._stop(t, "state is not finite", feedback, ())
         own = x[self._slice]
@@ -459,7 +459,7 @@ class RobotController:
             rows=count,
         )
 
-    def _deadlock_verdict(self, t: float, feedback: list[dict]) -> DeadlockVerdict:
+    def _deadlock_verdict(self, t: float, feedback: list[FeedbackRecord]) -> DeadlockVerdict:
         """Whether to detour this tick, with a `deadlock` record when a detour has failed."""
         if self._deadlock is None:
             return CLEAR
@@ -471,20 +471,14 @@ class RobotController:
         if verdict.report:
             items = sorted({item for item, _ in self._goals})
             blockers = [self._robot_names[k] for k in sorted(self._blockers)]
-            feedback.append(
-                {
-                    "t": t,
-                    "kind": FeedbackKind.DEADLOCK,
-                    "items": items,
-                    "robots": [self.robot_name, *blockers],
-                    "message": (
-                        f"{self.robot_name} has made no progress towards {', '.join(items)} "
-                        f"for {verdict.stalled_s:.1f} s, held back by "
-                        f"{', '.join(blockers) or 'its safety constraints'}, and has "
-                        f"{max(self._spare_s, 0.0):.1f} s to spare before its deadline"
-                    ),
-                }
-            )
+            feedback.append(FeedbackRecord(
+                t, FeedbackKind.DEADLOCK, tuple(items),
+                f"{self.robot_name} has made no progress towards {', '.join(items)} for "
+                f"{verdict.stalled_s:.1f} s, held back by "
+                f"{', '.join(blockers) or 'its safety constraints'}, and has "
+                f"{max(self._spare_s, 0.0):.1f} s to spare before its deadline",
+                robots=(self.robot_name, *blockers),
+            ))
         return verdict
 
     def _row_reach(self, share: float) -> float:
@@ -514,7 +508,7 @@ class RobotController:
         activation: Activation,
         term: _Term,
         control_matrix: np.ndarray,
-        feedback: list[dict],
+        feedback: list[FeedbackRecord],
     ) -> None:
         """One REACH predicate's row, its goal for the nominal command and its deadline check."""
         h, gradient, own_gradient, offset = self._evaluate(term)
@@ -647,7 +641,7 @@ class RobotController:
         h: float,
         gradient: np.ndarray,
         offset: float,
-        feedback: list[dict],
+        feedback: list[FeedbackRecord],
     ) -> None:
         """Feedback when the predicate's set is farther than the robot can go before t_int + b.
 
@@ -680,22 +674,16 @@ class RobotController:
             return
         # Reported once until the deadline is reachable again, not once per re-anchored window.
         self._reported_deadlines.add(key)
-        feedback.append(
-            {
-                "t": t,
-                "kind": FeedbackKind.DEADLINE_UNREACHABLE,
-                "items": [activation.item],
-                "robots": [self.robot_name],
-                "message": (
-                    f"{self.robot_name} needs at least {needed:.2f} s to satisfy "
-                    f"{activation.item} ({activation.prop}) but only {max(remaining, 0.0):.2f} s "
-                    "remain at its bounded speed"
-                ),
-            }
-        )
+        feedback.append(FeedbackRecord(
+            t, FeedbackKind.DEADLINE_UNREACHABLE, (activation.item,),
+            f"{self.robot_name} needs at least {needed:.2f} s to satisfy {activation.item} "
+            f"({activation.prop}) but only {max(remaining, 0.0):.2f} s remain at its bounded "
+            "speed",
+            robots=(self.robot_name,),
+        ))
 
     def _report_violation(
-        self, t: float, slack: np.ndarray, count: int, feedback: list[dict]
+        self, t: float, slack: np.ndarray, count: int, feedback: list[FeedbackRecord]
     ) -> None:
         tolerance = self.settings.slack_tolerance
         if self.composition == "rows":
@@ -706,35 +694,24 @@ class RobotController:
         if violated_items == self._violated_items:
             return
         self._violated_items = violated_items
-        feedback.append(
-            {
-                "t": t,
-                "kind": FeedbackKind.QP_INFEASIBLE,
-                "items": list(violated_items),
-                "robots": [self.robot_name],
-                "message": (
-                    f"{self.robot_name} cannot satisfy the CBFs of {', '.join(violated_items)} "
-                    f"within its input bounds (largest violation {float(slack.max()):.3g}); "
-                    "using the least-violating command"
-                ),
-            }
-        )
+        feedback.append(FeedbackRecord(
+            t, FeedbackKind.QP_INFEASIBLE, violated_items,
+            f"{self.robot_name} cannot satisfy the CBFs of {', '.join(violated_items)} within "
+            f"its input bounds (largest violation {float(slack.max()):.3g}); using the "
+            "least-violating command",
+            robots=(self.robot_name,),
+        ))
 
     def _stop(
-        self, t: float, reason: str, feedback: list[dict], items: tuple[str, ...]
+        self, t: float, reason: str, feedback: list[FeedbackRecord], items: tuple[str, ...]
     ) -> ControlResult:
         self._speed_m_s = 0.0
         if reason != self._stopped_reason:
             self._stopped_reason = reason
-            feedback.append(
-                {
-                    "t": t,
-                    "kind": FeedbackKind.CONTROLLER_STOPPED,
-                    "items": list(items),
-                    "robots": [self.robot_name],
-                    "message": f"{self.robot_name} stopped: {reason}",
-                }
-            )
+            feedback.append(FeedbackRecord(
+                t, FeedbackKind.CONTROLLER_STOPPED, items, f"{self.robot_name} stopped: {reason}",
+                robots=(self.robot_name,),
+            ))
         return ControlResult(
             u=self._zero.copy(),
             wheel_mm_s=self.model.wheel_mm_s(self._zero),

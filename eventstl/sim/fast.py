@@ -165,7 +165,9 @@ def run_fast(
                     recorder.write(FEEDBACK_TOPIC, record, log_time(t))
                 commands.append(u)
                 recorder.write(robot_state_topic(robot.name),
-                               robot_state_payload(t, *pose, mode, None, feedback), log_time(t))
+                               robot_state_payload(t, *pose, mode, None,
+                                                   [record.to_dict() for record in feedback]),
+                               log_time(t))
                 if not world.is_ideal:
                     recorder.write(truth_topic(robot.name),
                                    truth_payload(t, *sim.truth[index]), log_time(t))

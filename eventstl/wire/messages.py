@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from eventstl.feedback import FeedbackKind
+from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.spec.abstraction import Abstraction, Activation, Proposition, abstract
 from eventstl.spec.ast import Mission
 from eventstl.spec.mission import parse_mission_text
@@ -637,10 +637,9 @@ def feedback_payload(
             "message": message}
 
 
-def feedback_from_record(record: Mapping[str, Any]) -> dict[str, Any]:
-    """The wire payload of a feedback record from the planner or a controller (which carry
-    `t`, `kind`, `items`, `message` and may add `robots`, `events`)."""
-    return {"v": WIRE_VERSION, **record}
+def feedback_from_record(record: FeedbackRecord) -> dict[str, Any]:
+    """The wire payload of a feedback record from the planner or a controller."""
+    return {"v": WIRE_VERSION, **record.to_dict()}
 
 
 def estop_payload(stop: bool) -> dict[str, Any]:
