@@ -52,9 +52,11 @@ from foxglove.messages import (
 )
 
 from eventstl.base_station.core import CompiledMission
+from eventstl.feedback import VIOLATION_KINDS, FeedbackKind
+from eventstl.geometry import CREATE2_BODY_RADIUS_M, Disk
 from eventstl.spec.abstraction import HOLD, REACH, Proposition
 from eventstl.spec.ast import Num, Predicate, StateVar
-from eventstl.spec.predicates import LARGEST_VALUE, Disk, Separation
+from eventstl.spec.predicates import LARGEST_VALUE, Separation
 
 SCENE_TOPIC = "/scene"
 TF_TOPIC = "/tf"
@@ -62,7 +64,6 @@ LOG_TOPIC = "/log"
 STATUS_TOPIC = "/status"
 WORLD_FRAME = "world"
 
-ROBOT_RADIUS_M = 0.17
 """A Create 2 is 34 cm across."""
 ROBOT_HEIGHT_M = 0.09
 REGION_HEIGHT_M = 0.01
@@ -71,8 +72,7 @@ HALF_PLANE_MARGIN_M = 2.0
 LINE_WIDTH_M = 0.03
 LABEL_SIZE_M = 0.15
 
-ERROR_FEEDBACK = frozenset({"spec_violated", "deadline_missed"})
-INFO_FEEDBACK = frozenset({"robot_rejoined"})
+INFO_FEEDBACK = frozenset({FeedbackKind.ROBOT_REJOINED})
 
 
 class RegionState(Enum):
@@ -329,12 +329,13 @@ class SceneFeed:
         """The body in the robot's own frame, so it moves with `/tf` between scene updates."""
         body = CylinderPrimitive(
             pose=_pose(0.0, 0.0, ROBOT_HEIGHT_M / 2),
-            size=Vector3(x=2 * ROBOT_RADIUS_M, y=2 * ROBOT_RADIUS_M, z=ROBOT_HEIGHT_M),
+            size=Vector3(x=2 * CREATE2_BODY_RADIUS_M, y=2 * CREATE2_BODY_RADIUS_M,
+                         z=ROBOT_HEIGHT_M),
             bottom_scale=1.0, top_scale=1.0, color=_colour(_ROBOT_RGBA),
         )
         heading = ArrowPrimitive(
-            pose=_pose(0.0, 0.0, ROBOT_HEIGHT_M + 0.01), shaft_length=0.7 * ROBOT_RADIUS_M,
-            shaft_diameter=0.03, head_length=0.3 * ROBOT_RADIUS_M, head_diameter=0.08,
+            pose=_pose(0.0, 0.0, ROBOT_HEIGHT_M + 0.01), shaft_length=0.7 * CREATE2_BODY_RADIUS_M,
+            shaft_diameter=0.03, head_length=0.3 * CREATE2_BODY_RADIUS_M, head_diameter=0.08,
             color=_colour(_HEADING_RGBA),
         )
         return SceneEntity(timestamp=stamp, frame_id=robot, id=f"robot/{robot}",
@@ -433,7 +434,7 @@ class SceneFeed:
 
     def _log(self, payload: dict[str, Any], log_time_ns: int) -> FoxgloveMessage:
         kind = payload["kind"]
-        level = (LogLevel.Error if kind in ERROR_FEEDBACK else
+        level = (LogLevel.Error if kind in VIOLATION_KINDS else
                  LogLevel.Info if kind in INFO_FEEDBACK else LogLevel.Warning)
         items = ", ".join(payload["items"])
         message = f"[{kind}]{' ' + items + ':' if items else ''} {payload['message']}"

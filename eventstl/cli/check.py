@@ -20,13 +20,13 @@ from rich.table import Table
 from rich.text import Text
 
 from eventstl.cli.interruptible import run_in_child
+from eventstl.feedback import Feedback, FeedbackKind, Severity
 from eventstl.spec.abstraction import COND, Abstraction, Proposition, abstract, condition_text
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
 
 if TYPE_CHECKING:
-    from eventstl.base_station.apriori import Feedback
     from eventstl.base_station.automaton import ProductAutomaton
 
 PROPOSITION_COLUMNS = ("name", "item", "kind", "window s", "trigger", "robots", "predicate")
@@ -90,7 +90,7 @@ def analyse(mission: Mission, abstraction: Abstraction, monolithic: bool, dot: b
     feedback = apriori_feedback(mission, abstraction, automaton)
     feedback_time_s = time.perf_counter() - start
     report = check_report(mission, abstraction, automaton, feedback, feedback_time_s)
-    warned = any(entry.severity == "warning" for entry in feedback)
+    warned = any(entry.severity == Severity.WARNING for entry in feedback)
     return report, automaton.to_dot() if dot else None, warned
 
 
@@ -103,7 +103,8 @@ def check_report(
 ) -> dict[str, Any]:
     """Everything `check` shows, as JSON-ready data (the `--json` output)."""
     realizable = next(
-        (entry.data["realizable"] for entry in feedback if entry.kind == "realizability"), None
+        (entry.data["realizable"] for entry in feedback
+         if entry.kind == FeedbackKind.REALIZABILITY), None
     )
     return {
         "mission": {

@@ -66,6 +66,7 @@ from eventstl.drivers.create2 import (
     RobotTripped,
 )
 from eventstl.drivers.deadman import Deadman, DeadmanError, DeadmanStatus
+from eventstl.feedback import FeedbackKind
 from eventstl.onboard.controller import ControllerSettings, RobotController
 from eventstl.onboard.journal import RunJournal
 from eventstl.onboard.limits import (
@@ -90,7 +91,6 @@ from eventstl.spec.errors import MissionError
 from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
-    RUN_ENDED_FEEDBACK,
     DropCounter,
     PlanBounds,
     encode,
@@ -101,6 +101,7 @@ from eventstl.wire.messages import (
     robot_state_payload,
 )
 from eventstl.wire.session import MISSION_QUERY_TIMEOUT_S, declare_json_subscriber, query_mission
+from eventstl.wire.watch import declare_alive_subscriber
 
 log = logging.getLogger(__name__)
 
@@ -109,8 +110,6 @@ ESTOP_LOCK_WAIT_S = 0.2
 """How long the estop callback waits for the loop to release the robot (it may be busy
 reconnecting); if it cannot, the latched estop stops the wheels on the next tick."""
 TICK_HISTORY = 4096
-POSE_SET_KIND = "pose_set"
-"""Feedback when an operator told the robot its pose (`eventstl pose` waits for it)."""
 
 
 def robot_mission(payload: dict[str, Any], robot_id: str) -> Mission:
@@ -228,7 +227,7 @@ class RobotAgent:
         self._skew = ClockSkew()
         self._bases: set[str] = set()
         self._bases_gone = False  # every base token went away since the mission was fetched
-        self._run_ended = False  # the base said it ended its run (RUN_ENDED_FEEDBACK)
+        self._run_ended = False  # the base said it ended its run (FeedbackKind.RUN_ENDED)
         self._mission_check_due = False  # a base came back: which run does it serve?
         self._base_run: dict[str, Any] | MissionError | None = None  # its answer
         self._estopped = False
@@ -262,8 +261,7 @@ class RobotAgent:
                                     self.drops),
             declare_json_subscriber(session, self.keys.feedback, "feedback",
                                     self._on_fleet_feedback, self.drops),
-            liveliness.declare_subscriber(self.keys.any_alive(ROLE_BASE), self._on_base_token,
-                                          history=True),
+            declare_alive_subscriber(session, self.keys, ROLE_BASE, self._on_base_token),
         ]
         if pose_source == "mocap":
             self._declared.append(declare_json_subscriber(
@@ -335,16 +333,13 @@ class RobotAgent:
         self._ticker.wake()
 
     def _on_fleet_feedback(self, _key: str, payload: dict[str, Any]) -> None:
-        if payload["kind"] == RUN_ENDED_FEEDBACK:
+        if payload["kind"] == FeedbackKind.RUN_ENDED:
             with self._lock:
                 self._run_ended = True
 
-    def _on_base_token(self, sample: zenoh.Sample) -> None:
-        base = self.keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}")
-        if base is None:
-            return
+    def _on_base_token(self, base: str, alive: bool) -> None:
         with self._lock:
-            if sample.kind == zenoh.SampleKind.PUT:
+            if alive:
                 self._run_ended = False
                 if self._bases_gone:
                     self._bases_gone = False
@@ -439,7 +434,7 @@ class RobotAgent:
             self._beat(released=driven and wheels == (0, 0))
         feedback = [self._feedback(t, kind, message) for kind, message in decision.feedback]
         if told_pose is not None:
-            feedback.append(self._feedback(t, POSE_SET_KIND, (
+            feedback.append(self._feedback(t, FeedbackKind.POSE_SET, (
                 f"{self.robot_id}'s odometry continues from the pose it was told: "
                 f"({told_pose[0]:.3f} m, {told_pose[1]:.3f} m, {told_pose[2]:.3f} rad)")))
         if result is not None:
@@ -600,7 +595,7 @@ class RobotAgent:
         return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
                 "re-entering its mode once the cause clears")
 
-    def _feedback(self, t: float, kind: str, message: str) -> dict[str, Any]:
+    def _feedback(self, t: float, kind: FeedbackKind, message: str) -> dict[str, Any]:
         return {**feedback_payload(t, kind, self._items, message), "robots": [self.robot_id]}
 
     # ---- shutdown ----------------------------------------------------------------------------
