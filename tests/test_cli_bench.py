@@ -1,10 +1,13 @@
-"""`eventstl bench`: finds the benchmarks beside the package and reports their results."""
+"""`eventstl bench`: finds the benchmarks in the package and reports their results."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
+import eventstl
 from eventstl.cli import main
+from eventstl.cli.bench import benchmark_names
 
 
 def test_bench_prep_prints_json_results(capsys) -> None:
@@ -20,3 +23,10 @@ def test_unknown_benchmark_is_bad_input(capsys) -> None:
     assert main(["bench", "--only", "nosuch"]) == 2
     error = capsys.readouterr().err
     assert "unknown benchmark 'nosuch'" in error and "prep" in error
+
+
+def test_the_benchmarks_and_their_missions_are_in_the_package() -> None:
+    assert {"prep", "control", "scale", "latency"} <= set(benchmark_names())
+    examples = Path(eventstl.__file__).parent / "examples"
+    assert (examples / "paper_multi.yaml").is_file()
+    assert (examples / "paper_physical.yaml").is_file()

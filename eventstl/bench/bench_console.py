@@ -11,9 +11,8 @@ Python before its put: the console's session is already open.
 from __future__ import annotations
 
 import asyncio
-import importlib.util
+import importlib
 import time
-from pathlib import Path
 
 from eventstl.base_station.core import compile_mission
 from eventstl.cli.console_app import ConsoleApp, ConsoleLink
@@ -25,12 +24,8 @@ TRIALS = 5
 
 
 def _latency_bench():
-    """bench_latency beside this file: its stack and timing helpers."""
-    path = Path(__file__).with_name("bench_latency.py")
-    spec = importlib.util.spec_from_file_location("eventstl_bench_latency_for_console", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """bench_latency: its stack and timing helpers."""
+    return importlib.import_module("eventstl.bench.bench_latency")
 
 
 def _trial(latency, compiled) -> float:

@@ -30,7 +30,8 @@ ROBOTS = (2, 4, 8, 16, 32)
 TOUR_STOPS = (15, 40)
 MONOLITHIC_BUDGET_S = 60.0
 SIM_BUDGET_S = 600.0
-FIGURE = Path(__file__).resolve().parents[1] / "docs" / "scale.png"
+FIGURE = Path("docs") / "scale.png"
+"""Written under the current folder: run from the checkout's root to update the README's."""
 
 
 @dataclass
