@@ -16,6 +16,7 @@ from eventstl.base_station.planner import Planner
 from eventstl.spec.abstraction import HOLD, REACH, Proposition, abstract
 from eventstl.spec.ast import EventRef
 from eventstl.spec.mission import load_mission, parse_mission_text
+from eventstl.spec.monitor import Trace, evaluate
 from eventstl.spec.predicates import Disk
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -259,3 +260,62 @@ def test_a_met_reaction_keeps_its_plan_while_the_event_stays_on(planner_for) -> 
     plans = [planner.step(4.0 + 0.1 * step, at_exit, {"alarm": True}) for step in range(30)]
     assert all("psi3" in props_of(plan, "r1") for plan in plans), "r1 is held at the exit"
     assert len({plan.seq for plan in plans}) <= 2, "no new plan every tick"
+
+
+# --- deadline_missed agrees with the verdict -----------------------------------------------
+
+GRAZED_GOAL = """\
+name: grazed
+robots:
+  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.5, 0.5, 0.5]}
+spec: |
+  goal: F[0,4] dist(r1, [2, 0]) < 0.5
+"""
+
+
+def _missed_and_verdict(planner_for, poses_s: list[tuple[float, float, float]]
+                        ) -> tuple[list[dict], bool]:
+    """Run the base's planner on robot states (sent at s, x m, arriving at the base at t) and
+    `evaluate` on the same states at their own times: the base's deadline_missed records and
+    the verdict."""
+    mission = parse_mission_text(GRAZED_GOAL)
+    planner = planner_for(mission, trusting_oracle)
+    missed = []
+    by_arrival = sorted(poses_s, key=lambda pose: pose[2])
+    pose, pose_t = np.zeros(3), {}
+    for step in range(61):
+        t = 0.1 * step
+        for sent_s, x_m, arrival_s in by_arrival:
+            if arrival_s <= t + 1e-9:
+                pose, pose_t = np.array([x_m, 0.0, 0.0]), {"r1": sent_s}
+        plan = planner.step(t, pose, {}, pose_t)
+        missed += [record for record in plan.feedback if record["kind"] == "deadline_missed"]
+    times = np.array([sent_s for sent_s, _, _ in poses_s])
+    states = np.array([[x_m, 0.0, 0.0] for _, x_m, _ in poses_s])
+    verdict = evaluate(mission, Trace(times_s=times, states=states, events={}))
+    return missed, verdict.items["goal"].satisfied
+
+
+def test_a_goal_met_inside_the_arrival_margin_is_not_reported_missed(planner_for) -> None:
+    # h = 0.02 m at 3 s: met by the spec (verify), short of the planner's 0.05 m arrival margin
+    states = [(0.1 * k, min(0.1 * k * 0.5, 1.52), 0.1 * k) for k in range(61)]
+    missed, satisfied = _missed_and_verdict(planner_for, states)
+    assert satisfied
+    assert missed == []
+
+
+def test_a_goal_met_just_before_the_deadline_but_heard_after_it_is_not_missed(planner_for
+                                                                               ) -> None:
+    # inside at 3.9 s (deadline 4 s), every state reaching the base 0.3 s after it was sent
+    states = [(0.1 * k, 0.0 if k < 39 else 1.8, 0.1 * k + 0.3) for k in range(61)]
+    missed, satisfied = _missed_and_verdict(planner_for, states)
+    assert satisfied
+    assert missed == []
+
+
+def test_a_goal_never_met_is_reported_missed_once(planner_for) -> None:
+    states = [(0.1 * k, 1.4, 0.1 * k + 0.3) for k in range(61)]
+    missed, satisfied = _missed_and_verdict(planner_for, states)
+    assert not satisfied
+    assert len(missed) == 1 and missed[0]["items"] == ["goal"]
+    assert 4.0 < missed[0]["t"] <= 4.0 + 0.3 + 0.1 + 1e-9, "reported once the states are late"

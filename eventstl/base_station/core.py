@@ -7,6 +7,7 @@ clock and the transport differ (the Crazyswarm sim/real switch).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -78,6 +79,8 @@ class BaseStationCore:
         self.poses = np.array([value for robot in self.mission.robots for value in robot.start])
         self._pose_slices = {robot.name: slice(3 * k, 3 * k + 3)
                              for k, robot in enumerate(self.mission.robots)}
+        self.pose_t: dict[str, float] = {}
+        """Mission time (s) each robot's pose was taken, where its state said."""
         self._events_changed = True
         self.held: frozenset[str] = frozenset()
         self._held_changed = False
@@ -102,12 +105,16 @@ class BaseStationCore:
             self._events_changed = True
         return True
 
-    def robot_state(self, robot: str, x_m: float, y_m: float, theta_rad: float) -> bool:
-        """Record a robot's latest pose; False for a robot not in the mission."""
+    def robot_state(self, robot: str, x_m: float, y_m: float, theta_rad: float,
+                    t_s: float | None = None) -> bool:
+        """Record a robot's latest pose, taken at mission time `t_s` (s; None: now); False for
+        a robot not in the mission."""
         where = self._pose_slices.get(robot)
         if where is None:
             return False
         self.poses[where] = (x_m, y_m, theta_rad)
+        if t_s is not None and math.isfinite(t_s):
+            self.pose_t[robot] = t_s
         return True
 
     def hold_robot(self, robot: str, held: bool) -> None:
@@ -119,7 +126,7 @@ class BaseStationCore:
 
     def tick(self, t: float) -> BaseTick:
         """Plan at mission time t (s) and return the payloads due now."""
-        decision = self.planner.step(t, self.poses, self.events)
+        decision = self.planner.step(t, self.poses, self.events, self.pose_t or None)
         plan = None
         if (decision.seq != self._last_plan_seq or self._last_plan_t is None or self._held_changed
                 or t - self._last_plan_t >= PLAN_HEARTBEAT_S - HEARTBEAT_SLACK_S):

@@ -58,6 +58,9 @@ RISK_CHECK_PERIOD_S = 0.5
 """How often the planner asks "what if an event were sensed now?" (s)."""
 GOAL_MARGIN_M = 0.05
 """How far inside a goal disk a robot must get to count as arrived, for travel estimates."""
+MAX_EVIDENCE_LAG_S = 1.0
+"""Longest a missed deadline waits for the poses that could show it met (s): a robot whose
+states stop coming is reported by the base station as lost."""
 CHOICE_CACHE_SIZE = 4096
 """Joint choices remembered per (states, inputs, deadline order); cleared when full."""
 
@@ -239,6 +242,11 @@ class Planner:
         self._dynamic_mask = sum(1 << self._bits[index] for index, prop in enumerate(self._props)
                                  if index not in self._static.indices)
         self._obligations = [Obligations(prop) for prop in self._props]
+        self._judged = [Obligations(prop) for prop in self._props]
+        """The same obligations as `verify` judges them (mu is h >= 0, no arrival margin, at
+        the time the poses are from): what `deadline_missed` is reported from, so feedback
+        never contradicts the verdict."""
+        self._judged_t = [-math.inf] * len(self._props)
         self._triggers = [self._compile_trigger(prop) for prop in self._props]
         self._distance = []
         for automaton in self._automata:
@@ -344,17 +352,29 @@ class Planner:
             self._compatible_cache[required] = cached
         return cached
 
-    def step(self, t: float, x: np.ndarray, events: Mapping[str, bool]) -> Plan:
-        """Advance to mission time t (s) with stacked state x and the sensed events."""
+    def step(self, t: float, x: np.ndarray, events: Mapping[str, bool],
+             pose_t: Mapping[str, float] | None = None) -> Plan:
+        """Advance to mission time t (s) with stacked state x and the sensed events.
+
+        `pose_t`: the mission time (s) each robot's pose in x is from (default t); a deadline
+        is reported missed only once the poses of its robots are from after it (waiting at
+        most MAX_EVIDENCE_LAG_S), as `verify` judges each pose at its own time."""
         h_values = self._predicate_values.values(x)
         h = h_values.tolist()
         feedback: list[dict] = []
         for index in self._tracked:
             prop = self._props[index]
             trigger = self._triggers[index](events, h)
-            met = self._met(index, h)
-            missed = self._obligations[index].update(t, trigger, met)
-            if met or not self._obligations[index].is_open:
+            self._obligations[index].update(t, trigger, self._met(index, h))
+            judged_t = t
+            if pose_t is not None:
+                judged_t = max(min((pose_t.get(robot, t) for robot in prop.robots), default=t),
+                               t - MAX_EVIDENCE_LAG_S, self._judged_t[index])
+                judged_t = min(judged_t, t)
+            self._judged_t[index] = judged_t
+            met = all(h[i] >= 0.0 for i in prop.predicates)
+            missed = self._judged[index].update(judged_t, trigger, met)
+            if met or not self._judged[index].is_open:
                 self._missing.discard(index)
             if missed and index not in self._missing and prop.item not in self._disjunctive_items:
                 # One record per run of missed instants, not one per tick of a held trigger.
@@ -743,9 +763,11 @@ class Planner:
             raise ValueError(f"not a planner snapshot ({type(error).__name__}: {error})") \
                 from None
         self._state, self._seq, self._target = list(state), seq, target_list
-        for prop, obligations in zip(self._props, self._obligations, strict=True):
-            obligations._open.clear()
-            obligations._open.extend(instants[prop.name])
+        for prop, obligations, judged in zip(self._props, self._obligations, self._judged,
+                                             strict=True):
+            for kept in (obligations, judged):  # the journal keeps one set; both start from it
+                kept._open.clear()
+                kept._open.extend(instants[prop.name])
         self._cbf_on = cbf_on
         self._static.restore(static_on)
         self._missing = missing

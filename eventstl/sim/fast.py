@@ -131,8 +131,8 @@ def run_fast(
                 for name, value in values:
                     base.set_event(name, value)
             estimates = sim.sense(t)
-            for name, pose in sim.states_at_base(t).items():
-                base.robot_state(name, *pose)
+            for name, (pose, sent_s) in sim.states_at_base(t).items():
+                base.robot_state(name, *pose, sent_s)
             started = time.perf_counter()
             tick = base.tick(t)
             tick_times_us.append((time.perf_counter() - started) * 1e6)

@@ -82,9 +82,10 @@ class FastWorld:
                 receiver[index].link.send(t, pose.copy())
         return estimates
 
-    def states_at_base(self, t: float) -> dict[str, np.ndarray]:
-        return {name: latest.update(t) for name, latest in zip(self.names, self._states[-1],
-                                                               strict=True)}
+    def states_at_base(self, t: float) -> dict[str, tuple[np.ndarray, float]]:
+        """Each robot's newest state the base station has heard by t: (pose, sent at s)."""
+        return {name: (latest.update(t), latest.sent_s)
+                for name, latest in zip(self.names, self._states[-1], strict=True)}
 
     def view(self, index: int, t: float, own: np.ndarray) -> np.ndarray:
         """The joint state robot `index` controls with: its estimate, the others' last states."""
