@@ -165,12 +165,30 @@ def test_alarm_sequences_r1_by_earliest_deadline(planner_for) -> None:
     planner = planner_for(mission, disk_oracle)
     x = state_of(mission)
     planner.step(0.0, x, {"alarm": False})
-    # Alarm at 1: psi3's deadline is 11, psi1's is 15, so psi3 goes first.
-    assert "psi3" in props_of(planner.step(1.0, x, {"alarm": True}), "r1")
+    # Alarm at 1 with r1 at (2.5, -1), past psi3: psi3's deadline is 11, psi1's is 15, and
+    # r1 cannot visit psi1 first and still meet psi3's, so psi3 goes first.
+    far = x.copy()
+    far[0:2] = (2.5, -1.0)
+    assert "psi3" in props_of(planner.step(1.0, far, {"alarm": True}), "r1")
     late = planner_for(mission, disk_oracle)
     late.step(0.0, x, {"alarm": False})
     # Alarm at 8: psi1's deadline 15 comes before psi3's 18.
     assert "psi1" in props_of(late.step(8.0, x, {"alarm": True}), "r1")
+
+
+def test_a_goal_that_re_arms_waits_for_a_goal_the_robot_can_fit_in_first(planner_for) -> None:
+    """Alarm at 1 with r1 at its start: psi3 re-arms while the alarm stays on, so served first
+    it must be left for psi1 and reached again within 10 s (the 1 m/s^2 Create 2 cannot);
+    r1 can reach psi1 (by 15) and then psi3 (by 11) at top speed, turns included."""
+    mission = load_mission(EXAMPLES / "paper_physical.yaml")
+    planner = planner_for(mission, disk_oracle)
+    x = state_of(mission)
+    planner.step(0.0, x, {"alarm": False})
+    assert "psi1" in props_of(planner.step(1.0, x, {"alarm": True}), "r1")
+    # Once psi1 is met, psi3 is all that is left.
+    at_psi1 = x.copy()
+    at_psi1[0:2] = (-2.0, 1.0)
+    assert "psi3" in props_of(planner.step(5.0, at_psi1, {"alarm": True}), "r1")
 
 
 def test_reach_met_before_its_window_does_not_advance_the_automaton(planner_for) -> None:

@@ -247,6 +247,8 @@ class Planner:
         the time the poses are from): what `deadline_missed` is reported from, so feedback
         never contradicts the verdict."""
         self._judged_t = [-math.inf] * len(self._props)
+        self._rearms = [False] * len(self._props)
+        """Per proposition: its trigger held at the last step (a met obligation re-opens)."""
         self._triggers = [self._compile_trigger(prop) for prop in self._props]
         self._distance = []
         for automaton in self._automata:
@@ -260,6 +262,10 @@ class Planner:
         self._last_key: tuple | None = None
         self._robot_speed = {robot.name: robot.max_linear_speed_m_s() for robot in mission.robots}
         self._robot_index = {robot.name: index for index, robot in enumerate(mission.robots)}
+        self._robot_turn_rate = {robot.name: robot.max_turn_rate_rad_s()
+                                 if robot.model == "create2" else 0.0
+                                 for robot in mission.robots}
+        """rad/s a robot that must face its way turns at; 0: it moves in any direction."""
         self._goal_disks = [self._goal_disk(prop) for prop in self._props]
         self._arrival_level = [self._arrival(prop) for prop in self._props]
         self._disjunctive_items = frozenset(
@@ -365,6 +371,7 @@ class Planner:
         for index in self._tracked:
             prop = self._props[index]
             trigger = self._triggers[index](events, h)
+            self._rearms[index] = prop.trigger is not None and trigger
             self._obligations[index].update(t, trigger, self._met(index, h))
             judged_t = t
             if pose_t is not None:
@@ -374,18 +381,19 @@ class Planner:
             self._judged_t[index] = judged_t
             met = all(h[i] >= 0.0 for i in prop.predicates)
             missed = self._judged[index].update(judged_t, trigger, met)
-            if met or not self._judged[index].is_open:
-                self._missing.discard(index)
             if missed and index not in self._missing and prop.item not in self._disjunctive_items:
-                # One record per run of missed instants, not one per tick of a held trigger.
+                # One record per run of missed instants, not one per tick of a held trigger
+                # (nor a second one for the last instants of a run that ends as mu holds).
                 self._missing.add(index)
                 feedback.append(self._missed_feedback(t, prop, missed))
+            if met or not self._judged[index].is_open:
+                self._missing.discard(index)
         valuation = self._valuation(events, h, t) | self._static.holding(t, h_values)
         self._advance(valuation, t, feedback)
         if t - self._last_risk_check_t >= RISK_CHECK_PERIOD_S:
             self._last_risk_check_t = t
             feedback.extend(self._event_risks(t, x, events))
-        self._target = self._choose(valuation)
+        self._target = self._choose(valuation, tuple(self._open_reach_bits_in_order(t, x)))
         required = 0
         for target in self._target:
             if target is not None:
@@ -434,9 +442,10 @@ class Planner:
             "current valuation: the run has violated the spec",
         }
 
-    def _choose(self, valuation: int) -> list[tuple[int, int] | None]:
-        """Per component, the (destination, required mask) to aim for (module docstring)."""
-        by_deadline = tuple(self._open_reach_bits_by_deadline())
+    def _choose(self, valuation: int, by_deadline: tuple[int, ...]
+                ) -> list[tuple[int, int] | None]:
+        """Per component, the (destination, required mask) to aim for (module docstring);
+        `by_deadline`: the open REACH bits in the order to serve them."""
         key = (self.state, valuation & self._uncontrollable_mask, by_deadline)
         cached = self._choice_cache.get(key)
         if cached is not None:
@@ -524,14 +533,37 @@ class Planner:
             by_state[state] = cached
         return cached
 
-    def _open_reach_bits_by_deadline(self) -> list[int]:
-        """Bits of the REACH propositions with an open obligation, earliest deadline first."""
+    def _open_reach_bits_in_order(self, t: float, x: np.ndarray) -> list[int]:
+        """Bits of the REACH propositions with an open obligation, earliest deadline first,
+        except that a goal which re-arms (its trigger is still on, so leaving it opens a new
+        obligation) waits for a robot's other goals when the robot can visit those first and
+        still reach it in time: served first, it would have to be left for them and reached
+        again within its window (the physical demo's alarm while r1 is on its way to psi1)."""
         open_reach = []
         for index in self._reach:
             window = self._obligations[index].window()
             if window is not None:
-                open_reach.append((window.end, self._bits[index]))
-        return [bit for _, bit in sorted(open_reach)]
+                open_reach.append((window.end, index))
+        open_reach.sort()
+        order = [index for _, index in open_reach]
+        for position, index in enumerate(order):
+            disk = self._goal_disks[index]
+            if disk is None or not self._rearms[index]:
+                continue
+            later = [other for other in order[position + 1:]
+                     if (self._goal_disks[other] or ("",))[0] == disk[0]
+                     and not self._rearms[other]]
+            goals = [self._goal_of(other) for other in later] + [self._goal_of(index)]
+            if later and self._in_time_in_order(disk[0], goals, t, x):
+                order = [other for other in order if other not in later]
+                order[order.index(index):order.index(index)] = later
+                break
+        return [self._bits[index] for index in order]
+
+    def _goal_of(self, index: int) -> tuple[tuple[float, float], float, float, str]:
+        """(centre, radius m, deadline s, item) of an open goal disk."""
+        _, center, radius = self._goal_disks[index]  # type: ignore[misc]
+        return center, radius, self._obligations[index].window().end, self._props[index].item
 
     def _activations(self, t: float, h: list[float], required: int) -> tuple[Activation, ...]:
         active: list[Activation] = []
@@ -680,25 +712,38 @@ class Planner:
         x: np.ndarray,
     ) -> bool:
         """Whether some order of visiting the goal disks meets every deadline at top speed."""
+        return any(self._in_time_in_order(robot, list(order), t, x)
+                   for order in itertools.permutations(goals[:MAX_GOALS_PER_ROBOT]))
+
+    def _in_time_in_order(
+        self,
+        robot: str,
+        goals: list[tuple[tuple[float, float], float, float, str]],
+        t: float,
+        x: np.ndarray,
+    ) -> bool:
+        """Whether visiting the goal disks in this order meets every deadline at top speed,
+        a Create 2 turning on the spot (at its top turn rate) to face each next goal."""
         index = self._robot_index[robot]
-        start = (float(x[3 * index]), float(x[3 * index + 1]))
-        speed = self._robot_speed[robot]
-        for order in itertools.permutations(goals[:MAX_GOALS_PER_ROBOT]):
-            here, now, in_time = start, t, True
-            for center, radius, deadline, _ in order:
-                gap = math.dist(here, center)
-                travel = max(0.0, gap - radius + GOAL_MARGIN_M)
-                now += travel / speed
-                if now > deadline:
-                    in_time = False
-                    break
-                if gap > 0.0:
-                    keep = min(1.0, travel / gap)
-                    here = (here[0] + (center[0] - here[0]) * keep,
-                            here[1] + (center[1] - here[1]) * keep)
-            if in_time:
-                return True
-        return False
+        here = (float(x[3 * index]), float(x[3 * index + 1]))
+        heading = float(x[3 * index + 2])
+        speed, turn_rate = self._robot_speed[robot], self._robot_turn_rate[robot]
+        now = t
+        for center, radius, deadline, _ in goals:
+            gap = math.dist(here, center)
+            travel = max(0.0, gap - radius + GOAL_MARGIN_M)
+            if travel > 0.0 and turn_rate:
+                bearing = math.atan2(center[1] - here[1], center[0] - here[0])
+                now += abs(math.remainder(bearing - heading, 2.0 * math.pi)) / turn_rate
+                heading = bearing
+            now += travel / speed
+            if now > deadline:
+                return False
+            if gap > 0.0:
+                keep = min(1.0, travel / gap)
+                here = (here[0] + (center[0] - here[0]) * keep,
+                        here[1] + (center[1] - here[1]) * keep)
+        return True
 
     def snapshot(self) -> dict:
         """The run's planning state as plain JSON data (the base station's journal): the joint
