@@ -22,7 +22,7 @@ from eventstl.onboard.cbf import (
     reach_barrier,
 )
 from eventstl.onboard.deadlock import CLEAR, DeadlockMonitor, DeadlockSettings, DeadlockVerdict
-from eventstl.onboard.models import CREATE2_LOOK_AHEAD_M, make_model
+from eventstl.onboard.models import CREATE2_LOOK_AHEAD_M, Create2Model, make_model
 from eventstl.onboard.nominal import NominalController, NominalSettings
 from eventstl.onboard.qp import (
     HOLD_SLACK_PENALTY,
@@ -73,6 +73,9 @@ class ControllerSettings:
     composition only); False gives every pair its row, for comparison."""
     deadlock: DeadlockSettings | None = field(default_factory=DeadlockSettings)
     """When a stalled robot detours and is reported; None: never (for comparison)."""
+    wheel_accel_m_s2: float | None = None
+    """A Create 2's largest wheel acceleration (m/s^2): each command stays within what the
+    wheels reach from the previous one (`Create2Model.wheel_row_bounds`); None: no limit."""
 
 
 @dataclass
@@ -216,7 +219,8 @@ class RobotController:
         self._slice = slice(3 * self._index, 3 * self._index + 3)
         self._state_size = 3 * len(mission.robots)
         self._models = {
-            robot.name: make_model(robot, _look_ahead_for(abstraction, robot.name))
+            robot.name: make_model(robot, _look_ahead_for(abstraction, robot.name),
+                                   self.settings.wheel_accel_m_s2)
             for robot in mission.robots
         }
         self.model = self._models[robot_name]
@@ -293,6 +297,8 @@ class RobotController:
         """How fast the previous command moved the control point."""
         self._blockers: set[int] = set()
         """Robots (mission index) with a separation row that binds this tick."""
+        self._last_command = (-math.inf, self._zero)
+        """(mission time s, command) of the previous tick, for the wheel rate limit."""
 
     def _separation_arrays(self, terms: list[_Term], item: str) -> _Separations:
         others, distances, margins = [], [], []
@@ -415,6 +421,7 @@ class RobotController:
             if self._deadlock is not None:
                 self._deadlock.clear()
             self._speed_m_s = 0.0
+            self._last_command = (t, self._zero)
             self._violated_items = ()
             self._stopped_reason = None
             return ControlResult(
@@ -431,13 +438,11 @@ class RobotController:
         rows, lower, penalties = self._compose(count)
         if not (np.isfinite(rows).all() and np.isfinite(lower).all()):
             return self._stop(t, "a CBF row is not finite", feedback, tuple(items))
-        solution = self.qp.solve(u_nominal, rows, lower, penalties)
+        solution = self.qp.solve(u_nominal, rows, lower, penalties, self._wheel_bounds(t))
         if solution.status != SOLVED or not np.isfinite(solution.u).all():
             return self._stop(t, f"QP solver: {solution.status}", feedback, tuple(items))
         self._stopped_reason = None
         u = solution.u.copy()
-        velocity = control_matrix @ u
-        self._speed_m_s = math.hypot(velocity[0], velocity[1])
         slack = float(solution.slack.max())
         safety_slack = 0.0
         status = STATUS_OK
@@ -445,8 +450,13 @@ class RobotController:
             status = STATUS_RELAXED
             safety_slack = float(solution.slack[penalties == HOLD_SLACK_PENALTY].max(initial=0))
             self._report_violation(t, solution.slack, count, feedback)
+            if safety_slack <= self.settings.slack_tolerance:
+                u = self._late_command(u, u_nominal, rows, lower, penalties, t)
         else:
             self._violated_items = ()
+        self._last_command = (t, u)
+        velocity = control_matrix @ u
+        self._speed_m_s = math.hypot(velocity[0], velocity[1])
         return ControlResult(
             u=u,
             wheel_mm_s=model.wheel_mm_s(u),
@@ -458,6 +468,31 @@ class RobotController:
             detour=verdict.detour,
             rows=count,
         )
+
+    def _late_command(self, u: np.ndarray, u_nominal: np.ndarray, rows: np.ndarray,
+                      lower: np.ndarray, penalties: np.ndarray, t: float) -> np.ndarray:
+        """The command of a robot behind schedule: only goal (REACH) rows gave way, so no
+        command meets them; the least-violating one is a corner of the input bounds chosen one
+        tick at a time (full reverse, then a full spin, then full ahead) that a unicycle pays
+        for in turns. The nominal command (turn towards the goal, then drive at full speed)
+        gets there sooner, so it is kept as close as the safety rows allow."""
+        if self.composition != "rows":
+            return u
+        safety = penalties == HOLD_SLACK_PENALTY
+        solution = self.qp.solve(u_nominal, rows[safety], lower[safety], penalties[safety],
+                                 self._wheel_bounds(t))
+        if solution.status != SOLVED or not np.isfinite(solution.u).all() or \
+                float(solution.slack.max(initial=0.0)) > self.settings.slack_tolerance:
+            return u
+        return solution.u.copy()
+
+    def _wheel_bounds(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """This tick's wheel-row bounds under the acceleration limit, None without one."""
+        accel = self.settings.wheel_accel_m_s2
+        if accel is None or not isinstance(self.model, Create2Model):
+            return None
+        last_t, last_u = self._last_command
+        return self.model.wheel_row_bounds(last_u, accel, max(t - last_t, 0.0))
 
     def _deadlock_verdict(self, t: float, feedback: list[dict]) -> DeadlockVerdict:
         """Whether to detour this tick, with a `deadlock` record when a detour has failed."""
@@ -726,6 +761,7 @@ class RobotController:
         self, t: float, reason: str, feedback: list[dict], items: tuple[str, ...]
     ) -> ControlResult:
         self._speed_m_s = 0.0
+        self._last_command = (t, self._zero)
         if reason != self._stopped_reason:
             self._stopped_reason = reason
             feedback.append(

@@ -74,6 +74,7 @@ class _Problem:
         cbf_rows: np.ndarray,
         cbf_lower: np.ndarray,
         penalties: np.ndarray,
+        row_bounds: tuple[np.ndarray, np.ndarray],
     ) -> str:
         n_u = self.input_size
         m = self.cbf_rows
@@ -81,9 +82,10 @@ class _Problem:
         self.linear_cost[n_u:] = penalties
         self.rows[:m, :n_u] = cbf_rows
         self.lower[:m] = cbf_lower
+        self.lower[m:], self.upper[m:] = row_bounds
         has_rows = self.rows.shape[0] > 0
         if self.set_up and has_rows:
-            self.solver.update(c=self.linear_cost, G=self.rows, h_l=self.lower)
+            self.solver.update(c=self.linear_cost, G=self.rows, h_l=self.lower, h_u=self.upper)
         elif self.set_up:
             self.solver.update(c=self.linear_cost)
         else:
@@ -117,33 +119,38 @@ class CbfQp:
         cbf_rows: np.ndarray,
         cbf_lower: np.ndarray,
         penalties: np.ndarray,
+        row_bounds: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> QpSolution:
         """Solve for rows `cbf_rows` (m, input_size) . u >= `cbf_lower` (m,).
 
-        penalties (m,) price each row's slack. status is "solved" or PIQP's status name; on
-        anything but "solved" u and slack are whatever the solver left and must not be used.
+        penalties (m,) price each row's slack; `row_bounds` (lower, upper) replace the bounds
+        of the model's linear input rows for this solve (a Create 2's wheel rate limit).
+        status is "solved" or PIQP's status name; on anything but "solved" u and slack are
+        whatever the solver left and must not be used.
         """
         m = cbf_rows.shape[0]
-        if self._admissible(u_nominal, cbf_rows, cbf_lower):
+        model = self.model
+        if row_bounds is None:
+            row_bounds = (model.input_rows_lower, model.input_rows_upper)
+        if self._admissible(u_nominal, cbf_rows, cbf_lower, row_bounds):
             # The unconstrained minimiser is feasible with zero slack, so it is the optimum.
             return QpSolution(u=u_nominal, slack=np.zeros(m), status=SOLVED)
         problem = self._problems.get(m)
         if problem is None:
             problem = _Problem(self.model, m, self.max_iterations)
             self._problems[m] = problem
-        status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties)
+        status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties, row_bounds)
         solution = problem.solver.result.x
         n_u = self.model.input_size
         return QpSolution(u=solution[:n_u], slack=solution[n_u:], status=status)
 
-    def _admissible(self, u: np.ndarray, cbf_rows: np.ndarray, cbf_lower: np.ndarray) -> bool:
-        """Whether u meets every CBF row and the model's input bounds (never for NaN)."""
+    def _admissible(self, u: np.ndarray, cbf_rows: np.ndarray, cbf_lower: np.ndarray,
+                    row_bounds: tuple[np.ndarray, np.ndarray]) -> bool:
+        """Whether u meets every CBF row and the input bounds (never for NaN)."""
         model = self.model
         if not ((u >= model.input_lower).all() and (u <= model.input_upper).all()):
             return False
         if not (cbf_rows @ u >= cbf_lower).all():
             return False
         wheel = model.input_rows @ u
-        return bool(
-            (wheel >= model.input_rows_lower).all() and (wheel <= model.input_rows_upper).all()
-        )
+        return bool((wheel >= row_bounds[0]).all() and (wheel <= row_bounds[1]).all())

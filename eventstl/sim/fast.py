@@ -107,7 +107,8 @@ def run_fast(
     steps = int(round(mission.sim.duration_s * mission.sim.rate_hz))
     t0_ns = time.time_ns()
     base = BaseStationCore(compiled, t0_ns)
-    settings = ControllerSettings(templates=template_settings(world.pose_error_bounds))
+    settings = ControllerSettings(templates=template_settings(world.pose_error_bounds),
+                                  wheel_accel_m_s2=world.wheels.accel_limit_m_s2 or None)
     controllers = [RobotController(mission, compiled.abstraction, robot.name, settings=settings)
                    for robot in mission.robots]
     sim = FastWorld(mission, base.poses.copy(), world)
