@@ -23,7 +23,7 @@ from eventstl.onboard.controller import (
     RobotController,
 )
 from eventstl.onboard.deadlock import DeadlockMonitor, DeadlockSettings
-from eventstl.onboard.models import make_model
+from eventstl.onboard.models import Create2Model, make_model
 from eventstl.onboard.nominal import NominalSettings
 from eventstl.sim.scenarios import crossing_mission
 from eventstl.spec.abstraction import HOLD, REACH, Activation, Proposition, abstract
@@ -75,6 +75,7 @@ def run_closed_loop(
     propositions = {prop.name: prop for prop in abstraction.propositions}
     reached: dict[str, float] = {}
     statuses: list[str] = []
+    commands: list[np.ndarray] = []  # the first robot's, one per tick
     feedback: list[dict] = []
     safety_slack = 0.0
     detours = 0
@@ -97,6 +98,7 @@ def run_closed_loop(
                 del active[name]
         plan = [activation for group in active.values() for activation in group]
         results = [controller.step(t, x, plan) for controller in controllers]
+        commands.append(results[0].u.copy())
         for result in results:
             statuses.append(result.status)
             feedback.extend(result.feedback)
@@ -110,6 +112,7 @@ def run_closed_loop(
     return {
         "reached": reached,
         "statuses": statuses,
+        "commands": commands,
         "feedback": feedback,
         "min_distance": min_distance,
         "trajectory": np.array(trajectory),
@@ -512,3 +515,39 @@ def test_deadlock_monitor_detours_a_still_robot_and_reports_once():
     reports = [k for k, verdict in enumerate(still) if verdict.report]
     assert len(reports) == 1 and 10.0 - 0.1 * reports[0] < settings.report_spare_s
     assert 10.0 - 0.1 * (reports[0] - 1) >= settings.report_spare_s
+
+
+GOAL_BEHIND = "go: F[0,4] dist(r1, [-2, 0]) < 0.3"
+"""A Create 2 facing +x with a goal 2 m behind it, due in 4 s: out of reach even in full
+reverse, so its goal row gives way from the start."""
+
+
+def _wheel_speeds(mission, settings, duration_s=4.0):
+    run = run_closed_loop(mission, duration=duration_s, settings=settings)
+    at_rest = np.zeros(2)
+    return run, np.array([Create2Model().input_rows @ u for u in [at_rest, *run["commands"]]])
+
+
+@pytest.mark.parametrize("accel", [None, 1.0])
+def test_with_an_acceleration_limit_no_wheel_speed_changes_faster_than_it(accel):
+    mission = parse_mission_text(mission_text("  r1: {model: create2, start: [0, 0, 0]}",
+                                              GOAL_BEHIND))
+    _, wheels = _wheel_speeds(mission, ControllerSettings(wheel_accel_m_s2=accel))
+    largest_change_m_s = float(np.abs(np.diff(wheels, axis=0)).max())
+    if accel is None:
+        assert largest_change_m_s > 0.49, "unlimited, the wheels are asked to jump"
+    else:
+        assert largest_change_m_s <= accel * 0.1 + 1e-6
+
+
+def test_a_robot_behind_schedule_turns_towards_its_goal_instead_of_reversing_at_it():
+    """No command meets the goal row; the least-violating one was full reverse. The nominal
+    go-to-goal law within the safety rows turns on the spot and then drives forward."""
+    mission = parse_mission_text(mission_text("  r1: {model: create2, start: [0, 0, 0]}",
+                                              GOAL_BEHIND))
+    run, _ = _wheel_speeds(mission, ControllerSettings(wheel_accel_m_s2=1.0), duration_s=8.0)
+    assert STATUS_RELAXED in run["statuses"]
+    commands = np.array(run["commands"])
+    assert commands[:, 0].min() >= -1e-6, "never backwards"
+    assert abs(run["trajectory"][20][2]) > 2.5, "turned around within 2 s"
+    assert run["trajectory"][-1][0] < -1.2, "and drove towards the goal"

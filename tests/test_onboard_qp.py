@@ -97,3 +97,21 @@ def test_nan_input_is_reported_not_solved():
         np.array([np.nan, 0, 0]), np.array([[1.0, 0, 0]]), np.array([0.1]), np.ones(1)
     )
     assert solution.status != SOLVED
+
+
+def test_row_bounds_hold_for_one_solve_and_the_wheel_limits_come_back():
+    """A Create 2's wheel rate limit narrows the wheel rows for one solve only: the cached
+    solver of the same row count gets the full limits back the next time."""
+    model = Create2Model()
+    qp = CbfQp(model)
+    row, lower = np.array([[1.0, 0.0]]), np.array([0.45])  # v >= 0.45 m/s
+    narrow = (np.array([-0.1, -0.1]), np.array([0.1, 0.1]))  # wheels within 0.1 m/s
+    solution = qp.solve(np.zeros(2), row, lower, np.ones(1) * 1e4, narrow)
+    assert solution.status == SOLVED
+    assert np.all(np.abs(model.input_rows @ solution.u) <= 0.1 + TOLERANCE)
+    assert solution.slack[0] > 0.3, "v >= 0.45 cannot be met with wheels at 0.1 m/s"
+    again = qp.solve(np.zeros(2), row, lower, np.ones(1) * 1e4)
+    assert again.u[0] >= 0.45 - TOLERANCE and again.slack[0] == pytest.approx(0.0, abs=1e-6)
+    # The nominal command is the answer only when it is within the narrowed rows too.
+    assert not np.allclose(qp.solve(np.array([0.5, 0.0]), np.zeros((0, 2)), np.zeros(0),
+                                    np.zeros(0), narrow).u, [0.5, 0.0])

@@ -49,6 +49,12 @@ STATUS_STOPPED = "stopped"
 
 COMPOSITIONS = ("rows", "lse")
 
+COMMAND_GAP_S = 0.5
+"""A tick this long after the last one follows a hold (the wheels were stopped), s."""
+FIRST_PERIOD_S = 0.1
+"""The control period assumed for the first command from a standstill (s): the default
+10 Hz; at a higher rate the wheels catch up with it in the next periods."""
+
 SEPARATION_SHARE = 0.5
 """Each robot of a pair takes half of a separation's CBF condition."""
 
@@ -219,8 +225,7 @@ class RobotController:
         self._slice = slice(3 * self._index, 3 * self._index + 3)
         self._state_size = 3 * len(mission.robots)
         self._models = {
-            robot.name: make_model(robot, _look_ahead_for(abstraction, robot.name),
-                                   self.settings.wheel_accel_m_s2)
+            robot.name: make_model(robot, _look_ahead_for(abstraction, robot.name))
             for robot in mission.robots
         }
         self.model = self._models[robot_name]
@@ -492,7 +497,10 @@ class RobotController:
         if accel is None or not isinstance(self.model, Create2Model):
             return None
         last_t, last_u = self._last_command
-        return self.model.wheel_row_bounds(last_u, accel, max(t - last_t, 0.0))
+        if not 0.0 <= t - last_t <= COMMAND_GAP_S:
+            # The first tick, or the first after a hold: the wheels stand still.
+            return self.model.wheel_row_bounds(self._zero, accel, FIRST_PERIOD_S)
+        return self.model.wheel_row_bounds(last_u, accel, t - last_t)
 
     def _deadlock_verdict(self, t: float, feedback: list[dict]) -> DeadlockVerdict:
         """Whether to detour this tick, with a `deadlock` record when a detour has failed."""

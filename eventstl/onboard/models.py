@@ -103,12 +103,8 @@ class Create2Model:
 
     kind = "create2"
 
-    def __init__(self, look_ahead_m: float = CREATE2_LOOK_AHEAD_M,
-                 wheel_accel_m_s2: float | None = None) -> None:
+    def __init__(self, look_ahead_m: float = CREATE2_LOOK_AHEAD_M) -> None:
         self.look_ahead_m = look_ahead_m
-        self.wheel_accel_m_s2 = wheel_accel_m_s2
-        """Largest wheel acceleration, m/s^2, None: unlimited (the go-to-goal law then turns
-        at full wheel speed until the bearing is nearly right)."""
         self.half_wheelbase_m = CREATE2_WHEELBASE_M / 2.0
         self.max_wheel_speed_m_s = CREATE2_MAX_WHEEL_SPEED_M_S
         self.max_speed_m_s = CREATE2_MAX_WHEEL_SPEED_M_S
@@ -170,24 +166,13 @@ class Create2Model:
         if speed > 1e-9:
             bearing_error = wrap_angle(math.atan2(velocity[1], velocity[0]) - theta)
             v = speed * max(math.cos(bearing_error), 0.0)
-            omega += self._turn_rate(bearing_error)
+            omega += HEADING_GAIN_PER_S * bearing_error
         wheel_load = abs(v) + abs(omega) * self.half_wheelbase_m
         if wheel_load > self.max_wheel_speed_m_s:
             scale = self.max_wheel_speed_m_s / wheel_load
             v *= scale
             omega *= scale
         return np.array([v, omega])
-
-    def _turn_rate(self, bearing_error: float) -> float:
-        """Turn rate (rad/s) for a bearing error (rad): proportional, and with an acceleration
-        limit no faster than the wheels can brake to a stop over the error that is left
-        (w^2 = 2 a s on each wheel's travel), so a turn does not overshoot and swing back."""
-        rate = HEADING_GAIN_PER_S * abs(bearing_error)
-        if self.wheel_accel_m_s2 is not None:
-            travel_m = abs(bearing_error) * self.half_wheelbase_m
-            rate = min(rate, math.sqrt(2.0 * self.wheel_accel_m_s2 * travel_m)
-                       / self.half_wheelbase_m)
-        return math.copysign(rate, bearing_error)
 
     def wheel_row_bounds(self, u_previous: np.ndarray, accel_m_s2: float, dt_s: float
                          ) -> tuple[np.ndarray, np.ndarray]:
@@ -219,15 +204,13 @@ class Create2Model:
 RobotModel = HolonomicModel | Create2Model
 
 
-def make_model(robot: RobotSpec, look_ahead_m: float = CREATE2_LOOK_AHEAD_M,
-               wheel_accel_m_s2: float | None = None) -> RobotModel:
-    """The model for a robot of the mission (`model:` in the mission file); `look_ahead_m` and
-    `wheel_accel_m_s2` (m/s^2, None: unlimited) are a Create 2's control-point distance and
-    wheel acceleration limit."""
+def make_model(robot: RobotSpec, look_ahead_m: float = CREATE2_LOOK_AHEAD_M) -> RobotModel:
+    """The model for a robot of the mission (`model:` in the mission file); `look_ahead_m` is a
+    Create 2's control-point distance."""
     if robot.model == "holonomic":
         if robot.max_speed is None:
             raise ValueError(f"holonomic robot {robot.name} needs max_speed")
         return HolonomicModel(robot.max_speed)
     if robot.model == "create2":
-        return Create2Model(look_ahead_m, wheel_accel_m_s2)
+        return Create2Model(look_ahead_m)
     raise ValueError(f"robot {robot.name}: unknown model {robot.model!r}")
