@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -15,6 +16,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zenoh
 
@@ -27,6 +29,8 @@ from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.drivers.oi import OIMode
 from eventstl.onboard.agent import RobotAgent, robot_mission
 from eventstl.onboard.safety import WAITING_MODE, Hold
+from eventstl.sim.disturbances import DelayStage
+from eventstl.sim.profiles import NetworkProfile
 from eventstl.spec.abstraction import Activation
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
@@ -125,7 +129,8 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
 
     def start(pose_source: str = "odometry", mode: str = "safe",
               clock_offset_s: float = 0.0,
-              deadman_timeout_s: float = LOADED_DEADMAN_TIMEOUT_S) -> Stack:
+              deadman_timeout_s: float = LOADED_DEADMAN_TIMEOUT_S,
+              network: Callable | None = None) -> Stack:
         """`clock_offset_s` shifts the agent's t0: its mission clock runs that much behind the
         base station's, as a robot computer's clock that is off does."""
         client = zenoh_client()
@@ -150,7 +155,7 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
         deadman = Deadman.start(fake.port_path, timeout_s=deadman_timeout_s)
         t0_ns = payload["t0"] + round(clock_offset_s * 1e9)
         agent = RobotAgent(robot_session, mission, t0_ns, "r1", driver, keys=KEYS,
-                           pose_source=pose_source, deadman=deadman)
+                           pose_source=pose_source, deadman=deadman, network=network)
         agent_thread = threading.Thread(target=agent.run, daemon=True)
         agent_thread.start()
         cleanups.append(agent.close)
@@ -595,3 +600,35 @@ def test_a_tick_that_overruns_is_stopped_by_the_deadman_and_then_waits_for_a_fre
     assert "waiting for a fresh plan" in held["message"]
     stack.feedback.first("deadman_cleared")
     assert wait_until(stack.moving)
+
+
+def test_a_simulated_network_delays_the_plans_the_agent_hears_and_the_states_it_sends(
+        start_stack, zenoh_client, wait_until):
+    """`eventstl sim --world` puts the profile's network in each agent (DelayStage), judged by
+    effect: its states arrive a latency old, and plans a latency late read as a clock that is
+    ahead, which holds the wheels (as a real robot on such a network would)."""
+    latency_s = 0.3
+    stage = DelayStage(NetworkProfile(latency_s=latency_s), np.random.default_rng(0))
+    try:
+        stack = start_stack(network=stage.delayed)
+        lags: list[float] = []
+
+        def on_state(_key: str, payload: dict) -> None:
+            lags.append((time.time_ns() - stack.base.t0_ns) / 1e9 - payload["t"])
+
+        watcher = zenoh_client()
+        declare_json_subscriber(watcher, KEYS.robot_state("r1"), "robot_state", on_state,
+                                DropCounter())
+        held = stack.feedback.first("clock_skew_hold", timeout_s=20.0)
+        ahead_ms = re.search(r"(\d+) ms ahead", held["message"])
+        assert ahead_ms and int(ahead_ms.group(1)) >= 1000 * latency_s - 5, held["message"]
+        assert wait_until(lambda: len(lags) > 5)
+        assert min(lags) >= latency_s - 0.01, "every state arrives a latency after it was sent"
+        stack.put(KEYS.event("alarm"), "event", event_payload(True))
+        assert wait_until(lambda: len(stack.agent.activations) > 1)  # the alarm's plan came
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            assert stack.stopped()
+            time.sleep(0.01)
+    finally:
+        stage.close()

@@ -37,6 +37,7 @@ from eventstl.onboard.limits import (
     DEFAULT_RATE_HZ,
     DEFAULT_SKEW_LIMIT_S,
     MAX_RATE_HZ,
+    MAX_WHEEL_ACCEL_M_S2,
     MIN_RATE_HZ,
     POSE_SOURCES,
 )
@@ -400,6 +401,15 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
                         default=None,
                         help="bounds on pose error: goals are reached STILL_M further inside, "
                         "separations and regions kept MOVING_M further (default 0 0)")
+    parser.add_argument("--wheel-accel", metavar="M_S2", type=float, default=None,
+                        help="largest wheel acceleration, m/s^2: each command stays within "
+                        "what the wheels reach from the last one (measure your robots; "
+                        "default: no limit)")
+    parser.add_argument("--sim-world", metavar="PROFILE", default=None,
+                        help="simulation only (`eventstl sim` passes it): plans and states "
+                        "cross the profile's network, the clock is off by its offset")
+    parser.add_argument("--sim-seed", metavar="N", type=int, default=None,
+                        help="simulation only: the seed of --sim-world's draws")
     parser.set_defaults(run=run_robot)
 
 
@@ -453,6 +463,16 @@ def run_robot(args: argparse.Namespace) -> int:
     if not MIN_RATE_HZ <= args.rate <= MAX_RATE_HZ:
         raise MissionError(f"--rate must be within {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, "
                            f"got {args.rate:g}")
+    if args.wheel_accel is not None and not 0.0 < args.wheel_accel <= MAX_WHEEL_ACCEL_M_S2:
+        raise MissionError(f"--wheel-accel must be in (0, {MAX_WHEEL_ACCEL_M_S2:g}] m/s^2, "
+                           f"got {args.wheel_accel:g}")
+    stage, clock_offset_s = None, 0.0
+    if args.sim_world is not None:
+        from eventstl.sim.disturbances import simulated_agent_link
+        from eventstl.sim.profiles import resolve_profile
+
+        stage, clock_offset_s = simulated_agent_link(
+            resolve_profile(args.sim_world, args.sim_seed), robot_id)
     if not args.skew_limit > 0.0:
         raise MissionError(f"--skew-limit must be a positive number of s, got {args.skew_limit:g}")
     keys = FleetKeys(args.fleet)
@@ -494,10 +514,13 @@ def run_robot(args: argparse.Namespace) -> int:
                 mission = robot_mission(payload, robot_id)
                 driver.set_pose(*mission.robot(robot_id).start)
                 _log_to_stderr(f"robot {robot_id}")
-                agent = RobotAgent(session, mission, payload["t0"], robot_id, driver, keys=keys,
+                # A simulated clock offset o: this robot's mission time is t + o.
+                t0_ns = payload["t0"] - round(clock_offset_s * 1e9)
+                agent = RobotAgent(session, mission, t0_ns, robot_id, driver, keys=keys,
                                    rate_hz=args.rate, pose_source=args.pose, deadman=deadman,
                                    journal=journal, skew_limit_s=args.skew_limit,
-                                   pose_error=pose_error)
+                                   pose_error=pose_error, wheel_accel_m_s2=args.wheel_accel,
+                                   network=None if stage is None else stage.delayed)
                 termination.on_request(agent.stop)
                 sys.stderr.write(
                     f"robot {robot_id} of mission {mission.name!r} on {args.port} ({args.mode} "
@@ -507,6 +530,8 @@ def run_robot(args: argparse.Namespace) -> int:
                     agent.run()
                 finally:
                     agent.close()
+                    if stage is not None:
+                        stage.close()
     finally:
         if agent is None:
             driver.shutdown()

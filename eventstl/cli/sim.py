@@ -169,10 +169,13 @@ def run(args: argparse.Namespace) -> int:
         world_args = ("--world", str(world_file.resolve()) if world_file.suffix else args.world,
                       "--seed", str(world.seed))
         bounds = world.pose_error_bounds
-        robot_args = ("--pose-error", f"{bounds.still_m:.4f}", f"{bounds.moving_m:.4f}")
+        robot_args = ("--pose-error", f"{bounds.still_m:.4f}", f"{bounds.moving_m:.4f}",
+                      "--sim-world", world_args[1], "--sim-seed", str(world.seed))
+        if world.wheels.accel_limit_m_s2:
+            robot_args += ("--wheel-accel", f"{world.wheels.accel_limit_m_s2:g}")
         outputs = run_stack(args.mission, mission, out_dir, schedule, speed=args.speed,
                             listen=args.listen, console=console, secure=args.secure,
                             foxglove=args.foxglove, world_args=world_args,
-                            robot_args=robot_args)
+                            robot_args=robot_args, world=world)
     print_summary(outputs, Console())
     return 0 if outputs.report["satisfied"] else 1

@@ -171,6 +171,8 @@ class RobotAgent:
         skew_limit_s: float = DEFAULT_SKEW_LIMIT_S,
         on_feedback: Callable[[dict[str, Any]], None] | None = None,
         pose_error: PoseErrorBounds | None = None,
+        wheel_accel_m_s2: float | None = None,
+        network: Callable[[Callable[..., None]], Callable[..., None]] | None = None,
     ) -> None:
         if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
             raise MissionError(f"control rate must be within {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} "
@@ -203,7 +205,8 @@ class RobotAgent:
         abstraction = abstract(mission)
         self.controller = RobotController(mission, abstraction, robot_id,
                                           settings=ControllerSettings(templates=template_settings(
-                                              pose_error or PoseErrorBounds())))
+                                              pose_error or PoseErrorBounds()),
+                                              wheel_accel_m_s2=wheel_accel_m_s2))
         self._plan_bounds = PlanBounds.of(abstraction.propositions)
         self._own_props = {
             prop.name for prop in abstraction.propositions
@@ -249,11 +252,16 @@ class RobotAgent:
         self._state_publisher = session.declare_publisher(
             self.keys.robot_state(robot_id), encoding=zenoh.Encoding.APPLICATION_JSON,
             express=True)
+        # Simulation only: the plans it hears and the states it sends cross a simulated
+        # network (`eventstl.sim.disturbances.DelayStage.delayed`) on top of the real one.
+        delayed = network or (lambda deliver: deliver)
+        self._put_state = delayed(self._state_publisher.put)
         self._feedback_publisher = session.declare_publisher(
             self.keys.feedback, encoding=zenoh.Encoding.APPLICATION_JSON, express=True)
         liveliness = session.liveliness()
         self._declared: list[Any] = [
-            declare_json_subscriber(session, self.keys.plan, "plan", self._on_plan, self.drops),
+            declare_json_subscriber(session, self.keys.plan, "plan", delayed(self._on_plan),
+                                    self.drops),
             declare_json_subscriber(session, self.keys.any_robot_state, "robot_state",
                                     self._on_robot_state, self.drops),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
@@ -435,7 +443,7 @@ class RobotAgent:
             feedback.extend(feedback_from_record(record) for record in result.feedback)
         self.mode = decision.mode(None if result is None else result.status)
         if Hold.POSE_UNKNOWN not in decision.holds:  # no made-up pose in anyone's log
-            self._state_publisher.put(encode("robot_state", robot_state_payload(
+            self._put_state(encode("robot_state", robot_state_payload(
                 t, *self._pose, self.mode, self._battery, feedback)))
         for record in feedback:
             self._feedback_publisher.put(encode("feedback", record))

@@ -8,21 +8,29 @@ Each piece is a small state machine driven by the caller's clock (mission s) and
 - `MocapStream`: frames of one robot's true pose at the mocap rate, noisy, lost in bursts, each
   delivered `latency_s` after capture;
 - `Link`: messages (plan, events, robot states) delivered after latency plus jitter, or lost.
+
+`DelayStage` is `Link` for the full stack's real processes, on the wall clock: a thread that
+calls each delivery after its drawn delay (or never).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import math
-from collections.abc import Iterator
+import threading
+import time
+import zlib
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
 from eventstl.onboard.models import Create2Model, RobotModel, wrap_angle
 from eventstl.sim.profiles import MocapProfile, NetworkProfile, WorldProfile
+from eventstl.spec.ast import ScheduledEvent
 
 NOISE_PERIOD_S = 0.015
 """Wheel-speed noise is redrawn on this grid, like the simulated Create 2's (its OI period)."""
@@ -53,6 +61,97 @@ class Link(Generic[_Item]):
         while self._in_flight and self._in_flight[0][0] <= now_s + 1e-9:
             _, _, sent_s, item = heapq.heappop(self._in_flight)
             yield sent_s, item
+
+
+class DelayStage:
+    """One process's receive (or send) path through the profile's network, in real time: a
+    function wrapped by `delayed` runs `latency + U(0, jitter)` s after it was called, on this
+    stage's thread, or not at all (probability `loss`); calls may overtake each other. With
+    every knob 0 the wrapped function is the function itself."""
+
+    def __init__(self, network: NetworkProfile, rng: np.random.Generator) -> None:
+        self._network = network
+        self._rng = rng
+        self._due: list[tuple[float, int, Callable[..., None], tuple]] = []
+        self._order = itertools.count()
+        self._wake = threading.Condition()
+        self._closed = False
+        self._thread: threading.Thread | None = None
+
+    @property
+    def is_ideal(self) -> bool:
+        return self._network == NetworkProfile()
+
+    def delayed(self, deliver: Callable[..., None]) -> Callable[..., None]:
+        """`deliver` behind this stage."""
+        if self.is_ideal:
+            return deliver
+
+        def send(*args: Any) -> None:
+            self._send(deliver, args)
+
+        return send
+
+    def _send(self, deliver: Callable[..., None], args: tuple) -> None:
+        with self._wake:
+            network = self._network
+            if self._closed or (network.loss and self._rng.random() < network.loss):
+                return
+            delay_s = network.latency_s + (self._rng.uniform(0.0, network.jitter_s)
+                                           if network.jitter_s else 0.0)
+            heapq.heappush(self._due, (time.monotonic() + delay_s, next(self._order),
+                                       deliver, args))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="delay-stage",
+                                                daemon=True)
+                self._thread.start()
+            self._wake.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                while not self._closed and (
+                        not self._due or self._due[0][0] > time.monotonic()):
+                    self._wake.wait(None if not self._due
+                                    else self._due[0][0] - time.monotonic())
+                if self._closed:
+                    return
+                _, _, deliver, args = heapq.heappop(self._due)
+            deliver(*args)
+
+    def close(self) -> None:
+        """Drop what is still in flight and stop the thread."""
+        with self._wake:
+            self._closed = True
+            self._due.clear()
+            self._wake.notify()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+
+
+def simulated_agent_link(world: WorldProfile, robot_id: str) -> tuple[DelayStage, float]:
+    """The network stage and clock offset (s) of one robot's agent in the full stack, drawn
+    from the profile's seed and the robot's name (a seed repeats them; the draws are not those
+    of `sim --fast`, the distributions are)."""
+    rng = np.random.default_rng([world.seed, zlib.crc32(robot_id.encode())])
+    limit_s = world.clocks.offset_s
+    offset_s = float(rng.uniform(-limit_s, limit_s)) if limit_s else 0.0
+    return DelayStage(world.network, rng), offset_s
+
+
+def delayed_schedule(schedule: Sequence[ScheduledEvent], network: NetworkProfile,
+                     rng: np.random.Generator) -> tuple[ScheduledEvent, ...]:
+    """Scheduled event changes as the base station receives them over `network`: each later
+    by latency + U(0, jitter) s, or lost (the operator's `event/NAME` puts of a full-stack
+    run)."""
+    arrived = []
+    for event in schedule:
+        if network.loss and rng.random() < network.loss:
+            continue
+        delay_s = network.latency_s + (rng.uniform(0.0, network.jitter_s)
+                                       if network.jitter_s else 0.0)
+        arrived.append(dataclasses.replace(event, t=event.t + delay_s))
+    return tuple(sorted(arrived, key=lambda event: event.t))
 
 
 class Latest(Generic[_Item]):

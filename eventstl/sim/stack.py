@@ -36,12 +36,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+import numpy as np
 import zenoh
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from eventstl.signals import Termination
+from eventstl.sim.disturbances import delayed_schedule
 from eventstl.sim.fast import RunOutputs, write_outputs
+from eventstl.sim.profiles import IDEAL, WorldProfile
 from eventstl.sim.world import MOCAP_IDENTITY, ROLE_WORLD, check_create2_only, read_ports_file
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
@@ -75,6 +78,9 @@ ROUTER_ATTEMPT_S = 0.5
 """How long one attempt to reach the starting base station's router waits (s)."""
 LOG_TAIL_LINES = 25
 EXIT_BAD_INPUT = 2
+EVENTS_STREAM = 0xE7
+"""Mixed into the profile's seed for the scheduled events' network draws (the agents' draws
+mix in their names), so no two streams repeat each other."""
 
 # Run in each child before its real command: ask Linux to SIGTERM the child when this launcher
 # dies, even by SIGKILL, so no base, world or robot outlives it; then exec the command.
@@ -400,6 +406,7 @@ def run_stack(
     foxglove: str | None = None,
     world_args: tuple[str, ...] = (),
     robot_args: tuple[str, ...] = (),
+    world: WorldProfile = IDEAL,
 ) -> RunOutputs:
     """Run `mission` on the full stack for its sim.duration and write the outputs.
 
@@ -409,7 +416,9 @@ def run_stack(
     has no CA) every process uses TLS with its own certificate, the base enforces access
     control, and `listen` defaults to tls/127.0.0.1:7447; `foxglove` ([HOST:]PORT) has the base
     serve the run live to Foxglove. `world_args` (`--world PROFILE`, `--seed N`) go to the
-    world process, `robot_args` to every robot's agent. Raises MissionError for what the stack
+    world process, `robot_args` to every robot's agent; the scheduled events reach the base
+    over `world`'s network (the agents apply it to plans and states themselves, given
+    `--sim-world` in `robot_args`). Raises MissionError for what the stack
     cannot run (or a child that refused its input), StackFailed (exit 1) when a process fails.
     """
     check_stack_mission(mission, speed)
@@ -430,6 +439,8 @@ def run_stack(
     run.ports_path.unlink(missing_ok=True)
     schedule = tuple(sorted(mission.sim.events if schedule is None else schedule,
                             key=lambda event: event.t))
+    arriving = delayed_schedule(schedule, world.network,
+                                np.random.default_rng([world.seed, EVENTS_STREAM]))
     duration_s = mission.sim.duration_s
     started_s = time.monotonic()
     mission_done = False
@@ -453,7 +464,7 @@ def run_stack(
                     console.print(f"[yellow]warning:[/] the robots came up {ready_t_s:.1f} s "
                                   "after the mission started (a slow or busy machine)")
                 bar.update(task, description="mission")
-                run.follow_mission(session, t0_ns, schedule, lambda t_s: bar.update(
+                run.follow_mission(session, t0_ns, arriving, lambda t_s: bar.update(
                     task, completed=min(max(t_s, 0.0), duration_s)))
                 mission_done = True
             finally:
