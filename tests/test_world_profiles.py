@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -14,11 +16,19 @@ from eventstl.base_station.core import compile_mission
 from eventstl.base_station.recorder import read_run
 from eventstl.cli import main
 from eventstl.onboard.models import Create2Model
-from eventstl.sim.disturbances import Link, MocapStream, WheelPlant
+from eventstl.sim.disturbances import (
+    DelayStage,
+    Link,
+    MocapStream,
+    WheelPlant,
+    delayed_schedule,
+    simulated_agent_link,
+)
 from eventstl.sim.fast import run_fast
 from eventstl.sim.profiles import (
     IDEAL,
     REALISTIC,
+    ClockProfile,
     MocapProfile,
     NetworkProfile,
     WheelProfile,
@@ -26,6 +36,7 @@ from eventstl.sim.profiles import (
     parse_profile_text,
     resolve_profile,
 )
+from eventstl.spec.ast import ScheduledEvent
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
 
@@ -186,3 +197,62 @@ def test_sim_fast_with_a_world_writes_truth_and_judges_it(tmp_path) -> None:
     report = json.loads((out / "report.json").read_text())
     assert (code == 0) == report["satisfied"]
     assert report["judged_on"] == "truth" and report["seed"] == 2
+
+
+# --- the full stack's network stage -------------------------------------------------------
+
+def test_a_delay_stage_delivers_after_the_latency_loses_its_share_and_repeats_by_seed():
+    network = NetworkProfile(latency_s=0.05, jitter_s=0.02, loss=0.3)
+
+    def run(seed: int) -> list[tuple[int, float]]:
+        stage = DelayStage(network, np.random.default_rng(seed))
+        arrived: list[tuple[int, float]] = []
+        sent = {}
+        deliver = stage.delayed(lambda k: arrived.append((k, time.monotonic() - sent[k])))
+        for k in range(200):
+            sent[k] = time.monotonic()
+            deliver(k)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and len(arrived) < 120:
+            time.sleep(0.05)
+        time.sleep(0.2)
+        stage.close()
+        return arrived
+
+    first = run(5)
+    assert 100 <= len(first) <= 180, "about 30 % lost"
+    assert min(delay for _, delay in first) >= 0.05
+    assert {k for k, _ in first} == {k for k, _ in run(5)}, "the same seed loses the same"
+    ideal = DelayStage(NetworkProfile(), np.random.default_rng(0))
+    assert ideal.delayed(print) is print, "an ideal network is no stage at all"
+
+
+def test_scheduled_events_reach_the_base_late_or_never_as_the_network_says():
+    schedule = tuple(ScheduledEvent(float(t), (("alarm", t % 2 == 0),)) for t in range(100))
+    network = NetworkProfile(latency_s=0.1, jitter_s=0.05, loss=0.2)
+    arrived = delayed_schedule(schedule, network, np.random.default_rng(1))
+    assert 65 <= len(arrived) <= 95
+    # Each event was scheduled at a whole second and is at most 0.15 s late.
+    delays = [event.t - math.floor(event.t) for event in arrived]
+    assert all(0.1 - 1e-9 <= delay <= 0.15 + 1e-9 for delay in delays)
+    assert all(event.values == (("alarm", math.floor(event.t) % 2 == 0),) for event in arrived)
+    assert arrived == delayed_schedule(schedule, network, np.random.default_rng(1))
+    assert delayed_schedule(schedule, NetworkProfile(), np.random.default_rng(1)) == schedule
+
+
+def test_an_agent_link_draws_its_clock_offset_within_the_profile_and_by_seed():
+    world = dataclasses.replace(REALISTIC, clocks=ClockProfile(offset_s=0.05))
+    offsets = [simulated_agent_link(world, name)[1] for name in ("r1", "r2", "r3", "r4")]
+    assert all(abs(offset) <= 0.05 for offset in offsets)
+    assert len(set(offsets)) == 4, "each robot its own draw"
+    assert offsets[0] == simulated_agent_link(world, "r1")[1]
+    assert simulated_agent_link(IDEAL, "r1")[1] == 0.0
+
+
+def test_a_bad_wheel_acceleration_or_simulated_world_is_bad_input(capsys, tmp_path):
+    assert main(["robot", "r1", "--wheel-accel", "0"]) == 2
+    assert "--wheel-accel must be in (0, 100] m/s^2" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("network: {latency_s: -1}\n")
+    assert main(["robot", "r1", "--sim-world", str(bad)]) == 2
+    assert f"{bad}:1:" in capsys.readouterr().err
