@@ -13,11 +13,12 @@ import pytest
 from eventstl.base_station.automaton import build_product
 from eventstl.base_station.obligations import Obligations
 from eventstl.base_station.planner import Planner
+from eventstl.feedback import FeedbackKind, FeedbackRecord
+from eventstl.geometry import Disk
 from eventstl.spec.abstraction import HOLD, REACH, Proposition, abstract
 from eventstl.spec.ast import EventRef
 from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.spec.monitor import Trace, evaluate
-from eventstl.spec.predicates import Disk
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -216,7 +217,7 @@ def test_bounded_always_is_vacuous_after_its_window(planner_for) -> None:
     planner.step(0.0, state_of(mission), {})
     close = state_of(mission, r2=(0.2, 0.0, 0.0))
     plan = planner.step(3.0, close, {})
-    assert not any(record["kind"] == "spec_violated" for record in plan.feedback)
+    assert not any(record.kind == FeedbackKind.SPEC_VIOLATED for record in plan.feedback)
     assert "goal" in props_of(plan, "r1")
     assert "apart" not in props_of(plan, "r1"), "no CBF for a window that has closed"
 
@@ -245,19 +246,20 @@ def test_event_that_would_leave_too_little_time_is_reported_once(planner_for) ->
     planner = planner_for(mission, disk_oracle)
     x = state_of(mission)
     feedback = planner.step(0.0, x, {"alarm": False}).feedback
-    records = [record for record in feedback if record["kind"] == "event_risk"]
+    records = [record for record in feedback if record.kind == FeedbackKind.EVENT_RISK]
     assert len(records) == 1
-    assert records[0]["events"] == ["alarm"] and records[0]["items"] == ["goal", "react"]
-    assert "if alarm is sensed now" in records[0]["message"]
+    assert records[0].events == ("alarm",) and records[0].items == ("goal", "react")
+    assert "if alarm is sensed now" in records[0].message
     later = planner.step(1.0, x, {"alarm": False}).feedback
-    assert not [r for r in later if r["kind"] == "event_risk"], "reported on change, not every tick"
+    assert not [r for r in later if r.kind == FeedbackKind.EVENT_RISK], \
+        "reported on change, not every tick"
 
 
 def test_event_with_time_to_spare_is_not_reported(planner_for) -> None:
     mission = parse_mission_text(RISK_MISSION.format(goal_deadline=30))
     planner = planner_for(mission, disk_oracle)
     plan = planner.step(0.0, state_of(mission), {"alarm": False})
-    assert not [r for r in plan.feedback if r["kind"] == "event_risk"]
+    assert not [r for r in plan.feedback if r.kind == FeedbackKind.EVENT_RISK]
 
 
 def test_reactions_are_not_pursued_before_their_event(planner_for) -> None:
@@ -292,7 +294,7 @@ spec: |
 
 
 def _missed_and_verdict(planner_for, poses_s: list[tuple[float, float, float]]
-                        ) -> tuple[list[dict], bool]:
+                        ) -> tuple[list[FeedbackRecord], bool]:
     """Run the base's planner on robot states (sent at s, x m, arriving at the base at t) and
     `evaluate` on the same states at their own times: the base's deadline_missed records and
     the verdict."""
@@ -307,7 +309,8 @@ def _missed_and_verdict(planner_for, poses_s: list[tuple[float, float, float]]
             if arrival_s <= t + 1e-9:
                 pose, pose_t = np.array([x_m, 0.0, 0.0]), {"r1": sent_s}
         plan = planner.step(t, pose, {}, pose_t)
-        missed += [record for record in plan.feedback if record["kind"] == "deadline_missed"]
+        missed += [record for record in plan.feedback
+                   if record.kind == FeedbackKind.DEADLINE_MISSED]
     times = np.array([sent_s for sent_s, _, _ in poses_s])
     states = np.array([[x_m, 0.0, 0.0] for _, x_m, _ in poses_s])
     verdict = evaluate(mission, Trace(times_s=times, states=states, events={}))
@@ -335,5 +338,5 @@ def test_a_goal_never_met_is_reported_missed_once(planner_for) -> None:
     states = [(0.1 * k, 1.4, 0.1 * k + 0.3) for k in range(61)]
     missed, satisfied = _missed_and_verdict(planner_for, states)
     assert not satisfied
-    assert len(missed) == 1 and missed[0]["items"] == ["goal"]
-    assert 4.0 < missed[0]["t"] <= 4.0 + 0.3 + 0.1 + 1e-9, "reported once the states are late"
+    assert len(missed) == 1 and missed[0].items == ("goal",)
+    assert 4.0 < missed[0].t <= 4.0 + 0.3 + 0.1 + 1e-9, "reported once the states are late"

@@ -21,20 +21,20 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from eventstl.spec.ast import CREATE2_MAX_WHEEL_SPEED_M_S, CREATE2_WHEELBASE_M, RobotSpec
+from eventstl.geometry import (
+    CREATE2_MAX_WHEEL_SPEED_M_S,
+    CREATE2_WHEELBASE_M,
+    wheel_speeds_mm_s,
+    wrap_angle,
+)
+from eventstl.spec.ast import RobotSpec
 
 CREATE2_LOOK_AHEAD_M = 0.1
 """Control point ahead of the Create 2 axle, m. Smaller needs more turning for a sideways
-step (omega = lateral speed / l); larger costs goal margin. 0.1 m is inside the 0.17 m body."""
+step (omega = lateral speed / l); larger costs goal margin. 0.1 m is inside the 0.174 m body."""
 
 HEADING_GAIN_PER_S = 3.0
 """Create 2 go-to-goal law: turn rate per rad of bearing error, 1/s."""
-
-
-def wrap_angle(theta: float) -> float:
-    """theta in (-pi, pi], rad."""
-    wrapped = math.remainder(theta, 2.0 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 class HolonomicModel:
@@ -194,11 +194,10 @@ class Create2Model:
         return max(abs(forward) * self.max_speed_m_s, abs(turn) * self.max_turn_rate_rad_s)
 
     def wheel_mm_s(self, u: np.ndarray) -> tuple[int, int]:
-        """(right, left) wheel speeds, integer mm/s within +-500, in Drive Direct's order."""
-        limit = round(self.max_wheel_speed_m_s * 1000.0)
-        right = round((u[0] + u[1] * self.half_wheelbase_m) * 1000.0)
-        left = round((u[0] - u[1] * self.half_wheelbase_m) * 1000.0)
-        return (min(max(right, -limit), limit), min(max(left, -limit), limit))
+        """(right, left) wheel speeds, integer mm/s within +-500, in Drive Direct's order,
+        saturated as the driver does (geometry.wheel_speeds_mm_s: the curvature is kept)."""
+        right, left = wheel_speeds_mm_s(float(u[0]), float(u[1]))
+        return round(right), round(left)
 
 
 RobotModel = HolonomicModel | Create2Model

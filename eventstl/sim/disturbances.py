@@ -28,7 +28,8 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from eventstl.onboard.models import Create2Model, RobotModel, wrap_angle
+from eventstl.geometry import wrap_angle
+from eventstl.onboard.models import Create2Model, RobotModel
 from eventstl.sim.profiles import MocapProfile, NetworkProfile, WorldProfile
 from eventstl.spec.ast import ScheduledEvent
 

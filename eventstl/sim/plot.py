@@ -23,15 +23,12 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
+from eventstl.geometry import CREATE2_BODY_RADIUS_M, Disk
 from eventstl.spec.ast import (
     Always,
     And,
     Conj,
-    EventAnd,
     EventExpr,
-    EventNot,
-    EventOr,
-    EventRef,
     Eventually,
     Implies,
     Item,
@@ -40,6 +37,7 @@ from eventstl.spec.ast import (
     Spec,
     Temporal,
     Until,
+    fold_events,
 )
 from eventstl.spec.monitor import (
     SATISFIED,
@@ -50,9 +48,8 @@ from eventstl.spec.monitor import (
     evaluate,
     spec_predicates,
 )
-from eventstl.spec.predicates import Disk, Separation, compile_predicate
+from eventstl.spec.predicates import Separation, compile_predicate
 
-ROBOT_RADIUS_M = 0.17  # a Create 2 is 34 cm across
 ROBOT_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 VERDICT_COLOURS = {SATISFIED: "#2e9e44", VIOLATED: "#d1342f"}
 UNDECIDED_COLOUR = "#8c8c8c"
@@ -196,7 +193,7 @@ def _map_aspect(trace: Trace, regions: list[_Region]) -> float:
         xs.append(np.array([region.center[0] - region.radius, region.center[0] + region.radius]))
         ys.append(np.array([region.center[1] - region.radius, region.center[1] + region.radius]))
     x, y = np.concatenate(xs), np.concatenate(ys)
-    margin = 4 * ROBOT_RADIUS_M
+    margin = 4 * CREATE2_BODY_RADIUS_M
     return (np.ptp(x) + margin) / (np.ptp(y) + margin)
 
 
@@ -294,7 +291,7 @@ def _draw_robot(
     axes.add_patch(
         Circle(
             (x, y),
-            ROBOT_RADIUS_M,
+            CREATE2_BODY_RADIUS_M,
             facecolor=colour,
             alpha=shade * 0.6,
             edgecolor="black",
@@ -303,8 +300,8 @@ def _draw_robot(
         )
     )
     axes.plot(
-        [x, x + ROBOT_RADIUS_M * math.cos(theta)],
-        [y, y + ROBOT_RADIUS_M * math.sin(theta)],
+        [x, x + CREATE2_BODY_RADIUS_M * math.cos(theta)],
+        [y, y + CREATE2_BODY_RADIUS_M * math.sin(theta)],
         color="black",
         linewidth=1.5,
         zorder=6,
@@ -378,15 +375,8 @@ def _trigger_held(cond: EventExpr | Conj, mission: Mission, trace: Trace) -> np.
             compile_predicate(pred, mission.robot_names).values(trace.states) for pred in cond.preds
         ]
         return np.minimum.reduce(values) >= 0.0
-    if isinstance(cond, EventRef):
-        return trace.events[cond.name]
-    if isinstance(cond, EventNot):
-        return ~_trigger_held(cond.arg, mission, trace)
-    if isinstance(cond, EventAnd):
-        return _trigger_held(cond.left, mission, trace) & _trigger_held(cond.right, mission, trace)
-    if isinstance(cond, EventOr):
-        return _trigger_held(cond.left, mission, trace) | _trigger_held(cond.right, mission, trace)
-    raise TypeError(f"not a condition: {cond!r}")
+    return fold_events(cond, ref=lambda name: trace.events[name], not_=np.logical_not,
+                       and_=np.logical_and, or_=np.logical_or)
 
 
 def _runs(held: np.ndarray) -> list[tuple[int, int]]:
