@@ -14,7 +14,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from eventstl.sim.profiles import resolve_profile
+from eventstl.sim.profiles import IDEAL, resolve_profile
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
@@ -169,8 +169,9 @@ def run(args: argparse.Namespace) -> int:
         world_args = ("--world", str(world_file.resolve()) if world_file.suffix else args.world,
                       "--seed", str(world.seed))
         bounds = world.pose_error_bounds
-        robot_args = ("--pose-error", f"{bounds.still_m:.4f}", f"{bounds.moving_m:.4f}",
-                      "--sim-world", world_args[1], "--sim-seed", str(world.seed))
+        robot_args = ("--pose-error", f"{bounds.still_m:.4f}", f"{bounds.moving_m:.4f}")
+        if world.network != IDEAL.network or world.clocks != IDEAL.clocks:
+            robot_args += ("--sim-world", world_args[1], "--sim-seed", str(world.seed))
         if world.wheels.accel_limit_m_s2:
             robot_args += ("--wheel-accel", f"{world.wheels.accel_limit_m_s2:g}")
         outputs = run_stack(args.mission, mission, out_dir, schedule, speed=args.speed,
