@@ -112,7 +112,8 @@ def run_fast(
     steps = int(round(mission.sim.duration_s * mission.sim.rate_hz))
     t0_ns = time.time_ns()
     base = BaseStationCore(compiled, t0_ns)
-    settings = ControllerSettings(templates=template_settings(world.pose_error_bounds))
+    settings = ControllerSettings(templates=template_settings(world.pose_error_bounds),
+                                  wheel_accel_m_s2=world.wheels.accel_limit_m_s2 or None)
     controllers = [RobotController(mission, compiled.abstraction, robot.name, settings=settings)
                    for robot in mission.robots]
     sim = FastWorld(mission, base.poses.copy(), world)
@@ -137,8 +138,8 @@ def run_fast(
                 for name, value in values:
                     base.set_event(name, value)
             estimates = sim.sense(t)
-            for name, pose in sim.states_at_base(t).items():
-                base.robot_state(name, *pose)
+            for name, (pose, sent_s) in sim.states_at_base(t).items():
+                base.robot_state(name, *pose, sent_s)
             started = time.perf_counter()
             tick = base.tick(t)
             tick_times_us.append((time.perf_counter() - started) * 1e6)
