@@ -9,6 +9,7 @@ positions but not their commands (paper Sec. IV).
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -31,6 +32,7 @@ from eventstl.onboard.qp import (
     SOLVED,
     CbfQp,
 )
+from eventstl.onboard.team import ControlPoints, TeamPoints
 from eventstl.spec.abstraction import HOLD, REACH, REACH_MARGIN, Abstraction, Activation
 from eventstl.spec.ast import Mission
 from eventstl.spec.predicates import CompiledPredicate, Disk, Separation
@@ -150,6 +152,38 @@ def _join_separations(parts: Sequence[_Separations]) -> _Separations:
     )
 
 
+@dataclass(frozen=True)
+class _Open:
+    """What one robot's plan switches on between two of its window edges (s).
+
+    terms: (activation, its proposition's terms, whether it is a REACH) in plan order, for
+    the predicates that get a row each; separations: every open separation as one array set.
+    """
+
+    items: tuple[str, ...]
+    terms: tuple[tuple[Activation, tuple[_Term, ...], bool], ...]
+    separations: _Separations | None
+
+
+class _PlanWindows:
+    """One robot's activations of one plan and what is open when.
+
+    Which activations are open at t (t_int + a <= t <= t_int + b) changes only at their
+    window edges: it is fixed by how many windows have started (a start <= t) and how many
+    have ended (an end < t), so each such pair is worked out once per plan, not every tick.
+    """
+
+    def __init__(self, own: tuple[Activation, ...]) -> None:
+        self.own = own
+        self._starts = sorted(activation.t_int + activation.a for activation in own)
+        self._ends = sorted(activation.t_int + activation.b for activation in own)
+        self.open: dict[tuple[int, int], _Open] = {}
+
+    def key(self, t: float) -> tuple[int, int]:
+        """The same for every mission time t (s) at which the same activations are open."""
+        return bisect_right(self._starts, t), bisect_left(self._ends, t)
+
+
 def activations_by_robot(activations: Sequence[Activation]) -> dict[str, list[Activation]]:
     """A plan's activations grouped by robot: a simulator stepping every robot hands each its
     own instead of letting every controller scan the whole plan (N x the plan per tick)."""
@@ -206,6 +240,7 @@ class RobotController:
         robot_name: str,
         composition: str = "rows",
         settings: ControllerSettings | None = None,
+        team: TeamPoints | None = None,
     ) -> None:
         if composition not in COMPOSITIONS:
             raise ValueError(f"composition must be one of {COMPOSITIONS}, not {composition!r}")
@@ -220,10 +255,10 @@ class RobotController:
             for robot in mission.robots
         }
         self.model = self._models[robot_name]
-        self._leads_m = np.array(
-            [self._models[robot.name].look_ahead_m for robot in mission.robots]
-        )
-        self._has_leads = bool(self._leads_m.any())
+        leads_m = np.array([self._models[robot.name].look_ahead_m for robot in mission.robots])
+        if team is not None and not np.array_equal(team.leads_m, leads_m):
+            raise ValueError("team: its control-point leads are not this mission's")
+        self._team = team or TeamPoints(leads_m)
         self._slices = {
             robot.name: slice(3 * k, 3 * k + 3) for k, robot in enumerate(mission.robots)
         }
@@ -232,6 +267,9 @@ class RobotController:
         self._terms: dict[str, tuple[_Term, ...]] = {}
         self._separations: dict[str, _Separations] = {}
         self._joined_separations: dict[tuple[str, ...], _Separations] = {}
+        self._plan_source: tuple[Activation, ...] | None = None
+        """The activations last passed to `step`, as they came (every robot's)."""
+        self._plan = _PlanWindows(())
         self._kinds: dict[str, str] = {}
         # Log-sum-exp mixes every CBF into one row, far ones too: nothing to leave out there.
         prune = self.settings.prune_neighbours and composition == "rows"
@@ -266,8 +304,7 @@ class RobotController:
         self._lse_lower = np.zeros(1)
         self._lse_penalty = np.zeros(1)
         self._control_state = np.zeros(self._state_size)
-        self._points = self._control_state.reshape(-1, 3)
-        """The control points as rows (x, y, theta), a view of _control_state."""
+        """This tick's control points, stacked like the state (`ControlPoints.state`)."""
         self._probe_state = np.zeros(self._state_size)
         self._zero = np.zeros(self.model.input_size)
         self._reported_deadlines: set[tuple[str, str]] = set()
@@ -364,16 +401,12 @@ class RobotController:
         if x.shape != (self._state_size,):
             raise ValueError(f"state has shape {x.shape}, expected ({self._state_size},)")
         feedback: list[dict] = []
-        if not np.isfinite(x).all():
+        points = self._team.at(x)
+        if not points.finite:
             return self._stop(t, "state is not finite", feedback, ())
+        self._control_state = points.state
         own = x[self._slice]
         model = self.model
-        poses = x.reshape(-1, 3)
-        points = self._points
-        points[:] = poses
-        if self._has_leads:
-            points[:, 0] += self._leads_m * np.cos(poses[:, 2])
-            points[:, 1] += self._leads_m * np.sin(poses[:, 2])
         control_matrix = model.control_point_input_matrix(own)
         nominal = self._nominal
         nominal.begin()
@@ -382,33 +415,17 @@ class RobotController:
         self._progress = 0.0
         self._spare_s = math.inf
         self._blockers.clear()
-        item_set: dict[str, None] = {}  # dicts as ordered sets
-        separated: dict[str, None] = {}
-        name = self.robot_name
-        for activation in activations:
-            if activation.robot != name:
-                continue
-            if not activation.t_int + activation.a <= t <= activation.t_int + activation.b:
-                continue
-            prop = activation.prop
-            terms = self._terms.get(prop)
-            if terms is None:
-                raise ValueError(
-                    f"{name}: activation of proposition {prop!r}, which is not one of this robot's"
-                )
-            item_set[activation.item] = None
-            if terms:
-                if self._kinds[prop] == REACH:
-                    for term in terms:
-                        self._add_reach_term(t, x, activation, term, control_matrix, feedback)
-                else:
-                    for term in terms:
-                        self._add_hold_term(term, activation.item, control_matrix)
-            if prop in self._separations:
-                separated[prop] = None
-        if separated:
-            self._add_separations(x, tuple(separated), control_matrix)
-        items = list(item_set)
+        opened = self._open_at(t, activations)
+        for activation, terms, is_reach in opened.terms:
+            if is_reach:
+                for term in terms:
+                    self._add_reach_term(t, x, activation, term, control_matrix, feedback)
+            else:
+                for term in terms:
+                    self._add_hold_term(term, activation.item, control_matrix)
+        if opened.separations is not None:
+            self._add_separations(points, opened.separations, control_matrix)
+        items = opened.items
         count = self._count
         if count == 0:
             # No CBF at all, or only separations too far away to bind: no goal, so stand.
@@ -423,17 +440,17 @@ class RobotController:
                 status=STATUS_OK if items else STATUS_IDLE,
                 slack=0.0,
                 feedback=feedback,
-                active_items=tuple(items),
+                active_items=items,
             )
         verdict = self._deadlock_verdict(t, feedback)
         detour_rad = self.settings.deadlock.detour_rad if verdict.detour else 0.0
         u_nominal = nominal.command(own, detour_rad)
         rows, lower, penalties = self._compose(count)
         if not (np.isfinite(rows).all() and np.isfinite(lower).all()):
-            return self._stop(t, "a CBF row is not finite", feedback, tuple(items))
+            return self._stop(t, "a CBF row is not finite", feedback, items)
         solution = self.qp.solve(u_nominal, rows, lower, penalties)
         if solution.status != SOLVED or not np.isfinite(solution.u).all():
-            return self._stop(t, f"QP solver: {solution.status}", feedback, tuple(items))
+            return self._stop(t, f"QP solver: {solution.status}", feedback, items)
         self._stopped_reason = None
         u = solution.u.copy()
         velocity = control_matrix @ u
@@ -453,11 +470,56 @@ class RobotController:
             status=status,
             slack=max(slack, 0.0),
             feedback=feedback,
-            active_items=tuple(items),
+            active_items=items,
             safety_slack=max(safety_slack, 0.0),
             detour=verdict.detour,
             rows=count,
         )
+
+    def _open_at(self, t: float, activations: Sequence[Activation]) -> _Open:
+        """This robot's activations open at mission time t (s), worked out once per plan and
+        window edge (`_PlanWindows`)."""
+        source = tuple(activations)  # the same object for a tuple: a steady plan costs nothing
+        plan = self._plan
+        if source is not self._plan_source:
+            # A simulator hands each robot only its own activations, anew every tick.
+            if len(source) != len(plan.own) or source != plan.own:
+                name = self.robot_name
+                own = tuple([activation for activation in source if activation.robot == name])
+                if own != plan.own:  # a plan re-sent unchanged keeps what was worked out
+                    plan = self._plan = _PlanWindows(own)
+            self._plan_source = source
+        key = plan.key(t)
+        opened = plan.open.get(key)
+        if opened is None:
+            opened = plan.open[key] = self._open(t, plan.own)
+        return opened
+
+    def _open(self, t: float, own: tuple[Activation, ...]) -> _Open:
+        items: dict[str, None] = {}  # dicts as ordered sets
+        terms = []
+        separated: dict[str, None] = {}
+        for activation in own:
+            if not activation.t_int + activation.a <= t <= activation.t_int + activation.b:
+                continue
+            prop = activation.prop
+            prop_terms = self._terms.get(prop)
+            if prop_terms is None:
+                raise ValueError(f"{self.robot_name}: activation of proposition {prop!r}, which "
+                                 "is not one of this robot's")
+            items[activation.item] = None
+            if prop_terms:
+                terms.append((activation, prop_terms, self._kinds[prop] == REACH))
+            if prop in self._separations:
+                separated[prop] = None
+        separations = None
+        if separated:
+            props = tuple(separated)
+            separations = self._joined_separations.get(props)
+            if separations is None:
+                separations = _join_separations([self._separations[prop] for prop in props])
+                self._joined_separations[props] = separations
+        return _Open(tuple(items), tuple(terms), separations)
 
     def _deadlock_verdict(self, t: float, feedback: list[dict]) -> DeadlockVerdict:
         """Whether to detour this tick, with a `deadlock` record when a detour has failed."""
@@ -553,36 +615,35 @@ class RobotController:
         )
 
     def _add_separations(
-        self, x: np.ndarray, props: tuple[str, ...], control_matrix: np.ndarray
+        self, points: ControlPoints, separations: _Separations, control_matrix: np.ndarray
     ) -> None:
-        """The separation rows of `props` that can bind (see `_Separations`), in one numpy
-        pass over all of them."""
-        separations = self._joined_separations.get(props)
-        if separations is None:
-            separations = _join_separations([self._separations[prop] for prop in props])
-            self._joined_separations[props] = separations
-        points = self._points
-        delta = points[self._index, :2] - points[separations.others, :2]
-        distance = np.hypot(delta[:, 0], delta[:, 1])
+        """The separation rows that can bind (see `_Separations`): one array pass over every
+        neighbour finds the near ones."""
+        others = separations.others
+        xs, ys, i = points.xs, points.ys, self._index
+        dx = xs[i] - xs[others]
+        dy = ys[i] - ys[others]
+        distance = np.hypot(dx, dy)
         values = distance - separations.clearance_m
-        near = np.flatnonzero(values < self._separation_reach).tolist()
-        if not near:
+        near = (values < self._separation_reach).nonzero()[0]
+        if not near.size:
             return
         # Few neighbours are near: plain floats from here on are cheaper than numpy calls.
         row_reach = self._separation_row_reach
-        delta_list, distance_list, value_list = delta.tolist(), distance.tolist(), values.tolist()
+        add_neighbour = self._nominal.add_neighbour
         binding: list[int] = []
         directions: list[tuple[float, float]] = []
-        for k in near:
-            gap = distance_list[k]
+        for k, gap, value, delta_x, delta_y in zip(
+            near.tolist(), distance[near].tolist(), values[near].tolist(), dx[near].tolist(),
+            dy[near].tolist(), strict=True,
+        ):
             if gap < 1e-9:
                 # The direction is undefined: the predicate's own (probed) subgradient.
                 self._add_hold_term(separations.terms[k], separations.items[k], control_matrix)
                 continue
-            dx, dy = delta_list[k]
-            direction = (dx / gap, dy / gap)
-            self._nominal.add_neighbour(value_list[k], (*direction, 0.0))
-            if value_list[k] < row_reach:
+            direction = (delta_x / gap, delta_y / gap)
+            add_neighbour(value, (*direction, 0.0))
+            if value < row_reach:
                 binding.append(k)
                 directions.append(direction)
         if not binding:
@@ -591,13 +652,14 @@ class RobotController:
         end = start + len(binding)
         while end > self._capacity:
             self._grow(2 * self._capacity)
-        self._values[start:end] = [value_list[k] for k in binding]
+        self._values[start:end] = values[binding]
         self._rates[start:end] = 0.0
         self._shares[start:end] = SEPARATION_SHARE
         self._penalties[start:end] = HOLD_SLACK_PENALTY
         self._input_gradients[start:end] = np.array(directions) @ control_matrix[:2]
-        self._row_items[start:end] = [separations.items[k] for k in binding]
-        self._blockers.update(int(separations.others[k]) for k in binding)
+        row_items = separations.items
+        self._row_items[start:end] = [row_items[k] for k in binding]
+        self._blockers.update(others[binding].tolist())
         self._count = end
 
     def _probe_gradient(self, predicate: CompiledPredicate, state: np.ndarray) -> np.ndarray:
