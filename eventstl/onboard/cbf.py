@@ -98,7 +98,10 @@ def compose_rows(
     input_gradients[k] is grad_i b_k . B_i (how robot i's command moves b_k).
     """
     out_rows[:] = input_gradients
-    out_lower[:] = shares * (-time_derivatives - gain * values)
+    # shares * (-db/dt - gain * b), in place: these run every tick on a handful of rows.
+    np.multiply(values, -gain, out=out_lower)
+    out_lower -= time_derivatives
+    out_lower *= shares
 
 
 def compose_lse(

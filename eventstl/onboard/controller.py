@@ -202,6 +202,15 @@ def _own_disk(
     return (shape.center, shape.radius, shape.inside)
 
 
+def team_points(mission: Mission, abstraction: Abstraction) -> TeamPoints:
+    """The control points of `mission`'s robots, for every controller of one process to share
+    (`RobotController(..., team=)`): `sim --fast` computes them once per tick, not N times."""
+    return TeamPoints(np.array([
+        make_model(robot, _look_ahead_for(abstraction, robot.name)).look_ahead_m
+        for robot in mission.robots
+    ]))
+
+
 def _look_ahead_for(abstraction: Abstraction, robot: str) -> float:
     """A Create 2 control-point distance (m) that still fits the robot's smallest goal disk.
 
@@ -230,7 +239,9 @@ class RobotController:
     Every robot's CBFs are evaluated at the control points of all robots (the axle for a
     holonomic robot, `look_ahead_m` ahead of it for a Create 2), so the robots of a shared
     barrier see the same function and their halves of the CBF condition add up to the
-    pair's; the margin grows by each robot's lead times its gradient.
+    pair's; the margin grows by each robot's lead times its gradient. Controllers of one
+    process that see the same states share `team` (`team_points`), so those points are
+    computed once per state; without it the controller has its own.
     """
 
     def __init__(
@@ -455,7 +466,7 @@ class RobotController:
         u = solution.u.copy()
         velocity = control_matrix @ u
         self._speed_m_s = math.hypot(velocity[0], velocity[1])
-        slack = float(solution.slack.max())
+        slack = solution.largest_slack
         safety_slack = 0.0
         status = STATUS_OK
         if slack > self.settings.slack_tolerance:

@@ -35,11 +35,13 @@ MAX_ITERATIONS = 100
 
 @dataclass
 class QpSolution:
-    """The solver's answer; `u` and `slack` may share a buffer with the solver (copy to keep)."""
+    """The solver's answer; `u` and `slack` may share a buffer with the solver (copy to keep).
+    largest_slack: the largest entry of `slack` (0 when the nominal command was the answer)."""
 
     u: np.ndarray
     slack: np.ndarray
     status: str
+    largest_slack: float = 0.0
 
 
 class _Problem:
@@ -110,6 +112,11 @@ class CbfQp:
         self.model = model
         self.max_iterations = max_iterations
         self._problems: dict[int, _Problem] = {}
+        # The input box and the model's linear rows as one bounds @ u <= limits.
+        eye = np.eye(model.input_size)
+        self._bounds = np.vstack([eye, -eye, model.input_rows, -model.input_rows])
+        self._limits = np.concatenate([model.input_upper, -model.input_lower,
+                                       model.input_rows_upper, -model.input_rows_lower])
 
     def solve(
         self,
@@ -134,16 +141,11 @@ class CbfQp:
         status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties)
         solution = problem.solver.result.x
         n_u = self.model.input_size
-        return QpSolution(u=solution[:n_u], slack=solution[n_u:], status=status)
+        slack = solution[n_u:]
+        return QpSolution(u=solution[:n_u], slack=slack, status=status,
+                          largest_slack=float(slack.max()))
 
     def _admissible(self, u: np.ndarray, cbf_rows: np.ndarray, cbf_lower: np.ndarray) -> bool:
         """Whether u meets every CBF row and the model's input bounds (never for NaN)."""
-        model = self.model
-        if not ((u >= model.input_lower).all() and (u <= model.input_upper).all()):
-            return False
-        if not (cbf_rows @ u >= cbf_lower).all():
-            return False
-        wheel = model.input_rows @ u
-        return bool(
-            (wheel >= model.input_rows_lower).all() and (wheel <= model.input_rows_upper).all()
-        )
+        return bool((self._bounds @ u <= self._limits).all()
+                    and (cbf_rows @ u >= cbf_lower).all())

@@ -32,7 +32,13 @@ from eventstl.base_station.recorder import (
     truth_topic,
 )
 from eventstl.base_station.scene import SceneFeed
-from eventstl.onboard.controller import STATUS_IDLE, STATUS_OK, ControllerSettings, RobotController
+from eventstl.onboard.controller import (
+    STATUS_IDLE,
+    STATUS_OK,
+    ControllerSettings,
+    RobotController,
+    team_points,
+)
 from eventstl.onboard.margins import template_settings
 from eventstl.onboard.safety import Hold
 from eventstl.sim.fast_world import FastWorld
@@ -108,8 +114,9 @@ def run_fast(
     t0_ns = time.time_ns()
     base = BaseStationCore(compiled, t0_ns)
     settings = ControllerSettings(templates=template_settings(world.pose_error_bounds))
-    controllers = [RobotController(mission, compiled.abstraction, robot.name, settings=settings)
-                   for robot in mission.robots]
+    team = team_points(mission, compiled.abstraction)  # computed once per tick in an ideal world
+    controllers = [RobotController(mission, compiled.abstraction, robot.name, settings=settings,
+                                   team=team) for robot in mission.robots]
     sim = FastWorld(mission, base.poses.copy(), world)
     step_times_us = []
     tick_times_us = []
