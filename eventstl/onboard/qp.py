@@ -143,7 +143,7 @@ class CbfQp:
         n_u = self.model.input_size
         slack = solution[n_u:]
         return QpSolution(u=solution[:n_u], slack=slack, status=status,
-                          largest_slack=float(slack.max()))
+                          largest_slack=float(slack.max()) if m else 0.0)
 
     def _admissible(self, u: np.ndarray, cbf_rows: np.ndarray, cbf_lower: np.ndarray) -> bool:
         """Whether u meets every CBF row and the model's input bounds (never for NaN)."""
