@@ -7,7 +7,9 @@ process as a user runs it:
 - `eventstl check --monolithic` cold, the paper's one product automaton, where it finishes
   within MONOLITHIC_BUDGET_S (else "> budget"), so the ratio comes from one run;
 - `eventstl sim --fast`: wall time, peak RSS, outcome, and from its report the planner tick and
-  the control step of all robots (median / p95).
+  the control step of all robots (median / p95), each as wall time and as the CPU time of the
+  simulating thread: on a machine loaded by other jobs the wall time also counts the time the
+  process waited for a core, the CPU time much less, so it still tells how fast the code is.
 
 `EVENTSTL_SCALE_ROBOTS=2,4,8` narrows the team sizes. Writes docs/scale.png (log scale) when
 matplotlib is there.
@@ -47,8 +49,12 @@ class ScaleRow:
     satisfied: bool
     planner_tick_median_ms: float
     planner_tick_p95_ms: float
+    planner_tick_cpu_median_ms: float
+    planner_tick_cpu_p95_ms: float
     control_step_median_ms: float
     control_step_p95_ms: float
+    control_step_cpu_median_ms: float
+    control_step_cpu_p95_ms: float
 
 
 def _timed(command: list[str], env: dict[str, str], budget_s: float
@@ -104,8 +110,12 @@ def _measure(name: str, robots: int, text: str, work: Path) -> ScaleRow:
         satisfied=bool(run["satisfied"]),
         planner_tick_median_ms=run["planner_tick_us"]["median"] / 1e3,
         planner_tick_p95_ms=run["planner_tick_us"]["p95"] / 1e3,
+        planner_tick_cpu_median_ms=run["planner_tick_cpu_us"]["median"] / 1e3,
+        planner_tick_cpu_p95_ms=run["planner_tick_cpu_us"]["p95"] / 1e3,
         control_step_median_ms=run["control_step_us"]["median"] / 1e3,
         control_step_p95_ms=run["control_step_us"]["p95"] / 1e3,
+        control_step_cpu_median_ms=run["control_step_cpu_us"]["median"] / 1e3,
+        control_step_cpu_p95_ms=run["control_step_cpu_us"]["p95"] / 1e3,
     )
 
 
@@ -139,6 +149,8 @@ def _plot(rows: list[ScaleRow]) -> None:
                  label="planner tick p95")
     axes[1].plot(robots, [row.control_step_p95_ms for row in teams], "s-",
                  label="control step, all robots, p95")
+    axes[1].plot(robots, [row.control_step_cpu_p95_ms for row in teams], "s:",
+                 label="control step, all robots, p95 CPU time")
     axes[1].plot(robots, [row.sim_wall_s for row in teams], "^-", label="sim --fast wall, s")
     axes[1].set(xscale="log", yscale="log", xlabel="robots", ylabel="ms (wall: s)",
                 title="run time per tick")
@@ -171,9 +183,12 @@ def run(json: bool = False) -> dict:
                       f"cold {row.check_cold_s:.2f} s (one automaton: {mono}); sim --fast "
                       f"{row.sim_wall_s:.1f} s, {row.sim_peak_rss_mb:.0f} MB, "
                       f"{'satisfied' if row.satisfied else 'VIOLATED'}; planner tick "
-                      f"{row.planner_tick_median_ms:.2f}/{row.planner_tick_p95_ms:.2f} ms, "
-                      f"control step {row.control_step_median_ms:.2f}/"
-                      f"{row.control_step_p95_ms:.2f} ms (median/p95)", flush=True)
+                      f"{row.planner_tick_median_ms:.2f}/{row.planner_tick_p95_ms:.2f} ms wall, "
+                      f"{row.planner_tick_cpu_median_ms:.2f}/{row.planner_tick_cpu_p95_ms:.2f} "
+                      f"ms CPU; control step {row.control_step_median_ms:.2f}/"
+                      f"{row.control_step_p95_ms:.2f} ms wall, "
+                      f"{row.control_step_cpu_median_ms:.2f}/{row.control_step_cpu_p95_ms:.2f} "
+                      "ms CPU (median/p95)", flush=True)
     _plot(rows)
     return {"rows": [asdict(row) for row in rows], "figure": str(FIGURE)}
 

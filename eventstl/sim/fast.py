@@ -118,8 +118,8 @@ def run_fast(
     controllers = [RobotController(mission, compiled.abstraction, robot.name, settings=settings,
                                    team=team) for robot in mission.robots]
     sim = FastWorld(mission, base.poses.copy(), world)
-    step_times_us = []
-    tick_times_us = []
+    step_times_us, step_cpu_us = [], []  # wall and this thread's CPU time: a loaded machine
+    tick_times_us, tick_cpu_us = [], []  # inflates the first, the second much less
     relaxed_steps = 0
     relaxed_safety_steps = 0  # robot-steps whose QP gave way on a safety (HOLD) row
     next_event = 0
@@ -140,9 +140,10 @@ def run_fast(
             estimates = sim.sense(t)
             for name, pose in sim.states_at_base(t).items():
                 base.robot_state(name, *pose)
-            started = time.perf_counter()
+            started, cpu_started = time.perf_counter(), time.thread_time()
             tick = base.tick(t)
             tick_times_us.append((time.perf_counter() - started) * 1e6)
+            tick_cpu_us.append((time.thread_time() - cpu_started) * 1e6)
             if tick.plan is not None:
                 recorder.write(PLAN_TOPIC, tick.plan, log_time(t))
             if tick.events is not None:
@@ -150,7 +151,7 @@ def run_fast(
             for record in tick.feedback:
                 recorder.write(FEEDBACK_TOPIC, record, log_time(t))
             sim.send_plan(t, tick.decision.active)
-            control_s = 0.0  # the controllers' own time, not the logging around them
+            control_s = control_cpu_s = 0.0  # the controllers' own time, not the logging
             commands = []
             for index, (robot, controller) in enumerate(
                     zip(mission.robots, controllers, strict=True)):
@@ -158,9 +159,10 @@ def run_fast(
                 hold = sim.hold_reason(index, t)
                 if hold is None:
                     view, plan = sim.view(index, t, pose), sim.plan_at(index, t)
-                    started = time.perf_counter()
+                    started, cpu_started = time.perf_counter(), time.thread_time()
                     result = controller.step(sim.robot_time(index, t), view, plan)
                     control_s += time.perf_counter() - started
+                    control_cpu_s += time.thread_time() - cpu_started
                     mode, feedback, u = result.status, result.feedback, result.u
                     relaxed_steps += result.status not in (STATUS_OK, STATUS_IDLE)
                     relaxed_safety_steps += (result.safety_slack
@@ -179,6 +181,7 @@ def run_fast(
                 for record in feedback:
                     recorder.write(FEEDBACK_TOPIC, feedback_from_record(record), log_time(t))
             step_times_us.append(control_s * 1e6)
+            step_cpu_us.append(control_cpu_s * 1e6)
             if step < steps:
                 sim.advance(t, commands, dt)
             if progress is not None:
@@ -195,7 +198,9 @@ def run_fast(
         "relaxed_robot_steps": relaxed_steps,
         "relaxed_safety_robot_steps": relaxed_safety_steps,
         "control_step_us": _spread(step_times_us),
+        "control_step_cpu_us": _spread(step_cpu_us),
         "planner_tick_us": _spread(tick_times_us),
+        "planner_tick_cpu_us": _spread(tick_cpu_us),
         "events": [{"t": event.t, **dict(event.values)} for event in schedule],
     }
     return write_outputs(out_dir, mcap_path, extra, plot=plot)
