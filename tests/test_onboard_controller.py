@@ -154,6 +154,35 @@ def test_reach_with_a_late_window_waits_for_it():
 
 
 @pytest.mark.parametrize("model", ["holonomic", "create2"])
+def test_a_robot_that_met_its_goal_settles_into_it_while_its_plan_keeps_it_apart(model):
+    """The reach is dropped at the disk's edge; with the separation still on, the robot goes
+    on to the goal's centre instead of parking on the edge (where it walls off the goals
+    behind it in a crowd); with nothing left in its plan it stops where the reach was met."""
+    bounds = ", max_speed: [0.5, 0.5, 0.5]" if model == "holonomic" else ""
+    robots = (f"  r1: {{model: {model}, start: [0, 0, 0]{bounds}}}\n"
+              f"  r2: {{model: {model}, start: [0, 3, 0]{bounds}}}")
+    goal = "go: F[0,10] dist(r1, [2, 0]) < 0.5"
+    apart = "apart: G[0,20] dist(r1, r2) > 0.3"
+    kept_apart = parse_mission_text(mission_text(robots, f"{goal}\n{apart}"))
+    alone = parse_mission_text(mission_text(robots, goal))
+    lead = make_model(kept_apart.robots[0]).look_ahead_m
+    for mission, settles in ((kept_apart, True), (alone, False)):
+        run = run_closed_loop(mission, duration=20.0)
+        assert run["reached"]["go"] <= 10.0
+        met = run["trajectory"][round(run["reached"]["go"] / 0.1)]
+        final = run["trajectory"][-1]
+        assert math.hypot(met[0] - 2.0, met[1]) > 0.4  # met on the edge of the 0.5 m disk
+        x, y, theta = final[:3]
+        point = (x + lead * math.cos(theta), y + lead * math.sin(theta))
+        if settles:
+            assert math.hypot(point[0] - 2.0, point[1]) < 0.06
+            assert run["trajectory"][-2][:3] == pytest.approx(final[:3])  # and then stands
+        else:
+            assert final[:3] == pytest.approx(met[:3], abs=0.06)
+        assert run["min_distance"] >= 0.3
+
+
+@pytest.mark.parametrize("model", ["holonomic", "create2"])
 def test_shared_separation_keeps_two_robots_apart_in_a_head_on_swap(model):
     bounds = ", max_speed: [0.5, 0.5, 0.5]" if model == "holonomic" else ""
     robots = (

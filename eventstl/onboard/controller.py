@@ -163,6 +163,7 @@ class _Open:
     items: tuple[str, ...]
     terms: tuple[tuple[Activation, tuple[_Term, ...], bool], ...]
     separations: _Separations | None
+    has_reach: bool
 
 
 class _PlanWindows:
@@ -438,16 +439,22 @@ class RobotController:
             self._add_separations(points, opened.separations, control_matrix)
         items = opened.items
         count = self._count
+        # With no reach open the robot settles into the goal it met (`NominalController`),
+        # while its plan still has CBFs for it (a separation) to keep that safe.
+        settle = not opened.has_reach and bool(items)
         if count == 0:
-            # No CBF at all, or only separations too far away to bind: no goal, so stand.
+            # No CBF at all, or only separations too far away to bind (so that any command
+            # meets them): no goal, so stand, or settle.
             if self._deadlock is not None:
                 self._deadlock.clear()
-            self._speed_m_s = 0.0
             self._violated_items = ()
             self._stopped_reason = None
+            u = nominal.command(own, settle=settle) if nominal.settling else self._zero
+            velocity = control_matrix @ u
+            self._speed_m_s = math.hypot(velocity[0], velocity[1])
             return ControlResult(
-                u=self._zero.copy(),
-                wheel_mm_s=model.wheel_mm_s(self._zero),
+                u=u.copy(),
+                wheel_mm_s=model.wheel_mm_s(u),
                 status=STATUS_OK if items else STATUS_IDLE,
                 slack=0.0,
                 feedback=feedback,
@@ -455,7 +462,7 @@ class RobotController:
             )
         verdict = self._deadlock_verdict(t, feedback)
         detour_rad = self.settings.deadlock.detour_rad if verdict.detour else 0.0
-        u_nominal = nominal.command(own, detour_rad)
+        u_nominal = nominal.command(own, detour_rad, settle=settle)
         rows, lower, penalties = self._compose(count)
         if not (np.isfinite(rows).all() and np.isfinite(lower).all()):
             return self._stop(t, "a CBF row is not finite", feedback, items)
@@ -530,7 +537,8 @@ class RobotController:
             if separations is None:
                 separations = _join_separations([self._separations[prop] for prop in props])
                 self._joined_separations[props] = separations
-        return _Open(tuple(items), tuple(terms), separations)
+        has_reach = any(is_reach for _, _, is_reach in terms)
+        return _Open(tuple(items), tuple(terms), separations, has_reach)
 
     def _deadlock_verdict(self, t: float, feedback: list[dict]) -> DeadlockVerdict:
         """Whether to detour this tick, with a `deadlock` record when a detour has failed."""

@@ -1,7 +1,10 @@
 """The nominal controller (paper Sec. V-C): where a robot would go if no CBF held it back.
 
 It heads at full speed for a goal point inside the active reach set(s), slowing down near it;
-the QP then bends that command as little as it can to satisfy the CBFs. Goals come in two
+the QP then bends that command as little as it can to satisfy the CBFs. A reach is dropped
+from the plan the moment it holds, at the edge of its disk; a robot that stopped there would
+wall off the goals behind it (a ring of them in a dense crossing), so once no reach is open
+the robot settles on into the goal point it was heading for. Goals come in two
 kinds: disks around a point (`dist(r, [x, y]) < r`), which give a goal point, and any other
 predicate, for which the robot follows the gradient of h until h clears its goal level.
 The result is a desired velocity of the control point (x, y, theta); the robot model turns it
@@ -34,6 +37,8 @@ class NominalSettings:
     """Alternating projections used to find a point inside several goal disks at once."""
     pass_distance_m: float = 1.0
     """Within this barrier value of a shared HOLD the robot starts steering to its right."""
+    settle_radius_m: float = 0.05
+    """A robot settling into the goal point it met stops settling this close to it."""
 
 
 def disk_goal_point(
@@ -71,6 +76,13 @@ class NominalController:
         self._centers: list[tuple[float, float]] = []
         self._radii: list[float] = []
         self._neighbours: list[tuple[float, float, float]] = []
+        self._settle_point: tuple[float, float] | None = None
+        """The goal point of the last open disk goals, until settled there."""
+
+    @property
+    def settling(self) -> bool:
+        """Whether `command(..., settle=True)` would head for a goal point met before."""
+        return self._settle_point is not None
 
     def begin(self) -> None:
         """Forget the previous tick's goals."""
@@ -107,21 +119,34 @@ class NominalController:
             return
         self._neighbours.append((min(closeness, 1.0), gradient[0] / norm, gradient[1] / norm))
 
-    def command(self, state: np.ndarray, detour_rad: float = 0.0) -> np.ndarray:
+    def command(
+        self, state: np.ndarray, detour_rad: float = 0.0, settle: bool = False
+    ) -> np.ndarray:
         """The nominal command for the robot at `state` (axle pose); zero with no goals.
 
         `detour_rad` turns the planar velocity that far clockwise (to the robot's right): the
-        deadlock detour (see `eventstl.onboard.deadlock`).
+        deadlock detour (see `eventstl.onboard.deadlock`). `settle`: no reach is open, so head
+        for the goal point of the disks last open, if not there yet; else that point is
+        forgotten.
         """
         velocity = self._velocity
+        goal = None
         if self._centers:
-            goal_x, goal_y = disk_goal_point(
+            goal = self._settle_point = disk_goal_point(
                 self._centers, self._radii, self.settings.intersection_rounds
             )
+        elif settle:
+            goal = self._settle_point
+        else:
+            self._settle_point = None
+        if goal is not None:
+            goal_x, goal_y = goal
             point = self.model.control_point(state)
             dx, dy = goal_x - float(point[0]), goal_y - float(point[1])
             distance = math.hypot(dx, dy)
-            if distance > 1e-9:
+            if not self._centers and distance < self.settings.settle_radius_m:
+                self._settle_point = None  # settled
+            elif distance > 1e-9:
                 speed = self.model.max_speed_m_s * min(1.0, distance / self.settings.slow_radius_m)
                 velocity[0] += speed * dx / distance
                 velocity[1] += speed * dy / distance
