@@ -141,7 +141,7 @@ class Create2Model:
 
     def control_point(self, state: np.ndarray) -> np.ndarray:
         """(x, y) of the point look_ahead_m ahead of the axle, and theta."""
-        x, y, theta = state
+        x, y, theta = state.tolist()  # floats: numpy scalar arithmetic is slower
         lead = self.look_ahead_m
         return np.array([x + lead * math.cos(theta), y + lead * math.sin(theta), theta])
 
@@ -185,8 +185,9 @@ class Create2Model:
     def wheel_mm_s(self, u: np.ndarray) -> tuple[int, int]:
         """(right, left) wheel speeds, integer mm/s within +-500, in Drive Direct's order."""
         limit = round(self.max_wheel_speed_m_s * 1000.0)
-        right = round((u[0] + u[1] * self.half_wheelbase_m) * 1000.0)
-        left = round((u[0] - u[1] * self.half_wheelbase_m) * 1000.0)
+        v, omega = float(u[0]), float(u[1])  # numpy scalar arithmetic is slower
+        right = round((v + omega * self.half_wheelbase_m) * 1000.0)
+        left = round((v - omega * self.half_wheelbase_m) * 1000.0)
         return (min(max(right, -limit), limit), min(max(left, -limit), limit))
 
 
