@@ -21,10 +21,12 @@ from eventstl.onboard.controller import (
     STATUS_STOPPED,
     ControllerSettings,
     RobotController,
+    team_points,
 )
 from eventstl.onboard.deadlock import DeadlockMonitor, DeadlockSettings
 from eventstl.onboard.models import make_model
 from eventstl.onboard.nominal import NominalSettings
+from eventstl.onboard.team import TeamPoints
 from eventstl.sim.scenarios import crossing_mission
 from eventstl.spec.abstraction import HOLD, REACH, Activation, Proposition, abstract
 from eventstl.spec.ast import EventRef
@@ -362,6 +364,10 @@ def test_activations_of_other_robots_and_outside_their_windows_are_ignored():
     during = controller.step(5.0, x, mine + others)
     assert during.status == STATUS_OK and during.active_items == ("go1",)
     assert during.u[0] > 0.5
+    # One plan kept across its window's edges, both of which are inside the window.
+    plan = tuple(mine + others)
+    opened = [controller.step(t, x, plan).active_items for t in (3.9, 4.0, 9.0, 14.0, 14.1, 4.5)]
+    assert opened == [(), ("go1",), ("go1",), ("go1",), (), ("go1",)]
 
 
 def test_non_finite_state_stops_the_robot_and_says_why():
@@ -478,6 +484,33 @@ def test_separation_rows_left_out_change_no_command(model):
             rows_pruned += a.rows
             rows_full += b.rows
     assert rows_pruned < rows_full / 2  # and most rows were indeed left out
+
+
+@pytest.mark.parametrize("model", ["holonomic", "create2"])
+def test_controllers_sharing_the_team_points_command_what_each_alone_would(model):
+    """sim --fast hands one TeamPoints to every controller; each robot may also see its own
+    state (a world with latency), which must not be mixed up with the state of another."""
+    mission = crossing_mission(8, model)
+    abstraction = abstract(mission)
+    plan = every_activation(abstraction, state_of(mission))
+    team = team_points(mission, abstraction)
+    shared, alone = (
+        [RobotController(mission, abstraction, name, team=points) for name in mission.robot_names]
+        for points in (team, None)
+    )
+    rng = np.random.default_rng(8)
+    for trial in range(10):
+        x = np.column_stack(
+            [rng.uniform(-2, 2, 8), rng.uniform(-2, 2, 8), rng.uniform(-np.pi, np.pi, 8)]
+        ).ravel()
+        for k, (a, b) in enumerate(zip(shared, alone, strict=True)):
+            view = x.copy()
+            if trial % 2:
+                view[3 * k : 3 * k + 2] += 0.05  # this robot's own estimate differs
+            assert np.array_equal(a.step(0.1 * trial, view, plan).u,
+                                  b.step(0.1 * trial, view, plan).u)
+    with pytest.raises(ValueError, match="leads"):
+        RobotController(mission, abstraction, "r1", team=TeamPoints(np.full(8, 0.05)))
 
 
 def test_sixteen_create2s_cross_a_4_m_circle_with_no_relaxed_safety_row():
