@@ -493,22 +493,22 @@ def test_controllers_sharing_the_team_points_command_what_each_alone_would(model
     mission = crossing_mission(8, model)
     abstraction = abstract(mission)
     plan = every_activation(abstraction, state_of(mission))
+    settings = ControllerSettings(deadlock=None)  # nothing carried from tick to tick
     team = team_points(mission, abstraction)
-    shared, alone = (
-        [RobotController(mission, abstraction, name, team=points) for name in mission.robot_names]
-        for points in (team, None)
-    )
+    shared = [RobotController(mission, abstraction, name, settings=settings, team=team)
+              for name in mission.robot_names]
     rng = np.random.default_rng(8)
     for trial in range(10):
         x = np.column_stack(
             [rng.uniform(-2, 2, 8), rng.uniform(-2, 2, 8), rng.uniform(-np.pi, np.pi, 8)]
         ).ravel()
-        for k, (a, b) in enumerate(zip(shared, alone, strict=True)):
+        for k, controller in enumerate(shared):
             view = x.copy()
             if trial % 2:
                 view[3 * k : 3 * k + 2] += 0.05  # this robot's own estimate differs
-            assert np.array_equal(a.step(0.1 * trial, view, plan).u,
-                                  b.step(0.1 * trial, view, plan).u)
+            alone = RobotController(mission, abstraction, controller.robot_name, settings=settings)
+            assert np.array_equal(controller.step(0.1 * trial, view, plan).u,
+                                  alone.step(0.1 * trial, view, plan).u)
     with pytest.raises(ValueError, match="leads"):
         RobotController(mission, abstraction, "r1", team=TeamPoints(np.full(8, 0.05)))
 
