@@ -37,6 +37,7 @@ from eventstl.onboard.controller import (
     ControllerSettings,
     RobotController,
     activations_by_robot,
+    team_points,
 )
 from eventstl.onboard.models import make_model
 from eventstl.onboard.nominal import NominalSettings
@@ -130,7 +131,9 @@ def closed_loop(mission, events: dict[float, str], composition: str, settings, o
     replaces the plain step loop (for timing); plan maps each robot to its activations."""
     abstraction = abstract(mission)
     names = mission.robot_names
-    controllers = [RobotController(mission, abstraction, n, composition, settings) for n in names]
+    team = team_points(mission, abstraction)  # as in sim --fast: computed once per tick
+    controllers = [RobotController(mission, abstraction, n, composition, settings, team)
+                   for n in names]
     models = [make_model(robot) for robot in mission.robots]
     x = np.array([v for robot in mission.robots for v in robot.start], dtype=float)
     active = {
@@ -243,17 +246,21 @@ def time_paper_multi() -> dict:
 
 
 def _timed_closed_loop(mission, settings: ControllerSettings) -> dict:
-    """closed_loop with the wall time of every tick's control step of all robots."""
+    """closed_loop with the wall and CPU time of every tick's control step of all robots (on
+    a loaded machine the wall time also counts waiting for a core)."""
     step_times: list[float] = []
+    step_cpu_times: list[float] = []
 
     def on_tick(controllers, t, x, plan):
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.thread_time()
         results = [c.step(t, x, plan.get(c.robot_name, ())) for c in controllers]
         step_times.append(time.perf_counter() - started)
+        step_cpu_times.append(time.thread_time() - cpu_started)
         return results
 
     outcome = closed_loop(mission, {}, "rows", settings, on_tick)
-    return {**outcome, "all_robot_step": _percentiles_us(step_times)}
+    return {**outcome, "all_robot_step": _percentiles_us(step_times),
+            "all_robot_step_cpu": _percentiles_us(step_cpu_times)}
 
 
 DENSE_SCENARIOS = {
@@ -356,15 +363,16 @@ def run(json: bool = False) -> dict:
             print(f"  {label:36s} {r['first_satisfied_s']} {r['h_at_deadline']}")
         print(
             "dense crossings: reach met, last reach (s), relaxed robot-steps (safety rows), "
-            "detour robot-steps, closest approach (m), all-robot control step median/p95 (us)"
+            "detour robot-steps, closest approach (m), all-robot control step median/p95 (us), "
+            "wall and CPU"
         )
         for scenario, r in results["dense"].items():
-            step = r["all_robot_step"]
+            step, cpu = r["all_robot_step"], r["all_robot_step_cpu"]
             print(
                 f"  {scenario:46s} {r['reach_met']}/{r['reach_total']} {r['last_reach_s']} "
                 f"{r['relaxed_robot_steps']} ({r['safety_relaxed_robot_steps']}) "
                 f"{r['detour_robot_steps']} {r['closest_approach_m']} "
-                f"{step['median_us']}/{step['p95_us']}"
+                f"{step['median_us']}/{step['p95_us']} {cpu['median_us']}/{cpu['p95_us']}"
             )
     return results
 
