@@ -11,8 +11,8 @@ process as a user runs it:
   simulating thread: on a machine loaded by other jobs the wall time also counts the time the
   process waited for a core, the CPU time much less, so it still tells how fast the code is.
 
-`EVENTSTL_SCALE_ROBOTS=2,4,8` narrows the team sizes. Writes docs/scale.png (log scale) when
-matplotlib is there.
+`EVENTSTL_SCALE_ROBOTS=2,4,8` narrows the team sizes. A full run writes docs/scale.png (log
+scale) when matplotlib is there; a narrowed one leaves it alone.
 """
 
 from __future__ import annotations
@@ -189,8 +189,9 @@ def run(json: bool = False) -> dict:
                       f"{row.control_step_p95_ms:.2f} ms wall, "
                       f"{row.control_step_cpu_median_ms:.2f}/{row.control_step_cpu_p95_ms:.2f} "
                       "ms CPU (median/p95)", flush=True)
-    _plot(rows)
-    return {"rows": [asdict(row) for row in rows], "figure": str(FIGURE)}
+    if not selected:
+        _plot(rows)
+    return {"rows": [asdict(row) for row in rows], "figure": None if selected else str(FIGURE)}
 
 
 if __name__ == "__main__":

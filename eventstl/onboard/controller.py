@@ -579,13 +579,14 @@ class RobotController:
         control_state = self._control_state
         h, gradient = term.predicate.value_and_gradient(control_state)
         own_gradient = gradient[self._slice]
-        if not own_gradient.any():
+        if not any(own_gradient.tolist()):  # plain floats: cheaper than numpy calls
             gradient = self._probe_gradient(term.predicate, control_state)
             own_gradient = gradient[self._slice]
         offset = 0.0
         for lead, part in zip(term.leads_m, term.robot_slices, strict=True):
             if lead:
-                offset += lead * math.hypot(gradient[part.start], gradient[part.start + 1])
+                start = part.start
+                offset += lead * math.hypot(gradient.item(start), gradient.item(start + 1))
         return h, gradient, own_gradient, offset
 
     def _add_reach_term(
