@@ -66,6 +66,7 @@ from eventstl.drivers.create2 import (
     RobotTripped,
 )
 from eventstl.drivers.deadman import Deadman, DeadmanError, DeadmanStatus
+from eventstl.feedback import FeedbackKind
 from eventstl.onboard.controller import ControllerSettings, RobotController
 from eventstl.onboard.journal import RunJournal
 from eventstl.onboard.limits import (
@@ -100,6 +101,7 @@ from eventstl.wire.messages import (
     robot_state_payload,
 )
 from eventstl.wire.session import MISSION_QUERY_TIMEOUT_S, declare_json_subscriber, query_mission
+from eventstl.wire.watch import declare_alive_subscriber
 
 log = logging.getLogger(__name__)
 
@@ -108,8 +110,6 @@ ESTOP_LOCK_WAIT_S = 0.2
 """How long the estop callback waits for the loop to release the robot (it may be busy
 reconnecting); if it cannot, the latched estop stops the wheels on the next tick."""
 TICK_HISTORY = 4096
-POSE_SET_KIND = "pose_set"
-"""Feedback when an operator told the robot its pose (`eventstl pose` waits for it)."""
 
 
 def robot_mission(payload: dict[str, Any], robot_id: str) -> Mission:
@@ -258,8 +258,7 @@ class RobotAgent:
                                     self._on_robot_state, self.drops),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
                                     self.drops),
-            liveliness.declare_subscriber(self.keys.any_alive(ROLE_BASE), self._on_base_token,
-                                          history=True),
+            declare_alive_subscriber(session, self.keys, ROLE_BASE, self._on_base_token),
         ]
         if pose_source == "mocap":
             self._declared.append(declare_json_subscriber(
@@ -330,12 +329,9 @@ class RobotAgent:
                 self._driver_lock.release()
         self._ticker.wake()
 
-    def _on_base_token(self, sample: zenoh.Sample) -> None:
-        base = self.keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}")
-        if base is None:
-            return
+    def _on_base_token(self, base: str, alive: bool) -> None:
         with self._lock:
-            if sample.kind == zenoh.SampleKind.PUT:
+            if alive:
                 if self._bases_gone:
                     self._bases_gone = False
                     self._mission_check_due = True
@@ -428,7 +424,7 @@ class RobotAgent:
             self._beat(released=driven and wheels == (0, 0))
         feedback = [self._feedback(t, kind, message) for kind, message in decision.feedback]
         if told_pose is not None:
-            feedback.append(self._feedback(t, POSE_SET_KIND, (
+            feedback.append(self._feedback(t, FeedbackKind.POSE_SET, (
                 f"{self.robot_id}'s odometry continues from the pose it was told: "
                 f"({told_pose[0]:.3f} m, {told_pose[1]:.3f} m, {told_pose[2]:.3f} rad)")))
         if result is not None:
@@ -589,7 +585,7 @@ class RobotAgent:
         return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
                 "re-entering its mode once the cause clears")
 
-    def _feedback(self, t: float, kind: str, message: str) -> dict[str, Any]:
+    def _feedback(self, t: float, kind: FeedbackKind, message: str) -> dict[str, Any]:
         return {**feedback_payload(t, kind, self._items, message), "robots": [self.robot_id]}
 
     # ---- shutdown ----------------------------------------------------------------------------
