@@ -25,7 +25,7 @@ from eventstl.onboard.cbf import (
     reach_barrier,
 )
 from eventstl.onboard.deadlock import CLEAR, DeadlockMonitor, DeadlockSettings, DeadlockVerdict
-from eventstl.onboard.models import CREATE2_LOOK_AHEAD_M, make_model
+from eventstl.onboard.models import CREATE2_LOOK_AHEAD_M, Create2Model, make_model
 from eventstl.onboard.nominal import NominalController, NominalSettings
 from eventstl.onboard.qp import (
     HOLD_SLACK_PENALTY,
@@ -53,6 +53,12 @@ STATUS_STOPPED = "stopped"
 
 COMPOSITIONS = ("rows", "lse")
 
+COMMAND_GAP_S = 0.5
+"""A tick this long after the last one follows a hold (the wheels were stopped), s."""
+FIRST_PERIOD_S = 0.1
+"""The control period assumed for the first command from a standstill (s): the default
+10 Hz; at a higher rate the wheels catch up with it in the next periods."""
+
 SEPARATION_SHARE = 0.5
 """Each robot of a pair takes half of a separation's CBF condition."""
 
@@ -77,6 +83,9 @@ class ControllerSettings:
     composition only); False gives every pair its row, for comparison."""
     deadlock: DeadlockSettings | None = field(default_factory=DeadlockSettings)
     """When a stalled robot detours and is reported; None: never (for comparison)."""
+    wheel_accel_m_s2: float | None = None
+    """A Create 2's largest wheel acceleration (m/s^2): each command stays within what the
+    wheels reach from the previous one (`Create2Model.wheel_row_bounds`); None: no limit."""
 
 
 @dataclass
@@ -342,6 +351,8 @@ class RobotController:
         """How fast the previous command moved the control point."""
         self._blockers: set[int] = set()
         """Robots (mission index) with a separation row that binds this tick."""
+        self._last_command = (-math.inf, self._zero)
+        """(mission time s, command) of the previous tick, for the wheel rate limit."""
 
     def _separation_arrays(self, terms: list[_Term], item: str) -> _Separations:
         others, distances, margins = [], [], []
@@ -449,7 +460,8 @@ class RobotController:
                 self._deadlock.clear()
             self._violated_items = ()
             self._stopped_reason = None
-            u = nominal.command(own, settle=settle) if nominal.settling else self._zero
+            u = self._settle_command(t, own, settle) if nominal.settling else self._zero
+            self._last_command = (t, u)
             velocity = control_matrix @ u
             self._speed_m_s = math.hypot(velocity[0], velocity[1])
             return ControlResult(
@@ -466,13 +478,11 @@ class RobotController:
         rows, lower, penalties = self._compose(count)
         if not (np.isfinite(rows).all() and np.isfinite(lower).all()):
             return self._stop(t, "a CBF row is not finite", feedback, items)
-        solution = self.qp.solve(u_nominal, rows, lower, penalties)
+        solution = self.qp.solve(u_nominal, rows, lower, penalties, self._wheel_bounds(t))
         if solution.status != SOLVED or not np.isfinite(solution.u).all():
             return self._stop(t, f"QP solver: {solution.status}", feedback, items)
         self._stopped_reason = None
         u = solution.u.copy()
-        velocity = control_matrix @ u
-        self._speed_m_s = math.hypot(velocity[0], velocity[1])
         slack = solution.largest_slack
         safety_slack = 0.0
         status = STATUS_OK
@@ -480,8 +490,13 @@ class RobotController:
             status = STATUS_RELAXED
             safety_slack = float(solution.slack[penalties == HOLD_SLACK_PENALTY].max(initial=0))
             self._report_violation(t, solution.slack, count, feedback)
+            if safety_slack <= self.settings.slack_tolerance:
+                u = self._late_command(u, u_nominal, rows, lower, penalties, t)
         else:
             self._violated_items = ()
+        self._last_command = (t, u)
+        velocity = control_matrix @ u
+        self._speed_m_s = math.hypot(velocity[0], velocity[1])
         return ControlResult(
             u=u,
             wheel_mm_s=model.wheel_mm_s(u),
@@ -493,6 +508,16 @@ class RobotController:
             detour=verdict.detour,
             rows=count,
         )
+
+    def _settle_command(self, t: float, own: np.ndarray, settle: bool) -> np.ndarray:
+        """Towards the goal point met (`NominalController`) within this tick's wheel bounds;
+        no CBF row can bind (every command the input bounds allow meets them)."""
+        u_nominal = self._nominal.command(own, settle=settle)
+        solution = self.qp.solve(u_nominal, self._rows[:0], self._lower[:0],
+                                 self._penalties[:0], self._wheel_bounds(t))
+        if solution.status != SOLVED or not np.isfinite(solution.u).all():
+            return self._zero
+        return solution.u.copy()
 
     def _open_at(self, t: float, activations: Sequence[Activation]) -> _Open:
         """This robot's activations open at mission time t (s), worked out once per plan and
@@ -539,6 +564,34 @@ class RobotController:
                 self._joined_separations[props] = separations
         has_reach = any(is_reach for _, _, is_reach in terms)
         return _Open(tuple(items), tuple(terms), separations, has_reach)
+
+    def _late_command(self, u: np.ndarray, u_nominal: np.ndarray, rows: np.ndarray,
+                      lower: np.ndarray, penalties: np.ndarray, t: float) -> np.ndarray:
+        """The command of a robot behind schedule: only goal (REACH) rows gave way, so no
+        command meets them; the least-violating one is a corner of the input bounds chosen one
+        tick at a time (full reverse, then a full spin, then full ahead) that a unicycle pays
+        for in turns. The nominal command (turn towards the goal, then drive at full speed)
+        gets there sooner, so it is kept as close as the safety rows allow."""
+        if self.composition != "rows":
+            return u
+        safety = penalties == HOLD_SLACK_PENALTY
+        solution = self.qp.solve(u_nominal, rows[safety], lower[safety], penalties[safety],
+                                 self._wheel_bounds(t))
+        if solution.status != SOLVED or not np.isfinite(solution.u).all() or \
+                float(solution.slack.max(initial=0.0)) > self.settings.slack_tolerance:
+            return u
+        return solution.u.copy()
+
+    def _wheel_bounds(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """This tick's wheel-row bounds under the acceleration limit, None without one."""
+        accel = self.settings.wheel_accel_m_s2
+        if accel is None or not isinstance(self.model, Create2Model):
+            return None
+        last_t, last_u = self._last_command
+        if not 0.0 <= t - last_t <= COMMAND_GAP_S:
+            # The first tick, or the first after a hold: the wheels stand still.
+            return self.model.wheel_row_bounds(self._zero, accel, FIRST_PERIOD_S)
+        return self.model.wheel_row_bounds(last_u, accel, t - last_t)
 
     def _deadlock_verdict(self, t: float, feedback: list[FeedbackRecord]) -> DeadlockVerdict:
         """Whether to detour this tick, with a `deadlock` record when a detour has failed."""
@@ -788,6 +841,7 @@ class RobotController:
         self, t: float, reason: str, feedback: list[FeedbackRecord], items: tuple[str, ...]
     ) -> ControlResult:
         self._speed_m_s = 0.0
+        self._last_command = (t, self._zero)
         if reason != self._stopped_reason:
             self._stopped_reason = reason
             feedback.append(FeedbackRecord(

@@ -76,6 +76,7 @@ class _Problem:
         cbf_rows: np.ndarray,
         cbf_lower: np.ndarray,
         penalties: np.ndarray,
+        row_bounds: tuple[np.ndarray, np.ndarray],
     ) -> str:
         n_u = self.input_size
         m = self.cbf_rows
@@ -83,9 +84,10 @@ class _Problem:
         self.linear_cost[n_u:] = penalties
         self.rows[:m, :n_u] = cbf_rows
         self.lower[:m] = cbf_lower
+        self.lower[m:], self.upper[m:] = row_bounds
         has_rows = self.rows.shape[0] > 0
         if self.set_up and has_rows:
-            self.solver.update(c=self.linear_cost, G=self.rows, h_l=self.lower)
+            self.solver.update(c=self.linear_cost, G=self.rows, h_l=self.lower, h_u=self.upper)
         elif self.set_up:
             self.solver.update(c=self.linear_cost)
         else:
@@ -112,11 +114,6 @@ class CbfQp:
         self.model = model
         self.max_iterations = max_iterations
         self._problems: dict[int, _Problem] = {}
-        # The input box and the model's linear rows as one bounds @ u <= limits.
-        eye = np.eye(model.input_size)
-        self._bounds = np.vstack([eye, -eye, model.input_rows, -model.input_rows])
-        self._limits = np.concatenate([model.input_upper, -model.input_lower,
-                                       model.input_rows_upper, -model.input_rows_lower])
 
     def solve(
         self,
@@ -124,28 +121,40 @@ class CbfQp:
         cbf_rows: np.ndarray,
         cbf_lower: np.ndarray,
         penalties: np.ndarray,
+        row_bounds: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> QpSolution:
         """Solve for rows `cbf_rows` (m, input_size) . u >= `cbf_lower` (m,).
 
-        penalties (m,) price each row's slack. status is "solved" or PIQP's status name; on
-        anything but "solved" u and slack are whatever the solver left and must not be used.
+        penalties (m,) price each row's slack; `row_bounds` (lower, upper) replace the bounds
+        of the model's linear input rows for this solve (a Create 2's wheel rate limit).
+        status is "solved" or PIQP's status name; on anything but "solved" u and slack are
+        whatever the solver left and must not be used.
         """
         m = cbf_rows.shape[0]
-        if self._admissible(u_nominal, cbf_rows, cbf_lower):
+        model = self.model
+        if row_bounds is None:
+            row_bounds = (model.input_rows_lower, model.input_rows_upper)
+        if self._admissible(u_nominal, cbf_rows, cbf_lower, row_bounds):
             # The unconstrained minimiser is feasible with zero slack, so it is the optimum.
             return QpSolution(u=u_nominal, slack=np.zeros(m), status=SOLVED)
         problem = self._problems.get(m)
         if problem is None:
             problem = _Problem(self.model, m, self.max_iterations)
             self._problems[m] = problem
-        status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties)
+        status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties, row_bounds)
         solution = problem.solver.result.x
         n_u = self.model.input_size
         slack = solution[n_u:]
         return QpSolution(u=solution[:n_u], slack=slack, status=status,
                           largest_slack=float(slack.max()) if m else 0.0)
 
-    def _admissible(self, u: np.ndarray, cbf_rows: np.ndarray, cbf_lower: np.ndarray) -> bool:
-        """Whether u meets every CBF row and the model's input bounds (never for NaN)."""
-        return bool((self._bounds @ u <= self._limits).all()
-                    and (cbf_rows @ u >= cbf_lower).all())
+    def _admissible(self, u: np.ndarray, cbf_rows: np.ndarray, cbf_lower: np.ndarray,
+                    row_bounds: tuple[np.ndarray, np.ndarray]) -> bool:
+        """Whether u meets every CBF row and the input bounds (never for NaN)."""
+        model = self.model
+        if not ((u >= model.input_lower).all() and (u <= model.input_upper).all()):
+            return False
+        if not (cbf_rows @ u >= cbf_lower).all():
+            return False
+        wheel = model.input_rows @ u
+        return bool((wheel >= row_bounds[0]).all() and (wheel <= row_bounds[1]).all())
