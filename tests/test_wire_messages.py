@@ -45,6 +45,7 @@ from eventstl.wire.messages import (
     decode,
     encode,
     estop_payload,
+    estop_state_payload,
     event_payload,
     events_payload,
     feedback_payload,
@@ -102,12 +103,14 @@ def _examples() -> dict[str, dict]:
         "events": events_payload(3.5, {"alarm": True, "door": False}),
         "plan": plan_payload(4.0, 7, (3, 0), (5, 1), ACTIVATIONS),
         "robot_state": robot_state_payload(1.25, 0.5, -0.25, 3.1, "run", 0.75,
-                                           [{"item": "psi1", "slack": 0.1}]),
+                                           [{"item": "psi1", "slack": 0.1}],
+                                           session_id="a1b2c3"),
         "mocap": mocap_payload(1.0, 2.0, 3.0, -1.0),
         "set_pose": set_pose_payload(1.2, -0.35, 1.57),
         "truth": truth_payload(1.0, 2.0, 3.0, -1.0),
         "feedback": feedback_payload(2.0, "infeasible", ["psi1"], "r1 cannot reach [1, 0]"),
-        "estop": estop_payload(False),
+        "estop": estop_payload(False, by="operator"),
+        "estop_state": estop_state_payload(True, 3, 1_700_000_000_000_000_000, "operator"),
         "mission": mission_payload(mission, abstract(mission).propositions,
                                    1_700_000_000_123_456_789, 10.0),
     }
@@ -123,7 +126,7 @@ def _oracle_accepts(kind: str, payload: object) -> bool:
 def test_there_is_an_example_and_a_schema_for_every_kind():
     assert set(EXAMPLES) == set(KINDS) == set(SCHEMAS)
     assert set(KINDS) == {"event", "events", "plan", "robot_state", "mocap", "truth", "set_pose",
-                          "feedback", "estop", "mission"}
+                          "feedback", "estop", "estop_state", "mission"}
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -190,6 +193,25 @@ def test_a_mission_payload_without_predicate_texts_decodes():
     assert _oracle_accepts("mission", payload)
 
 
+@pytest.mark.parametrize("kind, field", [("robot_state", "session"), ("estop", "by")])
+def test_payloads_of_senders_without_the_optional_fields_decode(kind, field):
+    """Logs and agents from before the session id (and the operator's name) still verify."""
+    payload = {key: value for key, value in EXAMPLES[kind].items() if key != field}
+    assert decode(kind, encode(kind, payload)) == payload
+    assert _oracle_accepts(kind, payload)
+
+
+@pytest.mark.parametrize("kind, field, value", [("robot_state", "session", 7),
+                                                ("estop", "by", None),
+                                                ("estop_state", "since", 1.5)])
+def test_optional_fields_of_the_wrong_type_are_refused(kind, field, value):
+    payload = {**EXAMPLES[kind], field: value}
+    with pytest.raises(BadPayload, match=field):
+        decode(kind, json.dumps(payload))
+    with pytest.raises(BadPayload, match=field):
+        encode(kind, payload)
+
+
 def test_mission_is_re_parsed_from_the_payload_source():
     mission = mission_from_payload(EXAMPLES["mission"])
     assert mission.name == "tiny" and mission.robot_names == ("r1",)
@@ -245,7 +267,8 @@ def test_missing_version_is_refused(kind):
 
 
 def _field_cases() -> list[tuple[str, str]]:
-    return [(kind, name) for kind in KINDS for name in EXAMPLES[kind] if name != "v"]
+    return [(kind, name) for kind in KINDS for name in EXAMPLES[kind]
+            if name in SCHEMAS[kind]["required"] and name != "v"]
 
 
 @pytest.mark.parametrize(("kind", "field"), _field_cases())

@@ -70,14 +70,16 @@ def test_issue_adds_an_identity_and_refuses_a_second_ca(lab):
         issue(lab, "mallory", Role.BASE)
 
 
-def test_a_robot_may_publish_only_its_own_state_and_token(lab):
+def test_a_robot_may_publish_only_its_own_state_feedback_and_token(lab):
     r2 = _grants(lab, "r2")
     assert _may(r2, Message.PUT, Flow.INGRESS, KEYS.robot_state("r2"))
+    assert _may(r2, Message.PUT, Flow.INGRESS, KEYS.robot_feedback("r2"))
+    assert _may(r2, Message.PUT, Flow.EGRESS, KEYS.estop_state)  # it hears the base's estop
     assert _may(r2, Message.LIVELINESS_TOKEN, Flow.INGRESS, KEYS.alive("robot", "r2"))
     assert _may(r2, Message.PUT, Flow.EGRESS, KEYS.plan)  # it hears the plan
     assert _may(r2, Message.QUERY, Flow.INGRESS, KEYS.mission)
     for key in (KEYS.robot_state("r1"), KEYS.plan, KEYS.events, KEYS.estop, KEYS.event("alarm"),
-                KEYS.mocap("r2")):
+                KEYS.mocap("r2"), KEYS.robot_feedback("r1"), KEYS.feedback, KEYS.estop_state):
         assert not _may(r2, Message.PUT, Flow.INGRESS, key), key
     assert not _may(r2, Message.DECLARE_QUERYABLE, Flow.INGRESS, KEYS.mission)
     assert not _may(r2, Message.LIVELINESS_TOKEN, Flow.INGRESS, KEYS.alive("base", "x"))
@@ -113,7 +115,7 @@ def test_nobody_is_granted_the_base_stations_keys_and_unknown_robots_get_nothing
     assert _grants(lab, "base") == []
     for identity in identities(lab):
         grants = rights(identity, KEYS, ROBOTS, EVENTS)
-        for key in (KEYS.plan, KEYS.events):
+        for key in (KEYS.plan, KEYS.events, KEYS.feedback, KEYS.estop_state):
             assert not _may(grants, Message.PUT, Flow.INGRESS, key), identity.name
         assert not _may(grants, Message.DECLARE_QUERYABLE, Flow.INGRESS, KEYS.mission)
         assert not _may(grants, Message.REPLY, Flow.INGRESS, KEYS.mission)

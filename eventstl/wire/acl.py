@@ -1,8 +1,9 @@
 """Who may do what on a fleet's keys: the base station router's Zenoh access control, as data.
 
 Rights come from the mission (its robots and events) and the lab's identities (eventstl.wire.pki):
-the base publishes the plan, the events broadcast, estop broadcasts and answers the mission
-query from inside the router, so no remote identity is granted any of those. Everything not
+the base publishes the plan, the events broadcast, the feedback broadcast, the estop broadcast
+(`estop/state`) and answers the mission query from inside the router, so no remote identity is
+granted any of those. A robot publishes only its own state and feedback keys. Everything not
 granted here is denied: the router drops it before it reaches any robot.
 
 A right is one `Grant`: a Zenoh message kind, a direction seen from the router (ingress: from
@@ -103,9 +104,9 @@ def uses_of(identity: Identity, keys: FleetKeys, robots: Sequence[str],
     if identity.role is Role.ROBOT and identity.name in robots:
         robot = identity.name
         return Uses(
-            publish=(keys.robot_state(robot), keys.feedback),
-            subscribe=(keys.plan, keys.estop, keys.any_robot_state, keys.mocap(robot),
-                       keys.robot_pose(robot)),
+            publish=(keys.robot_state(robot), keys.robot_feedback(robot)),
+            subscribe=(keys.plan, keys.estop, keys.estop_state, keys.any_robot_state,
+                       keys.mocap(robot), keys.robot_pose(robot)),
             query=(keys.mission,),
             # its token carries its Zenoh session (alive/robot/rX/ZID): one id, one robot
             tokens=(keys.alive(ROLE_ROBOT, robot), f"{keys.alive(ROLE_ROBOT, robot)}/*"),

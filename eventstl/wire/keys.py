@@ -106,11 +106,32 @@ class FleetKeys:
 
     @property
     def feedback(self) -> str:
+        """The base station's run-time feedback (the planner's and its own)."""
         return f"{self.prefix}/feedback"
+
+    def robot_feedback(self, robot_id: str) -> str:
+        """One agent's feedback: a key per robot, so the router's access control can keep a
+        robot from speaking for another."""
+        return f"{self.prefix}/robot/{check_chunk(robot_id, 'robot id')}/feedback"
+
+    @property
+    def any_robot_feedback(self) -> str:
+        return f"{self.prefix}/robot/*/feedback"
+
+    @property
+    def all_feedback(self) -> tuple[str, ...]:
+        """Every feedback key: the base station's and every agent's (a tool listens to both)."""
+        return (self.feedback, self.any_robot_feedback)
 
     @property
     def estop(self) -> str:
+        """Operators' estop and resume commands (the agents and the base station follow them)."""
         return f"{self.prefix}/estop"
+
+    @property
+    def estop_state(self) -> str:
+        """The base station's broadcast of the fleet's estop latch, on change and at 1 Hz."""
+        return f"{self.prefix}/estop/state"
 
     def alive(self, role: str, node_id: str, session_id: str | None = None) -> str:
         """Liveliness token of one process, e.g. `alive("robot", "r1")`; with its Zenoh

@@ -50,13 +50,20 @@ def _object(properties: dict[str, Any], optional: dict[str, Any] | None = None
             "required": list(properties)}
 
 
-def _payload_schema(kind: str, description: str, fields: dict[str, Any]) -> dict[str, Any]:
+def _payload_schema(kind: str, description: str, fields: dict[str, Any],
+                    optional: dict[str, Any] | None = None) -> dict[str, Any]:
     return {
         "$schema": JSON_SCHEMA_DIALECT,
         "title": f"eventstl.{kind}",
         "description": description,
-        **_object({"v": {"const": WIRE_VERSION}, **fields}),
+        **_object({"v": {"const": WIRE_VERSION}, **fields}, optional),
     }
+
+
+_SESSION = {"type": "string", "description": "the sending agent's Zenoh session id (zid), as "
+                                              "its liveliness token alive/robot/ID/ZID names it; "
+                                              "absent in logs of older agents"}
+_BY = {"type": "string", "description": "who sends it (an operator's identity), as it says"}
 
 
 _ACTIVATION = _object(
@@ -121,6 +128,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "feedback": {"type": "array", "items": {"type": "object"},
                          "maxItems": MAX_STATE_FEEDBACK},
         },
+        optional={"session": _SESSION},
     ),
     "mocap": _payload_schema(
         "mocap",
@@ -155,9 +163,24 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "items": {"type": "array", "items": _STRING, "description": "item names"},
             "message": _STRING,
         },
+        optional={"session": _SESSION},
     ),
-    "estop": _payload_schema("estop", "Stop every robot now, or release the stop.",
-                             {"stop": _BOOLEAN}),
+    "estop": _payload_schema("estop", "An operator's stop of every robot now, or its release.",
+                             {"stop": _BOOLEAN}, optional={"by": _BY}),
+    "estop_state": _payload_schema(
+        "estop_state",
+        "The base station's word on the fleet's estop latch, on change and at 1 Hz.",
+        {
+            "stop": {"type": "boolean", "description": "the fleet is estopped (latched)"},
+            "seq": {"type": "integer", "minimum": 0,
+                    "description": "how many times the latch changed since the base started"},
+            "since": {"type": ["integer", "null"],
+                      "description": "when the latch last changed, Unix ns (base clock); null "
+                                     "for a latch the base station came back with"},
+            "by": {"type": ["string", "null"],
+                   "description": "who sent the estop or resume, as the sender says"},
+        },
+    ),
     "mission": _payload_schema(
         "mission",
         "The running mission; robots re-parse `source`, the rest is for people and tools.",
@@ -410,6 +433,7 @@ class _TopLevelField:
     schema: dict[str, Any]
     plain_types: tuple[type, ...]
     takes_bool: bool
+    required: bool
 
 
 def _top_level_fields(schema: Mapping[str, Any]) -> tuple[_TopLevelField, ...]:
@@ -421,7 +445,8 @@ def _top_level_fields(schema: Mapping[str, Any]) -> tuple[_TopLevelField, ...]:
             else [field_schema["type"]]
         plain = tuple(python_type for json_type in allowed
                       for python_type in _PLAIN_TYPES[json_type])
-        fields.append(_TopLevelField(name, {"type": allowed}, plain, "boolean" in allowed))
+        fields.append(_TopLevelField(name, {"type": allowed}, plain, "boolean" in allowed,
+                                     name in schema["required"]))
     return tuple(fields)
 
 
@@ -434,6 +459,8 @@ def _top_level_problem(payload: dict[str, Any], kind: str) -> str | None:
     finite; nested values are not looked at."""
     for field in _TOP_LEVEL_FIELDS[kind]:
         if field.name not in payload:
+            if not field.required:
+                continue
             return f"missing field {field.name!r}"
         value = payload[field.name]
         plain = isinstance(value, field.plain_types) and (
@@ -602,9 +629,11 @@ def robot_state_payload(
     mode: str,
     battery: float | None,
     feedback: Sequence[Mapping[str, Any]] = (),
+    session_id: str | None = None,
 ) -> dict[str, Any]:
-    """A robot's state; `battery` is the charge fraction 0..1, None if unknown."""
-    return {
+    """A robot's state; `battery` is the charge fraction 0..1, None if unknown; `session_id`
+    the agent's Zenoh session, for the base station to check it is the robot's live one."""
+    payload = {
         "v": WIRE_VERSION,
         "t": float(t_s),
         "x": float(x_m),
@@ -614,6 +643,9 @@ def robot_state_payload(
         "battery": None if battery is None else float(battery),
         "feedback": [dict(entry) for entry in feedback],
     }
+    if session_id is not None:
+        payload["session"] = session_id
+    return payload
 
 
 def mocap_payload(t_s: float, x_m: float, y_m: float, theta_rad: float) -> dict[str, Any]:
@@ -623,6 +655,8 @@ def mocap_payload(t_s: float, x_m: float, y_m: float, theta_rad: float) -> dict[
 
 def set_pose_payload(x_m: float, y_m: float, theta_rad: float) -> dict[str, Any]:
     return {"v": WIRE_VERSION, "x": float(x_m), "y": float(y_m), "theta": float(theta_rad)}
+
+
 def truth_payload(t_s: float, x_m: float, y_m: float, theta_rad: float) -> dict[str, Any]:
     """A simulated robot's true pose at mission time t_s."""
     return {"v": WIRE_VERSION, "t": float(t_s), "x": float(x_m), "y": float(y_m),
@@ -640,8 +674,19 @@ def feedback_from_record(record: Mapping[str, Any]) -> dict[str, Any]:
     return {"v": WIRE_VERSION, **record}
 
 
-def estop_payload(stop: bool) -> dict[str, Any]:
-    return {"v": WIRE_VERSION, "stop": bool(stop)}
+def estop_payload(stop: bool, by: str | None = None) -> dict[str, Any]:
+    """An operator's estop (True) or resume (False); `by` names who sends it."""
+    payload: dict[str, Any] = {"v": WIRE_VERSION, "stop": bool(stop)}
+    if by is not None:
+        payload["by"] = by
+    return payload
+
+
+def estop_state_payload(stop: bool, seq: int, since_ns: int | None,
+                        by: str | None) -> dict[str, Any]:
+    """The base station's broadcast of the fleet's estop latch (see the `estop_state` schema)."""
+    return {"v": WIRE_VERSION, "stop": bool(stop), "seq": int(seq),
+            "since": None if since_ns is None else int(since_ns), "by": by}
 
 
 def mission_payload(
