@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -77,6 +78,31 @@ class Collected:
 
     def kinds(self) -> list[str]:
         return [payload["kind"] for payload in self.all()]
+
+
+class RobotVoice:
+    """A client speaking as one robot the way its agent does: a liveliness token naming its
+    Zenoh session, and that session's id on every state and feedback it puts."""
+
+    def __init__(self, session, robot: str) -> None:
+        self.session, self.robot = session, robot
+        self.session_id = str(session.info.zid())
+        self.token = session.liveliness().declare_token(
+            KEYS.alive("robot", robot, self.session_id))
+
+    def state(self, t_s: float, x_m: float = 0.0, y_m: float = 0.0, theta_rad: float = 0.0,
+              battery: float | None = None) -> None:
+        put_json(self.session, KEYS.robot_state(self.robot), "robot_state", robot_state_payload(
+            t_s, x_m, y_m, theta_rad, "ok", battery, session_id=self.session_id))
+
+    def feedback(self, t_s: float, kind: str, items: list[str], message: str) -> None:
+        put_json(self.session, KEYS.robot_feedback(self.robot), "feedback",
+                 {**feedback_payload(t_s, kind, items, message), "session": self.session_id})
+
+
+def joined(station: BaseStation, wait_until, *voices: RobotVoice) -> None:
+    """Wait until the base station has seen every voice's token."""
+    assert wait_until(lambda: all(voice.robot in station.alive_robots for voice in voices))
 
 
 @pytest.fixture(scope="module")
@@ -210,9 +236,10 @@ def test_a_gap_in_a_robots_states_is_reported_and_logged(zenoh_client, compiled,
         station = BaseStation(zenoh_client(), compiled, keys=KEYS, recorder=recorder)
         thread = threading.Thread(target=station.run, daemon=True)
         thread.start()
+        r1 = RobotVoice(client, "r1")
+        joined(station, wait_until, r1)
         for t_s in (0.0, 0.1, 0.2, 1.5, 1.6):  # nothing from 0.2 to 1.5 s
-            put_json(client, KEYS.robot_state("r1"), "robot_state",
-                     robot_state_payload(t_s, t_s, 0, 0, "ok", None))
+            r1.state(t_s, t_s)
         assert wait_until(lambda: "state_gap" in feedback.kinds())
         station.stop()
         thread.join(timeout=10)
@@ -231,16 +258,16 @@ def test_a_robot_counting_from_another_t0_is_held_until_back_in_step(start_stati
     station = start_station()
     put_json(client, KEYS.event("alarm"), "event", event_payload(True))
     assert wait_until(lambda: plans.all() and "answer" in _active_items(plans.all()[-1], "r1"))
+    r1 = RobotVoice(client, "r1")
+    joined(station, wait_until, r1)
     for _ in range(CLOCK_SKEW_SAMPLES):  # an orphan of a run that began 30 s earlier
-        put_json(client, KEYS.robot_state("r1"), "robot_state",
-                 robot_state_payload(station.mission_time() + 30.0, 0, 0, 0, "ok", None))
+        r1.state(station.mission_time() + 30.0)
     assert wait_until(lambda: "robot_out_of_step" in feedback.kinds())
     heard = len(plans.all())
     assert wait_until(lambda: len(plans.all()) >= heard + 2)
     assert all(not _active_items(plan, "r1") for plan in plans.all()[heard:])
     for _ in range(CLOCK_SKEW_SAMPLES):
-        put_json(client, KEYS.robot_state("r1"), "robot_state",
-                 robot_state_payload(station.mission_time(), 0, 0, 0, "ok", None))
+        r1.state(station.mission_time())
     assert wait_until(lambda: "robot_in_step" in feedback.kinds())
     assert wait_until(lambda: "answer" in _active_items(plans.all()[-1], "r1"))
 
@@ -249,12 +276,12 @@ def test_a_robot_that_never_reports_is_missing(start_station, zenoh_client, wait
     client = zenoh_client()
     feedback = Collected(client, KEYS.feedback, "feedback")
     station = start_station()
+    r1, r2 = RobotVoice(client, "r1"), RobotVoice(zenoh_client(), "r2")
     keep_going = threading.Event()
 
     def r1_reports() -> None:
         while not keep_going.wait(0.1):
-            put_json(client, KEYS.robot_state("r1"), "robot_state",
-                     robot_state_payload(station.mission_time(), 0, 0, 0, "ok", None))
+            r1.state(station.mission_time())
 
     reporter = threading.Thread(target=r1_reports, daemon=True)
     reporter.start()
@@ -267,8 +294,7 @@ def test_a_robot_that_never_reports_is_missing(start_station, zenoh_client, wait
     missing = [record for record in feedback.all() if record["kind"] == "robot_missing"]
     assert [record["items"] for record in missing] == [["goal2", "apart"]]  # r2, once
     assert "robot r2 is missing" in missing[0]["message"]
-    put_json(client, KEYS.robot_state("r2"), "robot_state",
-             robot_state_payload(station.mission_time(), 1, -1, 1.57, "ok", None))
+    r2.state(station.mission_time(), 1, -1, 1.57)
     assert wait_until(lambda: "robot_rejoined" in feedback.kinds())
 
 
@@ -276,11 +302,11 @@ def test_a_robot_with_a_skewed_clock_is_reported_once(start_station, zenoh_clien
     client = zenoh_client()
     feedback = Collected(client, KEYS.feedback, "feedback")
     station = start_station()
+    r1, r2 = RobotVoice(client, "r1"), RobotVoice(zenoh_client(), "r2")
+    joined(station, wait_until, r1, r2)
     for _ in range(3 * CLOCK_SKEW_SAMPLES):
-        put_json(client, KEYS.robot_state("r1"), "robot_state",
-                 robot_state_payload(station.mission_time() - 2.0, 0, 0, 0, "ok", 0.9))
-        put_json(client, KEYS.robot_state("r2"), "robot_state",
-                 robot_state_payload(station.mission_time(), 1, -1, 1.57, "ok", 0.9))
+        r1.state(station.mission_time() - 2.0, battery=0.9)
+        r2.state(station.mission_time(), 1, -1, 1.57, battery=0.9)
     assert wait_until(lambda: "clock_skew" in feedback.kinds())
     plans = Collected(client, KEYS.plan, "plan")
     assert wait_until(lambda: len(plans.all()) >= 2)  # time for a second report to show up
@@ -294,7 +320,7 @@ def test_malformed_payloads_on_every_key_are_dropped_counted_and_reported(
     client = zenoh_client()
     feedback = Collected(client, KEYS.feedback, "feedback")
     station = start_station()
-    keys = [KEYS.event("alarm"), KEYS.robot_state("r1"), KEYS.feedback, KEYS.plan,
+    keys = [KEYS.event("alarm"), KEYS.robot_state("r1"), KEYS.robot_feedback("r1"), KEYS.plan,
             KEYS.events, KEYS.estop, KEYS.mocap("r1"), KEYS.mission]
     for key in keys:
         for garbage in (b"\xff\xfe not json", b"[1, 2]", b'{"v": 2, "value": true}'):
@@ -302,8 +328,8 @@ def test_malformed_payloads_on_every_key_are_dropped_counted_and_reported(
     put_json(client, KEYS.event("flood"), "event", event_payload(True))
     put_json(client, KEYS.robot_state("r9"), "robot_state",
              robot_state_payload(0.0, 0, 0, 0, "ok", None))
-    heard = (KEYS.event("alarm"), KEYS.robot_state("r1"), KEYS.feedback, KEYS.event("flood"),
-             KEYS.robot_state("r9"))
+    heard = (KEYS.event("alarm"), KEYS.robot_state("r1"), KEYS.robot_feedback("r1"),
+             KEYS.event("flood"), KEYS.robot_state("r9"))
     # stray keys are counted from a ring buffer drained once a second: slow on a loaded machine
     assert wait_until(lambda: set(heard) <= set(station.drops.snapshot()), timeout_s=30.0)
     counts = station.drops.snapshot()
@@ -352,7 +378,7 @@ def test_a_flood_on_distinct_keys_keeps_the_bookkeeping_bounded_and_the_plan_goi
 def test_the_estop_is_persisted_and_a_new_base_station_comes_back_latched(
         start_station, zenoh_client, tmp_path, wait_until):
     client = zenoh_client()
-    estops = Collected(client, KEYS.estop, "estop")
+    estops = Collected(client, KEYS.estop_state, "estop_state")
     fleet_state = FleetState(tmp_path / "state")
     fleet_state.prepare()
     first = start_station(fleet_state=fleet_state)
@@ -363,9 +389,74 @@ def test_the_estop_is_persisted_and_a_new_base_station_comes_back_latched(
     before = len(estops.all())
     start_station(fleet_state=fleet_state)
     assert wait_until(lambda: len(estops.all()) > before)
-    assert estops.all()[-1]["stop"] is True  # put by the new base station, unasked
+    assert estops.all()[-1]["stop"] is True  # broadcast by the new base station, unasked
     put_json(client, KEYS.estop, "estop", estop_payload(False))
     assert wait_until(lambda: fleet_state.estop_latched() == (False, None))
+
+
+def test_the_estop_latch_is_broadcast_on_change_and_every_second_with_who_and_when(
+        start_station, zenoh_client, wait_until):
+    client = zenoh_client()
+    broadcasts = Collected(client, KEYS.estop_state, "estop_state")
+    start_station()
+    assert wait_until(lambda: broadcasts.all())
+    assert broadcasts.all()[0] == {"v": 1, "stop": False, "seq": 0, "since": None, "by": None}
+    sent_ns = time.time_ns()
+    put_json(client, KEYS.estop, "estop", estop_payload(True, by="alice"))
+    assert wait_until(lambda: broadcasts.all()[-1]["stop"])
+    latched = broadcasts.all()[-1]
+    assert latched["seq"] == 1 and latched["by"] == "alice" and latched["since"] >= sent_ns
+    put_json(client, KEYS.estop, "estop", estop_payload(True, by="bob"))  # changes nothing
+    heard = len(broadcasts.all())
+    assert wait_until(lambda: len(broadcasts.all()) >= heard + 2)  # the 1 Hz heartbeat
+    assert all(payload == latched for payload in broadcasts.all()[heard:])
+    # a robot that joins during the stop hears it at once, not a second later
+    robot = zenoh_client()
+    joined_broadcasts = Collected(robot, KEYS.estop_state, "estop_state")
+    joined_s = time.monotonic()
+    robot.liveliness().declare_token(KEYS.alive("robot", "r1", str(robot.info.zid())))
+    assert wait_until(lambda: joined_broadcasts.all())
+    assert joined_broadcasts.all()[0]["stop"] is True
+    assert time.monotonic() - joined_s < 30.0  # generous: a loaded machine
+    put_json(client, KEYS.estop, "estop", estop_payload(False, by="bob"))
+    assert wait_until(lambda: not broadcasts.all()[-1]["stop"])
+    assert broadcasts.all()[-1]["seq"] == 2 and broadcasts.all()[-1]["by"] == "bob"
+
+
+def test_states_and_feedback_from_a_session_not_the_robots_live_one_are_dropped(
+        start_station, zenoh_client, compiled, tmp_path, wait_until):
+    """Defence in depth behind the router's access control: a process that speaks as r1
+    without being r1's live session (a spoofer, an agent left over) is counted, not heard."""
+    client = zenoh_client()
+    feedback = Collected(client, KEYS.feedback, "feedback")
+    with RunRecorder(tmp_path / "run.mcap") as recorder:
+        station = start_station(recorder=recorder)
+        r1 = RobotVoice(zenoh_client(), "r1")
+        joined(station, wait_until, r1)
+        impostor = zenoh_client()  # no token as r1: its own session id, or none at all
+        for _ in range(3):
+            put_json(impostor, KEYS.robot_state("r1"), "robot_state", robot_state_payload(
+                station.mission_time(), 9.0, 9.0, 0, "ok", None,
+                session_id=str(impostor.info.zid())))
+            put_json(impostor, KEYS.robot_state("r1"), "robot_state",
+                     robot_state_payload(station.mission_time(), 9.0, 9.0, 0, "ok", None))
+            put_json(impostor, KEYS.robot_feedback("r1"), "feedback",
+                     feedback_payload(station.mission_time(), "hazard", [], "forged"))
+        r1.state(station.mission_time(), 0.5, 0.0)
+        r1.feedback(station.mission_time(), "hazard", ["goal1"], "r1 bumped")
+        assert wait_until(lambda: station.drops.total >= 9)
+        assert wait_until(lambda: any(KEYS.robot_state("r1") in record["message"]
+                                      for record in feedback.all()
+                                      if record["kind"] == "bad_payload"), timeout_s=30.0)
+        drops = station.drops.snapshot()
+        assert drops[KEYS.robot_state("r1")].count == 6
+        assert drops[KEYS.robot_feedback("r1")].count == 3
+        assert r1.session_id in drops[KEYS.robot_state("r1")].last_reason
+        assert list(station.core.poses[:2]) == [0.5, 0.0]  # r1's word, not the impostor's
+    run = read_run(tmp_path / "run.mcap")
+    assert [state["x"] for state in run.states["r1"]] == [0.5]
+    assert [record["message"] for record in run.feedback if record["kind"] == "hazard"] == [
+        "r1 bumped"]
 
 
 def test_a_base_station_continues_a_run_from_its_journal(start_station, zenoh_client, compiled,
@@ -423,15 +514,14 @@ def test_record_writes_a_run_log_that_read_run_reads(zenoh_client, compiled, tmp
         station = BaseStation(zenoh_client(), compiled, keys=KEYS, recorder=recorder)
         thread = threading.Thread(target=station.run, daemon=True)
         thread.start()
+        r1, r2 = RobotVoice(client, "r1"), RobotVoice(zenoh_client(), "r2")
+        joined(station, wait_until, r1, r2)
         put_json(client, KEYS.event("alarm"), "event", event_payload(True))
         for step in range(5):
             t = station.mission_time()
-            put_json(client, KEYS.robot_state("r1"), "robot_state",
-                     robot_state_payload(t, 0.1 * step, 0, 0, "ok", 0.9))
-            put_json(client, KEYS.robot_state("r2"), "robot_state",
-                     robot_state_payload(t, 1, -1, 1.57, "ok", None))
-        put_json(client, KEYS.feedback, "feedback",
-                 feedback_payload(station.mission_time(), "hazard", ["answer"], "r1 bumped"))
+            r1.state(t, 0.1 * step, battery=0.9)
+            r2.state(t, 1, -1, 1.57)
+        r1.feedback(station.mission_time(), "hazard", ["answer"], "r1 bumped")
         assert wait_until(lambda: station.core.events["alarm"]
                           and len(station.tick_durations_s) > 5)
         station.stop()
@@ -443,6 +533,7 @@ def test_record_writes_a_run_log_that_read_run_reads(zenoh_client, compiled, tmp
     assert len(run.states["r1"]) == 5 and len(run.states["r2"]) == 5
     assert [record["message"] for record in run.feedback] == ["r1 bumped"]
     assert run.trace().states.shape[1] == 6
+    assert {state["session"] for state in run.states["r1"]} == {r1.session_id}
 
 
 # --- the command ----------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ from eventstl.spec.abstraction import Abstraction, abstract
 from eventstl.spec.ast import Mission
 from eventstl.wire.messages import (
     activation_to_payload,
+    estop_state_payload,
     events_payload,
     feedback_from_record,
     mission_payload,
@@ -31,6 +32,9 @@ HEARTBEAT_SLACK_S = 0.05
 """A heartbeat is due this much early: a tick a hair short of 0.2 s after the last plan must
 not push the next one a whole period later (0.3 s at 10 Hz, against the robots' 0.4 s)."""
 EVENTS_HEARTBEAT_S = 1.0
+ESTOP_HEARTBEAT_S = 1.0
+"""The estop latch is broadcast at least this often (s), so an agent or console that missed a
+change, or joined since, learns it within a second."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,45 @@ class BaseTick:
     events: dict[str, Any] | None
     feedback: list[dict[str, Any]] = field(default_factory=list)
     decision: Plan | None = None
+
+
+class FleetEstop:
+    """The fleet's estop latch as the base station holds and broadcasts it.
+
+    Operators' estop and resume commands change it; `due()` hands out the `estop_state`
+    broadcast on every change and every ESTOP_HEARTBEAT_S (s) between. `seq` counts the
+    changes since this base station started; `by` is who sent the last change, as the sender
+    says (a sample does not name its identity).
+    """
+
+    def __init__(self, latched: bool = False) -> None:
+        self.stop = latched
+        self.seq = 0
+        self.since_ns: int | None = None
+        self.by: str | None = None
+        self._changed = True
+        self._last_sent_s: float | None = None
+
+    def command(self, stop: bool, by: str | None, now_ns: int) -> bool:
+        """An operator's estop (True) or resume (False) at Unix time `now_ns`; True if it
+        changed the latch (a second estop while latched changes nothing)."""
+        if stop == self.stop:
+            return False
+        self.stop, self.by, self.since_ns = stop, by, now_ns
+        self.seq += 1
+        self._changed = True
+        return True
+
+    def payload(self) -> dict[str, Any]:
+        return estop_state_payload(self.stop, self.seq, self.since_ns, self.by)
+
+    def due(self, now_s: float) -> dict[str, Any] | None:
+        """The broadcast due at monotonic time `now_s` (s), or None."""
+        if not (self._changed or self._last_sent_s is None
+                or now_s - self._last_sent_s >= ESTOP_HEARTBEAT_S - HEARTBEAT_SLACK_S):
+            return None
+        self._changed, self._last_sent_s = False, now_s
+        return self.payload()
 
 
 class BaseStationCore:

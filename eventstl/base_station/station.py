@@ -10,9 +10,12 @@ Clock-sync assumption: every machine's clock follows UTC closely (chrony or NTP)
 robots compute mission time as (their Unix time - t0). A robot whose reported `t` stays more
 than CLOCK_SKEW_LIMIT_S away from the base's mission time gets one `clock_skew` feedback.
 
-Estop: the base station follows the fleet's `estop` puts, and while a stop holds it puts the
-stop again the moment a robot's liveliness token appears, so an agent that (re)starts during
-an estop latches it too instead of driving (an agent's latch lives only in its process).
+Estop: the base station follows the operators' `estop` commands (estop and resume) and
+broadcasts the fleet's latch on `estop/state` (`FleetEstop`: on change and at 1 Hz, with who
+changed it and when), a key only it publishes. While a stop holds it broadcasts it again the
+moment a robot's liveliness token appears, so an agent that (re)starts during an estop latches
+it too instead of driving (an agent's latch lives only in its process); consoles and `eventstl
+estop` confirm a stop by this broadcast.
 
 With a `FleetState` the estop latch is persisted (a restarted base station comes back
 latched and puts the stop again) and the run is journaled at every tick where something
@@ -24,13 +27,15 @@ never reaches Python; those are sampled through a small Zenoh ring buffer, drain
 second, and the drop bookkeeping names at most DROP_KEYS_KEPT keys.
 
 One robot id, one robot: each agent's liveliness token carries its Zenoh session id
-(`alive/robot/ID/ZID`). Two live sessions for one id (a misconfigured computer, or an orphaned
-agent of an earlier run that joined this one) are refused: `duplicate_robot` feedback, and the
-plan switches on no CBF of that robot, so every agent running as it stands still, until one
-goes (`duplicate_resolved`). A robot whose mission time stays OUT_OF_STEP_S off (an agent
-still on another run's t0) is held the same way (`robot_out_of_step`, `robot_in_step`). A
-mission robot that sends no state for ROBOT_MISSING_S, from the start or since its last one,
-is reported (`robot_missing`).
+(`alive/robot/ID/ZID`), and so do its states and feedback; a state or feedback for robot ID
+from any other session (one with no live token as ID: a spoofer, or a process left over) is
+dropped and counted with the bad payloads. Two live sessions for one id (a misconfigured
+computer, or an orphaned agent of an earlier run that joined this one) are refused:
+`duplicate_robot` feedback, and the plan switches on no CBF of that robot, so every agent
+running as it stands still, until one goes (`duplicate_resolved`). A robot whose mission
+time stays OUT_OF_STEP_S off (an agent still on another run's t0) is held the same way
+(`robot_out_of_step`, `robot_in_step`). A mission robot that sends no state for
+ROBOT_MISSING_S, from the start or since its last one, is reported (`robot_missing`).
 
 Feedback kinds this module adds to the planner's: `robot_lost` (a robot's liveliness token
 went away; names the items whose propositions involve it), `robot_rejoined`, `clock_skew`,
@@ -54,7 +59,7 @@ from typing import Any
 
 import zenoh
 
-from eventstl.base_station.core import BaseStationCore, CompiledMission
+from eventstl.base_station.core import BaseStationCore, CompiledMission, FleetEstop
 from eventstl.base_station.journal import FleetState, RunJournal, mission_digest
 from eventstl.base_station.recorder import (
     EVENTS_TOPIC,
@@ -69,9 +74,9 @@ from eventstl.base_station.recorder import (
 from eventstl.onboard.limits import MAX_RATE_HZ
 from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
-from eventstl.wire.messages import DropCounter, encode, estop_payload, feedback_payload
+from eventstl.wire.messages import DropCounter, encode, feedback_payload
 from eventstl.wire.ratelimit import RateLimit
-from eventstl.wire.session import declare_json_subscriber, put_json
+from eventstl.wire.session import declare_json_subscriber
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +92,7 @@ STATE_RATE_HZ, STATE_BURST = 2 * MAX_RATE_HZ, 64
 """Robot states accepted per robot: twice the fastest agent's rate, bursts of 64."""
 EVENT_RATE_HZ, EVENT_BURST = 20.0, 20
 FEEDBACK_RATE_HZ, FEEDBACK_BURST = 50.0, 50
-"""Other processes' feedback recorded per second (the agents send a few per fault)."""
+"""An agent's feedback recorded per second (the agents send a few per fault)."""
 STRAY_SAMPLES = 256
 """Payloads on keys of no event or robot of the mission, sampled per drain (Zenoh ring)."""
 PENDING_NOTES = 256
@@ -187,11 +192,12 @@ class BaseStation:
         self._run_log = run_log
         self._digest = mission_digest(self.mission.source_text)
         self._journaled: dict[str, Any] | None = None
-        self._estopped = False
+        latched = False
         if fleet_state is not None:
-            self._estopped, warning = fleet_state.estop_latched()
+            latched, warning = fleet_state.estop_latched()
             if warning is not None:
                 log.warning("%s", warning)
+        self._estop = FleetEstop(latched)
         self._skewed_lags: dict[str, deque[float]] = {
             name: deque(maxlen=CLOCK_SKEW_SAMPLES) for name in self.mission.robot_names
         }
@@ -208,12 +214,14 @@ class BaseStation:
             kind: session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
                                             express=True)
             for kind, key in (("plan", self.keys.plan), ("events", self.keys.events),
-                              ("feedback", self.keys.feedback))
+                              ("feedback", self.keys.feedback),
+                              ("estop_state", self.keys.estop_state))
         }
         event_keys = [self.keys.event(name) for name in self.mission.events]
         state_keys = [self.keys.robot_state(name) for name in self.mission.robot_names]
-        self._known_keys = frozenset(event_keys + state_keys)
-        self._feedback_limit = RateLimit([self.keys.feedback], FEEDBACK_RATE_HZ, FEEDBACK_BURST)
+        feedback_keys = [self.keys.robot_feedback(name) for name in self.mission.robot_names]
+        self._known_keys = frozenset(event_keys + state_keys + feedback_keys)
+        feedback_limit = RateLimit(feedback_keys, FEEDBACK_RATE_HZ, FEEDBACK_BURST)
         event_limit = RateLimit(event_keys, EVENT_RATE_HZ, EVENT_BURST)
         state_limit = RateLimit(state_keys, STATE_RATE_HZ, STATE_BURST)
         liveliness = session.liveliness()
@@ -223,11 +231,10 @@ class BaseStation:
                                       event_limit) for key in event_keys),
             *(declare_json_subscriber(session, key, "robot_state", self._on_robot_state,
                                       self.drops, state_limit) for key in state_keys),
+            *(declare_json_subscriber(session, key, "feedback", self._on_robot_feedback,
+                                      self.drops, feedback_limit) for key in feedback_keys),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
                                     self.drops),
-            # Own feedback is recorded when sent; only other processes' comes back in here.
-            session.declare_subscriber(self.keys.feedback, self._on_feedback_sample,
-                                       allowed_origin=zenoh.Locality.REMOTE),
             liveliness.declare_subscriber(self.keys.any_alive(ROLE_ROBOT), self._on_robot_token,
                                           history=True),
             liveliness.declare_token(self.keys.alive(ROLE_BASE, base_id)),
@@ -235,9 +242,9 @@ class BaseStation:
         # Read by the loop only, never by a callback: a flood on stray keys costs Zenoh's
         # ring buffer, not the tick.
         self._stray = [session.declare_subscriber(expr, zenoh.handlers.RingChannel(STRAY_SAMPLES))
-                       for expr in (self.keys.any_event, self.keys.any_robot_state)]
-        if self._estopped:
-            put_json(session, self.keys.estop, "estop", estop_payload(True))
+                       for expr in (self.keys.any_event, self.keys.any_robot_state,
+                                    self.keys.any_robot_feedback)]
+        if latched:  # broadcast by the loop's first pass
             log.warning("the fleet is estopped (latched in %s) until `eventstl resume`",
                         fleet_state.estop_path)
         if record_truth and recorder is not None:
@@ -267,7 +274,10 @@ class BaseStation:
     def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
         stop = payload["stop"]
         with self._lock:
-            changed, self._estopped = stop != self._estopped, stop
+            changed = self._estop.command(stop, payload.get("by"), time.time_ns())
+        if changed:
+            log.warning("%s by %s", "estop" if stop else "resume", payload.get("by", "(unnamed)"))
+            self._ticker.wake()  # the loop broadcasts the change
         if changed and self._fleet_state is not None:
             try:
                 self._fleet_state.save_estop(stop)
@@ -275,10 +285,26 @@ class BaseStation:
                 log.error("cannot persist the estop in %s: %s; a restarted base station will "
                           "not know it", self._fleet_state.estop_path, error.strerror)
 
+    def _from_live_session(self, key: str, robot: str, payload: dict[str, Any]) -> bool:
+        """Whether `payload` comes from a live session of `robot` (its token names the session;
+        "" for both a token and a payload without one); counts the drop if not. Under the lock.
+        """
+        session_id = payload.get("session", "")
+        sessions = self._sessions[robot]
+        if session_id in sessions:
+            return True
+        live = ", ".join(sorted(session or "(unnamed)" for session in sessions))
+        self.drops.drop(key, f"from Zenoh session {session_id or '(unnamed)'}, which is not a "
+                             f"live session of robot {robot} ({live or 'it has none'}): "
+                             f"another process speaks as {robot}")
+        return False
+
     def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
         robot = self.keys.chunk_after(key, "robot")
         lag_s = self.mission_time() - payload["t"]
         with self._lock:
+            if not self._from_live_session(key, robot, payload):
+                return
             self.core.robot_state(robot, payload["x"], payload["y"], payload["theta"])
             self._check_skew(robot, lag_s)
             self._last_state_s[robot] = time.monotonic()
@@ -389,14 +415,12 @@ class BaseStation:
                     f"cannot meet {', '.join(self._items_of[robot]) or 'any item'}",
                 ))
 
-    def _on_feedback_sample(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        if not self._feedback_limit.allow(key):
-            self.drops.drop(key, f"more than {FEEDBACK_RATE_HZ:g} feedback payloads/s: "
-                                 "dropped unread")
-            return
-        payload = self.drops.decode("feedback", key, sample.payload.to_bytes())
-        if payload is not None and self._recorder is not None:
+    def _on_robot_feedback(self, key: str, payload: dict[str, Any]) -> None:
+        robot = self.keys.chunk_after(key, "robot")
+        with self._lock:
+            if not self._from_live_session(key, robot, payload):
+                return
+        if self._recorder is not None:
             self._recorder.write(FEEDBACK_TOPIC, payload)
 
     def _on_robot_token(self, sample: zenoh.Sample) -> None:
@@ -408,7 +432,7 @@ class BaseStation:
             return
         alive = sample.kind == zenoh.SampleKind.PUT
         with self._lock:
-            repeat_estop = alive and self._estopped
+            repeat_estop = self._estop.payload() if alive and self._estop.stop else None
             sessions = self._sessions[robot]
             if not alive:
                 sessions.discard(session_id)
@@ -432,10 +456,10 @@ class BaseStation:
                     f"robot {robot} is lost (its liveliness token went away); it can no longer "
                     f"meet {', '.join(items) or 'any item'}",
                 ))
-        if repeat_estop:
+        if repeat_estop is not None:
             # At once, from this callback: the agent may get a plan any moment now.
-            put_json(self._session, self.keys.estop, "estop", estop_payload(True))
-            log.info("robot %s joined during an estop: the stop was put again", robot)
+            self._publishers["estop_state"].put(encode("estop_state", repeat_estop))
+            log.info("robot %s joined during an estop: the stop was broadcast again", robot)
         self._ticker.wake()
 
     # ---- the loop (one thread) -------------------------------------------------------------
@@ -508,10 +532,14 @@ class BaseStation:
             self._on_feedback(record)
 
     def _publish_notes(self, t: float) -> None:
-        """Feedback the callbacks noted (lost robots, skew) and due bad-payload reports."""
+        """The estop broadcast if due, feedback the callbacks noted (lost robots, skew) and
+        due bad-payload reports."""
         with self._lock:
+            estop = self._estop.due(time.monotonic())
             notes = list(self._pending)
             self._pending.clear()
+        if estop is not None:
+            self._publishers["estop_state"].put(encode("estop_state", estop))
         for kind, items, message in notes:
             self._send_feedback(feedback_payload(t, kind, items, message), t)
         now_s = time.monotonic()
