@@ -95,7 +95,8 @@ class Listener:
         self._subscribers = [
             declare_json_subscriber(session, KEYS.plan, "plan", self._on_plan, drops),
             declare_json_subscriber(session, KEYS.feedback, "feedback", self._on_feedback, drops),
-            declare_json_subscriber(session, KEYS.estop, "estop", self._on_estop, drops),
+            declare_json_subscriber(session, KEYS.estop_state, "estop_state", self._on_estop,
+                                    drops),
         ]
 
     def _on_plan(self, _key: str, payload: dict) -> None:

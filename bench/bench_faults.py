@@ -122,7 +122,7 @@ class _Run:
         """Tell a restarted r1 its true pose, as `eventstl pose` does, until it confirms."""
         confirmed = threading.Event()
         subscriber = declare_json_subscriber(
-            self.client, KEYS.feedback, "feedback",
+            self.client, KEYS.robot_feedback("r1"), "feedback",
             lambda _key, payload: payload["kind"] == "pose_set" and confirmed.set(),
             DropCounter())
         try:

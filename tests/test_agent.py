@@ -64,13 +64,14 @@ LOADED_DEADMAN_TIMEOUT_S = 2.0
 
 
 class Feedback:
-    """Every valid feedback record on the fleet's `feedback` key."""
+    """Every valid feedback record on the fleet's feedback keys (the base's and the agents')."""
 
     def __init__(self, session: zenoh.Session) -> None:
         self._lock = threading.Lock()
         self._records: list[dict] = []
-        self._subscriber = declare_json_subscriber(session, KEYS.feedback, "feedback", self._on,
-                                                   DropCounter())
+        self._subscribers = [declare_json_subscriber(session, key, "feedback", self._on,
+                                                     DropCounter())
+                             for key in KEYS.all_feedback]
 
     def _on(self, _key: str, payload: dict) -> None:
         with self._lock:

@@ -86,8 +86,8 @@ class Wire:
         self._subscribers = [
             declare_json_subscriber(self.session, KEYS.robot_state("r1"), "robot_state",
                                     self._on_state, self.drops),
-            declare_json_subscriber(self.session, KEYS.feedback, "feedback", self._on_feedback,
-                                    self.drops),
+            *(declare_json_subscriber(self.session, key, "feedback", self._on_feedback,
+                                      self.drops) for key in KEYS.all_feedback),
             declare_json_subscriber(self.session, KEYS.estop, "estop", self._on_estop,
                                     self.drops),
             declare_json_subscriber(self.session, KEYS.plan, "plan", self._on_plan, self.drops),
@@ -447,7 +447,7 @@ def test_a_killed_robot_is_reported_lost_and_a_restarted_one_rejoins_and_drives(
 
 def test_garbage_on_every_fleet_key_kills_no_process_and_the_robot_still_answers(fleet):
     keys = [KEYS.event("go"), KEYS.event("nonexistent"), KEYS.estop, KEYS.plan,
-            KEYS.robot_state("r1"), KEYS.mocap("r1"), KEYS.events, KEYS.feedback,
+            KEYS.robot_state("r1"), KEYS.mocap("r1"), KEYS.events, KEYS.robot_feedback("r1"),
             KEYS.mission]
     garbage = [b"\x00\xff{garbage", b"", b"[]", b'{"v": 1}', b'{"v": 2, "value": true}',
                b'{"v": 1, "stop": "yes", "value": 1, "t": "now", "seq": -1}',
@@ -461,7 +461,7 @@ def test_garbage_on_every_fleet_key_kills_no_process_and_the_robot_still_answers
         return {key for key in keys if f"on {key} " in messages}
 
     base_listens = {KEYS.event("go"), KEYS.event("nonexistent"), KEYS.robot_state("r1"),
-                    KEYS.feedback, KEYS.estop}
+                    KEYS.robot_feedback("r1"), KEYS.estop}
     fleet.wait_for(lambda: base_listens <= reported_by_base(), "bad_payload feedback")
 
     def logged_by_robot() -> set[str]:
@@ -523,7 +523,7 @@ def test_the_estop_survives_a_restart_of_the_base_station_and_of_the_robot(fleet
     restarted_s = fleet.fake.now()
     fleet.start_base()
     fleet.start_robot()
-    fleet.wait_for(lambda: "the stop was put again" in fleet.log_text(fleet.base),
+    fleet.wait_for(lambda: "the stop was broadcast again" in fleet.log_text(fleet.base),
                    "the restarted base putting the stop to the restarted r1")
     # On odometry the restarted agent does not know its pose: tell it, so that only the
     # estop is left to keep it still.

@@ -5,8 +5,8 @@ newest sensor frame (no request round trip), take the pose (encoder odometry, or
 `mocap/{id}` fix), stack it with the other robots' last reported poses (their mission start
 poses until heard from), run `RobotController.step(mission time, x, activations of the latest
 plan)`, send the wheel speeds, and publish `robot/{id}/state` (plus new feedback on
-`feedback`). Mission time is (Unix time - t0) / 1 s, so the clocks must be synchronised
-(chrony/NTP), as the base station's docstring says.
+`robot/{id}/feedback`), each with its Zenoh session id. Mission time is (Unix time - t0) / 1 s,
+so the clocks must be synchronised (chrony/NTP), as the base station's docstring says.
 
 Safety: the wheels are stopped (and feedback says why, once when it starts and once when it
 ends) while any reason of `safety.Hold` holds; the published `mode` is the first of them in
@@ -17,8 +17,9 @@ this order (the rules themselves are in `safety.RobotSafety`, tested without Zen
 - `tripped`: the robot left the commanded OI mode (a Safe-mode trip to Passive); once its
   sensors show no cliff and no wheel drop, re-entering the mode is tried every REPAIR_PERIOD_S.
 - `hazard`: a bump, cliff or wheel drop is sensed; it lasts until the sensor clears.
-- `estop`: an `estop` with stop=true latched it (the callback also stops the wheels at once,
-  without waiting for the tick); a `resume` (stop=false) releases it.
+- `estop`: an operator's `estop` with stop=true latched it (the callback also stops the wheels
+  at once, without waiting for the tick); a `resume` (stop=false) releases it. The base
+  station's `estop/state` broadcast latches it too, never releases it (`estop.EstopLatch`).
 - `deadman`: the deadman watchdog (`drivers.deadman`, a process of its own holding the serial
   port) stopped the wheels because this loop did not beat for its timeout (frozen, overrun,
   blocked); held until a plan arrives after that, so a resumed loop never drives on a stale
@@ -67,6 +68,7 @@ from eventstl.drivers.create2 import (
 )
 from eventstl.drivers.deadman import Deadman, DeadmanError, DeadmanStatus
 from eventstl.onboard.controller import ControllerSettings, RobotController
+from eventstl.onboard.estop import EstopLatch
 from eventstl.onboard.journal import RunJournal
 from eventstl.onboard.limits import (
     DEFAULT_RATE_HZ,
@@ -229,7 +231,7 @@ class RobotAgent:
         self._bases_gone = False  # every base token went away since the mission was fetched
         self._mission_check_due = False  # a base came back: which run does it serve?
         self._base_run: dict[str, Any] | MissionError | None = None  # its answer
-        self._estopped = False
+        self._estop = EstopLatch()
         self._mocap: tuple[float, float, float] | None = None
         self._mocap_received_s: float | None = None
         self._mocap_t = 0.0  # the fix's capture time, mission s
@@ -250,7 +252,9 @@ class RobotAgent:
             self.keys.robot_state(robot_id), encoding=zenoh.Encoding.APPLICATION_JSON,
             express=True)
         self._feedback_publisher = session.declare_publisher(
-            self.keys.feedback, encoding=zenoh.Encoding.APPLICATION_JSON, express=True)
+            self.keys.robot_feedback(robot_id), encoding=zenoh.Encoding.APPLICATION_JSON,
+            express=True)
+        self._session_id = str(session.info.zid())
         liveliness = session.liveliness()
         self._declared: list[Any] = [
             declare_json_subscriber(session, self.keys.plan, "plan", self._on_plan, self.drops),
@@ -258,6 +262,8 @@ class RobotAgent:
                                     self._on_robot_state, self.drops),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
                                     self.drops),
+            declare_json_subscriber(session, self.keys.estop_state, "estop_state",
+                                    self._on_estop_state, self.drops),
             liveliness.declare_subscriber(self.keys.any_alive(ROLE_BASE), self._on_base_token,
                                           history=True),
         ]
@@ -269,7 +275,7 @@ class RobotAgent:
                 session, self.keys.robot_pose(robot_id), "set_pose", self._on_told_pose,
                 self.drops))
         self._declared.append(liveliness.declare_token(
-            self.keys.alive(ROLE_ROBOT, robot_id, str(session.info.zid()))))
+            self.keys.alive(ROLE_ROBOT, robot_id, self._session_id)))
 
     # ---- clock -------------------------------------------------------------------------------
 
@@ -319,7 +325,17 @@ class RobotAgent:
     def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
         stop = payload["stop"]
         with self._lock:
-            self._estopped = stop
+            self._estop.command(stop, time.monotonic())
+        self._stop_at_once(stop)
+
+    def _on_estop_state(self, _key: str, payload: dict[str, Any]) -> None:
+        with self._lock:
+            stop = self._estop.broadcast(payload["stop"], time.monotonic())
+        if stop:
+            self._stop_at_once(True)
+
+    def _stop_at_once(self, stop: bool) -> None:
+        """Stop the wheels from this callback (if `stop`) and wake the loop."""
         if stop and self._driver_lock.acquire(timeout=ESTOP_LOCK_WAIT_S):
             try:
                 self.driver.stop()
@@ -387,7 +403,7 @@ class RobotAgent:
                     not_answering=faults.get(Hold.NOT_ANSWERING),
                     tripped=faults.get(Hold.TRIPPED),
                     hazards=tuple(hazards(state)) if state is not None else (),
-                    estopped=self._estopped, base_present=bool(self._bases),
+                    estopped=self._estop.latched, base_present=bool(self._bases),
                     base_problem=self._base_problem(checking_run),
                     plan_received_s=self._plan_received_s,
                     deadman_tripped=deadman.tripped, deadman_alive=deadman.alive,
@@ -436,9 +452,10 @@ class RobotAgent:
         self.mode = decision.mode(None if result is None else result.status)
         if Hold.POSE_UNKNOWN not in decision.holds:  # no made-up pose in anyone's log
             self._state_publisher.put(encode("robot_state", robot_state_payload(
-                t, *self._pose, self.mode, self._battery, feedback)))
+                t, *self._pose, self.mode, self._battery, feedback, self._session_id)))
         for record in feedback:
-            self._feedback_publisher.put(encode("feedback", record))
+            self._feedback_publisher.put(encode("feedback", {**record,
+                                                             "session": self._session_id}))
             log.info("feedback t=%.2f s [%s] %s", record["t"], record["kind"], record["message"])
             if self._on_feedback is not None:
                 self._on_feedback(record)
