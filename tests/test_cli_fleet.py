@@ -1,15 +1,18 @@
 """`eventstl event|estop|resume|status` against a real Zenoh router on a free port.
 
-The base station is not part of these tests: where a command needs one, a small stand-in on
-the router session answers like it does (events broadcast on change and as a heartbeat).
+Where a command needs a base station, a small stand-in on the router session answers like it
+does (events broadcast on change and as a heartbeat); `estop` and `resume`, confirmed by the
+base's estop broadcast, run against a real BaseStation on the router session.
 """
 
 from __future__ import annotations
 
 import argparse
+import getpass
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -18,9 +21,12 @@ from pathlib import Path
 
 import pytest
 
+from eventstl.base_station.core import compile_mission
+from eventstl.base_station.station import BaseStation
 from eventstl.cli import fleet, main
 from eventstl.spec.abstraction import Activation
 from eventstl.spec.errors import MissionError
+from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import (
     events_payload,
@@ -32,6 +38,25 @@ from eventstl.wire.session import put_json
 FLEET = "test"
 KEYS = FleetKeys(FLEET)
 PHYSICAL_MISSION = Path(__file__).resolve().parent.parent / "examples" / "paper_physical.yaml"
+
+
+STOP_MISSION = parse_mission_text(
+    "name: stop\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
+    "spec: |\n  F[0,5] dist(r1, [1, 0]) < 0.5\n", "stop.yaml")
+
+
+@pytest.fixture
+def base_station(zenoh_router) -> Iterator[BaseStation]:
+    """A real base station of a one-robot mission on the router's session, its loop running."""
+    station = BaseStation(zenoh_router.session, compile_mission(STOP_MISSION), keys=KEYS)
+    thread = threading.Thread(target=station.run, daemon=True)
+    thread.start()
+    try:
+        yield station
+    finally:
+        station.stop()
+        thread.join(timeout=10)
+        station.close()
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -139,17 +164,29 @@ def test_no_router_means_nothing_sent_and_exit_1(free_port, capsys):
         capsys.readouterr().err
 
 
-def test_estop_and_resume_payloads_arrive(zenoh_router, wait_until, capsys):
+def test_estop_and_resume_are_confirmed_by_the_base_stations_broadcast(
+        zenoh_router, base_station, wait_until, capsys):
     received = _Received()
     zenoh_router.session.declare_subscriber(KEYS.estop, received)
     common = ("--connect", zenoh_router.endpoint, "--fleet", FLEET)
     assert _run("estop", *common) == 0
     assert _run("resume", *common) == 0
     assert wait_until(lambda: len(received.copy()) == 2)
-    assert received.copy() == [(KEYS.estop, {"v": 1, "stop": True}),
-                               (KEYS.estop, {"v": 1, "stop": False})]
+    operator = f"{getpass.getuser()}@{socket.gethostname()}"
+    assert received.copy() == [(KEYS.estop, {"v": 1, "stop": True, "by": operator}),
+                               (KEYS.estop, {"v": 1, "stop": False, "by": operator})]
     out = capsys.readouterr().out
     assert "estop sent to fleet 'test'" in out and "resume sent" in out
+    assert out.count("confirmed by the base station") == 2
+
+
+def test_an_estop_no_base_station_confirms_is_sent_and_exits_1(zenoh_router, capsys):
+    received = _Received()
+    zenoh_router.session.declare_subscriber(KEYS.estop, received)
+    assert _run("estop", "--connect", zenoh_router.endpoint, "--fleet", FLEET,
+                "--timeout", "0.5") == 1
+    assert [payload["stop"] for _, payload in received.copy()] == [True]
+    assert "no base station confirmed it within 0.5 s" in capsys.readouterr().err
 
 
 def test_status_once_shows_a_robot_the_plan_and_the_events(zenoh_router, zenoh_client, capsys):

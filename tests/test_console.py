@@ -22,24 +22,44 @@ def state(mode: str, t: float = 1.0) -> dict:
             "feedback": []}
 
 
-def test_an_estop_is_confirmed_only_when_every_live_robot_holds() -> None:
+def estop_state(stop: bool, seq: int, by: str | None = "alice") -> dict:
+    return {"v": 1, "stop": stop, "seq": seq, "since": 1_700_000_000_000_000_000, "by": by}
+
+
+def test_an_estop_is_confirmed_by_the_base_stations_broadcast_not_by_the_request() -> None:
     console = ConsoleState()
     console.on_mission(MISSION)
     console.on_base_token(True)
     for robot in ("r1", "r2"):
         console.on_robot_token(robot, True)
         console.on_state(robot, state("ok"), now_s=10.0)
+    console.on_estop_state(estop_state(False, 0, None))
     assert console.snapshot(10.1).stop is StopState.RUNNING
     console.requested_stop(True)
+    console.on_estop_state(estop_state(False, 0, None))  # a heartbeat sent before the estop
     console.on_state("r1", state("estop"), now_s=10.2)
-    assert console.snapshot(10.3).stop is StopState.SENT
-    console.on_state("r2", state("estop"), now_s=10.3)
-    assert console.snapshot(10.4).stop is StopState.CONFIRMED
+    assert console.snapshot(10.3).stop is StopState.SENT  # r1 holds, but the base has not said
+    console.on_estop_state(estop_state(True, 1))
+    view = console.snapshot(10.3)
+    assert view.stop is StopState.CONFIRMED and view.robots_held == 1
+    assert _banner(view)[0].startswith("ESTOP by alice at ")
+    assert "confirmed by the base station: 1 of 2 robots hold" in _banner(view)[0]
     console.requested_stop(False)
+    console.on_estop_state(estop_state(True, 1))  # sent before the base heard the resume
     assert console.snapshot(10.4).stop is StopState.RESUME_SENT
-    console.on_state("r1", state("ok"), now_s=10.5)
-    console.on_state("r2", state("ok"), now_s=10.5)
+    console.on_estop_state(estop_state(False, 2, "bob"))
     assert console.snapshot(10.6).stop is StopState.RUNNING
+
+
+def test_an_estop_someone_else_sent_shows_as_the_fleets() -> None:
+    console = ConsoleState()
+    console.on_estop_state(estop_state(True, 4, by=None))
+    view = console.snapshot(1.0)
+    assert view.stop is StopState.CONFIRMED
+    assert _banner(view)[0].startswith("NO BASE STATION")  # losses first
+    console.on_mission(MISSION)
+    console.on_base_token(True)
+    assert console.snapshot(1.0).stop is StopState.CONFIRMED
 
 
 def test_silent_or_departed_robots_and_base_are_lost() -> None:
@@ -80,7 +100,7 @@ def test_the_console_toggles_an_event_and_its_estop_is_confirmed(tmp_path, wait_
     try:
         fleet.start()
         session = open_session("client", connect=fleet.endpoint)
-        link = ConsoleLink(session, KEYS, ConsoleState())
+        link = ConsoleLink(session, KEYS, ConsoleState(), operator="tester")
 
         async def drive() -> None:
             app = ConsoleApp(link)
@@ -93,11 +113,13 @@ def test_the_console_toggles_an_event_and_its_estop_is_confirmed(tmp_path, wait_
                 await pilot.press("1")
                 assert await _until(lambda: app.view().events.get("go"))(pilot), fleet.logs()
                 assert await _until(fleet.moving)(pilot), fleet.logs()
-                # estop: the wheels stop, and the banner says so once r1 reports it holds
+                # estop: the wheels stop, and the banner says so once the base broadcasts it
                 await pilot.press("s")
                 assert await _until(fleet.stopped, timeout_s=3.0)(pilot), fleet.logs()
                 assert await _until(lambda: app.view().stop is StopState.CONFIRMED)(pilot)
-                assert _banner(app.view())[0].startswith("ESTOP: every robot holds")
+                assert app.view().estop["by"] == "tester" and app.view().estop["seq"] == 1
+                assert await _until(lambda: app.view().robots_held == 1)(pilot)
+                assert _banner(app.view())[0].startswith("ESTOP by tester at ")
                 # resume asks first: n keeps the stop, r then y releases it
                 await pilot.press("r")
                 await pilot.press("n")
@@ -107,6 +129,7 @@ def test_the_console_toggles_an_event_and_its_estop_is_confirmed(tmp_path, wait_
                 await pilot.press("y")
                 assert await _until(fleet.moving)(pilot), fleet.logs()
                 assert await _until(lambda: app.view().stop is StopState.RUNNING)(pilot)
+                assert app.view().estop == {**app.view().estop, "stop": False, "seq": 2}
                 # the robot dies: the banner on the screen says it is lost
                 fleet.kill_robot()
                 shown = lambda: str(app.query_one("#banner").render())  # noqa: E731

@@ -2,7 +2,8 @@
 
 The fleet table (poses, modes, battery), the plan and its active items, the events and the
 feedback as it arrives; one key per event (1-9) toggles it, `s` sends an estop (latched in
-every agent; the banner says when every robot reports it holds), `r` asks before it resumes;
+every agent; the banner says when the base station's broadcast confirms it), `r` asks before
+it resumes;
 a banner says when the base station or a robot is lost. The console keeps one Zenoh session
 open, so a key press is one put: it reaches the robots as fast as the message itself, with no
 process start-up. The screen is in console_app.py, loaded only when the console runs.
@@ -14,7 +15,9 @@ import argparse
 import sys
 
 from eventstl.cli.fleet import add_connect_option, add_fleet_option
+from eventstl.cli.security import add_security_options, operator_name, security_from_args
 from eventstl.wire.keys import FleetKeys
+from eventstl.wire.pki import OPERATOR_IDENTITY
 
 CONNECT_TIMEOUT_S = 3.0
 
@@ -30,6 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     add_connect_option(parser)
     add_fleet_option(parser)
+    add_security_options(parser, OPERATOR_IDENTITY)
     parser.set_defaults(run=run)
 
 
@@ -39,12 +43,14 @@ def run(args: argparse.Namespace) -> int:
     from eventstl.wire.session import open_client
 
     keys = FleetKeys(args.fleet)
-    session = open_client(args.connect, CONNECT_TIMEOUT_S)
+    security = security_from_args(args, OPERATOR_IDENTITY)
+    session = open_client(args.connect, CONNECT_TIMEOUT_S, security=security)
     if session is None:
         sys.stderr.write(f"no Zenoh router answered at {args.connect}\n")
         return 1
     with session:
-        link = ConsoleLink(session, keys, ConsoleState())
+        link = ConsoleLink(session, keys, ConsoleState(),
+                           operator=operator_name(args, OPERATOR_IDENTITY))
         try:
             ConsoleApp(link).run()
         finally:

@@ -2,7 +2,8 @@
 
 The fleet table (poses, modes, battery), the plan and its active items, the events and the
 feedback as it arrives; one key per event (1-9) toggles it, `s` sends an estop (latched in
-every agent; the banner says when every robot reports it holds), `r` asks before it resumes;
+every agent; the banner says when the base station's broadcast confirms it, and how many robots
+report they hold), `r` asks before it resumes;
 a banner says when the base station or a robot is lost. The console keeps one Zenoh session
 open, so a key press is one put: it reaches the robots as fast as the message itself, with no
 process start-up.
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
+from datetime import datetime
 from typing import Any
 
 import zenoh
@@ -35,8 +37,10 @@ class ConsoleLink:
     """The console on the network: what the fleet broadcasts goes into `state`; the keys'
     commands go out as puts on the open session."""
 
-    def __init__(self, session: zenoh.Session, keys: FleetKeys, state: ConsoleState) -> None:
+    def __init__(self, session: zenoh.Session, keys: FleetKeys, state: ConsoleState,
+                 operator: str | None = None) -> None:
         self._session = session
+        self._operator = operator
         self._keys = keys
         self.state = state
         self.drops = DropCounter()
@@ -55,8 +59,11 @@ class ConsoleLink:
                                     self.drops),
             declare_json_subscriber(session, keys.events, "events",
                                     lambda _key, payload: state.on_events(payload), self.drops),
-            declare_json_subscriber(session, keys.feedback, "feedback",
-                                    lambda _key, payload: state.on_feedback(payload),
+            *(declare_json_subscriber(session, key, "feedback",
+                                      lambda _key, payload: state.on_feedback(payload),
+                                      self.drops) for key in keys.all_feedback),
+            declare_json_subscriber(session, keys.estop_state, "estop_state",
+                                    lambda _key, payload: state.on_estop_state(payload),
                                     self.drops),
         ]
         self._mission = threading.Thread(target=self._fetch_mission, daemon=True)
@@ -86,8 +93,8 @@ class ConsoleLink:
 
     def send_stop(self, stop: bool) -> None:
         """Estop (True) or resume (False) every robot of the fleet."""
-        put_json(self._session, self._keys.estop, "estop", estop_payload(stop))
-        self.state.requested_stop(stop)
+        self.state.requested_stop(stop)  # before the put: the confirmation may come at once
+        put_json(self._session, self._keys.estop, "estop", estop_payload(stop, self._operator))
 
     def close(self) -> None:
         self._stop.set()
@@ -120,11 +127,23 @@ def _banner(view: ConsoleView) -> tuple[str, str]:
     if view.lost_robots:
         return f"ROBOT LOST: {', '.join(view.lost_robots)}", "bold white on red"
     if view.stop is StopState.CONFIRMED:
-        return "ESTOP: every robot holds its wheels (r resumes)", "bold white on red"
+        return (f"ESTOP{_estop_origin(view.estop)}, confirmed by the base station: "
+                f"{view.robots_held} of {len(view.robots)} robots hold (r resumes)",
+                "bold white on red")
     if view.stop in (StopState.SENT, StopState.RESUME_SENT):
         return view.stop.value.upper(), "bold black on yellow"
     name = view.mission["name"] if view.mission else "?"
     return f"mission {name}: running", "bold black on green"
+
+
+def _estop_origin(estop: dict[str, Any] | None) -> str:
+    """" by alice at 14:02:07" of an estop_state broadcast, as much of it as is known."""
+    if estop is None:
+        return ""
+    by = f" by {estop['by']}" if estop["by"] else ""
+    at = (f" at {datetime.fromtimestamp(estop['since'] / 1e9):%H:%M:%S}"
+          if estop["since"] is not None else "")
+    return by + at
 
 
 def _plan_text(view: ConsoleView) -> str:

@@ -6,9 +6,10 @@ screen reads `snapshot()` on a timer; so every method takes the lock, and time i
 
 A robot is lost when its liveliness token went away or its state is older than
 `lost_after_s`; the base station is lost when its token went away or its plan (a 5 Hz
-heartbeat) is older than that. An estop is confirmed once every robot still alive reports
-mode `estop`: the robots' own word that their wheels are held, which is what the operator
-needs to know (the base station does not broadcast the stop it relays).
+heartbeat) is older than that. An estop (or resume) the operator sent is confirmed by the
+base station's `estop/state` broadcast saying the fleet's latch is so; until then it shows
+as sent. The latch shown is the base's, whoever set it; how many robots report mode `estop`
+(their own word that their wheels are held) is shown beside it.
 """
 
 from __future__ import annotations
@@ -28,12 +29,12 @@ MODE_ESTOP = "estop"
 
 
 class StopState(Enum):
-    """Where the operator's estop stands."""
+    """Where the fleet's estop stands, as the base station broadcasts it."""
 
     RUNNING = "running"
-    SENT = "estop sent, not yet confirmed by every robot"
-    CONFIRMED = "estop confirmed by every robot"
-    RESUME_SENT = "resume sent, robots still stopped"
+    SENT = "estop sent, not yet confirmed by the base station"
+    CONFIRMED = "estopped, confirmed by the base station"
+    RESUME_SENT = "resume sent, not yet confirmed by the base station"
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,8 @@ class ConsoleView:
     feedback: tuple[dict[str, Any], ...]
     feedback_total: int  # feedback records received so far; `feedback` holds the newest
     stop: StopState
+    estop: dict[str, Any] | None  # the base's latest estop_state broadcast
+    robots_held: int  # live robots reporting mode estop
 
 
 @dataclass
@@ -72,7 +75,8 @@ class _Fleet:
     robots: dict[str, RobotView] = field(default_factory=dict)
     feedback: deque = field(default_factory=lambda: deque(maxlen=FEEDBACK_SHOWN))
     feedback_total: int = 0
-    estop_requested: bool | None = None  # None: the operator sent neither estop nor resume
+    estop: dict[str, Any] | None = None
+    estop_pending: bool | None = None  # the estop (True) or resume sent, not yet confirmed
 
 
 class ConsoleState:
@@ -113,6 +117,13 @@ class ConsoleState:
         with self._lock:
             self._fleet.events = dict(payload["values"])
 
+    def on_estop_state(self, payload: dict[str, Any]) -> None:
+        """The base station's broadcast of the fleet's latch: it confirms what was sent."""
+        with self._lock:
+            self._fleet.estop = payload
+            if payload["stop"] == self._fleet.estop_pending:
+                self._fleet.estop_pending = None
+
     def on_feedback(self, payload: dict[str, Any]) -> None:
         with self._lock:
             self._fleet.feedback.append(payload)
@@ -123,7 +134,7 @@ class ConsoleState:
     def requested_stop(self, stop: bool) -> None:
         """The operator sent estop (True) or resume (False)."""
         with self._lock:
-            self._fleet.estop_requested = stop
+            self._fleet.estop_pending = stop
 
     def event_value(self, name: str) -> bool:
         """The event's value as the base last broadcast it (False before any broadcast)."""
@@ -146,7 +157,9 @@ class ConsoleState:
                 events={name: fleet.events.get(name, False) for name in names},
                 event_keys=tuple(zip(EVENT_KEYS, names, strict=False)),
                 feedback=tuple(fleet.feedback), feedback_total=fleet.feedback_total,
-                stop=self._stop_state(robots, lost),
+                stop=self._stop_state(), estop=fleet.estop,
+                robots_held=sum(1 for view in robots if view.robot not in lost and view.state
+                                and view.state["mode"] == MODE_ESTOP),
             )
 
     def _lost(self, view: RobotView, now_s: float) -> bool:
@@ -154,12 +167,9 @@ class ConsoleState:
             return True
         return view.seen_s is not None and now_s - view.seen_s > self._lost_after_s
 
-    def _stop_state(self, robots: tuple[RobotView, ...], lost: tuple[str, ...]) -> StopState:
-        reporting = [view for view in robots if view.robot not in lost and view.state]
-        held = [view.state["mode"] == MODE_ESTOP for view in reporting]
-        requested = self._fleet.estop_requested
-        if requested:
-            return StopState.CONFIRMED if held and all(held) else StopState.SENT
-        if requested is False and any(held):
-            return StopState.RESUME_SENT
-        return StopState.RUNNING
+    def _stop_state(self) -> StopState:
+        pending = self._fleet.estop_pending
+        if pending is not None:
+            return StopState.SENT if pending else StopState.RESUME_SENT
+        latched = self._fleet.estop is not None and self._fleet.estop["stop"]
+        return StopState.CONFIRMED if latched else StopState.RUNNING

@@ -29,6 +29,7 @@ from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, TIMEOUT_S
 from eventstl.cli.security import (
     add_security_options,
     connection_watch,
+    operator_name,
     router_security,
     security_from_args,
 )
@@ -636,7 +637,10 @@ def _add_stop(subparsers: argparse._SubParsersAction, name: str, stop: bool,
     parser = subparsers.add_parser(
         name, help=help_text,
         description=f"{help_text[0].upper()}{help_text[1:]}: puts "
-        f'{{"v": 1, "stop": {str(stop).lower()}}} on eventstl/FLEET/estop.',
+        f'{{"v": 1, "stop": {str(stop).lower()}, "by": NAME}} on eventstl/FLEET/estop and '
+        "waits for the base station's broadcast (eventstl/FLEET/estop/state) to confirm it. "
+        "Exit 0 when confirmed, 1 when no base station confirmed it within --timeout (the "
+        "robots still act on the command itself).",
     )
     add_connect_option(parser)
     add_fleet_option(parser)
@@ -653,9 +657,25 @@ def run_stop(args: argparse.Namespace) -> int:
     if session is None:
         sys.stderr.write(f"no Zenoh router answered at {args.connect}: {what} not sent\n")
         return 1
+    confirmed = threading.Event()
+
+    def on_estop_state(_key: str, payload: dict[str, Any]) -> None:
+        if payload["stop"] == args.stop:
+            confirmed.set()
+
     with session:
-        put_json(session, keys.estop, "estop", estop_payload(args.stop))
-    sys.stdout.write(f"{what} sent to fleet {args.fleet!r} at {args.connect}\n")
+        subscriber = declare_json_subscriber(session, keys.estop_state, "estop_state",
+                                             on_estop_state, DropCounter())
+        put_json(session, keys.estop, "estop",
+                 estop_payload(args.stop, operator_name(args, OPERATOR_IDENTITY)))
+        confirmed.wait(args.timeout)
+        subscriber.undeclare()
+    sent = f"{what} sent to fleet {args.fleet!r} at {args.connect}"
+    if not confirmed.is_set():
+        sys.stderr.write(f"{sent}, but no base station confirmed it within {args.timeout:g} s "
+                         "(is the base station running?)\n")
+        return 1
+    sys.stdout.write(f"{sent}, confirmed by the base station\n")
     return 0
 
 
@@ -698,8 +718,8 @@ def run_pose(args: argparse.Namespace) -> int:
             confirmed.set()
 
     with session:
-        subscriber = declare_json_subscriber(session, keys.feedback, "feedback", on_feedback,
-                                             DropCounter())
+        subscriber = declare_json_subscriber(session, keys.robot_feedback(robot_id), "feedback",
+                                             on_feedback, DropCounter())
         put_json(session, keys.robot_pose(robot_id), "set_pose", set_pose_payload(*pose))
         confirmed.wait(args.timeout)
         subscriber.undeclare()

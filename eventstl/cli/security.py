@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import getpass
+import socket
 
 import zenoh
 
@@ -52,6 +54,14 @@ def security_from_args(args: argparse.Namespace, identity: str,
         raise MissionError("give --config or --secure, not both (a Zenoh config file is "
                            "used as it is)")
     return Security.from_directory(args.secure, args.identity or identity)
+
+
+def operator_name(args: argparse.Namespace, identity: str) -> str:
+    """Who sends an operator's command, for the base station's estop broadcast: the identity
+    of `--secure` (default `identity`), else user@host on an open network."""
+    if args.secure is not None:
+        return args.identity or identity
+    return f"{getpass.getuser()}@{socket.gethostname()}"
 
 
 def router_security(security: Security, directory: str, keys: FleetKeys,
