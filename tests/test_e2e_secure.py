@@ -27,7 +27,13 @@ from conftest import free_tcp_port
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.sim.stack import Stack
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
-from eventstl.wire.messages import DropCounter, estop_payload, event_payload
+from eventstl.wire.messages import (
+    DropCounter,
+    estop_payload,
+    estop_state_payload,
+    event_payload,
+    feedback_payload,
+)
 from eventstl.wire.pki import Role, init_lab, issue
 from eventstl.wire.session import Security, declare_json_subscriber, open_client, put_json
 
@@ -70,6 +76,8 @@ class Observer:
         self.plans: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
         self.states: list[dict[str, Any]] = []
+        self.feedback: list[dict[str, Any]] = []
+        self.estops: list[dict[str, Any]] = []
         self.drops = DropCounter()
         self._subscribers = [
             declare_json_subscriber(session, KEYS.plan, "plan", self._add(self.plans),
@@ -78,6 +86,10 @@ class Observer:
                                     self.drops),
             declare_json_subscriber(session, KEYS.any_robot_state, "robot_state",
                                     self._add(self.states), self.drops),
+            *(declare_json_subscriber(session, key, "feedback", self._add(self.feedback),
+                                      self.drops) for key in KEYS.all_feedback),
+            declare_json_subscriber(session, KEYS.estop_state, "estop_state",
+                                    self._add(self.estops), self.drops),
         ]
 
     def _add(self, into: list[dict[str, Any]]) -> Callable[[str, dict[str, Any]], None]:
@@ -260,15 +272,35 @@ def test_robot_r2_cannot_set_events_forge_plans_or_states_or_serve_the_mission(f
 
 def test_robot_r2_cannot_release_an_operators_estop(fleet):
     fleet.drive()
-    assert fleet.cli("estop").returncode == 0
+    estop = fleet.cli("estop")
+    assert estop.returncode == 0 and "confirmed by the base station" in estop.stdout, estop
     fleet.wait_for(lambda: not fleet.moving(), "wheels stopped by the operator's estop", 10.0)
+    assert fleet.observer.latest(fleet.observer.estops)["by"] == "operator"
     attacker = fleet.attacker()
     for _ in range(10):
         put_json(attacker, KEYS.estop, "estop", estop_payload(False))
+        put_json(attacker, KEYS.estop_state, "estop_state",
+                 estop_state_payload(False, 99, None, "r2"))
         time.sleep(0.05)
     assert fleet.stays_stopped(), f"r2 released the estop\n{fleet.logs()}"
+    assert all(heard["by"] != "r2" for heard in fleet.observer.estops)
+    assert fleet.observer.latest(fleet.observer.estops)["stop"] is True
     assert fleet.cli("resume").returncode == 0
     fleet.wait_for(fleet.moving, "wheels turning after the operator's resume", 10.0)
+
+
+def test_robot_r2_cannot_broadcast_an_estop_nor_speak_for_r1_or_the_base(fleet):
+    fleet.drive()
+    attacker = fleet.attacker()
+    for _ in range(10):
+        put_json(attacker, KEYS.estop_state, "estop_state",
+                 estop_state_payload(True, 99, None, "r2"))
+        for key in (KEYS.robot_feedback("r1"), KEYS.feedback):
+            put_json(attacker, key, "feedback", feedback_payload(0.0, "hazard", [], "forged"))
+        time.sleep(0.05)
+    assert fleet.keeps_moving(), f"r2's estop broadcast stopped r1\n{fleet.logs()}"
+    assert all(heard["by"] != "r2" for heard in fleet.observer.estops)
+    assert all(record["message"] != "forged" for record in fleet.observer.feedback)
 
 
 def test_an_observer_watches_status_but_cannot_command(fleet):
@@ -280,7 +312,8 @@ def test_an_observer_watches_status_but_cannot_command(fleet):
     assert fleet.stays_stopped()
     assert fleet.observer.go() is False
     fleet.drive()
-    assert fleet.cli("estop", identity="watcher").returncode == 0  # sent, and refused
+    refused = fleet.cli("estop", identity="watcher")  # sent, refused, so never confirmed
+    assert refused.returncode == 1 and "no base station confirmed it" in refused.stderr
     assert fleet.keeps_moving(), f"an observer's estop stopped r1\n{fleet.logs()}"
 
 

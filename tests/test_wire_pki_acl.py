@@ -165,6 +165,10 @@ def test_fleet_commands_refuse_contradictory_or_missing_security_options(lab, tm
          "tls/HOST:PORT"),
         (["robot", "r1", "--secure", str(lab), "--config", str(tmp_path / "z.json5")],
          "give --config or --secure, not both"),
+        (["calibrate", "r1", "--identity", "r1"], "give --secure DIR as well"),
+        (["calibrate", "r1", "--secure", str(lab), "--identity", "mallory"],
+         "no certificate for identity"),
+        (["console", "--identity", "alice"], "give --secure DIR as well"),
     ):
         assert main(argv) == 2, argv
         assert complaint in capsys.readouterr().err, argv

@@ -14,6 +14,7 @@ import yaml
 from yaml.nodes import MappingNode, ScalarNode
 
 from eventstl.cli.fleet import DEFAULT_PORT, add_connect_option, add_fleet_option
+from eventstl.cli.security import add_security_options, security_from_args
 from eventstl.drivers.calibration import WheelCalibration
 from eventstl.drivers.odometry import Pose
 from eventstl.spec.errors import MissionError
@@ -39,6 +40,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help=f"the Create 2's serial port (default {DEFAULT_PORT})")
     add_connect_option(parser)
     add_fleet_option(parser)
+    # the robot's own identity may watch its motion capture (eventstl.wire.acl)
+    add_security_options(parser, "the robot id")
     parser.add_argument("--fleet-file", metavar="FILE", default=None,
                         help="the lab's fleet file to write the calibration into")
     parser.add_argument("--side", metavar="M", type=float, default=0.5,
@@ -88,8 +91,10 @@ def run(args: argparse.Namespace) -> int:
         fleet_text = read_fleet_file(args.fleet_file)
         calibration_span(fleet_text, args.fleet_file, robot_id)  # refuse before driving
     keys = FleetKeys(args.fleet)
+    security = security_from_args(args, robot_id)
     try:
-        session = open_session("client", connect=args.connect, connect_timeout_s=3.0)
+        session = open_session("client", connect=args.connect, connect_timeout_s=3.0,
+                               security=security)
     except ZenohUnavailable as error:
         raise MissionError(f"no Zenoh router answered at {args.connect}: {error}") from None
     fix = _LatestFix()

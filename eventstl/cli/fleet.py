@@ -236,6 +236,7 @@ def run_base(args: argparse.Namespace) -> int:
     if security is not None:
         security = router_security(security, args.secure, keys, mission)
     _log_to_stderr("base")
+    zenoh.try_init_log_from_env()  # Zenoh's own log on stdout, only if RUST_LOG asks for it
     started_s = time.perf_counter()
     compiled = compile_mission(mission)
     build_s = time.perf_counter() - started_s
