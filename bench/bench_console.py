@@ -1,11 +1,12 @@
-"""The operator console's estop key to stopped wheels, on loopback.
+"""The operator console's estop key to stopped wheels and to the base's confirmation, loopback.
 
 The console (`ConsoleApp` on its `ConsoleLink`, as `eventstl console` runs them, driven by
 textual's pilot) on the stack of bench_latency: a base station on its router, the agent of r1
 and a simulated Create 2. Each trial runs on a fresh stack with r1 driving; the time is from
 the key press to the first zero Drive Direct the Create receives (its command log and this
-bench share the monotonic clock). `eventstl estop` from a fresh shell spends ~1 s starting
-Python before its put: the console's session is already open.
+bench share the monotonic clock), and to the console showing the stop confirmed by the base
+station's estop broadcast (`StopState.CONFIRMED`). `eventstl estop` from a fresh shell spends
+~1 s starting Python before its put: the console's session is already open.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from eventstl.base_station.core import compile_mission
 from eventstl.cli.console_app import ConsoleApp, ConsoleLink
-from eventstl.cli.console_state import ConsoleState
+from eventstl.cli.console_state import ConsoleState, StopState
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.session import open_session
 
@@ -33,18 +34,24 @@ def _latency_bench():
     return module
 
 
-def _trial(latency, compiled) -> float:
+def _trial(latency, compiled) -> tuple[float, float]:
+    """(key to stopped wheels, key to the base's confirmation shown), s."""
     stack = latency._Stack(compiled, events={"go": True})
     session = open_session("client", connect=stack.endpoint, connect_timeout_s=10.0)
     link = ConsoleLink(session, latency.KEYS, ConsoleState())
     try:
         stack.wait_until_moving()
 
-        async def press_estop() -> float:
-            async with ConsoleApp(link).run_test() as pilot:
+        async def press_estop() -> tuple[float, float]:
+            app = ConsoleApp(link)
+            async with app.run_test() as pilot:
                 since_s = time.monotonic()
                 await pilot.press("s")
-                return latency._drive_after(stack.fake, since_s, moving=False) - since_s
+                while app.view().stop is not StopState.CONFIRMED:
+                    await pilot.pause(0.001)
+                confirmed_s = time.monotonic() - since_s
+                return (latency._drive_after(stack.fake, since_s, moving=False) - since_s,
+                        confirmed_s)
 
         return asyncio.run(press_estop())
     finally:
@@ -56,10 +63,16 @@ def _trial(latency, compiled) -> float:
 def run(json: bool = False) -> dict:
     latency = _latency_bench()
     compiled = compile_mission(parse_mission_text(latency.MISSION_TEXT, "bench-console.yaml"))
-    results = {"console_estop_key_to_wheels_stopped": latency._summary_ms(
-        [_trial(latency, compiled) for _ in range(TRIALS)])}
+    trials = [_trial(latency, compiled) for _ in range(TRIALS)]
+    results = {
+        "console_estop_key_to_wheels_stopped": latency._summary_ms([t[0] for t in trials]),
+        "console_estop_key_to_base_confirmed": latency._summary_ms([t[1] for t in trials]),
+    }
     if not json:
         stop = results["console_estop_key_to_wheels_stopped"]
+        confirmed = results["console_estop_key_to_base_confirmed"]
         print(f"console estop key -> wheels stopped: median {stop['median_ms']} ms, p95 "
-              f"{stop['p95_ms']} ms over {stop['samples']} trials")
+              f"{stop['p95_ms']} ms; -> confirmed by the base: median "
+              f"{confirmed['median_ms']} ms, p95 {confirmed['p95_ms']} ms over "
+              f"{stop['samples']} trials")
     return results

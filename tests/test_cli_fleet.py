@@ -29,6 +29,7 @@ from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import (
+    estop_state_payload,
     events_payload,
     plan_payload,
     robot_state_payload,
@@ -202,6 +203,8 @@ def test_status_once_shows_a_robot_the_plan_and_the_events(zenoh_router, zenoh_c
                      robot_state_payload(2.0, 1.25, -0.5, 0.75, "run", 0.8))
             put_json(robot_session, KEYS.plan, "plan", plan)
             put_json(robot_session, KEYS.events, "events", events_payload(2.0, {"alarm": True}))
+            put_json(robot_session, KEYS.estop_state, "estop_state",
+                     estop_state_payload(True, 1, None, "alice"))
             robot_session.put(KEYS.robot_state("r8"), b"not json")
 
     thread = threading.Thread(target=publish, daemon=True)
@@ -221,6 +224,7 @@ def test_status_once_shows_a_robot_the_plan_and_the_events(zenoh_router, zenoh_c
     assert "automaton state 1 0 -> 3 0" in out
     assert "reach1" in out and "[0.00, 10.00]" in out
     assert "alarm=on" in out
+    assert "ESTOP by alice (latched until resume)" in out
     assert "malformed payload(s) on eventstl/test/robot/r8/state" in out
 
 

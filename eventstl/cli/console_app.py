@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import threading
 import time
-from datetime import datetime
 from typing import Any
 
 import zenoh
@@ -24,7 +23,13 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import DataTable, Footer, RichLog, Static
 
-from eventstl.cli.console_state import EVENT_KEYS, ConsoleState, ConsoleView, StopState
+from eventstl.cli.console_state import (
+    EVENT_KEYS,
+    ConsoleState,
+    ConsoleView,
+    StopState,
+    estop_origin,
+)
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import DropCounter, estop_payload, event_payload
 from eventstl.wire.session import declare_json_subscriber, fetch_mission, put_json
@@ -127,23 +132,13 @@ def _banner(view: ConsoleView) -> tuple[str, str]:
     if view.lost_robots:
         return f"ROBOT LOST: {', '.join(view.lost_robots)}", "bold white on red"
     if view.stop is StopState.CONFIRMED:
-        return (f"ESTOP{_estop_origin(view.estop)}, confirmed by the base station: "
+        return (f"ESTOP{estop_origin(view.estop)}, confirmed by the base station: "
                 f"{view.robots_held} of {len(view.robots)} robots hold (r resumes)",
                 "bold white on red")
     if view.stop in (StopState.SENT, StopState.RESUME_SENT):
         return view.stop.value.upper(), "bold black on yellow"
     name = view.mission["name"] if view.mission else "?"
     return f"mission {name}: running", "bold black on green"
-
-
-def _estop_origin(estop: dict[str, Any] | None) -> str:
-    """" by alice at 14:02:07" of an estop_state broadcast, as much of it as is known."""
-    if estop is None:
-        return ""
-    by = f" by {estop['by']}" if estop["by"] else ""
-    at = (f" at {datetime.fromtimestamp(estop['since'] / 1e9):%H:%M:%S}"
-          if estop["since"] is not None else "")
-    return by + at
 
 
 def _plan_text(view: ConsoleView) -> str:

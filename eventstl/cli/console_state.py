@@ -17,6 +17,7 @@ from __future__ import annotations
 import threading
 from collections import deque
 from dataclasses import dataclass, field, replace
+from datetime import datetime
 from enum import Enum
 from typing import Any
 
@@ -26,6 +27,16 @@ FEEDBACK_SHOWN = 200
 EVENT_KEYS = "123456789"
 """Keys that toggle the mission's first nine events, in mission order."""
 MODE_ESTOP = "estop"
+
+
+def estop_origin(estop: dict[str, Any] | None) -> str:
+    """" by alice at 14:02:07" of an estop_state broadcast (local time), as much as it knows."""
+    if estop is None:
+        return ""
+    by = f" by {estop['by']}" if estop["by"] else ""
+    at = (f" at {datetime.fromtimestamp(estop['since'] / 1e9):%H:%M:%S}"
+          if estop["since"] is not None else "")
+    return by + at
 
 
 class StopState(Enum):

@@ -25,6 +25,7 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from eventstl.cli.console_state import estop_origin
 from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, TIMEOUT_S
 from eventstl.cli.security import (
     add_security_options,
@@ -769,6 +770,7 @@ class _FleetView:
     bases: set[str] = field(default_factory=set)
     plan: dict[str, Any] | None = None
     events: dict[str, Any] | None = None
+    estop: dict[str, Any] | None = None  # the base's estop_state broadcast
 
     @property
     def empty(self) -> bool:
@@ -793,6 +795,8 @@ class _FleetWatch:
                                     self._on_state, self.drops),
             declare_json_subscriber(session, keys.plan, "plan", self._on_plan, self.drops),
             declare_json_subscriber(session, keys.events, "events", self._on_events,
+                                    self.drops),
+            declare_json_subscriber(session, keys.estop_state, "estop_state", self._on_estop,
                                     self.drops),
         ]
 
@@ -830,6 +834,10 @@ class _FleetWatch:
         with self._lock:
             self._view.events = payload
 
+    def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
+        with self._lock:
+            self._view.estop = payload
+
     def snapshot(self) -> _FleetView:
         with self._lock:
             return _FleetView(
@@ -838,6 +846,7 @@ class _FleetWatch:
                 bases=set(self._view.bases),
                 plan=self._view.plan,
                 events=self._view.events,
+                estop=self._view.estop,
             )
 
 
@@ -898,6 +907,9 @@ def _render(view: _FleetView, now_s: float, drops: DropCounter) -> Group:
         values = view.events["values"]
         shown = ", ".join(f"{name}={'on' if values[name] else 'off'}" for name in sorted(values))
         parts.append(Text(f"events at t={view.events['t']:.2f} s: {shown or 'none'}"))
+    if view.estop is not None:
+        parts.append(Text(f"ESTOP{estop_origin(view.estop)} (latched until resume)"
+                          if view.estop["stop"] else "estop: released"))
     if drops.total:
         parts.append(Text(drops.summary()))
     return Group(*parts)
