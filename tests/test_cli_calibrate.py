@@ -3,10 +3,12 @@ Zenoh mocap key, the real driver on its pty; the fit lands in the fleet file, co
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import pytest
 import yaml
+from conftest import free_tcp_port
 
 from eventstl.cli import main
 from eventstl.cli.calibrate import with_calibration
@@ -14,9 +16,11 @@ from eventstl.drivers.calibration import WheelCalibration
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.drivers.odometry import WHEELBASE_M
 from eventstl.spec.errors import MissionError
+from eventstl.wire.acl import access_control
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import mocap_payload
-from eventstl.wire.session import put_json
+from eventstl.wire.pki import identities, init_lab
+from eventstl.wire.session import Security, open_session, put_json
 
 FLEET_TEXT = """\
 # the lab's fleet
@@ -47,32 +51,54 @@ def test_robots_the_calibration_cannot_go_into_are_refused(robot, says) -> None:
         with_calibration(FLEET_TEXT, "fleet.yaml", robot, CALIBRATION)
 
 
-def test_calibrate_fits_a_simulated_create_and_writes_the_fleet_file(zenoh_router, tmp_path
-                                                                     ) -> None:
-    fleet_file = tmp_path / "fleet.yaml"
-    fleet_file.write_text(FLEET_TEXT)
+def _calibrate(router_session, endpoint: str, fleet_file, *options: str) -> int:
+    """Run `eventstl calibrate r1` with the Create's true pose on the router's mocap/r1."""
     keys = FleetKeys("caltest")
     stop = threading.Event()
     with FakeCreate2(wheel_scales=(1.05, 0.95), turn_scale=0.9) as fake:
         def publish() -> None:
             while not stop.wait(0.02):
-                put_json(zenoh_router.session, keys.mocap("r1"), "mocap",
+                put_json(router_session, keys.mocap("r1"), "mocap",
                          mocap_payload(0.0, *fake.pose()))
 
         mocap = threading.Thread(target=publish, daemon=True)
         mocap.start()
         try:
-            code = main(["calibrate", "r1", "--port", fake.port_path, "--connect",
-                         zenoh_router.endpoint, "--fleet", "caltest", "--fleet-file",
-                         str(fleet_file), "--side", "0.25", "--speed", "300"])
+            return main(["calibrate", "r1", "--port", fake.port_path, "--connect", endpoint,
+                         "--fleet", "caltest", "--fleet-file", str(fleet_file), "--side",
+                         "0.25", "--speed", "300", *options])
         finally:
             stop.set()
             mocap.join()
+
+
+def test_calibrate_fits_a_simulated_create_and_writes_the_fleet_file(zenoh_router, tmp_path
+                                                                     ) -> None:
+    fleet_file = tmp_path / "fleet.yaml"
+    fleet_file.write_text(FLEET_TEXT)
+    code = _calibrate(zenoh_router.session, zenoh_router.endpoint, fleet_file)
     assert code == 0
     fitted = yaml.safe_load(fleet_file.read_text())["robots"]["r1"]["calibration"]
     assert fitted["right_scale"] == pytest.approx(1.05, abs=0.03)
     assert fitted["left_scale"] == pytest.approx(0.95, abs=0.03)
     assert fitted["wheelbase_m"] == pytest.approx(WHEELBASE_M / 0.9, rel=0.05)
+
+
+def test_calibrate_on_the_secure_network_connects_as_the_robots_own_identity(tmp_path) -> None:
+    """The router enforces the lab's access control: r1 may watch its own mocap/r1."""
+    lab = tmp_path / "pki"
+    init_lab(lab, ["r1"])
+    rules = access_control(identities(lab), FleetKeys("caltest"), ["r1"], [])
+    base = Security.from_directory(lab, "base")
+    endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
+    fleet_file = tmp_path / "fleet.yaml"
+    fleet_file.write_text(FLEET_TEXT)
+    with open_session("router", listen=endpoint,
+                      security=dataclasses.replace(base, access_control=rules)) as router:
+        code = _calibrate(router, endpoint, fleet_file, "--secure", str(lab))
+    assert code == 0
+    assert yaml.safe_load(fleet_file.read_text())["robots"]["r1"]["calibration"][
+        "right_scale"] == pytest.approx(1.05, abs=0.03)
 
 
 def test_calibrate_without_motion_capture_says_so(zenoh_router, capsys) -> None:
