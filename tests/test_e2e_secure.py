@@ -303,6 +303,16 @@ def test_robot_r2_cannot_broadcast_an_estop_nor_speak_for_r1_or_the_base(fleet):
     assert all(record["message"] != "forged" for record in fleet.observer.feedback)
 
 
+def test_an_operator_tells_r1_its_pose_and_r1_confirms_on_its_own_feedback_key(fleet):
+    told = fleet.cli("pose", "r1", "0.5", "0", "0")
+    assert told.returncode == 0, (told.stdout, told.stderr, fleet.logs())
+    assert any(record["kind"] == "pose_set" and record["robots"] == ["r1"]
+               for record in fleet.observer.feedback)
+    refused = fleet.cli("pose", "r1", "9", "9", "0", identity="watcher")
+    assert refused.returncode == 1  # an observer may not, so r1 never confirms
+    assert not any("9.000 m" in record["message"] for record in fleet.observer.feedback)
+
+
 def test_an_observer_watches_status_but_cannot_command(fleet):
     status = fleet.cli("status", "--once", identity="watcher")
     assert status.returncode == 0, (status.stdout, status.stderr)

@@ -169,6 +169,7 @@ def test_fleet_commands_refuse_contradictory_or_missing_security_options(lab, tm
         (["calibrate", "r1", "--secure", str(lab), "--identity", "mallory"],
          "no certificate for identity"),
         (["console", "--identity", "alice"], "give --secure DIR as well"),
+        (["pose", "r1", "0", "0", "0", "--identity", "alice"], "give --secure DIR as well"),
     ):
         assert main(argv) == 2, argv
         assert complaint in capsys.readouterr().err, argv

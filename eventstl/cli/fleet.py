@@ -699,6 +699,7 @@ def _add_pose(subparsers: argparse._SubParsersAction) -> None:
         parser.add_argument(name, metavar=name.upper(), type=kind, help=f"{name} ({unit})")
     add_connect_option(parser)
     add_fleet_option(parser)
+    add_security_options(parser, OPERATOR_IDENTITY)
     add_timeout_option(parser, ", and then for the robot to confirm")
     parser.set_defaults(run=run_pose)
 
@@ -709,7 +710,8 @@ def run_pose(args: argparse.Namespace) -> int:
     robot_id = check_chunk(args.id, "robot id")
     pose = (args.x, args.y, args.theta)  # finite, in range: checked by argparse
     keys = FleetKeys(args.fleet)
-    session = open_client(args.connect, args.timeout)
+    security = security_from_args(args, OPERATOR_IDENTITY)
+    session = open_client(args.connect, args.timeout, security=security)
     if session is None:
         sys.stderr.write(f"no Zenoh router answered at {args.connect}: pose not sent\n")
         return 1
