@@ -4,8 +4,9 @@ The console (`ConsoleApp` on its `ConsoleLink`, as `eventstl console` runs them,
 textual's pilot) on the stack of bench_latency: a base station on its router, the agent of r1
 and a simulated Create 2. Each trial runs on a fresh stack with r1 driving; the time is from
 the key press to the first zero Drive Direct the Create receives (its command log and this
-bench share the monotonic clock), and to the console showing the stop confirmed by the base
-station's estop broadcast (`StopState.CONFIRMED`). `eventstl estop` from a fresh shell spends
+bench share the monotonic clock), and to the console holding the stop as confirmed by the base
+station's estop broadcast (`StopState.CONFIRMED`; the screen shows it at its next refresh,
+within REFRESH_S = 0.2 s). `eventstl estop` from a fresh shell spends
 ~1 s starting Python before its put: the console's session is already open.
 """
 
@@ -13,6 +14,8 @@ from __future__ import annotations
 
 import asyncio
 import importlib.util
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -30,28 +33,39 @@ def _latency_bench():
     path = Path(__file__).with_name("bench_latency.py")
     spec = importlib.util.spec_from_file_location("eventstl_bench_latency_for_console", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
 
 def _trial(latency, compiled) -> tuple[float, float]:
-    """(key to stopped wheels, key to the base's confirmation shown), s."""
+    """(key to stopped wheels, key to the console holding the base's confirmation), s."""
     stack = latency._Stack(compiled, events={"go": True})
     session = open_session("client", connect=stack.endpoint, connect_timeout_s=10.0)
     link = ConsoleLink(session, latency.KEYS, ConsoleState())
     try:
         stack.wait_until_moving()
 
+        confirmed_at: list[float] = []
+
+        def watch_confirmation() -> None:  # pilot.press returns only once the screen is idle
+            deadline = time.monotonic() + latency.TRIAL_TIMEOUT_S
+            while time.monotonic() < deadline and not confirmed_at:
+                if link.state.snapshot(time.monotonic()).stop is StopState.CONFIRMED:
+                    confirmed_at.append(time.monotonic())
+                time.sleep(0.001)
+
         async def press_estop() -> tuple[float, float]:
-            app = ConsoleApp(link)
-            async with app.run_test() as pilot:
+            async with ConsoleApp(link).run_test() as pilot:
+                watcher = threading.Thread(target=watch_confirmation, daemon=True)
                 since_s = time.monotonic()
+                watcher.start()
                 await pilot.press("s")
-                while app.view().stop is not StopState.CONFIRMED:
-                    await pilot.pause(0.001)
-                confirmed_s = time.monotonic() - since_s
-                return (latency._drive_after(stack.fake, since_s, moving=False) - since_s,
-                        confirmed_s)
+                stopped_s = latency._drive_after(stack.fake, since_s, moving=False)
+                watcher.join()
+                if not confirmed_at:
+                    raise TimeoutError("the base station never confirmed the estop")
+                return stopped_s - since_s, confirmed_at[0] - since_s
 
         return asyncio.run(press_estop())
     finally:
