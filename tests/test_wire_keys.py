@@ -19,6 +19,8 @@ def test_every_wire_table_key_of_the_default_fleet():
     assert keys.mocap("r2") == "eventstl/default/mocap/r2"
     assert keys.feedback == "eventstl/default/feedback"
     assert keys.estop == "eventstl/default/estop"
+    assert keys.estop_state == "eventstl/default/estop/state"
+    assert keys.robot_feedback("r1") == "eventstl/default/robot/r1/feedback"
     assert keys.alive("robot", "r1") == "eventstl/default/alive/robot/r1"
 
 
@@ -37,13 +39,21 @@ def test_wildcards_match_exactly_their_family():
     assert zenoh.KeyExpr(keys.any_alive("robot")).intersects(
         zenoh.KeyExpr(keys.alive("robot", "r1")))
     assert zenoh.KeyExpr(keys.any_mocap).intersects(zenoh.KeyExpr(keys.mocap("r1")))
+    # an operator's estop command key covers neither the base's broadcast nor the reverse
+    assert not zenoh.KeyExpr(keys.estop).intersects(zenoh.KeyExpr(keys.estop_state))
+    feedback = zenoh.KeyExpr(keys.any_robot_feedback)
+    assert feedback.intersects(zenoh.KeyExpr(keys.robot_feedback("r7")))
+    assert not feedback.intersects(zenoh.KeyExpr(keys.robot_state("r7")))
+    assert not zenoh.KeyExpr(keys.any_robot_state).intersects(zenoh.KeyExpr(
+        keys.robot_feedback("r7")))
 
 
 def test_every_built_key_is_a_canonical_zenoh_key():
     keys = FleetKeys("f")
     built = [keys.mission, keys.event("e"), keys.any_event, keys.events, keys.plan,
              keys.robot_state("r"), keys.any_robot_state, keys.mocap("r"), keys.any_mocap,
-             keys.feedback, keys.estop, keys.alive("base", "b"), keys.any_alive("robot")]
+             keys.feedback, keys.estop, keys.alive("base", "b"), keys.any_alive("robot"),
+             keys.robot_feedback("r"), keys.any_robot_feedback, keys.estop_state]
     for key in built:
         assert str(zenoh.KeyExpr(key)) == key
 
