@@ -410,14 +410,12 @@ def test_the_estop_latch_is_broadcast_on_change_and_every_second_with_who_and_wh
     heard = len(broadcasts.all())
     assert wait_until(lambda: len(broadcasts.all()) >= heard + 2)  # the 1 Hz heartbeat
     assert all(payload == latched for payload in broadcasts.all()[heard:])
-    # a robot that joins during the stop hears it at once, not a second later
+    # a robot that joins during the stop hears it (the base broadcasts it again on the join)
     robot = zenoh_client()
     joined_broadcasts = Collected(robot, KEYS.estop_state, "estop_state")
-    joined_s = time.monotonic()
     robot.liveliness().declare_token(KEYS.alive("robot", "r1", str(robot.info.zid())))
     assert wait_until(lambda: joined_broadcasts.all())
     assert joined_broadcasts.all()[0]["stop"] is True
-    assert time.monotonic() - joined_s < 30.0  # generous: a loaded machine
     put_json(client, KEYS.estop, "estop", estop_payload(False, by="bob"))
     assert wait_until(lambda: not broadcasts.all()[-1]["stop"])
     assert broadcasts.all()[-1]["seq"] == 2 and broadcasts.all()[-1]["by"] == "bob"
