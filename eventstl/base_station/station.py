@@ -18,7 +18,7 @@ it too instead of driving (an agent's latch lives only in its process); consoles
 estop` confirm a stop by this broadcast.
 
 With a `FleetState` the estop latch is persisted (a restarted base station comes back
-latched and puts the stop again) and the run is journaled at every tick where something
+latched and broadcasts the stop again) and the run is journaled at every tick where something
 changed, so a base station restarted after a crash continues the run (journal.py).
 
 Untrusted input stays bounded: the events and states of the mission's own events and robots
