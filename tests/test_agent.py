@@ -35,6 +35,7 @@ from eventstl.wire.messages import (
     DropCounter,
     encode,
     estop_payload,
+    estop_state_payload,
     event_payload,
     mission_payload,
     mocap_payload,
@@ -217,6 +218,22 @@ def test_estop_stops_at_once_latches_and_resume_restarts(start_stack, wait_until
     stack.put(KEYS.estop, "estop", estop_payload(False))
     assert wait_until(stack.moving)
     stack.feedback.first("resume")
+
+
+def test_a_latched_estop_broadcast_stops_the_robot_and_only_a_resume_releases_it(
+        start_stack, wait_until):
+    """As if the agent had missed the operator's command: the broadcast alone stops it; the
+    base's own "not latched" heartbeats (it never heard a stop) do not release it."""
+    stack = start_stack()
+    _driving(stack, wait_until)
+    stack.put(KEYS.estop_state, "estop_state", estop_state_payload(True, 1, None, "alice"))
+    assert wait_until(stack.stopped)
+    assert wait_until(lambda: stack.agent.mode == Hold.ESTOP.value)
+    stack.put(KEYS.estop_state, "estop_state", estop_state_payload(False, 2, None, "mallory"))
+    time.sleep(1.5)  # and the real base's 1 Hz "not latched" heartbeat comes at least once
+    assert stack.stopped() and stack.agent.mode == Hold.ESTOP.value
+    stack.put(KEYS.estop, "estop", estop_payload(False))
+    assert wait_until(stack.moving)
 
 
 def test_losing_the_base_station_stops_the_wheels_and_its_return_resumes(
