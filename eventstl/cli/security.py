@@ -61,7 +61,11 @@ def operator_name(args: argparse.Namespace, identity: str) -> str:
     of `--secure` (default `identity`), else user@host on an open network."""
     if args.secure is not None:
         return args.identity or identity
-    return f"{getpass.getuser()}@{socket.gethostname()}"
+    try:
+        user = getpass.getuser()
+    except (OSError, KeyError):  # no login name (a container without one): still say where
+        user = "?"
+    return f"{user}@{socket.gethostname()}"
 
 
 def router_security(security: Security, directory: str, keys: FleetKeys,
