@@ -25,6 +25,7 @@ import zenoh
 from conftest import free_tcp_port
 
 from eventstl.drivers.fake_create import FakeCreate2
+from eventstl.feedback import FeedbackKind
 from eventstl.sim.stack import Stack
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
@@ -296,7 +297,8 @@ def test_robot_r2_cannot_broadcast_an_estop_nor_speak_for_r1_or_the_base(fleet):
         put_json(attacker, KEYS.estop_state, "estop_state",
                  estop_state_payload(True, 99, None, "r2"))
         for key in (KEYS.robot_feedback("r1"), KEYS.feedback):
-            put_json(attacker, key, "feedback", feedback_payload(0.0, "hazard", [], "forged"))
+            put_json(attacker, key, "feedback",
+                     feedback_payload(0.0, FeedbackKind.HAZARD, [], "forged"))
         time.sleep(0.05)
     assert fleet.keeps_moving(), f"r2's estop broadcast stopped r1\n{fleet.logs()}"
     assert all(heard["by"] != "r2" for heard in fleet.observer.estops)

@@ -27,6 +27,7 @@ from eventstl.base_station.station import (
     robot_items,
 )
 from eventstl.cli import fleet
+from eventstl.feedback import FeedbackKind
 from eventstl.onboard.agent import robot_mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
@@ -95,7 +96,7 @@ class RobotVoice:
         put_json(self.session, KEYS.robot_state(self.robot), "robot_state", robot_state_payload(
             t_s, x_m, y_m, theta_rad, "ok", battery, session_id=self.session_id))
 
-    def feedback(self, t_s: float, kind: str, items: list[str], message: str) -> None:
+    def feedback(self, t_s: float, kind: FeedbackKind, items: list[str], message: str) -> None:
         put_json(self.session, KEYS.robot_feedback(self.robot), "feedback",
                  {**feedback_payload(t_s, kind, items, message), "session": self.session_id})
 
@@ -439,9 +440,9 @@ def test_states_and_feedback_from_a_session_not_the_robots_live_one_are_dropped(
             put_json(impostor, KEYS.robot_state("r1"), "robot_state",
                      robot_state_payload(station.mission_time(), 9.0, 9.0, 0, "ok", None))
             put_json(impostor, KEYS.robot_feedback("r1"), "feedback",
-                     feedback_payload(station.mission_time(), "hazard", [], "forged"))
+                     feedback_payload(station.mission_time(), FeedbackKind.HAZARD, [], "forged"))
         r1.state(station.mission_time(), 0.5, 0.0)
-        r1.feedback(station.mission_time(), "hazard", ["goal1"], "r1 bumped")
+        r1.feedback(station.mission_time(), FeedbackKind.HAZARD, ["goal1"], "r1 bumped")
         assert wait_until(lambda: station.drops.total >= 9)
         assert wait_until(lambda: any(KEYS.robot_state("r1") in record["message"]
                                       for record in feedback.all()
@@ -519,7 +520,7 @@ def test_record_writes_a_run_log_that_read_run_reads(zenoh_client, compiled, tmp
             t = station.mission_time()
             r1.state(t, 0.1 * step, battery=0.9)
             r2.state(t, 1, -1, 1.57)
-        r1.feedback(station.mission_time(), "hazard", ["answer"], "r1 bumped")
+        r1.feedback(station.mission_time(), FeedbackKind.HAZARD, ["answer"], "r1 bumped")
         assert wait_until(lambda: station.core.events["alarm"]
                           and len(station.tick_durations_s) > 5)
         station.stop()
@@ -550,7 +551,6 @@ def _base_args(*argv: str):
 
 
 @pytest.mark.parametrize("options, message", [
-    (["--listen", "tcp/127.0.0.1:1", "--config", "zenoh.json5"], "not both"),
     (["--rate", "0"], r"--rate must be a number of Hz in \(0, 1000\]"),
     (["--duration", "-1"], "--duration must be >= 0"),
     (["--start-delay", "nan"], "--start-delay must be >= 0"),

@@ -35,6 +35,7 @@ from eventstl.cli.security import (
     security_from_args,
 )
 from eventstl.drivers.calibration import WheelCalibration
+from eventstl.feedback import VIOLATION_KINDS, FeedbackKind, Severity
 from eventstl.onboard.limits import (
     DEFAULT_RATE_HZ,
     DEFAULT_SKEW_LIMIT_S,
@@ -50,8 +51,6 @@ from eventstl.wire.keys import (
     DEFAULT_ENDPOINT,
     DEFAULT_FLEET,
     DEFAULT_SECURE_ENDPOINT,
-    ROLE_BASE,
-    ROLE_ROBOT,
     FleetKeys,
     check_chunk,
 )
@@ -66,6 +65,7 @@ from eventstl.wire.session import (
     open_session,
     put_json,
 )
+from eventstl.wire.watch import declare_fleet_watch
 
 DEFAULT_TIMEOUT_S = 3.0
 DEFAULT_STATUS_WINDOW_S = 1.5
@@ -164,7 +164,8 @@ def _add_base(subparsers: argparse._SubParsersAction) -> None:
         f"{DEFAULT_SECURE_ENDPOINT})",
     )
     parser.add_argument("--config", metavar="FILE", default=None,
-                        help="Zenoh JSON5 config file, used as it is (instead of --listen)")
+                        help="Zenoh JSON5 config file; --listen and --secure, if given, "
+                        "override its settings")
     parser.add_argument("--record", metavar="FILE", default=None,
                         help="write the run log (MCAP) to FILE, for verify and plot")
     parser.add_argument(
@@ -202,15 +203,11 @@ def _mission_summary(compiled: Any, build_s: float) -> list[str]:
         f"(built in {build_s:.2f} s)",
     ]
     feedback = apriori_feedback(mission, compiled.abstraction, compiled.automaton)
-    warnings = [entry for entry in feedback if entry.severity == "warning"]
+    warnings = [entry for entry in feedback if entry.severity == Severity.WARNING]
     lines.append(f"a-priori feedback: {len(warnings)} warning(s), "
                  f"{len(feedback) - len(warnings)} note(s) (details: eventstl check)")
     lines.extend(f"  warning [{entry.kind}]: {entry.message}" for entry in warnings)
     return lines
-
-
-VIOLATION_KINDS = frozenset({"spec_violated", "deadline_missed"})
-"""Planner feedback that means the run has violated its mission: `base` then exits 1."""
 
 
 def run_base(args: argparse.Namespace) -> int:
@@ -222,9 +219,6 @@ def run_base(args: argparse.Namespace) -> int:
     from eventstl.base_station.station import BaseStation
     from eventstl.spec.mission import load_mission
 
-    if args.listen is not None and args.config is not None:
-        raise MissionError("give --listen or --config, not both (the config file says where "
-                           "to listen)")
     _positive_rate(args.rate, "--rate")
     if args.duration is not None and not args.duration >= 0:
         raise MissionError(f"--duration must be >= 0 s, got {args.duration:g}")
@@ -372,7 +366,8 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("id", metavar="ID", help="robot name in the mission")
     add_connect_option(parser)
     parser.add_argument("--config", metavar="FILE", default=None,
-                        help="Zenoh JSON5 config file, used as it is (instead of --connect)")
+                        help="Zenoh JSON5 config file; --connect and --secure, if given, "
+                        "override its settings")
     add_fleet_option(parser)
     add_security_options(parser, "the robot id")
     parser.add_argument("--port", metavar="DEV", default=DEFAULT_PORT,
@@ -705,8 +700,6 @@ def _add_pose(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_pose(args: argparse.Namespace) -> int:
-    from eventstl.onboard.agent import POSE_SET_KIND
-
     robot_id = check_chunk(args.id, "robot id")
     pose = (args.x, args.y, args.theta)  # finite, in range: checked by argparse
     keys = FleetKeys(args.fleet)
@@ -718,7 +711,7 @@ def run_pose(args: argparse.Namespace) -> int:
     confirmed = threading.Event()
 
     def on_feedback(_key: str, payload: dict[str, Any]) -> None:
-        if payload["kind"] == POSE_SET_KIND and payload.get("robots") == [robot_id]:
+        if payload["kind"] == FeedbackKind.POSE_SET and payload.get("robots") == [robot_id]:
             confirmed.set()
 
     with session:
@@ -787,17 +780,11 @@ class _FleetWatch:
         self._lock = threading.Lock()
         self._view = _FleetView()
         self.drops = DropCounter()
-        liveliness = session.liveliness()
         self._subscribers = [
-            liveliness.declare_subscriber(keys.any_alive(ROLE_ROBOT), self._on_robot_token,
-                                          history=True),
-            liveliness.declare_subscriber(keys.any_alive(ROLE_BASE), self._on_base_token,
-                                          history=True),
-            declare_json_subscriber(session, keys.any_robot_state, "robot_state",
-                                    self._on_state, self.drops),
-            declare_json_subscriber(session, keys.plan, "plan", self._on_plan, self.drops),
-            declare_json_subscriber(session, keys.events, "events", self._on_events,
-                                    self.drops),
+            *declare_fleet_watch(
+                session, keys, self.drops, robot_token=self._on_robot_token,
+                base_token=self._on_base_token, state=self._on_state, plan=self._on_plan,
+                events=self._on_events),
             declare_json_subscriber(session, keys.estop_state, "estop_state", self._on_estop,
                                     self.drops),
         ]
@@ -805,34 +792,28 @@ class _FleetWatch:
     def _robot(self, robot_id: str) -> _RobotView:
         return self._view.robots.setdefault(robot_id, _RobotView())
 
-    def _on_robot_token(self, sample: zenoh.Sample) -> None:
-        robot_id = self._keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_ROBOT}")
-        if robot_id is not None:
-            with self._lock:
-                self._robot(robot_id).alive = sample.kind == zenoh.SampleKind.PUT
+    def _on_robot_token(self, robot_id: str, alive: bool) -> None:
+        with self._lock:
+            self._robot(robot_id).alive = alive
 
-    def _on_base_token(self, sample: zenoh.Sample) -> None:
-        base_id = self._keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}")
-        if base_id is not None:
-            with self._lock:
-                if sample.kind == zenoh.SampleKind.PUT:
-                    self._view.bases.add(base_id)
-                else:
-                    self._view.bases.discard(base_id)
+    def _on_base_token(self, base_id: str, alive: bool) -> None:
+        with self._lock:
+            if alive:
+                self._view.bases.add(base_id)
+            else:
+                self._view.bases.discard(base_id)
 
-    def _on_state(self, key: str, payload: dict[str, Any]) -> None:
-        robot_id = self._keys.chunk_after(key, "robot")
-        if robot_id is not None:
-            with self._lock:
-                robot = self._robot(robot_id)
-                robot.state = payload
-                robot.seen_s = time.monotonic()
+    def _on_state(self, robot_id: str, payload: dict[str, Any]) -> None:
+        with self._lock:
+            robot = self._robot(robot_id)
+            robot.state = payload
+            robot.seen_s = time.monotonic()
 
-    def _on_plan(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_plan(self, payload: dict[str, Any]) -> None:
         with self._lock:
             self._view.plan = payload
 
-    def _on_events(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_events(self, payload: dict[str, Any]) -> None:
         with self._lock:
             self._view.events = payload
 
