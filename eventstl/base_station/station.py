@@ -296,7 +296,8 @@ class BaseStation:
         with self._lock:
             if not self._from_live_session(key, robot, payload):
                 return
-            self.core.robot_state(robot, payload["x"], payload["y"], payload["theta"])
+            self.core.robot_state(robot, payload["x"], payload["y"], payload["theta"],
+                                  payload["t"])
             self._check_skew(robot, lag_s)
             self._last_state_s[robot] = time.monotonic()
             self._check_gap(robot, payload["t"])
