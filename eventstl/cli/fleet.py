@@ -25,12 +25,14 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from eventstl.cli.console_state import estop_origin
 from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
 from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, TIMEOUT_S
 from eventstl.cli.ports import check_serial_device
 from eventstl.cli.security import (
     add_security_options,
     connection_watch,
+    operator_name,
     router_security,
     security_from_args,
 )
@@ -232,6 +234,7 @@ def run_base(args: argparse.Namespace) -> int:
     if security is not None:
         security = router_security(security, args.secure, keys, mission)
     _log_to_stderr("base")
+    zenoh.try_init_log_from_env()  # Zenoh's own log on stdout, only if RUST_LOG asks for it
     started_s = time.perf_counter()
     compiled = compile_mission(mission)
     build_s = time.perf_counter() - started_s
@@ -660,7 +663,10 @@ def _add_stop(subparsers: argparse._SubParsersAction, name: str, stop: bool,
     parser = subparsers.add_parser(
         name, help=help_text,
         description=f"{help_text[0].upper()}{help_text[1:]}: puts "
-        f'{{"v": 1, "stop": {str(stop).lower()}}} on eventstl/FLEET/estop.',
+        f'{{"v": 1, "stop": {str(stop).lower()}, "by": NAME}} on eventstl/FLEET/estop and '
+        "waits for the base station's broadcast (eventstl/FLEET/estop/state) to confirm it. "
+        "Exit 0 when confirmed, 1 when no base station confirmed it within --timeout (the "
+        "robots still act on the command itself).",
     )
     add_connect_option(parser)
     add_fleet_option(parser)
@@ -677,9 +683,25 @@ def run_stop(args: argparse.Namespace) -> int:
     if session is None:
         sys.stderr.write(f"no Zenoh router answered at {args.connect}: {what} not sent\n")
         return 1
+    confirmed = threading.Event()
+
+    def on_estop_state(_key: str, payload: dict[str, Any]) -> None:
+        if payload["stop"] == args.stop:
+            confirmed.set()
+
     with session:
-        put_json(session, keys.estop, "estop", estop_payload(args.stop))
-    sys.stdout.write(f"{what} sent to fleet {args.fleet!r} at {args.connect}\n")
+        subscriber = declare_json_subscriber(session, keys.estop_state, "estop_state",
+                                             on_estop_state, DropCounter())
+        put_json(session, keys.estop, "estop",
+                 estop_payload(args.stop, operator_name(args, OPERATOR_IDENTITY)))
+        confirmed.wait(args.timeout)
+        subscriber.undeclare()
+    sent = f"{what} sent to fleet {args.fleet!r} at {args.connect}"
+    if not confirmed.is_set():
+        sys.stderr.write(f"{sent}, but no base station confirmed it within {args.timeout:g} s "
+                         "(is the base station running?)\n")
+        return 1
+    sys.stdout.write(f"{sent}, confirmed by the base station\n")
     return 0
 
 
@@ -701,6 +723,7 @@ def _add_pose(subparsers: argparse._SubParsersAction) -> None:
         parser.add_argument(name, metavar=name.upper(), type=kind, help=f"{name} ({unit})")
     add_connect_option(parser)
     add_fleet_option(parser)
+    add_security_options(parser, OPERATOR_IDENTITY)
     add_timeout_option(parser, ", and then for the robot to confirm")
     parser.set_defaults(run=run_pose)
 
@@ -709,7 +732,8 @@ def run_pose(args: argparse.Namespace) -> int:
     robot_id = check_chunk(args.id, "robot id")
     pose = (args.x, args.y, args.theta)  # finite, in range: checked by argparse
     keys = FleetKeys(args.fleet)
-    session = open_client(args.connect, args.timeout)
+    security = security_from_args(args, OPERATOR_IDENTITY)
+    session = open_client(args.connect, args.timeout, security=security)
     if session is None:
         sys.stderr.write(f"no Zenoh router answered at {args.connect}: pose not sent\n")
         return 1
@@ -720,8 +744,8 @@ def run_pose(args: argparse.Namespace) -> int:
             confirmed.set()
 
     with session:
-        subscriber = declare_json_subscriber(session, keys.feedback, "feedback", on_feedback,
-                                             DropCounter())
+        subscriber = declare_json_subscriber(session, keys.robot_feedback(robot_id), "feedback",
+                                             on_feedback, DropCounter())
         put_json(session, keys.robot_pose(robot_id), "set_pose", set_pose_payload(*pose))
         confirmed.wait(args.timeout)
         subscriber.undeclare()
@@ -770,6 +794,7 @@ class _FleetView:
     bases: set[str] = field(default_factory=set)
     plan: dict[str, Any] | None = None
     events: dict[str, Any] | None = None
+    estop: dict[str, Any] | None = None  # the base's estop_state broadcast
 
     @property
     def empty(self) -> bool:
@@ -784,10 +809,14 @@ class _FleetWatch:
         self._lock = threading.Lock()
         self._view = _FleetView()
         self.drops = DropCounter()
-        self._subscribers = declare_fleet_watch(
-            session, keys, self.drops, robot_token=self._on_robot_token,
-            base_token=self._on_base_token, state=self._on_state, plan=self._on_plan,
-            events=self._on_events)
+        self._subscribers = [
+            *declare_fleet_watch(
+                session, keys, self.drops, robot_token=self._on_robot_token,
+                base_token=self._on_base_token, state=self._on_state, plan=self._on_plan,
+                events=self._on_events),
+            declare_json_subscriber(session, keys.estop_state, "estop_state", self._on_estop,
+                                    self.drops),
+        ]
 
     def _robot(self, robot_id: str) -> _RobotView:
         return self._view.robots.setdefault(robot_id, _RobotView())
@@ -817,6 +846,10 @@ class _FleetWatch:
         with self._lock:
             self._view.events = payload
 
+    def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
+        with self._lock:
+            self._view.estop = payload
+
     def snapshot(self) -> _FleetView:
         with self._lock:
             return _FleetView(
@@ -825,6 +858,7 @@ class _FleetWatch:
                 bases=set(self._view.bases),
                 plan=self._view.plan,
                 events=self._view.events,
+                estop=self._view.estop,
             )
 
 
@@ -885,6 +919,9 @@ def _render(view: _FleetView, now_s: float, drops: DropCounter) -> Group:
         values = view.events["values"]
         shown = ", ".join(f"{name}={'on' if values[name] else 'off'}" for name in sorted(values))
         parts.append(Text(f"events at t={view.events['t']:.2f} s: {shown or 'none'}"))
+    if view.estop is not None:
+        parts.append(Text(f"ESTOP{estop_origin(view.estop)} (latched until resume)"
+                          if view.estop["stop"] else "estop: released"))
     if drops.total:
         parts.append(Text(drops.summary()))
     return Group(*parts)

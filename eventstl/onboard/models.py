@@ -141,7 +141,7 @@ class Create2Model:
 
     def control_point(self, state: np.ndarray) -> np.ndarray:
         """(x, y) of the point look_ahead_m ahead of the axle, and theta."""
-        x, y, theta = state
+        x, y, theta = state.tolist()  # floats: numpy scalar arithmetic is slower
         lead = self.look_ahead_m
         return np.array([x + lead * math.cos(theta), y + lead * math.sin(theta), theta])
 
