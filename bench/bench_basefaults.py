@@ -10,13 +10,15 @@
 3. Estop, then SIGKILL and restart: the time until the restarted base puts the stop again.
 4. The same flood (10k distinct `robot/*/state` keys a round) with an `eventstl robot r1`
    driving a simulated Create 2: the longest gap between r1's published states (its control
-   loop ticks at 20 Hz) and the agent's RSS per round.
+   loop ticks at 20 Hz), the agent's RSS and the CPU time it spent per round (a decode per
+   stray payload shows here first).
 """
 
 from __future__ import annotations
 
 import itertools
 import json as json_module
+import os
 import signal
 import socket
 import statistics
@@ -73,6 +75,12 @@ def _rss_kib(pid: int) -> int:
         if line.startswith("VmRSS:"):
             return int(line.split()[1])
     raise RuntimeError("no VmRSS")
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time (s) the process has used, from /proc/PID/stat."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _wait(condition, what: str) -> None:
@@ -222,8 +230,12 @@ def time_agent_flood(directory: Path) -> dict:
             quiet_gap_s = _max_gap_s([t for t in list(seen) if t >= quiet_s])
             state = encode("robot_state", robot_state_payload(0.0, 0, 0, 0, "ok", None))
             rounds = []
+            quiet_cpu_s = _cpu_s(robot.pid)
+            time.sleep(SETTLE_S)
+            quiet_cpu_s = _cpu_s(robot.pid) - quiet_cpu_s
             for round_index in range(3):
                 started_s = time.monotonic()
+                cpu_before_s = _cpu_s(robot.pid)
                 for index in range(2 * FLOOD_KEYS_PER_FAMILY):
                     session.put(KEYS.robot_state(f"y{round_index}_{index}"), state)
                 time.sleep(SETTLE_S)
@@ -232,13 +244,15 @@ def time_agent_flood(directory: Path) -> dict:
                     "max_state_gap_s": round(
                         _max_gap_s([t for t in list(seen) if t >= started_s]), 3),
                     "agent_rss_kib": _rss_kib(robot.pid),
+                    "agent_cpu_s": round(_cpu_s(robot.pid) - cpu_before_s, 2),
                 })
         finally:
             subscriber.undeclare()
             robot.send_signal(signal.SIGTERM)
             robot.wait(timeout=TIMEOUT_S)
             fake.close()
-    return {"quiet_max_state_gap_s": round(quiet_gap_s, 3), "rounds": rounds}
+    return {"quiet_max_state_gap_s": round(quiet_gap_s, 3),
+            "quiet_agent_cpu_s": round(quiet_cpu_s, 2), "rounds": rounds}
 
 
 def time_restart(directory: Path) -> dict:
@@ -315,7 +329,9 @@ def run(json: bool = False) -> dict:
         print(f"flood with an agent: longest gap between r1's states per round "
               f"{[entry['max_state_gap_s'] for entry in agent['rounds']]} s "
               f"({agent['quiet_max_state_gap_s']} s without a flood); agent RSS "
-              f"{[entry['agent_rss_kib'] for entry in agent['rounds']]} KiB")
+              f"{[entry['agent_rss_kib'] for entry in agent['rounds']]} KiB; agent CPU per round "
+              f"{[entry['agent_cpu_s'] for entry in agent['rounds']]} s "
+              f"({agent['quiet_agent_cpu_s']} s in as long without a flood)")
         restart = results["restart"]
         print(f"base SIGKILL + restart: first plan {restart['restart_to_first_plan_s']} s after "
               f"the restart, same run {restart['same_run']}, go and its obligation kept "

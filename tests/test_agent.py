@@ -32,6 +32,8 @@ from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import (
+    DROP_KEYS_KEPT,
+    OTHER_KEYS,
     DropCounter,
     encode,
     estop_payload,
@@ -328,6 +330,23 @@ def test_a_robot_that_stops_answering_is_reported_reconnected_and_held_until_tol
     assert "(0.500 m, 0.250 m, 0.000 rad)" in stack.feedback.first("pose_set")["message"]
     stack.feedback.first("pose_known")
     assert wait_until(stack.moving)
+
+
+def test_a_flood_of_states_is_dropped_unread_bounded_and_counted(start_stack, wait_until):
+    stack = start_stack()
+    assert wait_until(lambda: stack.agent.activations)
+    state = encode("robot_state", robot_state_payload(0.0, 3.0, 3.0, 0.0, "ok", None))
+    for index in range(2000):
+        stack.client.put(KEYS.robot_state(f"stray{index}"), state)
+        stack.client.put(KEYS.robot_state("r2"), state)
+    # r2's own key: beyond its rate, dropped before decoding
+    assert wait_until(lambda: "dropped unread" in getattr(
+        stack.agent.drops.snapshot().get(KEYS.robot_state("r2")), "last_reason", ""))
+    # keys of no mission robot: counted, under a bounded number of names
+    assert wait_until(lambda: OTHER_KEYS in stack.agent.drops.snapshot())
+    assert len(stack.agent.drops.snapshot()) <= DROP_KEYS_KEPT + 2
+    assert "'stray" in stack.agent.drops.snapshot()[OTHER_KEYS].last_reason
+    _driving(stack, wait_until)
 
 
 def test_garbage_on_every_key_is_dropped_and_counted(start_stack, wait_until):

@@ -5,7 +5,9 @@ newest sensor frame (no request round trip), take the pose (encoder odometry, or
 `mocap/{id}` fix), stack it with the other robots' last reported poses (their mission start
 poses until heard from), run `RobotController.step(mission time, x, activations of the latest
 plan)`, send the wheel speeds, and publish `robot/{id}/state` (plus new feedback on
-`feedback`). Mission time is (Unix time - t0) / 1 s, so the clocks must be synchronised
+`feedback`). Other robots' states are taken from their own keys only (rate-limited per key,
+dropped unread beyond it); states on keys of no mission robot are only sampled and counted,
+never decoded, so a flood of them cannot slow the loop. Mission time is (Unix time - t0) / 1 s, so the clocks must be synchronised
 (chrony/NTP), as the base station's docstring says.
 
 Safety: the wheels are stopped (and feedback says why, once when it starts and once when it
@@ -99,6 +101,7 @@ from eventstl.wire.messages import (
     plan_activations,
     robot_state_payload,
 )
+from eventstl.wire.ratelimit import RateLimit
 from eventstl.wire.session import MISSION_QUERY_TIMEOUT_S, declare_json_subscriber, query_mission
 
 log = logging.getLogger(__name__)
@@ -108,6 +111,12 @@ ESTOP_LOCK_WAIT_S = 0.2
 """How long the estop callback waits for the loop to release the robot (it may be busy
 reconnecting); if it cannot, the latched estop stops the wheels on the next tick."""
 TICK_HISTORY = 4096
+STATE_RATE_HZ, STATE_BURST = 2 * MAX_RATE_HZ, 64
+"""Another robot's states decoded per second (it publishes at most MAX_RATE_HZ); more are
+dropped unread."""
+STRAY_SAMPLES = 256
+"""States on keys of no mission robot counted per drain; Zenoh's ring drops the rest unread."""
+STRAY_DRAIN_PERIOD_S = 1.0
 POSE_SET_KIND = "pose_set"
 """Feedback when an operator told the robot its pose (`eventstl pose` waits for it)."""
 
@@ -246,16 +255,22 @@ class RobotAgent:
         self._next_mission_query_s = -math.inf
         self._foreign_run: str | None = None  # why the base's run is not one this agent can join
         self._closed = False
+        self._next_stray_drain_s = -math.inf
         self._state_publisher = session.declare_publisher(
             self.keys.robot_state(robot_id), encoding=zenoh.Encoding.APPLICATION_JSON,
             express=True)
         self._feedback_publisher = session.declare_publisher(
             self.keys.feedback, encoding=zenoh.Encoding.APPLICATION_JSON, express=True)
         liveliness = session.liveliness()
+        other_states = [self.keys.robot_state(name) for name in mission.robot_names
+                        if name != robot_id]
+        state_limit = RateLimit(other_states, STATE_RATE_HZ, STATE_BURST)
+        self._known_state_keys = frozenset(
+            [*other_states, self.keys.robot_state(robot_id)])
         self._declared: list[Any] = [
             declare_json_subscriber(session, self.keys.plan, "plan", self._on_plan, self.drops),
-            declare_json_subscriber(session, self.keys.any_robot_state, "robot_state",
-                                    self._on_robot_state, self.drops),
+            *(declare_json_subscriber(session, key, "robot_state", self._on_robot_state,
+                                      self.drops, state_limit) for key in other_states),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
                                     self.drops),
             liveliness.declare_subscriber(self.keys.any_alive(ROLE_BASE), self._on_base_token,
@@ -268,6 +283,11 @@ class RobotAgent:
             self._declared.append(declare_json_subscriber(
                 session, self.keys.robot_pose(robot_id), "set_pose", self._on_told_pose,
                 self.drops))
+        # Read by the loop once a second, never by a callback: a flood of states on keys of no
+        # mission robot costs Zenoh's ring buffer, not a decode per payload.
+        self._stray = session.declare_subscriber(self.keys.any_robot_state,
+                                                 zenoh.handlers.RingChannel(STRAY_SAMPLES))
+        self._declared.append(self._stray)
         self._declared.append(liveliness.declare_token(
             self.keys.alive(ROLE_ROBOT, robot_id, str(session.info.zid()))))
 
@@ -306,13 +326,7 @@ class RobotAgent:
             self._ticker.wake()
 
     def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
-        robot = self.keys.chunk_after(key, "robot")
-        if robot == self.robot_id:
-            return
-        where = self._slices.get(robot)
-        if where is None:
-            self.drops.drop(key, f"robot {robot!r} is not in mission {self.mission.name!r}")
-            return
+        where = self._slices[self.keys.chunk_after(key, "robot")]  # subscribed per robot
         with self._lock:
             self._others[where] = (payload["x"], payload["y"], payload["theta"])
 
@@ -442,7 +456,23 @@ class RobotAgent:
             log.info("feedback t=%.2f s [%s] %s", record["t"], record["kind"], record["message"])
             if self._on_feedback is not None:
                 self._on_feedback(record)
+        self._drain_stray(now_s)
         self.tick_durations_s.append(time.perf_counter() - started_s)
+
+    def _drain_stray(self, now_s: float) -> None:
+        """Count, once every STRAY_DRAIN_PERIOD_S and at most STRAY_SAMPLES, the states on keys
+        of no robot of the mission (undecoded)."""
+        if now_s < self._next_stray_drain_s:
+            return
+        self._next_stray_drain_s = now_s + STRAY_DRAIN_PERIOD_S
+        for _ in range(STRAY_SAMPLES):
+            sample = self._stray.try_recv()
+            if sample is None:
+                return
+            key = str(sample.key_expr)
+            if key not in self._known_state_keys:
+                self.drops.drop(key, f"robot {self.keys.chunk_after(key, 'robot')!r} is not in "
+                                     f"mission {self.mission.name!r}")
 
     def _take_told_pose(self) -> tuple[float, float, float] | None:
         """An operator's pose that came since the last tick, now the odometry's (driver lock
