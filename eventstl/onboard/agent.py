@@ -7,8 +7,8 @@ poses until heard from), run `RobotController.step(mission time, x, activations 
 plan)`, send the wheel speeds, and publish `robot/{id}/state` (plus new feedback on
 `feedback`). Other robots' states are taken from their own keys only (rate-limited per key,
 dropped unread beyond it); states on keys of no mission robot are only sampled and counted,
-never decoded, so a flood of them cannot slow the loop. Mission time is (Unix time - t0) / 1 s, so the clocks must be synchronised
-(chrony/NTP), as the base station's docstring says.
+never decoded, so a flood of them cannot slow the loop. Mission time is (Unix time - t0) / 1 s,
+so the clocks must be synchronised (chrony/NTP), as the base station's docstring says.
 
 Safety: the wheels are stopped (and feedback says why, once when it starts and once when it
 ends) while any reason of `safety.Hold` holds; the published `mode` is the first of them in
