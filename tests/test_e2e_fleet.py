@@ -576,6 +576,12 @@ def test_a_killed_base_station_restarted_continues_the_run_and_its_log(fleet, re
     assert "states have gaps" in verify.stderr
 
 
+def _ever_driven(fake: FakeCreate2) -> bool:
+    """Whether the Create ever got a wheel command other than a stop (its true pose aside)."""
+    return any(command.opcode == Opcode.DRIVE_DIRECT and command.data != bytes(4)
+               for command in fake.command_log())
+
+
 def test_a_second_agent_as_r1_is_refused_both_creates_stand_still_until_one_goes(fleet):
     fleet.drive()
     other = FakeCreate2((0.0, 0.0, 0.0))  # the misconfigured computer's robot
@@ -587,10 +593,14 @@ def test_a_second_agent_as_r1_is_refused_both_creates_stand_still_until_one_goes
         fleet.wait_for(lambda: fleet.stopped() and other.wheel_speeds_mm_s() == STOPPED,
                        "both Creates standing still", timeout_s=10.0)
         assert fleet.stays_stopped() and other.wheel_speeds_mm_s() == STOPPED
+        # The second agent never turned its Create's wheels, not even for the tick before
+        # the base station's held plan reached it: it knew of the first r1 before it drove.
+        assert not _ever_driven(other) and other.pose() == (0.0, 0.0, 0.0)
+        assert "other agent(s) run as r1" in fleet.log_text(second)
         second.kill()
         second.wait(timeout=10)
         fleet.wait_for(lambda: fleet.wire.feedback("duplicate_resolved"), "duplicate_resolved")
         fleet.wait_for(fleet.moving, "the remaining r1 driving again", timeout_s=10.0)
-        assert other.wheel_speeds_mm_s() == STOPPED
+        assert other.wheel_speeds_mm_s() == STOPPED and not _ever_driven(other)
     finally:
         other.close()

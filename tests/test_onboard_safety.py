@@ -33,6 +33,7 @@ FAULTS = {
     "estop": ({"estopped": True}, Hold.ESTOP),
     "deadman": ({"deadman_tripped": True}, Hold.DEADMAN),
     "deadman_gone": ({"deadman_alive": False}, Hold.DEADMAN),
+    "duplicate": ({"other_agents": 1}, Hold.DUPLICATE),
     "base_gone": ({"base_present": False}, Hold.BASE_LOST),
     "foreign_run": ({"base_problem": "another mission"}, Hold.BASE_LOST),
     "stale_plan": ({"plan_received_s": STALE_PLAN_S}, Hold.BASE_LOST),

@@ -25,6 +25,10 @@ this order (the rules themselves are in `safety.RobotSafety`, tested without Zen
   port) stopped the wheels because this loop did not beat for its timeout (frozen, overrun,
   blocked); held until a plan arrives after that, so a resumed loop never drives on a stale
   plan. Also while the watchdog process is gone (it is restarted every REPAIR_PERIOD_S).
+- `duplicate`: another live Zenoh session's liveliness token claims this robot id (a second
+  computer configured as it, an orphaned agent of an earlier run). Agents already running
+  are asked for before this one's token goes up, so a second agent never drives a tick, and
+  the first holds too (as the base station's plan holds both) until only one is left.
 - `base_lost`: no plan for PLAN_TIMEOUT_S (the base sends one at >= 5 Hz) or the base
   station's liveliness token went away; control resumes when both are back. A base station
   whose token comes back after all were gone is asked for its mission first, because a
@@ -117,6 +121,8 @@ dropped unread."""
 STRAY_SAMPLES = 256
 """States on keys of no mission robot counted per drain; Zenoh's ring drops the rest unread."""
 STRAY_DRAIN_PERIOD_S = 1.0
+OTHER_SESSIONS_KEPT = 8
+"""Other live sessions claiming this robot id that are tracked: more are still a duplicate."""
 POSE_SET_KIND = "pose_set"
 """Feedback when an operator told the robot its pose (`eventstl pose` waits for it)."""
 
@@ -239,6 +245,7 @@ class RobotAgent:
         self._mission_check_due = False  # a base came back: which run does it serve?
         self._base_run: dict[str, Any] | MissionError | None = None  # its answer
         self._estopped = False
+        self._other_sessions: set[str] = set()  # other agents' Zenoh sessions running as robot_id
         self._mocap: tuple[float, float, float] | None = None
         self._mocap_received_s: float | None = None
         self._mocap_t = 0.0  # the fix's capture time, mission s
@@ -288,8 +295,17 @@ class RobotAgent:
         self._stray = session.declare_subscriber(self.keys.any_robot_state,
                                                  zenoh.handlers.RingChannel(STRAY_SAMPLES))
         self._declared.append(self._stray)
+        # One robot id, one robot: agents already running as robot_id are known before this
+        # one's token goes up (so it never drives a tick), later ones through the subscriber.
+        self._session_id = str(session.info.zid())
+        claims = f"{self.keys.alive(ROLE_ROBOT, robot_id)}/*"
+        self._declared.append(liveliness.declare_subscriber(claims, self._on_robot_token,
+                                                            history=True))
+        for reply in liveliness.get(claims, timeout=MISSION_QUERY_TIMEOUT_S):
+            if reply.ok is not None:
+                self._on_robot_token(reply.ok)
         self._declared.append(liveliness.declare_token(
-            self.keys.alive(ROLE_ROBOT, robot_id, str(session.info.zid()))))
+            self.keys.alive(ROLE_ROBOT, robot_id, self._session_id)))
 
     # ---- clock -------------------------------------------------------------------------------
 
@@ -360,6 +376,17 @@ class RobotAgent:
                 self._bases_gone = not self._bases
         self._ticker.wake()
 
+    def _on_robot_token(self, sample: zenoh.Sample) -> None:
+        robot, session_id = self.keys.alive_session(str(sample.key_expr), ROLE_ROBOT)
+        if robot != self.robot_id or session_id == self._session_id:
+            return
+        with self._lock:
+            if sample.kind != zenoh.SampleKind.PUT:
+                self._other_sessions.discard(session_id)
+            elif len(self._other_sessions) < OTHER_SESSIONS_KEPT:
+                self._other_sessions.add(session_id)
+        self._ticker.wake()
+
     def _on_mocap(self, _key: str, payload: dict[str, Any]) -> None:
         with self._lock:
             self._mocap = (payload["x"], payload["y"], payload["theta"])
@@ -406,6 +433,7 @@ class RobotAgent:
                     plan_received_s=self._plan_received_s,
                     deadman_tripped=deadman.tripped, deadman_alive=deadman.alive,
                     deadman_holding=self._deadman_holding,
+                    other_agents=len(self._other_sessions),
                     mocap=self.pose_source == "mocap",
                     mocap_received_s=self._mocap_received_s, skew_s=self._skew.skew_s,
                     pose_lost=pose_lost, pose_set=told_pose is not None)

@@ -41,6 +41,7 @@ class Hold(Enum):
     HAZARD = "hazard"
     ESTOP = "estop"
     DEADMAN = "deadman"
+    DUPLICATE = "duplicate"
     BASE_LOST = "base_lost"
     CLOCK_SKEW = "clock_skew"
     NO_POSE = "no_pose"
@@ -68,6 +69,8 @@ HOLD_FEEDBACK: dict[Hold, HoldFeedback] = {
     Hold.ESTOP: HoldFeedback("estop", "resume", "estop released"),
     Hold.DEADMAN: HoldFeedback("deadman", "deadman_cleared",
                                "the control loop is beating again and has a fresh plan"),
+    Hold.DUPLICATE: HoldFeedback("duplicate_agent", "duplicate_agent_gone",
+                                 "no other agent runs as this robot any more"),
     Hold.BASE_LOST: HoldFeedback("base_lost", "base_back", "the base station's plan is back"),
     Hold.CLOCK_SKEW: HoldFeedback("clock_skew_hold", "clock_skew_ok",
                                   "the clock agrees with the base station's again"),
@@ -105,6 +108,9 @@ class SafetyInputs:
     deadman_holding: bool = False
     """The watchdog holds the wheels stopped until released (at start-up, after a trip): this
     tick must hold them too, so that its release is true."""
+    other_agents: int = 0
+    """Live Zenoh sessions besides this agent's whose liveliness token claims this robot id
+    (another computer configured as it, an orphaned agent of an earlier run)."""
     mocap: bool = False
     """The pose comes from motion capture (`--pose mocap`)."""
     mocap_received_s: float | None = None
@@ -198,6 +204,10 @@ class RobotSafety:
         deadman = self._deadman(inputs)
         if deadman is not None:
             holds[Hold.DEADMAN] = deadman
+        if inputs.other_agents:
+            holds[Hold.DUPLICATE] = (
+                f"{me} stopped: {inputs.other_agents} other agent(s) run as {me} (a second "
+                f"computer configured as {me}, or an orphaned agent); stop all but one")
         waiting = inputs.plan_received_s is None or inputs.t < 0.0
         base = self._base_problem(inputs)
         if not waiting and base is not None:

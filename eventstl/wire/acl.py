@@ -109,7 +109,8 @@ def uses_of(identity: Identity, keys: FleetKeys, robots: Sequence[str],
             query=(keys.mission,),
             # its token carries its Zenoh session (alive/robot/rX/ZID): one id, one robot
             tokens=(keys.alive(ROLE_ROBOT, robot), f"{keys.alive(ROLE_ROBOT, robot)}/*"),
-            watch_tokens=(keys.any_alive(ROLE_BASE),),
+            # the base's, and its own id's: another agent running as it holds it still
+            watch_tokens=(keys.any_alive(ROLE_BASE), f"{keys.alive(ROLE_ROBOT, robot)}/*"),
         )
     if identity.role is Role.OPERATOR:
         return Uses(publish=(*(keys.event(name) for name in events), keys.estop,
