@@ -24,7 +24,7 @@ from eventstl.cli import main
 from eventstl.drivers.create2 import Create2Driver
 from eventstl.drivers.deadman import Deadman
 from eventstl.drivers.fake_create import FakeCreate2
-from eventstl.drivers.oi import OIMode
+from eventstl.drivers.oi import PASSIVE_SLEEP_S, OIMode
 from eventstl.onboard.agent import RobotAgent, robot_mission
 from eventstl.onboard.safety import WAITING_MODE, Hold
 from eventstl.spec.abstraction import Activation
@@ -127,7 +127,8 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
 
     def start(pose_source: str = "odometry", mode: str = "safe",
               clock_offset_s: float = 0.0,
-              deadman_timeout_s: float = LOADED_DEADMAN_TIMEOUT_S) -> Stack:
+              deadman_timeout_s: float = LOADED_DEADMAN_TIMEOUT_S,
+              sleep_after_s: float = PASSIVE_SLEEP_S) -> Stack:
         """`clock_offset_s` shifts the agent's t0: its mission clock runs that much behind the
         base station's, as a robot computer's clock that is off does."""
         client = zenoh_client()
@@ -142,11 +143,11 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
         robot_session = zenoh_client()
         payload = fetch_mission(robot_session, KEYS)
         mission = robot_mission(payload, "r1")
-        fake = FakeCreate2(mission.robot("r1").start)
+        fake = FakeCreate2(mission.robot("r1").start, sleep_after_s=sleep_after_s)
         cleanups.append(fake.close)
         driver = Create2Driver(fake.port_path, mode, start_pose=mission.robot("r1").start,
                                frame_wait_s=0.0, not_answering_after_s=0.5,
-                               connect_timeout_s=1.0)
+                               connect_timeout_s=1.0, sleep_after_s=sleep_after_s)
         driver.connect()
         # A real watchdog, with a timeout a loaded machine's thread scheduling never reaches.
         deadman = Deadman.start(fake.port_path, timeout_s=deadman_timeout_s)
@@ -330,6 +331,24 @@ def test_a_robot_that_stops_answering_is_reported_reconnected_and_held_until_tol
     assert "(0.500 m, 0.250 m, 0.000 rad)" in stack.feedback.first("pose_set")["message"]
     stack.feedback.first("pose_known")
     assert wait_until(stack.moving)
+
+
+def test_an_idle_or_estopped_agent_keeps_its_create_awake_past_the_passive_sleep_time(
+        start_stack, wait_until):
+    sleep_s = 1.0  # the OI's five minutes, shortened
+    stack = start_stack(sleep_after_s=sleep_s)
+    assert wait_until(lambda: stack.agent.mode in CONTROLLING)
+    for hold in (None, True):  # idle, waiting for the alarm; then estopped
+        if hold:
+            stack.put(KEYS.estop, "estop", estop_payload(True))
+            assert wait_until(lambda: stack.agent.mode == Hold.ESTOP.value)
+        until = time.monotonic() + 3 * sleep_s
+        while time.monotonic() < until:
+            assert not stack.fake.asleep and stack.fake.mode == OIMode.SAFE
+            assert stack.agent.mode != Hold.NOT_ANSWERING.value
+            time.sleep(0.05)
+    stack.put(KEYS.estop, "estop", estop_payload(False))
+    _driving(stack, wait_until)
 
 
 def test_a_flood_of_states_is_dropped_unread_bounded_and_counted(start_stack, wait_until):

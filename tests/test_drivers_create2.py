@@ -15,7 +15,10 @@ import time
 
 import pytest
 
+from eventstl.cli import main
 from eventstl.drivers.create2 import (
+    BrcLine,
+    BrcUnavailable,
     Create2Driver,
     RobotAsleep,
     RobotDisconnected,
@@ -394,3 +397,59 @@ def test_a_robot_left_in_passive_falls_asleep_is_reported_asleep_and_wakes_on_br
             assert create.reconnect().oi_mode == OIMode.SAFE
         finally:
             create.shutdown()
+
+
+def test_brc_pulses_keep_a_tripped_robot_in_passive_awake_past_its_sleep_time():
+    sleep_s = 1.5
+    with FakeCreate2(sleep_after_s=sleep_s) as fake:
+        create = Create2Driver(fake.port_path, not_answering_after_s=0.3, connect_timeout_s=1.0,
+                               sleep_after_s=sleep_s, brc=fake.set_brc)
+        create.connect()
+        try:
+            fake.set_wheel_drop(left=True)  # lifted: Safe mode drops to Passive, for 3 sleeps
+            until = time.monotonic() + 3 * sleep_s
+            while time.monotonic() < until:
+                with pytest.raises(RobotTripped):
+                    create.read_state()  # never RobotNotAnswering: it keeps answering
+                assert not fake.asleep
+                time.sleep(0.02)
+            assert create.brc_pulses >= 3
+            fake.set_wheel_drop()
+            assert create.recover().oi_mode == OIMode.SAFE
+        finally:
+            create.shutdown()
+
+
+def test_brc_wakes_a_robot_that_fell_asleep_before_the_driver_connected(wait_until):
+    with FakeCreate2(sleep_after_s=0.5) as fake:
+        with Create2Driver(fake.port_path):
+            pass  # leaves it in Passive, where it falls asleep
+        assert wait_until(lambda: fake.asleep, TIMEOUT_S)
+        create = Create2Driver(fake.port_path, connect_timeout_s=3.0, sleep_after_s=0.5,
+                               brc=fake.set_brc)
+        try:
+            assert create.connect().oi_mode == OIMode.SAFE
+            assert create.brc_pulses == 1 and not fake.asleep
+        finally:
+            create.shutdown()
+
+
+@pytest.mark.parametrize("line", [BrcLine.RTS, BrcLine.DTR])
+def test_a_brc_line_the_port_cannot_drive_is_a_clear_error(line):
+    with FakeCreate2() as fake:
+        create = Create2Driver(fake.port_path, brc=line)
+        try:
+            with pytest.raises(BrcUnavailable, match=f"cannot drive BRC through "
+                                                     f"{line.value.upper()} on {fake.port_path}"):
+                create.connect()
+        finally:
+            create.shutdown()
+
+
+def test_robot_with_a_brc_line_its_port_lacks_exits_2(capsys):
+    with FakeCreate2() as fake:
+        assert main(["robot", "r1", "--port", fake.port_path, "--brc", "dtr"]) == 2
+        assert fake.wheel_speeds_mm_s() == (0.0, 0.0)
+    err = capsys.readouterr().err
+    assert f"{fake.port_path}: error: --brc dtr: cannot drive BRC through DTR" in err
+    assert "Traceback" not in err

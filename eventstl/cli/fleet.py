@@ -384,6 +384,10 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--mode", choices=("safe", "full"), default="safe",
                         help="OI mode: safe (the firmware stops at cliffs and wheel drops) or "
                         "full (no firmware trips; eventstl still stops) (default safe)")
+    parser.add_argument("--brc", choices=("none", "rts", "dtr"), default="none",
+                        help="the modem line the cable wires to the Create 2's BRC pin, if "
+                        "any: pulsed to wake a sleeping robot and, in Passive mode, every "
+                        "minute so it never falls asleep (default none)")
     parser.add_argument("--state-dir", metavar="DIR", default=None,
                         help="where the agent notes the run it joined, so that a restart "
                         "during that run knows its odometry pose is lost (default "
@@ -435,6 +439,8 @@ def run_robot(args: argparse.Namespace) -> int:
     Zenoh and the mission, so a restarted agent never lets a moving robot move on while it
     waits for a router or a base station."""
     from eventstl.drivers.create2 import (
+        BrcLine,
+        BrcUnavailable,
         Create2Driver,
         RobotDisconnected,
         RobotNotAnswering,
@@ -459,12 +465,16 @@ def run_robot(args: argparse.Namespace) -> int:
     security = security_from_args(args, robot_id)
     journal = RunJournal(args.state_dir or default_state_dir(), args.fleet, robot_id)
     driver = Create2Driver(args.port, args.mode, frame_wait_s=0.0, not_answering_after_s=0.5,
-                           connect_timeout_s=1.0, calibration=calibration)
+                           connect_timeout_s=1.0, calibration=calibration,
+                           brc=BrcLine(args.brc))
     try:
         driver.connect()
         driver.stop()
     except RobotDisconnected as error:
         raise MissionError(f"cannot open the Create 2: {error}", args.port) from None
+    except BrcUnavailable as error:
+        driver.shutdown()
+        raise MissionError(f"--brc {args.brc}: {error}", args.port) from None
     except (RobotNotAnswering, RobotTripped) as error:
         driver.shutdown()
         sys.stderr.write(f"eventstl robot: the Create 2 on {args.port} is not ready: "

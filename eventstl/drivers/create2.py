@@ -39,6 +39,7 @@ import signal
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from enum import Enum
 
 import pycreate2
 import serial
@@ -58,6 +59,28 @@ _MODE_OPCODES = {OIMode.SAFE: Opcode.SAFE, OIMode.FULL: Opcode.FULL}
 _MAX_WHEEL_SPEED_M_S = oi.MAX_WHEEL_SPEED_MM_S / 1000.0
 _ODOMETRY_SLACK_S = 0.05  # wheel travel allowed beyond the time between frames
 _RESEND_PERIOD_S = 0.25  # while connecting or recovering, resend the mode this often
+BRC_PULSE_S = 0.5
+"""How long a BRC pulse holds the pin low (the OI: a low pulse wakes the robot and restarts
+its five-minute sleep count; three 50 ms pulses would change the baud rate instead)."""
+KEEP_AWAKE_PERIOD_S = 60.0
+"""In Passive mode BRC is pulsed this often (the OI's example: every minute), or three times
+within the sleep time if that is shorter."""
+WAKE_RETRY_S = 2.0
+"""While a connecting robot sends nothing, BRC is pulsed this often (pulse and boot time)."""
+
+
+class BrcLine(Enum):
+    """Which modem line of the serial port drives the Create 2's BRC pin (mini-DIN pin 5),
+    where the cable wires one to it; asserting the line pulls BRC low."""
+
+    NONE = "none"
+    RTS = "rts"
+    DTR = "dtr"
+
+
+BrcPin = Callable[[bool], None]
+"""Drives the BRC pin: True pulls it low, False releases it (a modem line, or a simulated
+Create's pin, `FakeCreate2.set_brc`)."""
 
 
 class Create2Error(Exception):
@@ -85,6 +108,11 @@ class RobotNotAnswering(Create2Error):
 class RobotAsleep(RobotNotAnswering):
     """Silent after sleep_after_s in Passive mode: the Create 2 fell asleep (the OI's
     five minutes) and ignores the port until its BRC pin is pulsed or Clean is pressed."""
+
+
+class BrcUnavailable(Create2Error):
+    """The BRC line asked for cannot be driven on this port (a pty, or a driver without modem
+    control lines)."""
 
 
 class RobotDisconnected(RobotNotAnswering):
@@ -184,6 +212,11 @@ class Create2Driver:
     not_answering_after_s it raises RobotNotAnswering (RobotAsleep if the frames had shown
     Passive mode for sleep_after_s by then). calibration (from `eventstl calibrate`)
     corrects every wheel command for this robot's wheel scales and wheelbase.
+
+    brc: the BRC pin, if the cable wires it to a modem line (`BrcLine`) or a `BrcPin`; then a
+    robot that sends nothing while connecting is woken by a pulse, and one in Passive mode is
+    pulsed every KEEP_AWAKE_PERIOD_S so it never falls asleep. Pulses never block: the pin is
+    released by a later call once BRC_PULSE_S has passed.
     """
 
     def __init__(
@@ -199,6 +232,7 @@ class Create2Driver:
         sleep_after_s: float = oi.PASSIVE_SLEEP_S,
         clock: Callable[[], float] = time.monotonic,
         calibration: WheelCalibration | None = None,
+        brc: BrcLine | BrcPin = BrcLine.NONE,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {sorted(MODES)}, not {mode!r}")
@@ -221,6 +255,11 @@ class Create2Driver:
         self._stream_requests = 0
         self._frames_seen = 0  # frames since connect, to tell fresh ones from stale
         self._passive_since: float | None = None  # frames said Passive since (kept on reopen)
+        self._brc = brc
+        self._keep_awake_s = min(KEEP_AWAKE_PERIOD_S, sleep_after_s / 3.0)
+        self._brc_low_since: float | None = None  # the pin is held low since (a pulse)
+        self._brc_pulsed_at = -math.inf
+        self.brc_pulses = 0
 
     # ---- lifecycle -------------------------------------------------------------------------
 
@@ -232,6 +271,8 @@ class Create2Driver:
         """Open the port, Start, enter the mode, start the sensor stream, and wait (up to
         connect_timeout_s) until a frame confirms the mode."""
         self._open()
+        self._set_brc(False)  # released: fails at once on a port without the line
+        self._brc_low_since = None
         self._write(Opcode.START)
         self._write(_MODE_OPCODES[self.mode])
         self._request_stream()
@@ -321,6 +362,9 @@ class Create2Driver:
             next_request = max(self._last_frame_time, self._last_request_time)
             wait_until = min(deadline, next_request + self._restream_after_s)
             new_frames = self._drain(max(0.0, wait_until - now))
+        now = self._clock()
+        self._service_brc(self._passive_since is not None
+                          and now - self._brc_pulsed_at >= self._keep_awake_s)
         state = self._state()
         if state.oi_mode != self.mode:
             raise RobotTripped(state, _trip_reason(state))
@@ -393,6 +437,8 @@ class Create2Driver:
                 return self._state()
             if now - start >= self._connect_timeout_s:
                 break
+            self._service_brc(self._frames_seen == 0 and now - start >= _RESEND_PERIOD_S
+                              and now - self._brc_pulsed_at >= WAKE_RETRY_S)  # asleep?
             if now - sent_at >= _RESEND_PERIOD_S:
                 if self._frames_seen == frames_before:
                     self._write(Opcode.START)
@@ -436,6 +482,36 @@ class Create2Driver:
             self._apply(values, now)
         return len(frames)
 
+    def _service_brc(self, due: bool) -> None:
+        """Release a pulse that has lasted BRC_PULSE_S, or start one if one is due."""
+        if self._brc is BrcLine.NONE:
+            return
+        now = self._clock()
+        if self._brc_low_since is not None:
+            if now - self._brc_low_since >= BRC_PULSE_S:
+                self._set_brc(False)
+                self._brc_low_since = None
+        elif due:
+            self._set_brc(True)
+            self._brc_low_since = self._brc_pulsed_at = now
+            self.brc_pulses += 1
+
+    def _set_brc(self, low: bool) -> None:
+        if isinstance(self._brc, BrcLine):
+            if self._brc is BrcLine.NONE:
+                return
+            port = self._serial
+            if port is None:
+                raise RobotDisconnected(f"Create 2 on {self.port} is not connected")
+            try:
+                setattr(port, self._brc.value, low)
+            except (serial.SerialException, OSError) as error:
+                raise BrcUnavailable(f"cannot drive BRC through {self._brc.value.upper()} on "
+                                     f"{self.port}: {error} (a pty has no modem lines; use "
+                                     "--brc none)") from error
+        else:
+            self._brc(low)
+
     def _silent(self, message: str, silent_s: float) -> RobotNotAnswering:
         """The error for a silent robot: RobotAsleep if it had been in Passive long enough to
         fall asleep."""
@@ -445,7 +521,9 @@ class Create2Driver:
         return RobotAsleep(
             f"{message}: it is asleep (in Passive mode for {passive_s:.0f} s; a Create 2 sleeps "
             f"after {self._sleep_after_s:g} s there and then ignores the port): press its Clean "
-            "button, or pulse its BRC pin", silent_s)
+            "button, or pulse its BRC pin" + (
+                "" if self._brc is BrcLine.NONE else
+                f" (pulsed {self.brc_pulses} time(s) through it: is BRC wired?)"), silent_s)
 
     def _apply(self, values: dict[int, int], now: float) -> None:
         max_step_m = _MAX_WHEEL_SPEED_M_S * (now - self._last_frame_time + _ODOMETRY_SLACK_S)

@@ -240,6 +240,7 @@ class FakeCreate2:
         self._faults: list[_OutputFault] = []
         self._frame_insert = b""
         self._answering = True
+        self._brc_low = False
         self._closed = False
         self._bytes_in = 0
         self._bytes_out = 0
@@ -396,6 +397,14 @@ class FakeCreate2:
         pressing Clean): wakes a sleeping robot and restarts its five-minute count."""
         with self._lock:
             self._robot.pulse_brc(self._clock())
+
+    def set_brc(self, low: bool) -> None:
+        """Drive the BRC pin (a `create2.BrcPin`): pulling it low is a pulse, as pulse_brc().
+        A pty carries no modem lines, so a driver in this process is given this instead."""
+        with self._lock:
+            if low and not self._brc_low:
+                self._robot.pulse_brc(self._clock())
+            self._brc_low = low
 
     def stop_answering(self) -> None:
         """The robot hangs: it ignores every byte and sends nothing (its wheels keep turning)."""
