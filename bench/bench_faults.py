@@ -11,6 +11,10 @@ simulated here on a pty.
    dead agent without a deadman left it): the time from the start of the process (Python
    start-up included) until the wheels stop, and the distance; and that it never moves again
    while it waits.
+4. A second `eventstl robot r1` started on another simulated Create (a misconfigured
+   computer) while r1 drives: the Drive Directs with non-zero speeds that second Create
+   received and how far it moved in DUPLICATE_WATCH_S, and whether the first r1 drives again
+   once the second is killed.
 
 All times come from one monotonic clock: the simulated Create's command log uses it too.
 """
@@ -59,6 +63,9 @@ DRIVE_S = 0.5
 """How long the robot drives before each fault."""
 WAIT_STILL_S = 2.0
 """After the restart without a base, the wheels are watched this long for any motion."""
+
+DUPLICATE_WATCH_S = 3.0
+"""How long the second agent's Create is watched for any wheel command."""
 
 
 def _free_endpoint() -> str:
@@ -206,6 +213,27 @@ def _restart_without_base(run: _Run) -> tuple[float, float, bool]:
     return stop_s, travelled, still
 
 
+def _duplicate(run: _Run) -> tuple[int, float, bool]:
+    run.drive()
+    with FakeCreate2((0.0, 0.0, 0.0)) as other:
+        name = f"second-r1-{len(run.stack.children)}"
+        second = run.stack.start(name, ROLE_ROBOT, [
+            "-m", "eventstl", "robot", "r1", "--connect", run.endpoint, "--fleet", FLEET,
+            "--port", other.port_path, "--state-dir", str(run.directory / name)]).process
+        time.sleep(DUPLICATE_WATCH_S)
+        driven = sum(command.opcode == Opcode.DRIVE_DIRECT and command.data != bytes(4)
+                     for command in other.command_log())
+        x, y, _theta = other.pose()
+        second.kill()
+        second.wait()
+    try:
+        _wait(lambda: _moving(run.fake), "the first r1 driving again")
+        resumed = True
+    except TimeoutError:
+        resumed = False
+    return driven, math.hypot(x, y), resumed
+
+
 def _summary(samples_s: list[float], travelled_m: list[float]) -> dict:
     return {
         "median_ms": round(statistics.median(samples_s) * 1e3, 1),
@@ -225,6 +253,7 @@ def run(json: bool = False) -> dict:
                 kills.append(_sigkill(one))
             for _trial in range(TRIALS):
                 stops.append(_sigstop(one))
+            duplicates = [_duplicate(one) for _trial in range(TRIALS)]
         finally:
             one.close()
         for trial in range(TRIALS):
@@ -241,6 +270,10 @@ def run(json: bool = False) -> dict:
     restart_times, restart_travel, still = zip(*restarts, strict=True)
     results["agent_restart_without_base_to_wheels_stopped"] = {
         **_summary(restart_times, restart_travel), "never_moved_again": all(still)}
+    driven, moved, resumed_after = zip(*duplicates, strict=True)
+    results["second_agent_as_r1"] = {
+        "trials": len(driven), "drive_commands_to_its_create": list(driven),
+        "max_moved_mm": round(max(moved) * 1e3, 1), "first_r1_drove_again": all(resumed_after)}
     if not json:
         for name, label in (("agent_sigkill_to_wheels_stopped", "SIGKILL of eventstl robot"),
                             ("agent_sigstop_to_wheels_stopped", "SIGSTOP of eventstl robot"),
@@ -254,6 +287,11 @@ def run(json: bool = False) -> dict:
               f"{results['agent_sigstop_to_wheels_stopped']['sigcont_to_driving_median_ms']} ms;"
               f" restarted without base never moved again: "
               f"{results['agent_restart_without_base_to_wheels_stopped']['never_moved_again']}")
+        second = results["second_agent_as_r1"]
+        print(f"second eventstl robot r1 on another Create, {second['trials']} trials: non-zero "
+              f"Drive Directs to its Create {second['drive_commands_to_its_create']}, moved at "
+              f"most {second['max_moved_mm']} mm; the first r1 drove again after it was killed: "
+              f"{second['first_r1_drove_again']}")
     return results
 
 
