@@ -41,9 +41,8 @@ from eventstl.drivers.oi import Opcode
 from eventstl.onboard.limits import DEFAULT_RATE_HZ
 from eventstl.ticker import Ticker
 
-DURATION_S = float(os.environ.get("EVENTSTL_SOAK_S", "3600"))
-FAULTS_PER_S = float(os.environ.get("EVENTSTL_SOAK_FAULTS_PER_S", "2"))
-SEED = int(os.environ.get("EVENTSTL_SOAK_SEED", "1"))
+ONLY_WHEN_ASKED = True
+"""`eventstl bench` runs it only as `--only soak`: it takes an hour."""
 WHEELS_MM_S = (150, 100)
 """(right, left): a circle of 0.59 m radius, so the robot stays near its start."""
 DRIVE_DATA = struct.pack(">hh", *WHEELS_MM_S)
@@ -151,18 +150,20 @@ def _inject(fake: FakeCreate2, kind: str, rng: random.Random) -> None:
 class _RobotSide(threading.Thread):
     """Injects the faults, watches the Drive Directs arrive and samples the loop's RSS."""
 
-    def __init__(self, fake: FakeCreate2, pid: int, duration_s: float) -> None:
+    def __init__(self, fake: FakeCreate2, pid: int, duration_s: float, faults_per_s: float,
+                 seed: int) -> None:
         super().__init__(name="soak-robot-side", daemon=True)
         self.fake, self.pid, self.duration_s = fake, pid, duration_s
+        self.faults_per_s, self.seed = faults_per_s, seed
         self.injected = dict.fromkeys(FAULT_KINDS, 0)
         self.drive_times: list[float] = []
         self.rss: list[tuple[float, float]] = []  # (s since start, MB)
         self.done = threading.Event()
 
     def run(self) -> None:
-        rng = random.Random(SEED)
+        rng = random.Random(self.seed)
         start_s = time.monotonic()
-        period_s = 1.0 / FAULTS_PER_S if FAULTS_PER_S > 0 else math.inf
+        period_s = 1.0 / self.faults_per_s if self.faults_per_s > 0 else math.inf
         next_fault_s = start_s + period_s
         next_watch_s = start_s
         rss_period_s = max(1.0, self.duration_s / 60.0)
@@ -192,7 +193,8 @@ class _RobotSide(threading.Thread):
                                - time.monotonic()))
 
 
-def soak(duration_s: float = DURATION_S, rate_hz: float = DEFAULT_RATE_HZ) -> dict:
+def soak(duration_s: float, faults_per_s: float, seed: int,
+         rate_hz: float = DEFAULT_RATE_HZ) -> dict:
     with FakeCreate2((0.0, 0.0, 0.0)) as fake:
         loop = subprocess.Popen(
             [sys.executable, __file__, "--loop", fake.port_path, str(duration_s), str(rate_hz)],
@@ -200,7 +202,7 @@ def soak(duration_s: float = DURATION_S, rate_hz: float = DEFAULT_RATE_HZ) -> di
         try:
             if loop.stdout.readline().strip() != "ready":
                 raise RuntimeError("the soak's control loop did not start")
-            robot_side = _RobotSide(fake, loop.pid, duration_s)
+            robot_side = _RobotSide(fake, loop.pid, duration_s, faults_per_s, seed)
             robot_side.start()
             out = loop.stdout.read()
             loop.wait()
@@ -224,7 +226,7 @@ def soak(duration_s: float = DURATION_S, rate_hz: float = DEFAULT_RATE_HZ) -> di
     return {
         "duration_s": duration_s,
         "rate_hz": rate_hz,
-        "faults_per_s": FAULTS_PER_S,
+        "faults_per_s": faults_per_s,
         "faults_injected": robot_side.injected,
         "loop": result,
         "robot": {
@@ -243,7 +245,9 @@ def soak(duration_s: float = DURATION_S, rate_hz: float = DEFAULT_RATE_HZ) -> di
 
 
 def run(json: bool = False) -> dict:
-    result = soak()
+    result = soak(float(os.environ.get("EVENTSTL_SOAK_S", "3600")),
+                  float(os.environ.get("EVENTSTL_SOAK_FAULTS_PER_S", "2")),
+                  int(os.environ.get("EVENTSTL_SOAK_SEED", "1")))
     if not json:
         loop, robot, rss = result["loop"], result["robot"], result["rss_mb"]
         print(f"soak {result['duration_s']:g} s at {result['rate_hz']:g} Hz, "

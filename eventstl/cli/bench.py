@@ -1,7 +1,8 @@
 """`eventstl bench`: run the benchmarks in the checkout's bench/ folder.
 
 Benchmarks are timing measurements, not tests: each `bench/bench_*.py` has
-`run(json: bool) -> dict` returning named results. They live beside the package (not in it)
+`run(json: bool) -> dict` returning named results; one with `ONLY_WHEN_ASKED = True` (the
+hour-long soak) runs only when named with --only. They live beside the package (not in it)
 so they can import test-only tools; this command finds them from the source checkout.
 """
 
@@ -62,10 +63,13 @@ def run(args: argparse.Namespace) -> int:
     results = {}
     for path in paths:
         name = path.stem.removeprefix("bench_")
+        module = _load(path)
+        if not args.only and getattr(module, "ONLY_WHEN_ASKED", False):
+            continue  # an hour-long soak runs only by name
         if not args.json:
             sys.stdout.write(f"== {name}\n")
             sys.stdout.flush()
-        results[name] = _load(path).run(json=args.json)
+        results[name] = module.run(json=args.json)
     if args.json:
         sys.stdout.write(json.dumps(results, indent=2, sort_keys=True) + "\n")
     return 0
