@@ -246,6 +246,9 @@ class RobotAgent:
         self._base_run: dict[str, Any] | MissionError | None = None  # its answer
         self._estopped = False
         self._other_sessions: set[str] = set()  # other agents' Zenoh sessions running as robot_id
+        # Sessions whose token went away: a session id is never reused, so a late reply to the
+        # start-up query cannot bring one back.
+        self._gone_sessions: deque[str] = deque(maxlen=4 * OTHER_SESSIONS_KEPT)
         self._mocap: tuple[float, float, float] | None = None
         self._mocap_received_s: float | None = None
         self._mocap_t = 0.0  # the fix's capture time, mission s
@@ -383,7 +386,9 @@ class RobotAgent:
         with self._lock:
             if sample.kind != zenoh.SampleKind.PUT:
                 self._other_sessions.discard(session_id)
-            elif len(self._other_sessions) < OTHER_SESSIONS_KEPT:
+                self._gone_sessions.append(session_id)
+            elif (len(self._other_sessions) < OTHER_SESSIONS_KEPT
+                  and session_id not in self._gone_sessions):
                 self._other_sessions.add(session_id)
         self._ticker.wake()
 
