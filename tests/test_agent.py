@@ -193,6 +193,31 @@ def test_an_event_changes_the_activations_and_starts_the_wheels(start_stack, wai
     assert stack.agent.mode in CONTROLLING
 
 
+def test_a_second_agent_for_r1_holds_from_its_first_tick_and_the_first_holds_too(
+        start_stack, zenoh_client, wait_until):
+    stack = start_stack()
+    _driving(stack, wait_until)
+    session = zenoh_client()
+    with FakeCreate2(MISSION.robot("r1").start) as other:
+        driver = Create2Driver(other.port_path, frame_wait_s=0.0, connect_timeout_s=1.0)
+        driver.connect()
+        # No deadman: nothing else would hold its first tick. Ticked here, not in a thread.
+        second = RobotAgent(session, stack.agent.mission, stack.agent.t0_ns, "r1", driver,
+                            keys=KEYS)
+        try:
+            assert wait_until(lambda: second.activations)  # r1 is active in the plan it has
+            second.tick()
+            assert second.mode == Hold.DUPLICATE.value
+            assert other.wheel_speeds_mm_s() == STOPPED
+            assert wait_until(lambda: stack.agent.mode == Hold.DUPLICATE.value and stack.stopped())
+            for _ in range(10):
+                second.tick()
+                assert other.wheel_speeds_mm_s() == STOPPED
+        finally:
+            second.close()
+    assert wait_until(stack.moving)  # the first r1 alone again
+
+
 def test_the_agent_publishes_its_state_and_its_liveliness(start_stack, zenoh_client, wait_until):
     stack = start_stack()
     states: list[dict] = []
