@@ -26,12 +26,12 @@ import json as json_module
 import math
 import os
 import random
-import statistics
 import struct
 import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from dataclasses import asdict
 
 from eventstl.drivers import oi
@@ -55,6 +55,37 @@ FAULT_KINDS = ("garbage", "false_header", "garbage_in_frame", "dropped_frame", "
                "corrupted_bytes")
 
 
+class _Histogram:
+    """Durations (s) in bins 1 % wide, so an hour of ticks costs the loop process no memory
+    that grows (its RSS is the driver's)."""
+
+    _BASE = math.log(1.01)
+
+    def __init__(self) -> None:
+        self._bins: Counter[int] = Counter()
+        self.count = 0
+        self.max_s = 0.0
+
+    def add(self, value_s: float) -> None:
+        self._bins[math.floor(math.log(max(value_s, 1e-7)) / self._BASE)] += 1
+        self.count += 1
+        self.max_s = max(self.max_s, value_s)
+
+    def quantile(self, q: float) -> float:
+        """The bin's lower edge (s) at which a fraction q of the values is reached."""
+        seen = 0
+        for key in sorted(self._bins):
+            seen += self._bins[key]
+            if seen >= q * self.count:
+                return math.exp(key * self._BASE)
+        return 0.0
+
+    def above(self, limit_s: float) -> int:
+        """How many values lie in bins above limit_s (to 1 %)."""
+        edge = math.floor(math.log(limit_s) / self._BASE)
+        return sum(count for key, count in self._bins.items() if key > edge)
+
+
 def control_loop(port: str, duration_s: float, rate_hz: float) -> dict:
     """The soak's agent process: tick at rate_hz for duration_s, as RobotAgent drives."""
     driver = Create2Driver(port, "safe", frame_wait_s=0.0, not_answering_after_s=0.5,
@@ -62,10 +93,8 @@ def control_loop(port: str, duration_s: float, rate_hz: float) -> dict:
     driver.connect()
     ticker = Ticker(rate_hz)
     ran = sent = 0
-    lost: dict[str, int] = {}
-    gaps: list[float] = []
-    ages: list[float] = []
-    tick_costs: list[float] = []
+    lost: Counter[str] = Counter()
+    gaps, ages, costs = _Histogram(), _Histogram(), _Histogram()
     last_sent_s: float | None = None
     print("ready", flush=True)
     start_s = time.monotonic()
@@ -77,21 +106,21 @@ def control_loop(port: str, duration_s: float, rate_hz: float) -> dict:
         ran += 1
         try:
             state = driver.read_state()
-            ages.append(state.age_s)
+            ages.add(state.age_s)
             driver.drive_wheels(*WHEELS_MM_S)
         except Create2Error as error:
-            lost[type(error).__name__] = lost.get(type(error).__name__, 0) + 1
+            lost[type(error).__name__] += 1
             continue
         sent_s = time.monotonic()
-        tick_costs.append(sent_s - now_s)
+        costs.add(sent_s - now_s)
         if last_sent_s is not None:
-            gaps.append(sent_s - last_sent_s)
+            gaps.add(sent_s - last_sent_s)
         last_sent_s = sent_s
         sent += 1
         if sent_s >= next_progress_s:
             next_progress_s += PROGRESS_PERIOD_S
-            sys.stderr.write(f"soak loop {sent_s - start_s:.0f} s: {sent} sent, lost {lost}, "
-                             f"{driver.stats}\n")
+            sys.stderr.write(f"soak loop {sent_s - start_s:.0f} s: {sent} sent, lost "
+                             f"{dict(lost)}, {driver.stats}\n")
     elapsed_s = time.monotonic() - start_s
     driver.stop()
     time.sleep(0.1)
@@ -102,24 +131,17 @@ def control_loop(port: str, duration_s: float, rate_hz: float) -> dict:
         "ticks_planned": math.ceil(duration_s * rate_hz),  # due at k / rate_hz < duration_s
         "ticks_run": ran,
         "ticks_sent": sent,
-        "ticks_lost_to_link": lost,
-        "max_send_gap_ms": round(max(gaps, default=0.0) * 1e3, 1),
-        "p99_send_gap_ms": round(_quantile(gaps, 0.99) * 1e3, 1),
-        "late_sends": sum(gap > 1.5 / rate_hz for gap in gaps),
-        "max_tick_cost_ms": round(max(tick_costs, default=0.0) * 1e3, 2),
-        "median_tick_cost_us": round(statistics.median(tick_costs) * 1e6, 1) if tick_costs else 0,
-        "max_state_age_ms": round(max(ages, default=0.0) * 1e3, 1),
-        "stale_states": sum(age > STALE_AFTER_S for age in ages),
+        "ticks_lost_to_link": dict(lost),
+        "max_send_gap_ms": round(gaps.max_s * 1e3, 1),
+        "p99_send_gap_ms": round(gaps.quantile(0.99) * 1e3, 1),
+        "late_sends": gaps.above(1.5 / rate_hz),
+        "max_tick_cost_ms": round(costs.max_s * 1e3, 2),
+        "median_tick_cost_us": round(costs.quantile(0.5) * 1e6, 1),
+        "max_state_age_ms": round(ages.max_s * 1e3, 1),
+        "stale_states": ages.above(STALE_AFTER_S),
         "driver": asdict(driver.stats),
         "odometry_pose": final.pose,
     }
-
-
-def _quantile(samples: list[float], q: float) -> float:
-    if not samples:
-        return 0.0
-    ordered = sorted(samples)
-    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
 def _rss_mb(pid: int) -> float:
