@@ -72,6 +72,7 @@ from eventstl.drivers.create2 import (
     RobotTripped,
 )
 from eventstl.drivers.deadman import Deadman, DeadmanError, DeadmanStatus
+from eventstl.feedback import FeedbackKind
 from eventstl.onboard.controller import ControllerSettings, RobotController
 from eventstl.onboard.journal import RunJournal
 from eventstl.onboard.limits import (
@@ -107,6 +108,7 @@ from eventstl.wire.messages import (
 )
 from eventstl.wire.ratelimit import RateLimit
 from eventstl.wire.session import MISSION_QUERY_TIMEOUT_S, declare_json_subscriber, query_mission
+from eventstl.wire.watch import declare_alive_subscriber
 
 log = logging.getLogger(__name__)
 
@@ -123,8 +125,6 @@ STRAY_SAMPLES = 256
 STRAY_DRAIN_PERIOD_S = 1.0
 OTHER_SESSIONS_KEPT = 8
 """Other live sessions claiming this robot id that are tracked: more are still a duplicate."""
-POSE_SET_KIND = "pose_set"
-"""Feedback when an operator told the robot its pose (`eventstl pose` waits for it)."""
 
 
 def robot_mission(payload: dict[str, Any], robot_id: str) -> Mission:
@@ -283,8 +283,7 @@ class RobotAgent:
                                       self.drops, state_limit) for key in other_states),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
                                     self.drops),
-            liveliness.declare_subscriber(self.keys.any_alive(ROLE_BASE), self._on_base_token,
-                                          history=True),
+            declare_alive_subscriber(session, self.keys, ROLE_BASE, self._on_base_token),
         ]
         if pose_source == "mocap":
             self._declared.append(declare_json_subscriber(
@@ -363,12 +362,9 @@ class RobotAgent:
                 self._driver_lock.release()
         self._ticker.wake()
 
-    def _on_base_token(self, sample: zenoh.Sample) -> None:
-        base = self.keys.chunk_after(str(sample.key_expr), f"alive/{ROLE_BASE}")
-        if base is None:
-            return
+    def _on_base_token(self, base: str, alive: bool) -> None:
         with self._lock:
-            if sample.kind == zenoh.SampleKind.PUT:
+            if alive:
                 if self._bases_gone:
                     self._bases_gone = False
                     self._mission_check_due = True
@@ -475,7 +471,7 @@ class RobotAgent:
             self._beat(released=driven and wheels == (0, 0))
         feedback = [self._feedback(t, kind, message) for kind, message in decision.feedback]
         if told_pose is not None:
-            feedback.append(self._feedback(t, POSE_SET_KIND, (
+            feedback.append(self._feedback(t, FeedbackKind.POSE_SET, (
                 f"{self.robot_id}'s odometry continues from the pose it was told: "
                 f"({told_pose[0]:.3f} m, {told_pose[1]:.3f} m, {told_pose[2]:.3f} rad)")))
         if result is not None:
@@ -652,7 +648,7 @@ class RobotAgent:
         return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
                 "re-entering its mode once the cause clears")
 
-    def _feedback(self, t: float, kind: str, message: str) -> dict[str, Any]:
+    def _feedback(self, t: float, kind: FeedbackKind, message: str) -> dict[str, Any]:
         return {**feedback_payload(t, kind, self._items, message), "robots": [self.robot_id]}
 
     # ---- shutdown ----------------------------------------------------------------------------
