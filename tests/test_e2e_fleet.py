@@ -468,7 +468,8 @@ def test_garbage_on_every_fleet_key_kills_no_process_and_the_robot_still_answers
         robot_log = fleet.log_text(fleet.robot)
         return {key for key in keys if f"dropping malformed payload on {key}:" in robot_log}
 
-    robot_listens = {KEYS.estop, KEYS.plan, KEYS.robot_state("r1")}
+    # (an agent takes only the other mission robots' states, key by key: r1 has none to read)
+    robot_listens = {KEYS.estop, KEYS.plan}
     fleet.wait_for(lambda: robot_listens <= logged_by_robot(), "the robot's drop warnings")
     garbage_done_ns = time.time_ns()
     fleet.wait_for(lambda: fleet.wire.states(garbage_done_ns), "r1 still publishing its state")
