@@ -13,11 +13,12 @@ import pytest
 from eventstl.base_station.automaton import build_product
 from eventstl.base_station.obligations import Obligations
 from eventstl.base_station.planner import Planner
-from eventstl.feedback import FeedbackKind
+from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.geometry import Disk
 from eventstl.spec.abstraction import HOLD, REACH, Proposition, abstract
 from eventstl.spec.ast import EventRef
 from eventstl.spec.mission import load_mission, parse_mission_text
+from eventstl.spec.monitor import Trace, evaluate
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -165,12 +166,30 @@ def test_alarm_sequences_r1_by_earliest_deadline(planner_for) -> None:
     planner = planner_for(mission, disk_oracle)
     x = state_of(mission)
     planner.step(0.0, x, {"alarm": False})
-    # Alarm at 1: psi3's deadline is 11, psi1's is 15, so psi3 goes first.
-    assert "psi3" in props_of(planner.step(1.0, x, {"alarm": True}), "r1")
+    # Alarm at 1 with r1 at (2.5, -1), past psi3: psi3's deadline is 11, psi1's is 15, and
+    # r1 cannot visit psi1 first and still meet psi3's, so psi3 goes first.
+    far = x.copy()
+    far[0:2] = (2.5, -1.0)
+    assert "psi3" in props_of(planner.step(1.0, far, {"alarm": True}), "r1")
     late = planner_for(mission, disk_oracle)
     late.step(0.0, x, {"alarm": False})
     # Alarm at 8: psi1's deadline 15 comes before psi3's 18.
     assert "psi1" in props_of(late.step(8.0, x, {"alarm": True}), "r1")
+
+
+def test_a_goal_that_re_arms_waits_for_a_goal_the_robot_can_fit_in_first(planner_for) -> None:
+    """Alarm at 1 with r1 at its start: psi3 re-arms while the alarm stays on, so served first
+    it must be left for psi1 and reached again within 10 s (the 1 m/s^2 Create 2 cannot);
+    r1 can reach psi1 (by 15) and then psi3 (by 11) at top speed, turns included."""
+    mission = load_mission(EXAMPLES / "paper_physical.yaml")
+    planner = planner_for(mission, disk_oracle)
+    x = state_of(mission)
+    planner.step(0.0, x, {"alarm": False})
+    assert "psi1" in props_of(planner.step(1.0, x, {"alarm": True}), "r1")
+    # Once psi1 is met, psi3 is all that is left.
+    at_psi1 = x.copy()
+    at_psi1[0:2] = (-2.0, 1.0)
+    assert "psi3" in props_of(planner.step(5.0, at_psi1, {"alarm": True}), "r1")
 
 
 def test_reach_met_before_its_window_does_not_advance_the_automaton(planner_for) -> None:
@@ -261,3 +280,63 @@ def test_a_met_reaction_keeps_its_plan_while_the_event_stays_on(planner_for) -> 
     plans = [planner.step(4.0 + 0.1 * step, at_exit, {"alarm": True}) for step in range(30)]
     assert all("psi3" in props_of(plan, "r1") for plan in plans), "r1 is held at the exit"
     assert len({plan.seq for plan in plans}) <= 2, "no new plan every tick"
+
+
+# --- deadline_missed agrees with the verdict -----------------------------------------------
+
+GRAZED_GOAL = """\
+name: grazed
+robots:
+  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.5, 0.5, 0.5]}
+spec: |
+  goal: F[0,4] dist(r1, [2, 0]) < 0.5
+"""
+
+
+def _missed_and_verdict(planner_for, poses_s: list[tuple[float, float, float]]
+                        ) -> tuple[list[FeedbackRecord], bool]:
+    """Run the base's planner on robot states (sent at s, x m, arriving at the base at t) and
+    `evaluate` on the same states at their own times: the base's deadline_missed records and
+    the verdict."""
+    mission = parse_mission_text(GRAZED_GOAL)
+    planner = planner_for(mission, trusting_oracle)
+    missed = []
+    by_arrival = sorted(poses_s, key=lambda pose: pose[2])
+    pose, pose_t = np.zeros(3), {}
+    for step in range(61):
+        t = 0.1 * step
+        for sent_s, x_m, arrival_s in by_arrival:
+            if arrival_s <= t + 1e-9:
+                pose, pose_t = np.array([x_m, 0.0, 0.0]), {"r1": sent_s}
+        plan = planner.step(t, pose, {}, pose_t)
+        missed += [record for record in plan.feedback
+                   if record.kind == FeedbackKind.DEADLINE_MISSED]
+    times = np.array([sent_s for sent_s, _, _ in poses_s])
+    states = np.array([[x_m, 0.0, 0.0] for _, x_m, _ in poses_s])
+    verdict = evaluate(mission, Trace(times_s=times, states=states, events={}))
+    return missed, verdict.items["goal"].satisfied
+
+
+def test_a_goal_met_inside_the_arrival_margin_is_not_reported_missed(planner_for) -> None:
+    # h = 0.02 m at 3 s: met by the spec (verify), short of the planner's 0.05 m arrival margin
+    states = [(0.1 * k, min(0.1 * k * 0.5, 1.52), 0.1 * k) for k in range(61)]
+    missed, satisfied = _missed_and_verdict(planner_for, states)
+    assert satisfied
+    assert missed == []
+
+
+def test_a_goal_met_just_before_the_deadline_but_heard_after_it_is_not_missed(planner_for
+                                                                               ) -> None:
+    # inside at 3.9 s (deadline 4 s), every state reaching the base 0.3 s after it was sent
+    states = [(0.1 * k, 0.0 if k < 39 else 1.8, 0.1 * k + 0.3) for k in range(61)]
+    missed, satisfied = _missed_and_verdict(planner_for, states)
+    assert satisfied
+    assert missed == []
+
+
+def test_a_goal_never_met_is_reported_missed_once(planner_for) -> None:
+    states = [(0.1 * k, 1.4, 0.1 * k + 0.3) for k in range(61)]
+    missed, satisfied = _missed_and_verdict(planner_for, states)
+    assert not satisfied
+    assert len(missed) == 1 and missed[0].items == ("goal",)
+    assert 4.0 < missed[0].t <= 4.0 + 0.3 + 0.1 + 1e-9, "reported once the states are late"
