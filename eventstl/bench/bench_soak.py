@@ -10,7 +10,7 @@ The faults, drawn in turn from a seeded generator (EVENTSTL_SOAK_SEED, default 1
 - short frame: 1 to (frame length - 1) bytes lost;
 - corrupted bytes: 1-4 bytes with flipped bits.
 
-The loop runs in a process of its own (this file with --loop, as `eventstl robot` runs apart
+The loop runs in a process of its own (this module with --loop, as `eventstl robot` runs apart
 from the Create) with the agent's driver settings (no wait for a frame, not answering after
 0.5 s) at the agent's default 20 Hz, Safe mode, driving a slow circle. It counts ticks planned
 (elapsed / period), run, and sent (a Drive Direct written), ticks lost to the link (a read or a
@@ -219,7 +219,8 @@ def soak(duration_s: float, faults_per_s: float, seed: int,
          rate_hz: float = DEFAULT_RATE_HZ) -> dict:
     with FakeCreate2((0.0, 0.0, 0.0)) as fake:
         loop = subprocess.Popen(
-            [sys.executable, __file__, "--loop", fake.port_path, str(duration_s), str(rate_hz)],
+            [sys.executable, "-m", __spec__.name, "--loop", fake.port_path, str(duration_s),
+             str(rate_hz)],
             stdout=subprocess.PIPE, text=True)
         try:
             if loop.stdout.readline().strip() != "ready":
