@@ -41,6 +41,8 @@ class FeedbackKind(str, Enum):
     RESUME = "resume"
     DEADMAN = "deadman"
     DEADMAN_CLEARED = "deadman_cleared"
+    DUPLICATE_AGENT = "duplicate_agent"
+    DUPLICATE_AGENT_GONE = "duplicate_agent_gone"
     BASE_LOST = "base_lost"
     BASE_BACK = "base_back"
     CLOCK_SKEW_HOLD = "clock_skew_hold"

@@ -5,8 +5,11 @@ newest sensor frame (no request round trip), take the pose (encoder odometry, or
 `mocap/{id}` fix), stack it with the other robots' last reported poses (their mission start
 poses until heard from), run `RobotController.step(mission time, x, activations of the latest
 plan)`, send the wheel speeds, and publish `robot/{id}/state` (plus new feedback on
-`robot/{id}/feedback`), each with its Zenoh session id. Mission time is (Unix time - t0) / 1 s,
-so the clocks must be synchronised (chrony/NTP), as the base station's docstring says.
+`robot/{id}/feedback`), each with its Zenoh session id. Other robots' states are taken from
+their own keys only (rate-limited per key, dropped unread beyond it); states on keys of no
+mission robot are only sampled and counted, never decoded, so a flood of them cannot slow the
+loop. Mission time is (Unix time - t0) / 1 s, so the clocks must be synchronised (chrony/NTP),
+as the base station's docstring says.
 
 Safety: the wheels are stopped (and feedback says why, once when it starts and once when it
 ends) while any reason of `safety.Hold` holds; the published `mode` is the first of them in
@@ -24,6 +27,10 @@ this order (the rules themselves are in `safety.RobotSafety`, tested without Zen
   port) stopped the wheels because this loop did not beat for its timeout (frozen, overrun,
   blocked); held until a plan arrives after that, so a resumed loop never drives on a stale
   plan. Also while the watchdog process is gone (it is restarted every REPAIR_PERIOD_S).
+- `duplicate`: another live Zenoh session's liveliness token claims this robot id (a second
+  computer configured as it, an orphaned agent of an earlier run). Agents already running
+  are asked for before this one's token goes up, so a second agent never drives a tick, and
+  the first holds too (as the base station's plan holds both) until only one is left.
 - `base_lost`: no plan for PLAN_TIMEOUT_S (the base sends one at >= 5 Hz) or the base
   station's liveliness token went away; control resumes when both are back. A base station
   whose token comes back after all were gone is asked for its mission first, because a
@@ -102,6 +109,7 @@ from eventstl.wire.messages import (
     plan_activations,
     robot_state_payload,
 )
+from eventstl.wire.ratelimit import RateLimit
 from eventstl.wire.session import MISSION_QUERY_TIMEOUT_S, declare_json_subscriber, query_mission
 from eventstl.wire.watch import declare_alive_subscriber
 
@@ -112,6 +120,14 @@ ESTOP_LOCK_WAIT_S = 0.2
 """How long the estop callback waits for the loop to release the robot (it may be busy
 reconnecting); if it cannot, the latched estop stops the wheels on the next tick."""
 TICK_HISTORY = 4096
+STATE_RATE_HZ, STATE_BURST = 2 * MAX_RATE_HZ, 64
+"""Another robot's states decoded per second (it publishes at most MAX_RATE_HZ); more are
+dropped unread."""
+STRAY_SAMPLES = 256
+"""States on keys of no mission robot counted per drain; Zenoh's ring drops the rest unread."""
+STRAY_DRAIN_PERIOD_S = 1.0
+OTHER_SESSIONS_KEPT = 8
+"""Other live sessions claiming this robot id that are tracked: more are still a duplicate."""
 
 
 def robot_mission(payload: dict[str, Any], robot_id: str) -> Mission:
@@ -235,6 +251,10 @@ class RobotAgent:
         self._mission_check_due = False  # a base came back: which run does it serve?
         self._base_run: dict[str, Any] | MissionError | None = None  # its answer
         self._estop = EstopLatch()
+        self._other_sessions: set[str] = set()  # other agents' Zenoh sessions running as robot_id
+        # Sessions whose token went away: a session id is never reused, so a late reply to the
+        # start-up query cannot bring one back.
+        self._gone_sessions: deque[str] = deque(maxlen=4 * OTHER_SESSIONS_KEPT)
         self._mocap: tuple[float, float, float] | None = None
         self._mocap_received_s: float | None = None
         self._mocap_t = 0.0  # the fix's capture time, mission s
@@ -251,6 +271,7 @@ class RobotAgent:
         self._next_mission_query_s = -math.inf
         self._foreign_run: str | None = None  # why the base's run is not one this agent can join
         self._closed = False
+        self._next_stray_drain_s = -math.inf
         self._state_publisher = session.declare_publisher(
             self.keys.robot_state(robot_id), encoding=zenoh.Encoding.APPLICATION_JSON,
             express=True)
@@ -263,11 +284,16 @@ class RobotAgent:
             express=True)
         self._session_id = str(session.info.zid())
         liveliness = session.liveliness()
+        other_states = [self.keys.robot_state(name) for name in mission.robot_names
+                        if name != robot_id]
+        state_limit = RateLimit(other_states, STATE_RATE_HZ, STATE_BURST)
+        self._known_state_keys = frozenset(
+            [*other_states, self.keys.robot_state(robot_id)])
         self._declared: list[Any] = [
             declare_json_subscriber(session, self.keys.plan, "plan", delayed(self._on_plan),
                                     self.drops),
-            declare_json_subscriber(session, self.keys.any_robot_state, "robot_state",
-                                    self._on_robot_state, self.drops),
+            *(declare_json_subscriber(session, key, "robot_state", self._on_robot_state,
+                                      self.drops, state_limit) for key in other_states),
             declare_json_subscriber(session, self.keys.estop, "estop", self._on_estop,
                                     self.drops),
             declare_json_subscriber(session, self.keys.estop_state, "estop_state",
@@ -281,6 +307,20 @@ class RobotAgent:
             self._declared.append(declare_json_subscriber(
                 session, self.keys.robot_pose(robot_id), "set_pose", self._on_told_pose,
                 self.drops))
+        # Read by the loop once a second, never by a callback: a flood of states on keys of no
+        # mission robot costs Zenoh's ring buffer, not a decode per payload.
+        self._stray = session.declare_subscriber(self.keys.any_robot_state,
+                                                 zenoh.handlers.RingChannel(STRAY_SAMPLES))
+        self._declared.append(self._stray)
+        # One robot id, one robot: agents already running as robot_id are known before this
+        # one's token goes up (so it never drives a tick), later ones through the subscriber.
+        self._session_id = str(session.info.zid())
+        claims = f"{self.keys.alive(ROLE_ROBOT, robot_id)}/*"
+        self._declared.append(liveliness.declare_subscriber(claims, self._on_robot_token,
+                                                            history=True))
+        for reply in liveliness.get(claims, timeout=MISSION_QUERY_TIMEOUT_S):
+            if reply.ok is not None:
+                self._on_robot_token(reply.ok)
         self._declared.append(liveliness.declare_token(
             self.keys.alive(ROLE_ROBOT, robot_id, self._session_id)))
 
@@ -319,13 +359,7 @@ class RobotAgent:
             self._ticker.wake()
 
     def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
-        robot = self.keys.chunk_after(key, "robot")
-        if robot == self.robot_id:
-            return
-        where = self._slices.get(robot)
-        if where is None:
-            self.drops.drop(key, f"robot {robot!r} is not in mission {self.mission.name!r}")
-            return
+        where = self._slices[self.keys.chunk_after(key, "robot")]  # subscribed per robot
         with self._lock:
             self._others[where] = (payload["x"], payload["y"], payload["theta"])
 
@@ -364,6 +398,19 @@ class RobotAgent:
             else:
                 self._bases.discard(base)
                 self._bases_gone = not self._bases
+        self._ticker.wake()
+
+    def _on_robot_token(self, sample: zenoh.Sample) -> None:
+        robot, session_id = self.keys.alive_session(str(sample.key_expr), ROLE_ROBOT)
+        if robot != self.robot_id or session_id == self._session_id:
+            return
+        with self._lock:
+            if sample.kind != zenoh.SampleKind.PUT:
+                self._other_sessions.discard(session_id)
+                self._gone_sessions.append(session_id)
+            elif (len(self._other_sessions) < OTHER_SESSIONS_KEPT
+                  and session_id not in self._gone_sessions):
+                self._other_sessions.add(session_id)
         self._ticker.wake()
 
     def _on_mocap(self, _key: str, payload: dict[str, Any]) -> None:
@@ -412,6 +459,7 @@ class RobotAgent:
                     plan_received_s=self._plan_received_s,
                     deadman_tripped=deadman.tripped, deadman_alive=deadman.alive,
                     deadman_holding=self._deadman_holding,
+                    other_agents=len(self._other_sessions),
                     mocap=self.pose_source == "mocap",
                     mocap_received_s=self._mocap_received_s, skew_s=self._skew.skew_s,
                     pose_lost=pose_lost, pose_set=told_pose is not None)
@@ -463,7 +511,23 @@ class RobotAgent:
             log.info("feedback t=%.2f s [%s] %s", record["t"], record["kind"], record["message"])
             if self._on_feedback is not None:
                 self._on_feedback(record)
+        self._drain_stray(now_s)
         self.tick_durations_s.append(time.perf_counter() - started_s)
+
+    def _drain_stray(self, now_s: float) -> None:
+        """Count, once every STRAY_DRAIN_PERIOD_S and at most STRAY_SAMPLES, the states on keys
+        of no robot of the mission (undecoded)."""
+        if now_s < self._next_stray_drain_s:
+            return
+        self._next_stray_drain_s = now_s + STRAY_DRAIN_PERIOD_S
+        for _ in range(STRAY_SAMPLES):
+            sample = self._stray.try_recv()
+            if sample is None:
+                return
+            key = str(sample.key_expr)
+            if key not in self._known_state_keys:
+                self.drops.drop(key, f"robot {self.keys.chunk_after(key, 'robot')!r} is not in "
+                                     f"mission {self.mission.name!r}")
 
     def _take_told_pose(self) -> tuple[float, float, float] | None:
         """An operator's pose that came since the last tick, now the odometry's (driver lock
