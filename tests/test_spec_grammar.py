@@ -265,7 +265,7 @@ ERRORS = [
     # (spec text, line, col, part of the message)
     ("F[0,10] dist(r3, [0, 0]) < 1", 1, 14, "unknown robot 'r3' (robots: r1, r2)"),
     ("F[0,10] r3.x < 1", 1, 9, "unknown robot 'r3' (robots: r1, r2)"),
-    ("F[0,10] r1.z < 1", 1, 12, "unknown field 'z' of robot r1 (fields: x, y, theta)"),
+    ("F[0,10] r1.z < 1", 1, 12, "unknown field 'z' of robot r1 (fields: x, y, theta, battery)"),
     ("G(fire -> F[0,1] r1.x < 1)", 1, 3, "unknown event 'fire' (events: alarm, door)"),
     ("G(r1 -> F[0,1] r1.x < 1)", 1, 3, "robot 'r1' used where an event is expected"),
     ("G(alarm -> F[0,1] alarm)", 1, 19, "event 'alarm' used where a comparison is expected"),

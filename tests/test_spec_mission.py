@@ -356,7 +356,7 @@ ERRORS = [
         HEADER + SPEC + "sim: {speed: 2}\n",
         8,
         7,
-        "unknown key 'speed' in sim (allowed: duration, rate_hz, events)",
+        "unknown key 'speed' in sim (allowed: duration, rate_hz, events, battery)",
     ),
     (HEADER + SPEC + "sim: {duration: 0}\n", 8, 17, "sim duration must be > 0 s"),
     (HEADER + SPEC + "sim: {duration: ten}\n", 8, 17, "sim duration must be a number, got 'ten'"),

@@ -79,7 +79,7 @@ def test_value_accepts_sequences_and_checks_the_state_size():
     assert pred.value(list(AT_ORIGIN)) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="expected 9"):
         pred.value(np.zeros(6))
-    with pytest.raises(ValueError, match=r"expected \(T, 9\)"):
+    with pytest.raises(ValueError, match=r"expected \(T, 9 or 12\)"):
         pred.values(np.zeros((4, 6)))
 
 

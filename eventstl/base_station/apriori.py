@@ -175,6 +175,8 @@ class CompatibilityChecker:
         ]
         self._robot_predicates: list[list[int]] = [[] for _ in mission.robots]
         for index, robots in enumerate(self._predicate_robots):
+            if self._predicates[index].reads_battery:
+                continue  # a charge is no place to be: never part of a witness
             for robot in robots:
                 self._robot_predicates[robot].append(index)
         self._low, self._high = self._search_box(mission)

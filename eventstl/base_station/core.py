@@ -62,7 +62,8 @@ class BaseTick:
 
 
 class BaseStationCore:
-    """Holds the environment events and the robots' last poses, and runs the planner."""
+    """Holds the environment events and the robots' last poses and charges, and runs the
+    planner."""
 
     def __init__(self, compiled: CompiledMission, t0_ns: int) -> None:
         self.compiled = compiled
@@ -76,6 +77,7 @@ class BaseStationCore:
         )
         self.events = {name: False for name in self.mission.events}
         self.poses = np.array([value for robot in self.mission.robots for value in robot.start])
+        self.battery = np.full(len(self.mission.robots), np.nan)  # fraction 0-1, NaN unknown
         self._pose_slices = {robot.name: slice(3 * k, 3 * k + 3)
                              for k, robot in enumerate(self.mission.robots)}
         self._events_changed = True
@@ -102,12 +104,15 @@ class BaseStationCore:
             self._events_changed = True
         return True
 
-    def robot_state(self, robot: str, x_m: float, y_m: float, theta_rad: float) -> bool:
-        """Record a robot's latest pose; False for a robot not in the mission."""
+    def robot_state(self, robot: str, x_m: float, y_m: float, theta_rad: float,
+                    battery: float | None = None) -> bool:
+        """Record a robot's latest pose and charge (fraction 0-1, None: unknown); False for a
+        robot not in the mission."""
         where = self._pose_slices.get(robot)
         if where is None:
             return False
         self.poses[where] = (x_m, y_m, theta_rad)
+        self.battery[where.start // 3] = np.nan if battery is None else battery
         return True
 
     def hold_robot(self, robot: str, held: bool) -> None:
@@ -119,7 +124,7 @@ class BaseStationCore:
 
     def tick(self, t: float) -> BaseTick:
         """Plan at mission time t (s) and return the payloads due now."""
-        decision = self.planner.step(t, self.poses, self.events)
+        decision = self.planner.step(t, self.poses, self.events, self.battery)
         plan = None
         if (decision.seq != self._last_plan_seq or self._last_plan_t is None or self._held_changed
                 or t - self._last_plan_t >= PLAN_HEARTBEAT_S - HEARTBEAT_SLACK_S):

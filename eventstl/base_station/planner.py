@@ -50,7 +50,7 @@ from eventstl.spec.ast import (
     Or,
     Temporal,
 )
-from eventstl.spec.predicates import Disk, PredicateValues
+from eventstl.spec.predicates import Disk, PredicateValues, observed_state
 
 MAX_GOALS_PER_ROBOT = 5
 """Orders of at most this many goals are tried (5! = 120) in the event-risk check."""
@@ -344,9 +344,14 @@ class Planner:
             self._compatible_cache[required] = cached
         return cached
 
-    def step(self, t: float, x: np.ndarray, events: Mapping[str, bool]) -> Plan:
-        """Advance to mission time t (s) with stacked state x and the sensed events."""
-        h_values = self._predicate_values.values(x)
+    def step(self, t: float, x: np.ndarray, events: Mapping[str, bool],
+             battery: np.ndarray | None = None) -> Plan:
+        """Advance to mission time t (s) with stacked state x, the sensed events and the
+        robots' charges (N,) (fraction 0-1, NaN unknown; None: all unknown), which only
+        conditions read (`ROBOT.battery`)."""
+        if battery is None:
+            battery = np.full(len(self._robot_index), np.nan)
+        h_values = self._predicate_values.values(observed_state(x, battery))
         h = h_values.tolist()
         feedback: list[dict] = []
         for index in self._tracked:

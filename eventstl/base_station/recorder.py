@@ -343,7 +343,7 @@ class RunLog:
             states[:, 3 * index + 2] = _wrap_angle(
                 np.interp(grid_s, times, np.unwrap(columns["theta"])))
         return Trace(times_s=grid_s, states=states, events=self._event_samples(grid_s),
-                     unknown=unknown)
+                     unknown=unknown, battery=self._battery_samples(grid_s))
 
     def state_gaps(self) -> dict[str, list[tuple[float, float]]]:
         """Per robot with any, the (from, to) mission times (s) between two of its logged
@@ -354,6 +354,19 @@ class RunLog:
             if found:
                 gaps[robot] = found
         return gaps
+
+    def _battery_samples(self, grid_s: np.ndarray) -> dict[str, np.ndarray]:
+        """Per robot, the charge its states reported last at each grid time (NaN before the
+        first and while it reports none); from the states even when judging the truth, whose
+        payload has no charge."""
+        sampled = {}
+        for robot in self.mission.robot_names:
+            times, samples = _sorted_by_time(self.states.get(robot, []))
+            held = np.array([math.nan] + [math.nan if sample["battery"] is None
+                                          else sample["battery"] for sample in samples])
+            sampled[robot] = held[np.searchsorted(np.asarray(times, dtype=float), grid_s,
+                                                  side="right")]
+        return sampled
 
     def _event_samples(self, grid_s: np.ndarray) -> dict[str, np.ndarray]:
         times, broadcasts = _sorted_by_time(self.events)

@@ -187,5 +187,5 @@ def _mission_and_trace(log: RunLog, mission_path: str | None,
         3 * recorded.index(name) + offset for name in mission.robot_names for offset in range(3)
     ]
     reordered = Trace(trace.times_s, trace.states[:, np.asarray(columns)], trace.events,
-                      trace.unknown)
+                      trace.unknown, trace.battery)
     return mission, reordered

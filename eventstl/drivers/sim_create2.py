@@ -23,8 +23,12 @@ WHEELBASE_MM = WHEELBASE_M * 1000.0
 ROBOT_RADIUS_MM = 174.0  # half the Create 2's 348 mm diameter
 MOTOR_PERIOD_S = oi.STREAM_PERIOD_S  # speed noise is redrawn on this grid
 MOTOR_STEP_S = 0.005  # wheels that lag their command are integrated at most this long a step
+# Battery drain, an assumption rather than a measurement (replace with your robot's packet 23
+# readings): the electronics draw IDLE_CURRENT_MA, each wheel motor a current proportional to
+# its speed (1.2 mA per mm/s: 600 mA at the 500 mm/s top speed).
 IDLE_CURRENT_MA = 180.0
 MOTOR_CURRENT_MA_PER_MM_S = 1.2  # per wheel
+BATTERY_CAPACITY_MAH = 2696.0  # packet 26 of the simulated robot
 BATTERY_EMPTY_MV = 13000.0
 BATTERY_FULL_MV = 16800.0
 BATTERY_RESISTANCE_OHM = 0.15
@@ -97,7 +101,7 @@ class SimulatedCreate2:
         wheel_scales: tuple[float, float] = (1.0, 1.0),
         frame_spacing_s: tuple[float, float] = (oi.STREAM_PERIOD_S, oi.STREAM_PERIOD_S),
         battery_fraction: float = 0.9,
-        battery_capacity_mah: float = 2696.0,
+        battery_capacity_mah: float = BATTERY_CAPACITY_MAH,
         sleep_after_s: float = oi.PASSIVE_SLEEP_S,
     ) -> None:
         if not 0.0 <= slip_fraction < 1.0:
@@ -235,8 +239,8 @@ class SimulatedCreate2:
         self._drain_battery(dt)
 
     def _current_ma(self) -> float:
-        right, left = self._wheel_mm_s
-        return -(IDLE_CURRENT_MA + MOTOR_CURRENT_MA_PER_MM_S * (abs(right) + abs(left)))
+        """Packet 23's current, mA: negative while discharging."""
+        return -draw_current_ma(*self._wheel_mm_s)
 
     def _drain_battery(self, dt: float) -> None:
         self._charge_mah = max(0.0, self._charge_mah + self._current_ma() * dt / 3600.0)
@@ -561,6 +565,11 @@ class SimulatedCreate2:
             frames_sent=self._frames_sent,
             safety_trips=self._trips,
         )
+
+
+def draw_current_ma(right_mm_s: float, left_mm_s: float) -> float:
+    """What a Create 2 draws from its battery with its wheels at these speeds, mA (> 0)."""
+    return IDLE_CURRENT_MA + MOTOR_CURRENT_MA_PER_MM_S * (abs(right_mm_s) + abs(left_mm_s))
 
 
 def _int16(two_bytes: bytes) -> int:

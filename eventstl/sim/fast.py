@@ -35,6 +35,7 @@ from eventstl.base_station.scene import SceneFeed
 from eventstl.onboard.controller import STATUS_IDLE, STATUS_OK, ControllerSettings, RobotController
 from eventstl.onboard.margins import template_settings
 from eventstl.onboard.safety import Hold
+from eventstl.sim.battery import FleetBattery
 from eventstl.sim.fast_world import FastWorld
 from eventstl.sim.plot import plot_run
 from eventstl.sim.profiles import IDEAL, WorldProfile
@@ -111,6 +112,7 @@ def run_fast(
     controllers = [RobotController(mission, compiled.abstraction, robot.name, settings=settings)
                    for robot in mission.robots]
     sim = FastWorld(mission, base.poses.copy(), world)
+    battery = FleetBattery(mission)
     step_times_us = []
     tick_times_us = []
     relaxed_steps = 0
@@ -131,8 +133,9 @@ def run_fast(
                 for name, value in values:
                     base.set_event(name, value)
             estimates = sim.sense(t)
-            for name, pose in sim.states_at_base(t).items():
-                base.robot_state(name, *pose)
+            charges = battery.fractions()
+            for (name, pose), charge in zip(sim.states_at_base(t).items(), charges, strict=True):
+                base.robot_state(name, *pose, float(charge))
             started = time.perf_counter()
             tick = base.tick(t)
             tick_times_us.append((time.perf_counter() - started) * 1e6)
@@ -165,7 +168,8 @@ def run_fast(
                     recorder.write(FEEDBACK_TOPIC, record, log_time(t))
                 commands.append(u)
                 recorder.write(robot_state_topic(robot.name),
-                               robot_state_payload(t, *pose, mode, None, feedback), log_time(t))
+                               robot_state_payload(t, *pose, mode, float(charges[index]),
+                                                   feedback), log_time(t))
                 if not world.is_ideal:
                     recorder.write(truth_topic(robot.name),
                                    truth_payload(t, *sim.truth[index]), log_time(t))
@@ -174,6 +178,7 @@ def run_fast(
             step_times_us.append(control_s * 1e6)
             if step < steps:
                 sim.advance(t, commands, dt)
+                battery.drain(sim.models, commands, dt)
             if progress is not None:
                 progress(t, mission.sim.duration_s)
     extra = {

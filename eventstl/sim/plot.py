@@ -375,7 +375,8 @@ def _trigger_held(cond: EventExpr | Conj, mission: Mission, trace: Trace) -> np.
     """Where an implication's condition holds, sample by sample."""
     if isinstance(cond, Conj):
         values = [
-            compile_predicate(pred, mission.robot_names).values(trace.states) for pred in cond.preds
+            compile_predicate(pred, mission.robot_names).values(trace.observed(mission.robot_names))
+            for pred in cond.preds
         ]
         return np.minimum.reduce(values) >= 0.0
     if isinstance(cond, EventRef):

@@ -103,7 +103,8 @@ class World:
         self._fleet = FakeCreateFleet()
         try:
             self.robots: dict[str, FakeCreate2] = {
-                robot.name: self._fleet.add(robot.start, **create_options(world, index))
+                robot.name: self._fleet.add(robot.start, **create_options(world, index),
+                                            battery_fraction=mission.sim.start_battery(robot.name))
                 for index, robot in enumerate(mission.robots)}
         except BaseException:
             self._fleet.close()

@@ -80,7 +80,18 @@ class Neg:
     operand: Expr
 
 
-Expr = Num | StateVar | Dist | Call | BinOp | Neg
+@dataclass(frozen=True)
+class Battery:
+    """`ROBOT.battery`: its charge as a fraction 0-1 of capacity (Create 2 packets 25/26).
+
+    Observed, never steered: the parser admits it only in the condition of G(cond -> ...),
+    so no CBF ever targets it; the planner and the monitor read it from the robot's states.
+    """
+
+    robot: str
+
+
+Expr = Num | StateVar | Battery | Dist | Call | BinOp | Neg
 
 
 # --- predicates and their conjunctions ----------------------------------------------------
@@ -264,11 +275,23 @@ class ScheduledEvent:
     values: tuple[tuple[str, bool], ...]
 
 
+DEFAULT_SIM_BATTERY = 0.9
+"""A simulated robot's charge at the start (fraction 0-1) unless `sim: battery:` says."""
+
+
 @dataclass(frozen=True)
 class SimSettings:
+    """`sim:` of the mission file; `battery` is (robot, start charge 0-1) for the robots it
+    names, so a test can start a robot near a threshold."""
+
     duration_s: float
     rate_hz: float
     events: tuple[ScheduledEvent, ...]
+    battery: tuple[tuple[str, float], ...] = ()
+
+    def start_battery(self, robot: str) -> float:
+        """The charge (fraction 0-1) both simulators start `robot` with."""
+        return dict(self.battery).get(robot, DEFAULT_SIM_BATTERY)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,8 @@ The file (docs/architecture.md) is a mapping with these keys:
              or a one-line string)
     sim:     (optional) duration s (default 30), rate_hz (default 10, at most 1000),
              events: list of {t: s, NAME: true|false, ...} in time order, 0 <= t <= duration
-             (default: no scheduled changes)
+             (default: no scheduled changes), battery: mapping robot id -> start charge
+             0..1 in both simulators (default 0.9 each)
 
 Robot ids, event names and group names are identifiers that are not words of the spec
 language (F, G, U, pi, dist, abs, sqrt, sin, cos, min, max, separated) and differ from each
@@ -52,7 +53,7 @@ MODELS = ("create2", "holonomic")
 
 _TOP_KEYS = ("name", "events", "robots", "groups", "spec", "sim")
 _ROBOT_KEYS = ("model", "start", "max_speed")
-_SIM_KEYS = ("duration", "rate_hz", "events")
+_SIM_KEYS = ("duration", "rate_hz", "events", "battery")
 _TAG = "tag:yaml.org,2002:"
 _SCALAR_TAGS = {_TAG + kind for kind in ("str", "int", "float", "bool", "null")}
 
@@ -240,7 +241,7 @@ class _Reader:
         robot_names = tuple(robot.name for robot in robots)
         groups = self.groups(top["groups"][1], robot_names, events) if "groups" in top else ()
         spec = self.spec(top["spec"][1], robot_names, events, groups)
-        sim = self.sim(top["sim"][1], events) if "sim" in top else _default_sim()
+        sim = self.sim(top["sim"][1], events, robot_names) if "sim" in top else _default_sim()
         return Mission(
             name=name,
             events=events,
@@ -378,7 +379,7 @@ class _Reader:
         quote = 1 if node.style in ("'", '"') else 0
         return mark.line + 1, mark.column + 1 + quote
 
-    def sim(self, node: Node, events: tuple[str, ...]) -> SimSettings:
+    def sim(self, node: Node, events: tuple[str, ...], robots: tuple[str, ...]) -> SimSettings:
         fields = self.mapping(node, "sim", _SIM_KEYS)
         duration = DEFAULT_SIM_DURATION_S
         if "duration" in fields:
@@ -397,7 +398,25 @@ class _Reader:
         changes: tuple[ScheduledEvent, ...] = ()
         if "events" in fields:
             changes = self.scheduled_events(fields["events"][1], events, duration)
-        return SimSettings(duration_s=duration, rate_hz=rate, events=changes)
+        battery = self.battery(fields["battery"][1], robots) if "battery" in fields else ()
+        return SimSettings(duration_s=duration, rate_hz=rate, events=changes, battery=battery)
+
+    def battery(self, node: Node, robots: tuple[str, ...]) -> tuple[tuple[str, float], ...]:
+        """`sim: battery: {r1: 0.21}`: start charges, fraction 0..1, of named robots."""
+        starts = []
+        for key, (key_node, value_node) in self.mapping(node, "sim battery", None).items():
+            if key not in robots:
+                raise self.error(
+                    key_node, f"unknown robot '{key}' in sim battery (robots: {', '.join(robots)})"
+                )
+            charge = self.number(value_node, f"sim battery of {key}")
+            if not 0.0 <= charge <= 1.0:
+                raise self.error(
+                    value_node,
+                    f"sim battery of {key} is a charge fraction in [0, 1], got {charge:g}",
+                )
+            starts.append((key, charge))
+        return tuple(starts)
 
     def scheduled_events(
         self, node: Node, events: tuple[str, ...], duration: float

@@ -11,7 +11,9 @@ samples (sample 0 is mission time 0):
 - `G(cond -> psi)` at t is the minimum over t' >= t of max(-cond(t'), psi(t')); an event
   condition is +ROBUSTNESS_CAP while true and -ROBUSTNESS_CAP while false (`!`, `&`, `|` are
   -, min, max); a predicate condition has its own robustness;
-- items joined by `&` take the minimum, by `|` the maximum.
+- items joined by `&` take the minimum, by `|` the maximum;
+- `ROBOT.battery` (conditions only) is the charge the robot reported (`Trace.battery`);
+  samples without one are unknown, judged like a gap's.
 
 A run is judged on its horizon: `G` without bounds and `G(cond -> psi)` range over the recorded
 instants. A finite window that reaches past the last sample is cut: the reported robustness uses
@@ -55,7 +57,7 @@ from eventstl.spec.ast import (
     Until,
 )
 from eventstl.spec.errors import MissionError
-from eventstl.spec.predicates import compile_predicate
+from eventstl.spec.predicates import compile_predicate, observed_state
 
 ROBUSTNESS_CAP = 1e6
 """Robustness of a true event (its negation when false) and the bound on reported robustness."""
@@ -78,12 +80,15 @@ class Trace:
     (x m, y m, theta rad) per robot in mission order; `events` maps each environment event to
     its (T,) bool value at each sample. `unknown` maps a robot (by name) to the (T,) samples
     at which its pose is not known, only interpolated across a gap in its reports.
+    `battery` maps a robot to its (T,) reported charge (fraction 0-1, NaN where it reported
+    none); a robot not in it has no known charge.
     """
 
     times_s: np.ndarray
     states: np.ndarray
     events: dict[str, np.ndarray]
     unknown: dict[str, np.ndarray] = field(default_factory=dict)
+    battery: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         times = np.asarray(self.times_s, dtype=float)
@@ -111,6 +116,14 @@ class Trace:
                 raise ValueError(f"unknown samples of {name!r} have shape {values.shape}, "
                                  f"expected {times.shape}")
             unknown[name] = values
+        battery = {}
+        for name, values in self.battery.items():
+            values = np.asarray(values, dtype=float)
+            if values.shape != times.shape:
+                raise ValueError(f"battery of {name!r} has shape {values.shape}, "
+                                 f"expected {times.shape}")
+            battery[name] = values
+        object.__setattr__(self, "battery", battery)
         object.__setattr__(self, "times_s", times)
         object.__setattr__(self, "states", states)
         object.__setattr__(self, "events", events)
@@ -119,6 +132,13 @@ class Trace:
     @property
     def robot_count(self) -> int:
         return self.states.shape[1] // 3
+
+    def observed(self, robot_names: tuple[str, ...]) -> np.ndarray:
+        """(T, 4N): the states, then each robot's charge (NaN unknown), for predicates that
+        read a battery (`spec.predicates.observed_state`)."""
+        unknown = np.full(self.times_s.shape, np.nan)
+        charges = np.column_stack([self.battery.get(name, unknown) for name in robot_names])
+        return observed_state(self.states, charges)
 
     def sample_period_s(self) -> float | None:
         """The grid step in s if the samples are uniform (one sample: None)."""
@@ -136,7 +156,7 @@ def resample(trace: Trace, period_s: float) -> Trace:
 
     Positions are interpolated linearly, headings along the unwrapped angle (kept on the branch
     of the preceding sample, so a heading near +-pi does not swing through 0), events hold their
-    last value (zero-order hold, as they were sensed).
+    last value (zero-order hold, as they were sensed), and so do the charges.
     """
     if not period_s > 0.0:
         raise ValueError(f"period_s must be positive, got {period_s}")
@@ -154,11 +174,12 @@ def resample(trace: Trace, period_s: float) -> Trace:
         else:
             states[:, column] = np.interp(grid, times, values)
     events = {name: values[previous] for name, values in trace.events.items()}
+    battery = {name: values[previous] for name, values in trace.battery.items()}
     # A grid sample between two original ones is unknown if either of them is.
     following = np.clip(previous + 1, 0, times.size - 1)
     unknown = {name: values[previous] | values[following]
                for name, values in trace.unknown.items()}
-    return Trace(times_s=grid, states=states, events=events, unknown=unknown)
+    return Trace(times_s=grid, states=states, events=events, unknown=unknown, battery=battery)
 
 
 @dataclass(frozen=True)
@@ -252,11 +273,17 @@ def evaluate(mission: Mission, trace: Trace, period_s: float | None = None) -> M
         resampled = True
     compiled = {pred: compile_predicate(pred, mission.robot_names)
                 for pred in spec_predicates(mission.spec)}
-    predicate_values = {pred: predicate.values(trace.states)
+    observed = (trace.observed(mission.robot_names)
+                if any(predicate.reads_battery for predicate in compiled.values()) else None)
+    predicate_values = {pred: predicate.values(trace.states if observed is None else observed)
                         for pred, predicate in compiled.items()}
     unknown = {}
     for pred, predicate in compiled.items():
         masks = [trace.unknown[robot] for robot in predicate.robots if robot in trace.unknown]
+        if predicate.reads_battery:
+            # A charge the robot did not report is unknown, like a gap: both ways must agree.
+            masks.append(np.isnan(predicate_values[pred]))
+            predicate_values[pred] = np.nan_to_num(predicate_values[pred], nan=0.0)
         if masks and np.any(np.logical_or.reduce(masks)):
             unknown[pred] = np.logical_or.reduce(masks)
     report = evaluate_spec(

@@ -21,7 +21,8 @@ item; the k-th item (counting every item, named or not) is called `psik` when it
 name, so in `reach: ...` / `G(alarm -> ...)` the second item is `psi2`. At most two
 implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused.
 Interval bounds are non-negative number literals (seconds) with a <= b; `G phi` without an
-interval means [0, inf).
+interval means [0, inf). `ROBOT.battery` (charge 0-1) may appear only in the condition of
+`G(cond -> ...)`: it is observed, never steered.
 
 Every error is a MissionError whose line and column are in the mission file: the spec text's
 line k (0-based) is file line `first_line + k` and its column c is file column
@@ -44,6 +45,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedTok
 from eventstl.spec.ast import (
     Always,
     And,
+    Battery,
     BinOp,
     Call,
     Conj,
@@ -74,6 +76,7 @@ from eventstl.spec.errors import MissionError
 from eventstl.spec.grammar import GRAMMAR, TEMPORAL_KEYWORDS
 
 STATE_FIELDS = ("x", "y", "theta")
+BATTERY_FIELD = "battery"  # ROBOT.battery: observed charge 0-1, only in conditions
 UNARY_FUNCTIONS = ("abs", "sqrt", "sin", "cos")
 FUNCTIONS = ("abs", "cos", "dist", "max", "min", "sin", "sqrt")
 SEPARATED = "separated"  # the every-pair-apart shorthand, a formula rather than a function
@@ -576,13 +579,14 @@ class _Builder:
                 for pred in self.predicates(child, context, in_condition)
             ]
         if kind == "compare":
-            return [self.predicate(node, negated=False, text_node=outer)]
+            return [self.predicate(node, negated=False, text_node=outer, in_condition=in_condition)]
         if _is_separated(node):
             return self.separated(node)
         if kind == "not_":
             inner = _unwrap(node.children[0])
             if inner.data == "compare":
-                return [self.predicate(inner, negated=True, text_node=node)]
+                return [self.predicate(inner, negated=True, text_node=node,
+                                       in_condition=in_condition)]
             if inner.data != "name":
                 raise self.fail(
                     node,
@@ -618,8 +622,11 @@ class _Builder:
             f"expected a comparison like {_EXAMPLE_COMPARISON} {context}, got '{self.src(node)}'",
         )
 
-    def predicate(self, node: Tree, negated: bool, text_node: Tree) -> Predicate:
+    def predicate(self, node: Tree, negated: bool, text_node: Tree,
+                  in_condition: bool) -> Predicate:
         lhs, relop, rhs = node.children
+        if not in_condition:
+            self.refuse_battery(node)
         return Predicate(
             lhs=self.expr(lhs),
             op=str(relop),
@@ -628,6 +635,18 @@ class _Builder:
             text=self.line.source(text_node),
             pos=self.line.pos(text_node),
         )
+
+    def refuse_battery(self, node: Tree) -> None:
+        """A battery outside a condition would be a goal no controller can steer toward."""
+        for sub in node.iter_subtrees_topdown():
+            if sub.data == "field" and str(sub.children[1]) == BATTERY_FIELD:
+                robot = str(sub.children[0])
+                raise self.fail(
+                    sub,
+                    f"{robot}.battery cannot be steered, only observed: use it in the condition "
+                    f"of G(cond -> ...), as in G({robot}.battery < 0.2 -> F[0,120] "
+                    f"dist({robot}, [0, 0]) < 0.2)",
+                )
 
     def separated(self, node: Tree) -> list[Predicate]:
         """`separated([MEMBER, ...,] d)`: `dist(a, b) > d` for every pair, in member order.
@@ -715,10 +734,12 @@ class _Builder:
             robot_token, field_token = node.children
             robot = self.robot(robot_token)
             field = str(field_token)
+            if field == BATTERY_FIELD:
+                return Battery(robot)
             if field not in STATE_FIELDS:
+                fields = ", ".join((*STATE_FIELDS, BATTERY_FIELD))
                 raise self.fail(
-                    field_token,
-                    f"unknown field '{field}' of robot {robot} (fields: {', '.join(STATE_FIELDS)})",
+                    field_token, f"unknown field '{field}' of robot {robot} (fields: {fields})"
                 )
             return StateVar(robot, field)
         if _is_separated(node):
@@ -752,8 +773,8 @@ class _Builder:
         if name in self.names.robots:
             raise self.fail(
                 node,
-                f"robot '{name}' is not a number; use {name}.x, {name}.y, {name}.theta or "
-                f"dist({name}, ...)",
+                f"robot '{name}' is not a number; use {name}.x, {name}.y, {name}.theta, "
+                f"{name}.battery or dist({name}, ...)",
             )
         if name in self.names.events:
             raise self.fail(node, f"event '{name}' used where a number is expected")

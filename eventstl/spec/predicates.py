@@ -7,7 +7,11 @@ monitor evaluates whole traces with numpy. h(x) >= 0 iff the predicate holds (se
 `eventstl.spec.ast.Predicate` for the sign convention).
 
 The state x is the stacked state of every robot, shape (3N,), robot i at x[3i:3i+3] =
-(x m, y m, theta rad); it must be finite.
+(x m, y m, theta rad); it must be finite. A predicate that reads a battery (`reads_battery`,
+only ever a condition) is evaluated on the observed vector `observed_state(x, battery)`, shape
+(4N,): x, then each robot's charge (fraction 0-1, NaN while unknown, which makes h NaN: the
+condition is then false, as `h >= 0` is). Every predicate accepts the observed vector, so a
+caller that has the batteries passes it to all of them.
 
 Where h is not differentiable a valid subgradient is returned, never NaN or inf:
 abs'(0) = 0, sqrt'(0) = 0, the gradient of dist at coincident points is 0, and at a tie
@@ -30,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eventstl.spec.ast import (
+    Battery,
     BinOp,
     Call,
     Dist,
@@ -73,6 +78,13 @@ class Separation:
     distance: float
 
 
+def observed_state(x: np.ndarray, battery: np.ndarray) -> np.ndarray:
+    """x (3N,) or a trace (T, 3N) with the robots' charges (N,) or (T, N) appended (last axis),
+    fraction 0-1, NaN where unknown: what every predicate, battery ones too, is evaluated on."""
+    return np.concatenate([np.asarray(x, dtype=float), np.asarray(battery, dtype=float)],
+                          axis=-1)
+
+
 class CompiledPredicate:
     """h(x) of one predicate: value, exact gradient, and values over a trace."""
 
@@ -82,7 +94,11 @@ class CompiledPredicate:
         self.state_dim = 3 * len(robot_names)
         indices = sorted(_state_indices(predicate, robot_names))
         self.state_indices: tuple[int, ...] = tuple(indices)
-        used = {index // 3 for index in indices}
+        self.reads_battery = bool(indices) and indices[-1] >= self.state_dim
+        self._accepted_dims = ((4 * len(robot_names),) if self.reads_battery
+                               else (self.state_dim, 4 * len(robot_names)))
+        used = {index // 3 if index < self.state_dim else index - self.state_dim
+                for index in indices}
         self.robots: tuple[str, ...] = tuple(
             name for number, name in enumerate(robot_names) if number in used
         )
@@ -100,8 +116,9 @@ class CompiledPredicate:
 
     def _state_list(self, x: np.ndarray) -> list:
         state = x.tolist() if isinstance(x, np.ndarray) else [float(value) for value in x]
-        if len(state) != self.state_dim:
-            raise ValueError(f"state has {len(state)} entries, expected {self.state_dim}")
+        if len(state) not in self._accepted_dims:
+            raise ValueError(f"state has {len(state)} entries, expected "
+                             f"{' or '.join(map(str, self._accepted_dims))}")
         return state
 
     def value(self, x: np.ndarray) -> float:
@@ -111,16 +128,18 @@ class CompiledPredicate:
         return self.value_and_gradient(x)[1]
 
     def value_and_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        value, local = self._dual(self._state_list(x))
-        gradient = np.zeros(self.state_dim)
+        state = self._state_list(x)
+        value, local = self._dual(state)
+        gradient = np.zeros(len(state))
         gradient[self._index_array] = local
         return value, gradient
 
     def values(self, trace: np.ndarray) -> np.ndarray:
-        """h at every row of a (T, 3N) trace."""
+        """h at every row of a (T, 3N) trace, or of a (T, 4N) observed one."""
         trace = np.asarray(trace, dtype=float)
-        if trace.ndim != 2 or trace.shape[1] != self.state_dim:
-            raise ValueError(f"trace has shape {trace.shape}, expected (T, {self.state_dim})")
+        if trace.ndim != 2 or trace.shape[1] not in self._accepted_dims:
+            raise ValueError(f"trace has shape {trace.shape}, expected (T, "
+                             f"{' or '.join(map(str, self._accepted_dims))})")
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             result = self._sign * np.broadcast_to(self._trace(trace), (trace.shape[0],))
         return np.clip(result, -LARGEST_VALUE, LARGEST_VALUE)
@@ -173,7 +192,8 @@ class PredicateValues:
         return len(self._compiled)
 
     def values(self, x: np.ndarray) -> np.ndarray:
-        """h of every predicate, in order, at the stacked state x."""
+        """h of every predicate, in order, at the stacked state x; the observed vector
+        (`observed_state`) when any predicate reads a battery."""
         x = np.asarray(x, dtype=float)
         h = np.empty(len(self._compiled))
         if len(self._disks):
@@ -201,6 +221,11 @@ def _robot_index(robot: str, robot_names: tuple[str, ...], predicate: Predicate)
     return robot_names.index(robot)
 
 
+def _battery_index(node: Battery, robot_names: tuple[str, ...], predicate: Predicate) -> int:
+    """Where robot's charge is in the observed vector (after the 3N pose entries)."""
+    return 3 * len(robot_names) + _robot_index(node.robot, robot_names, predicate)
+
+
 def _state_indices(predicate: Predicate, robot_names: tuple[str, ...]) -> set[int]:
     found: set[int] = set()
     stack: list[object] = [predicate.lhs, predicate.rhs]
@@ -209,6 +234,8 @@ def _state_indices(predicate: Predicate, robot_names: tuple[str, ...]) -> set[in
         if isinstance(node, StateVar):
             base = 3 * _robot_index(node.robot, robot_names, predicate)
             found.add(base + _FIELD_OFFSET[node.field])
+        elif isinstance(node, Battery):
+            found.add(_battery_index(node, robot_names, predicate))
         elif isinstance(node, RobotPos):
             base = 3 * _robot_index(node.robot, robot_names, predicate)
             found.update((base, base + 1))
@@ -312,6 +339,10 @@ class _Compiler:
             return self.constant(expr.value)
         if isinstance(expr, StateVar):
             index = 3 * self.robot_names.index(expr.robot) + _FIELD_OFFSET[expr.field]
+            unit = self.unit(index)
+            return _Node(None, lambda xs: (xs[index], unit), lambda trace: trace[:, index])
+        if isinstance(expr, Battery):
+            index = 3 * len(self.robot_names) + self.robot_names.index(expr.robot)
             unit = self.unit(index)
             return _Node(None, lambda xs: (xs[index], unit), lambda trace: trace[:, index])
         if isinstance(expr, Dist):
