@@ -98,7 +98,11 @@ def parse_schedule(args: argparse.Namespace, mission: Mission) -> tuple[Schedule
         if name not in mission.events:
             known = ", ".join(mission.events) or "none"
             raise MissionError(f"--event {text!r}: unknown event {name!r} (events: {known})")
-        schedule.append(ScheduledEvent(float(match["t"]), ((name, match["value"] != "off"),)))
+        t = float(match["t"])
+        if not 0.0 <= t <= mission.sim.duration_s:  # as sim.events in the mission file
+            raise MissionError(f"--event {text!r}: t must be in [0, {mission.sim.duration_s:g}] "
+                               f"s, the run's sim duration, got {t:g}")
+        schedule.append(ScheduledEvent(t, ((name, match["value"] != "off"),)))
     return tuple(schedule)
 
 

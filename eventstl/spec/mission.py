@@ -28,6 +28,7 @@ function of the text: a robot re-parsing `Mission.source_text` gets the same mis
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import yaml
@@ -54,6 +55,7 @@ MODELS = ("create2", "holonomic")
 _TOP_KEYS = ("name", "events", "robots", "groups", "spec", "sim")
 _ROBOT_KEYS = ("model", "start", "max_speed")
 _SIM_KEYS = ("duration", "rate_hz", "events", "battery")
+_YAML12_FLOAT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?\Z")
 _TAG = "tag:yaml.org,2002:"
 _SCALAR_TAGS = {_TAG + kind for kind in ("str", "int", "float", "bool", "null")}
 
@@ -185,6 +187,8 @@ class _Reader:
 
     def number(self, node: Node, what: str) -> float:
         value = self.scalar(node, what)
+        if isinstance(value, str) and node.style is None and _YAML12_FLOAT.match(value):
+            value = float(value)  # `1e7`: a number in YAML 1.2, text to PyYAML's YAML 1.1
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(node, f"{what} must be a number, got {_describe(node)}")
         try:
@@ -215,8 +219,8 @@ class _Reader:
         if not is_identifier(name):
             raise self.error(
                 node,
-                f"{what} '{name}' is not a name: use letters, digits and _, not starting with "
-                "a digit",
+                f"{what} '{name}' is not a name: use ASCII letters, digits and _, not starting "
+                "with a digit",
             )
         if name in RESERVED_NAMES:
             raise self.error(node, f"{what} '{name}' is a reserved word of the spec language")
@@ -350,8 +354,12 @@ class _Reader:
         groups: tuple[RobotGroup, ...],
     ) -> Spec:
         text = self.text_value(node, "spec")
-        first_line, first_col = self.spec_origin(node)
-        spec = parse_spec(text, self.path, first_line, first_col, robots, events, groups)
+        if node.style in ("'", '"') and "\n" in node.value:
+            spec = parse_spec(text, self.path, robots=robots, events=events, groups=groups,
+                              line_origins=self.quoted_origins(node))
+        else:
+            first_line, first_col = self.spec_origin(node)
+            spec = parse_spec(text, self.path, first_line, first_col, robots, events, groups)
         if not spec.items:
             raise self.error(node, "spec has no items")
         return spec
@@ -373,11 +381,36 @@ class _Reader:
         if node.style == ">" or "\n" in node.value or node.end_mark.line != mark.line:
             raise self.error(
                 node,
-                "write the spec as a literal block (spec: |) with one item per line, or as "
-                "one line",
+                "this spec's lines are folded into one, joining its items; write it as a "
+                "literal block (spec: |) with one item per line, a quoted string with a line "
+                "break between items, or one line",
             )
         quote = 1 if node.style in ("'", '"') else 0
         return mark.line + 1, mark.column + 1 + quote
+
+    def quoted_origins(self, node: ScalarNode) -> list[tuple[int, int]]:
+        """File (line, col) of each line of a quoted multi-line spec (what `yaml.safe_dump`
+        writes), found by its text in the source after the previous line's. Quoting can fold a
+        long line or escape characters: then the line is found by its first word, and its
+        columns past a fold are approximate; a line not found at all is placed at the string's
+        start."""
+        source = self.text[node.start_mark.index:node.end_mark.index]
+        cursor = 1  # after the opening quote
+        origins = []
+        for line in split_lines(node.value):
+            words = line.split()
+            found = -1
+            for probe in (line.strip(), words[0] if words else ""):
+                found = source.find(probe, cursor) if probe else -1
+                if found >= 0:
+                    break
+            if found < 0:
+                origins.append((node.start_mark.line + 1, node.start_mark.column + 1))
+                continue
+            cursor = found + len(line.strip())
+            row, col = _line_col(self.text[: node.start_mark.index + found])
+            origins.append((row, col - (len(line) - len(line.lstrip()))))
+        return origins
 
     def sim(self, node: Node, events: tuple[str, ...], robots: tuple[str, ...]) -> SimSettings:
         fields = self.mapping(node, "sim", _SIM_KEYS)
@@ -395,6 +428,13 @@ class _Reader:
                 raise self.error(
                     rate_node, f"sim rate_hz must be > 0 and at most {MAX_SIM_RATE_HZ:g}"
                 )
+        if duration * rate < 1.0:
+            where = fields["rate_hz"][1] if "rate_hz" in fields else fields["duration"][1]
+            raise self.error(
+                where,
+                f"sim rate_hz {rate:g} over the {duration:g} s duration gives a single sample; "
+                f"a run needs at least {1.0 / duration:g} Hz (two samples, at 0 and at the end)",
+            )
         changes: tuple[ScheduledEvent, ...] = ()
         if "events" in fields:
             changes = self.scheduled_events(fields["events"][1], events, duration)

@@ -160,16 +160,21 @@ def parse_spec(
     robots: Sequence[str] = (),
     events: Sequence[str] = (),
     groups: Sequence[RobotGroup] = (),
+    line_origins: Sequence[tuple[int, int]] | None = None,
 ) -> Spec:
     """Parse a spec; `robots`, `events` and `groups` are the names the spec may use (mission
-    order)."""
+    order). `line_origins`, when given, is the file (line, col) of each text line's first
+    character, for a spec whose lines are not one block (a quoted YAML string); it replaces
+    `first_line` and `first_col`."""
     names = _Names(tuple(robots), tuple(events), tuple(groups))
     parsed: list[tuple[Item, bool]] = []
     for index, raw_line in enumerate(split_lines(text)):
         content = raw_line.split("#", 1)[0].rstrip()
         if not content.strip():
             continue
-        line = _Line(content, path, first_line + index, first_col)
+        file_line, file_col = ((first_line + index, first_col) if line_origins is None
+                               else line_origins[index])
+        line = _Line(content, path, file_line, file_col)
         parsed.append(line.parse_item(f"psi{len(parsed) + 1}", names))
     _check_item_names(parsed, names, path)
     return Spec(items=tuple(item for item, _ in parsed))
