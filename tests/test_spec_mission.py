@@ -337,14 +337,6 @@ ERRORS = [
     ),
     (HEADER + "spec: 12\n", 6, 7, "spec must be text"),
     (HEADER + "spec: |\n  # nothing yet\n", 6, 7, "spec has no items"),
-    (HEADER + "spec: >\n  F[0,1] r1.x < 1\n", 6, 7,
-     "folded into one, joining its items; write it as a literal block (spec: |)"),
-    (
-        HEADER + "spec: F[0,1] r1.x < 1\n  & F[0,1] r1.y < 1\n",
-        6,
-        7,
-        "write it as a literal block",
-    ),
     (
         HEADER + "spec: |\n  F[0,1] r1.x < 1\n  F[0,1] r3.x < 1\n",
         8,

@@ -56,7 +56,7 @@ def test_an_error_in_a_dumped_spec_is_at_its_exact_place():
     assert "unknown field 'z'" in failure.value.message
 
 
-def test_a_long_dumped_line_folded_by_the_dumper_still_loads_and_starts_at_its_place():
+def test_a_long_line_folded_by_the_dumper_loads_with_exact_positions():
     long_reach = "reach: F[0,10] (" + " & ".join(["dist(r1, [1, 0]) < 0.3"] * 5) + ")"
     text = _dumped(f"{long_reach}\n{ANSWER}\n", width=40)
     assert text.count("\n") > 14  # folded over several source lines
@@ -64,12 +64,41 @@ def test_a_long_dumped_line_folded_by_the_dumper_still_loads_and_starts_at_its_p
     reach, answer = mission.spec.items
     assert (reach.pos.line, reach.pos.col) == _position_of(text, "reach: F")
     assert (answer.pos.line, answer.pos.col) == _position_of(text, "G(alarm")
+    broken = _dumped(long_reach.replace("< 0.3)", "< r1.q)"), width=40)
+    with pytest.raises(MissionError) as failure:
+        parse_mission_text(broken, "generated.yaml")
+    line, col = _position_of(broken, "r1.q")
+    assert line > _position_of(broken, "reach: F")[0]  # past the dumper's folds, exactly
+    assert (failure.value.line, failure.value.col) == (line, col + 3)
 
 
-def test_a_folded_spec_still_says_how_to_write_it():
-    text = yaml.safe_dump(BASE, sort_keys=False) + f"spec: >\n  {REACH}\n  {ANSWER}\n"
-    with pytest.raises(MissionError, match="folded into one, joining its items"):
+def test_an_escaped_line_break_on_one_file_line_starts_a_new_item_at_its_place():
+    text = _dumped(f"{REACH}\n\tbad: F[0,10] r1.zz < 1\t\n")  # tabs: double-quoted
+    assert text.count("\n") == 11  # the whole spec on the file's last line
+    with pytest.raises(MissionError) as failure:
         parse_mission_text(text, "generated.yaml")
+    line, col = _position_of(text, "r1.zz")
+    assert (failure.value.line, failure.value.col) == (line, col + 3)
+
+
+def test_folded_specs_load_as_yaml_reads_them():
+    header = yaml.safe_dump(BASE, sort_keys=False)
+    # A plain string over two lines is one line to YAML: here one conjunction.
+    mission = parse_mission_text(header + "spec: F[0,1] r1.x < 1\n  & F[0,1] r1.y < 1\n")
+    assert len(mission.spec.items) == 1
+    # Folded with a blank line between: two items, the second at its own line.
+    text = header + f"spec: >\n  {REACH}\n\n  {ANSWER}\n"
+    reach, answer = parse_mission_text(text).spec.items
+    assert (answer.pos.line, answer.pos.col) == _position_of(text, "G(alarm")
+
+
+def test_items_a_fold_joined_are_an_error_at_the_second_one_saying_why():
+    text = yaml.safe_dump(BASE, sort_keys=False) + f"spec: >\n  {REACH}\n  {ANSWER}\n"
+    with pytest.raises(MissionError) as failure:
+        parse_mission_text(text, "generated.yaml")
+    assert (failure.value.line, failure.value.col) == _position_of(text, "G(alarm")
+    assert "YAML folded this spec, joining file lines into one item" in failure.value.message
+    assert "literal block (spec: |)" in failure.value.message
 
 
 def test_yaml_1_2_numbers_are_numbers():

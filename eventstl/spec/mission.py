@@ -10,9 +10,11 @@ The file (docs/architecture.md) is a mapping with these keys:
                max_speed: [vx m/s, vy m/s, omega rad/s], each > 0; required for holonomic
                           robots, refused for create2 (its wheels bound it)
     groups:  (optional) mapping group name -> list of robot ids, for separated(GROUP, d)
-    spec:    the Event-based STL spec, one item per line (required; a literal block `spec: |`
-             or a one-line string)
-    sim:     (optional) duration s (default 30), rate_hz (default 10, at most 1000),
+    spec:    the Event-based STL spec, one item per line (required; any YAML string: a
+             literal block `spec: |` reads best, quoted and folded ones load as YAML reads
+             them, with every character's file position found by `char_positions`)
+    sim:     (optional) duration s (default 30), rate_hz (default 10, at most 1000, at
+             least two samples over the duration),
              events: list of {t: s, NAME: true|false, ...} in time order, 0 <= t <= duration
              (default: no scheduled changes), battery: mapping robot id -> start charge
              0..1 in both simulators (default 0.9 each)
@@ -27,6 +29,7 @@ function of the text: a robot re-parsing `Mission.source_text` gets the same mis
 
 from __future__ import annotations
 
+import bisect
 import math
 import re
 from pathlib import Path
@@ -56,6 +59,9 @@ _TOP_KEYS = ("name", "events", "robots", "groups", "spec", "sim")
 _ROBOT_KEYS = ("model", "start", "max_speed")
 _SIM_KEYS = ("duration", "rate_hz", "events", "battery")
 _YAML12_FLOAT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?\Z")
+_ADDED_BY_QUOTING = frozenset(" \t\r\n\\'\"")
+"""What quotes, escapes and folds put between a spread spec's characters in the file."""
+_ESCAPE_LENGTH = 10  # an escape (\u00e9) is at most this long in the file
 _TAG = "tag:yaml.org,2002:"
 _SCALAR_TAGS = {_TAG + kind for kind in ("str", "int", "float", "bool", "null")}
 
@@ -354,18 +360,42 @@ class _Reader:
         groups: tuple[RobotGroup, ...],
     ) -> Spec:
         text = self.text_value(node, "spec")
-        if node.style in ("'", '"') and "\n" in node.value:
-            spec = parse_spec(text, self.path, robots=robots, events=events, groups=groups,
-                              line_origins=self.quoted_origins(node))
-        else:
+        one_line = "\n" not in node.value and node.end_mark.line == node.start_mark.line
+        if node.style == "|" or one_line:
             first_line, first_col = self.spec_origin(node)
             spec = parse_spec(text, self.path, first_line, first_col, robots, events, groups)
+        else:
+            spec = self.spread_spec(node, text, robots, events, groups)
         if not spec.items:
             raise self.error(node, "spec has no items")
         return spec
 
+    def spread_spec(
+        self,
+        node: ScalarNode,
+        text: str,
+        robots: tuple[str, ...],
+        events: tuple[str, ...],
+        groups: tuple[RobotGroup, ...],
+    ) -> Spec:
+        """A spec in any other style over several file lines (quoted, as `yaml.safe_dump`
+        writes it; folded `>`; plain): its lines are what YAML made of them."""
+        positions = self.char_positions(node)
+        try:
+            return parse_spec(text, self.path, robots=robots, events=events, groups=groups,
+                              char_positions=positions)
+        except MissionError as failure:
+            joined = any(line and line[0][0] != line[-1][0] for line in positions)
+            if node.style not in (None, ">") or not joined:
+                raise
+            hint = ("; note that YAML folded this spec, joining file lines into one item: write "
+                    "it as a literal block (spec: |) for one item per line")
+            raise MissionError(failure.message + hint, failure.path, failure.line,
+                               failure.col) from None
+
     def spec_origin(self, node: ScalarNode) -> tuple[int, int]:
-        """File line and column of the spec text's first character (see parse_spec)."""
+        """File line and column of the spec text's first character (see parse_spec), for a
+        literal block or a spec on one line."""
         mark = node.start_mark
         if node.style == "|":
             first_line = mark.line + 2  # the line after the `|` indicator, 1-based
@@ -378,39 +408,42 @@ class _Reader:
                         return first_line, len(source_line) - len(text_line) + 1
                     break
             return first_line, mark.column + 1
-        if node.style == ">" or "\n" in node.value or node.end_mark.line != mark.line:
-            raise self.error(
-                node,
-                "this spec's lines are folded into one, joining its items; write it as a "
-                "literal block (spec: |) with one item per line, a quoted string with a line "
-                "break between items, or one line",
-            )
         quote = 1 if node.style in ("'", '"') else 0
         return mark.line + 1, mark.column + 1 + quote
 
-    def quoted_origins(self, node: ScalarNode) -> list[tuple[int, int]]:
-        """File (line, col) of each line of a quoted multi-line spec (what `yaml.safe_dump`
-        writes), found by its text in the source after the previous line's. Quoting can fold a
-        long line or escape characters: then the line is found by its first word, and its
-        columns past a fold are approximate; a line not found at all is placed at the string's
-        start."""
-        source = self.text[node.start_mark.index:node.end_mark.index]
-        cursor = 1  # after the opening quote
-        origins = []
-        for line in split_lines(node.value):
-            words = line.split()
-            found = -1
-            for probe in (line.strip(), words[0] if words else ""):
-                found = source.find(probe, cursor) if probe else -1
-                if found >= 0:
-                    break
-            if found < 0:
-                origins.append((node.start_mark.line + 1, node.start_mark.column + 1))
+    def char_positions(self, node: ScalarNode) -> list[list[tuple[int, int]]]:
+        """File (line, col) of every character of each line of a spec spread over several
+        file lines, by walking the value and its source together: a value character is the
+        next matching source character past what quoting and folding add (quotes,
+        backslashes, line breaks, indentation). Escapes that change a character (\\t,
+        \\u00e9) leave it at the nearest place found, so positions stay as exact as the
+        style allows. PyYAML's values break lines with single characters."""
+        start = node.start_mark.index
+        source = self.text[start:node.end_mark.index]
+        cursor = 0
+        places: list[int] = []
+        for char in node.value:
+            if char == "\n" and source.startswith("\\n", cursor):  # an escaped line break
+                places.append(start + cursor)
+                cursor += 2
                 continue
-            cursor = found + len(line.strip())
-            row, col = _line_col(self.text[: node.start_mark.index + found])
-            origins.append((row, col - (len(line) - len(line.lstrip()))))
-        return origins
+            found = cursor
+            while (found < len(source) and source[found] != char
+                   and source[found] in _ADDED_BY_QUOTING):
+                found += 1
+            if not (found < len(source) and source[found] == char):
+                nearby = source.find(char, cursor, cursor + _ESCAPE_LENGTH)
+                found = nearby if nearby >= 0 else cursor
+            places.append(start + min(found, len(source) - 1))
+            cursor = min(found + 1, len(source))
+        starts = _line_starts(self.text)
+        positions: list[list[tuple[int, int]]] = []
+        offset = 0
+        for line in split_lines(node.value):
+            positions.append([_file_position(places[offset + k], starts)
+                              for k in range(len(line))])
+            offset += len(line) + 1
+        return positions
 
     def sim(self, node: Node, events: tuple[str, ...], robots: tuple[str, ...]) -> SimSettings:
         fields = self.mapping(node, "sim", _SIM_KEYS)
@@ -495,6 +528,22 @@ class _Reader:
                 )
             changes.append(ScheduledEvent(t=t, values=tuple(values)))
         return tuple(changes)
+
+
+def _line_starts(text: str) -> list[int]:
+    """Index of the first character of each line, counting lines as YAML does."""
+    starts, index = [0], 0
+    for line in split_lines(text)[:-1]:
+        index += len(line)
+        index += 2 if text.startswith("\r\n", index) else 1
+        starts.append(index)
+    return starts
+
+
+def _file_position(index: int, starts: list[int]) -> tuple[int, int]:
+    """1-based (line, col) of the file's character `index`, given its line starts."""
+    line = bisect.bisect_right(starts, index)
+    return line, index - starts[line - 1] + 1
 
 
 def _default_sim() -> SimSettings:

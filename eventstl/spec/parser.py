@@ -160,21 +160,23 @@ def parse_spec(
     robots: Sequence[str] = (),
     events: Sequence[str] = (),
     groups: Sequence[RobotGroup] = (),
-    line_origins: Sequence[tuple[int, int]] | None = None,
+    char_positions: Sequence[Sequence[tuple[int, int]]] | None = None,
 ) -> Spec:
     """Parse a spec; `robots`, `events` and `groups` are the names the spec may use (mission
-    order). `line_origins`, when given, is the file (line, col) of each text line's first
-    character, for a spec whose lines are not one block (a quoted YAML string); it replaces
-    `first_line` and `first_col`."""
+    order). `char_positions`, when given, is for each text line the file (line, col) of each
+    of its characters, for a spec whose lines are not one block in the file (a quoted or
+    folded YAML string); it replaces `first_line` and `first_col`."""
     names = _Names(tuple(robots), tuple(events), tuple(groups))
     parsed: list[tuple[Item, bool]] = []
     for index, raw_line in enumerate(split_lines(text)):
         content = raw_line.split("#", 1)[0].rstrip()
         if not content.strip():
             continue
-        file_line, file_col = ((first_line + index, first_col) if line_origins is None
-                               else line_origins[index])
-        line = _Line(content, path, file_line, file_col)
+        if char_positions is None:
+            line = _Line(content, path, first_line + index, first_col)
+        else:
+            positions = tuple(char_positions[index])
+            line = _Line(content, path, positions[0][0], positions[0][1], positions)
         parsed.append(line.parse_item(f"psi{len(parsed) + 1}", names))
     _check_item_names(parsed, names, path)
     return Spec(items=tuple(item for item, _ in parsed))
@@ -245,12 +247,21 @@ class _Line:
     path: str
     line: int
     first_col: int
+    positions: tuple[tuple[int, int], ...] | None = None  # file (line, col) of each character
 
     # --- positions and errors --------------------------------------------------------------
 
+    def file_pos(self, column: int) -> Pos:
+        """The file position of the line's 1-based `column` (one past its end: after it)."""
+        if self.positions is None:
+            return Pos(self.line, column + self.first_col - 1)
+        if column <= len(self.positions):
+            return Pos(*self.positions[column - 1])
+        line, col = self.positions[-1]
+        return Pos(line, col + column - len(self.positions))
+
     def pos(self, node: Tree | Token) -> Pos:
-        column = node.column if isinstance(node, Token) else node.meta.column
-        return Pos(self.line, column + self.first_col - 1)
+        return self.file_pos(node.column if isinstance(node, Token) else node.meta.column)
 
     def source(self, node: Tree | Token) -> str:
         if isinstance(node, Token):
@@ -262,7 +273,8 @@ class _Line:
         return MissionError(message, self.path, pos.line, pos.col)
 
     def error_at_column(self, column: int, message: str) -> MissionError:
-        return MissionError(message, self.path, self.line, column + self.first_col - 1)
+        pos = self.file_pos(column)
+        return MissionError(message, self.path, pos.line, pos.col)
 
     # --- the item ---------------------------------------------------------------------------
 
