@@ -120,6 +120,8 @@ def test_a_rate_giving_a_single_sample_is_refused_at_the_rate():
 def test_names_say_ascii_letters():
     with pytest.raises(MissionError, match="use ASCII letters, digits and _"):
         parse_mission_text(_dumped(REACH).replace("r1:", "rö:", 1))
+    with pytest.raises(MissionError, match="'é'; names use ASCII letters, digits and _"):
+        parse_mission_text(_dumped("réach: F[0,10] dist(r1, [1, 0]) < 0.3"))
 
 
 def _sim(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:

@@ -314,6 +314,8 @@ class _Line:
             message = f"unexpected character '{char}'"
             if char in _CHARACTER_HINTS:
                 message += f"; {_CHARACTER_HINTS[char]}"
+            elif char.isalpha():
+                message += "; names use ASCII letters, digits and _"
             return self.error_at_column(column, message)
         if isinstance(failure, UnexpectedToken):
             found = failure.token
