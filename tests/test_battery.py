@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +26,7 @@ from eventstl.sim.fast import run_fast
 from eventstl.sim.world import World
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.errors import MissionError
-from eventstl.spec.mission import parse_mission_text
+from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.spec.monitor import Trace, evaluate
 from eventstl.spec.predicates import compile_predicate, observed_state
 from eventstl.wire.keys import FleetKeys
@@ -159,16 +160,11 @@ def test_the_full_stack_world_starts_each_create_at_its_mission_charge():
 
 
 def test_fast_sim_a_robot_at_021_goes_home_in_time_once_below_02(tmp_path):
-    mission = parse_mission_text("""\
-name: battery-home
-robots:
-  r1: {model: create2, start: [0, 0, 0]}
-spec: |
-  out: F[0,20] dist(r1, [2, 0]) < 0.2
-  home: G(r1.battery < 0.2 -> F[0,120] dist(r1, [0, 0]) < 0.2)
-sim: {duration: 650, rate_hz: 5, battery: {r1: 0.21}}
-""", "battery-home.yaml")
-    outputs = run_fast(compile_mission(mission), tmp_path, plot=False)
+    mission = load_mission(Path(__file__).resolve().parent.parent / "examples" /
+                           "battery_home.yaml")
+    assert mission.sim.start_battery("r1") == 0.21
+    outputs = run_fast(compile_mission(mission), tmp_path)
+    assert outputs.figure_path is not None and outputs.figure_path.stat().st_size > 0
     trace = read_run(outputs.mcap_path).trace()
     charge, times = trace.battery["r1"], trace.times_s
     from_home = np.hypot(trace.states[:, 0], trace.states[:, 1])
