@@ -103,7 +103,12 @@ def test_the_planner_sends_the_robot_home_only_once_its_reported_charge_is_low()
         return [a.prop for a in core.tick(t).decision.active if a.item == "home"]
 
     core.robot_state("r1", 2.0, 0.0, 0.0, None)
-    assert home_activations(0.0) == []  # unknown: the condition does not hold
+    tick = core.tick(0.0)
+    assert [a for a in tick.decision.active if a.item == "home"] == []  # unknown: not low
+    unknown = [record for record in tick.feedback if record["kind"] == "battery_unknown"]
+    assert [(record["robots"], record["items"]) for record in unknown] == [(["r1"], ["home"])]
+    core.robot_state("r1", 2.0, 0.0, 0.0, None)
+    assert not [r for r in core.tick(0.05).feedback if r["kind"] == "battery_unknown"]  # once
     core.robot_state("r1", 2.0, 0.0, 0.0, 0.5)
     assert home_activations(0.1) == []
     core.robot_state("r1", 2.0, 0.0, 0.0, 0.19)

@@ -15,7 +15,7 @@ import numpy as np
 from eventstl.base_station.apriori import compatibility_oracle
 from eventstl.base_station.automaton import ProductAutomaton, build_product
 from eventstl.base_station.planner import Plan, Planner
-from eventstl.spec.abstraction import Abstraction, abstract
+from eventstl.spec.abstraction import COND, Abstraction, abstract
 from eventstl.spec.ast import Mission
 from eventstl.wire.messages import (
     activation_to_payload,
@@ -31,6 +31,7 @@ HEARTBEAT_SLACK_S = 0.05
 """A heartbeat is due this much early: a tick a hair short of 0.2 s after the last plan must
 not push the next one a whole period later (0.3 s at 10 Hz, against the robots' 0.4 s)."""
 EVENTS_HEARTBEAT_S = 1.0
+KIND_BATTERY_UNKNOWN = "battery_unknown"
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,8 @@ class BaseStationCore:
         self.events = {name: False for name in self.mission.events}
         self.poses = np.array([value for robot in self.mission.robots for value in robot.start])
         self.battery = np.full(len(self.mission.robots), np.nan)  # fraction 0-1, NaN unknown
+        self._battery_items = _battery_items(compiled.abstraction)
+        self._battery_unknown: dict[str, bool] = {}  # robot -> reported yet (once per run)
         self._pose_slices = {robot.name: slice(3 * k, 3 * k + 3)
                              for k, robot in enumerate(self.mission.robots)}
         self._events_changed = True
@@ -113,6 +116,8 @@ class BaseStationCore:
             return False
         self.poses[where] = (x_m, y_m, theta_rad)
         self.battery[where.start // 3] = np.nan if battery is None else battery
+        if battery is None and robot in self._battery_items:
+            self._battery_unknown.setdefault(robot, False)
         return True
 
     def hold_robot(self, robot: str, held: bool) -> None:
@@ -143,7 +148,24 @@ class BaseStationCore:
             events = events_payload(t, self.events)
             self._last_events_t, self._events_changed = t, False
         feedback = [feedback_from_record(record) for record in decision.feedback]
+        feedback.extend(self._battery_unknown_feedback(t))
         return BaseTick(plan=plan, events=events, feedback=feedback, decision=decision)
+
+    def _battery_unknown_feedback(self, t: float) -> list[dict[str, Any]]:
+        """One record per robot whose charge a condition reads but which reports none: the
+        condition cannot hold, so its items never trigger (never a silent default)."""
+        records = []
+        for robot, reported in self._battery_unknown.items():
+            if reported:
+                continue
+            items = self._battery_items[robot]
+            records.append(feedback_from_record({
+                "t": t, "kind": KIND_BATTERY_UNKNOWN, "items": list(items), "robots": [robot],
+                "message": f"{robot} reports no battery charge, so the {robot}.battery "
+                f"conditions of {', '.join(items)} cannot hold until it does",
+            }))
+            self._battery_unknown[robot] = True
+        return records
 
     def snapshot(self) -> dict[str, Any]:
         """The run's decisions so far as JSON data, for the base station's journal."""
@@ -159,3 +181,14 @@ class BaseStationCore:
         self.planner.restore(snapshot.get("planner"))
         self.events = dict(events)
         self._events_changed = True
+
+
+def _battery_items(abstraction: Abstraction) -> dict[str, tuple[str, ...]]:
+    """Robot -> the items with a condition on its charge."""
+    items: dict[str, dict[str, None]] = {}
+    for prop in abstraction.propositions:
+        if prop.kind == COND and any(abstraction.predicates[index].reads_battery
+                                     for index in prop.predicates):
+            for robot in prop.robots:
+                items.setdefault(robot, {})[prop.item] = None
+    return {robot: tuple(names) for robot, names in items.items()}
