@@ -26,7 +26,9 @@ interval means [0, inf). `ROBOT.battery` (charge 0-1) may appear only in the con
 
 Every error is a MissionError whose line and column are in the mission file: the spec text's
 line k (0-based) is file line `first_line + k` and its column c is file column
-`c + first_col - 1` (the YAML block scalar's indentation). No user text is ever evaluated.
+`c + first_col - 1` (the YAML block scalar's indentation), or, for a spec that is not one
+block in the file (a quoted or folded YAML string), where `char_positions` puts each
+character. No user text is ever evaluated.
 """
 
 from __future__ import annotations
