@@ -158,6 +158,18 @@ def test_the_fast_simulator_drains_as_the_simulated_create2_does():
     assert drained == pytest.approx(0.78 * 60 / 3600 / 2.696, rel=1e-3)
 
 
+def test_a_holonomic_robot_drains_as_a_create2_moving_and_turning_as_fast():
+    mission = parse_mission_text(
+        "name: h\nrobots:\n  r1: {model: holonomic, start: [0, 0, 0], max_speed: [1, 1, 1]}\n"
+        "  r2: {model: create2, start: [2, 0, 0]}\nspec: |\n  F[0,9] r1.x > 1\n")
+    fleet = FleetBattery(mission)
+    models = [make_model(robot) for robot in mission.robots]
+    fleet.drain(models, [np.array([0.18, 0.24, 0.0]), np.array([0.3, 0.0])], 3600.0)
+    holonomic, create2 = 0.9 - fleet.fractions()
+    assert holonomic == pytest.approx(create2)  # 0.3 m/s either way: 900 mA for an hour
+    assert create2 == pytest.approx(0.9 / 2.696)
+
+
 def test_the_full_stack_world_starts_each_create_at_its_mission_charge():
     mission = _mission(HOME, "sim: {battery: {r1: 0.21}}\n")
     with World(mission) as world:
