@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -244,3 +245,13 @@ def test_full_stack_the_drivers_charge_reaches_the_base_and_a_low_one_sends_r1_h
     assert wait_until(lambda: abs(base.core.battery[0] - 0.15) < 0.002, timeout_s=30.0)
     # Judged by the simulated Create's true pose: it drives from [1, 0] into the home disk.
     assert wait_until(lambda: math.hypot(*fake.pose()[:2]) < 0.2, timeout_s=60.0)
+
+
+def test_full_stack_a_charged_robot_stays_where_it_is(battery_stack, wait_until):
+    base, fake = battery_stack(0.9)
+    assert wait_until(lambda: abs(base.core.battery[0] - 0.9) < 0.002, timeout_s=30.0)
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:  # the plan is running: nothing sends r1 anywhere
+        assert fake.wheel_speeds_mm_s() == (0.0, 0.0)
+        time.sleep(0.05)
+    assert math.hypot(fake.pose()[0] - 1.0, fake.pose()[1]) < 0.01
