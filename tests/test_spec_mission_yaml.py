@@ -81,6 +81,14 @@ def test_an_escaped_line_break_on_one_file_line_starts_a_new_item_at_its_place()
     assert (failure.value.line, failure.value.col) == (line, col + 3)
 
 
+def test_an_escape_on_a_one_line_spec_moves_no_later_position():
+    text = yaml.safe_dump(BASE, sort_keys=False) + 'spec: "\\tF[0,10] r1.zz < 1"\n'
+    with pytest.raises(MissionError) as failure:
+        parse_mission_text(text, "generated.yaml")
+    line, col = _position_of(text, "r1.zz")
+    assert (failure.value.line, failure.value.col) == (line, col + 3)
+
+
 def test_folded_specs_load_as_yaml_reads_them():
     header = yaml.safe_dump(BASE, sort_keys=False)
     # A plain string over two lines is one line to YAML: here one conjunction.

@@ -360,9 +360,8 @@ class _Reader:
         groups: tuple[RobotGroup, ...],
     ) -> Spec:
         text = self.text_value(node, "spec")
-        one_line = "\n" not in node.value and node.end_mark.line == node.start_mark.line
-        if node.style == "|" or one_line:
-            first_line, first_col = self.spec_origin(node)
+        if node.style == "|":
+            first_line, first_col = self.block_origin(node)
             spec = parse_spec(text, self.path, first_line, first_col, robots, events, groups)
         else:
             spec = self.spread_spec(node, text, robots, events, groups)
@@ -378,8 +377,8 @@ class _Reader:
         events: tuple[str, ...],
         groups: tuple[RobotGroup, ...],
     ) -> Spec:
-        """A spec in any other style over several file lines (quoted, as `yaml.safe_dump`
-        writes it; folded `>`; plain): its lines are what YAML made of them."""
+        """A spec in any other style (plain, quoted as `yaml.safe_dump` writes it, folded
+        `>`), on one file line or several: its lines are what YAML made of them."""
         positions = self.char_positions(node)
         try:
             return parse_spec(text, self.path, robots=robots, events=events, groups=groups,
@@ -393,27 +392,23 @@ class _Reader:
             raise MissionError(failure.message + hint, failure.path, failure.line,
                                failure.col) from None
 
-    def spec_origin(self, node: ScalarNode) -> tuple[int, int]:
-        """File line and column of the spec text's first character (see parse_spec), for a
-        literal block or a spec on one line."""
+    def block_origin(self, node: ScalarNode) -> tuple[int, int]:
+        """File line and column of a literal block's first character (see parse_spec)."""
         mark = node.start_mark
-        if node.style == "|":
-            first_line = mark.line + 2  # the line after the `|` indicator, 1-based
-            source_lines = split_lines(self.text)
-            for offset, text_line in enumerate(split_lines(node.value)):
-                source_index = first_line - 1 + offset
-                if text_line.strip() and source_index < len(source_lines):
-                    source_line = source_lines[source_index]
-                    if source_line.endswith(text_line):
-                        return first_line, len(source_line) - len(text_line) + 1
-                    break
-            return first_line, mark.column + 1
-        quote = 1 if node.style in ("'", '"') else 0
-        return mark.line + 1, mark.column + 1 + quote
+        first_line = mark.line + 2  # the line after the `|` indicator, 1-based
+        source_lines = split_lines(self.text)
+        for offset, text_line in enumerate(split_lines(node.value)):
+            source_index = first_line - 1 + offset
+            if text_line.strip() and source_index < len(source_lines):
+                source_line = source_lines[source_index]
+                if source_line.endswith(text_line):
+                    return first_line, len(source_line) - len(text_line) + 1
+                break
+        return first_line, mark.column + 1
 
     def char_positions(self, node: ScalarNode) -> list[list[tuple[int, int]]]:
-        """File (line, col) of every character of each line of a spec spread over several
-        file lines, by walking the value and its source together: a value character is the
+        """File (line, col) of every character of each line of a spec that is not a literal
+        block, by walking the value and its source together: a value character is the
         next matching source character past what quoting and folding add (quotes,
         backslashes, line breaks, indentation). Escapes that change a character (\\t,
         \\u00e9) leave it at the nearest place found, so positions stay as exact as the
