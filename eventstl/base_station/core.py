@@ -12,9 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from eventstl.base_station.apriori import compatibility_oracle
 from eventstl.base_station.automaton import ProductAutomaton, build_product
+from eventstl.base_station.compatibility import compatibility_oracle
 from eventstl.base_station.planner import Plan, Planner
+from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.spec.abstraction import COND, Abstraction, abstract
 from eventstl.spec.ast import Mission
 from eventstl.wire.messages import (
@@ -31,7 +32,6 @@ HEARTBEAT_SLACK_S = 0.05
 """A heartbeat is due this much early: a tick a hair short of 0.2 s after the last plan must
 not push the next one a whole period later (0.3 s at 10 Hz, against the robots' 0.4 s)."""
 EVENTS_HEARTBEAT_S = 1.0
-KIND_BATTERY_UNKNOWN = "battery_unknown"
 
 
 @dataclass(frozen=True)
@@ -159,11 +159,12 @@ class BaseStationCore:
             if reported:
                 continue
             items = self._battery_items[robot]
-            records.append(feedback_from_record({
-                "t": t, "kind": KIND_BATTERY_UNKNOWN, "items": list(items), "robots": [robot],
-                "message": f"{robot} reports no battery charge, so the {robot}.battery "
-                f"conditions of {', '.join(items)} cannot hold until it does",
-            }))
+            records.append(feedback_from_record(FeedbackRecord(
+                t, FeedbackKind.BATTERY_UNKNOWN, items,
+                f"{robot} reports no battery charge, so the {robot}.battery conditions of "
+                f"{', '.join(items)} cannot hold until it does",
+                robots=(robot,),
+            )))
             self._battery_unknown[robot] = True
         return records
 

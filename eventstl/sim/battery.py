@@ -16,8 +16,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from eventstl.drivers.sim_create2 import BATTERY_CAPACITY_MAH, draw_current_ma
+from eventstl.geometry import CREATE2_WHEELBASE_M, wheel_speeds_mm_s
 from eventstl.onboard.models import Create2Model, RobotModel
-from eventstl.spec.ast import CREATE2_WHEELBASE_M, Mission
+from eventstl.spec.ast import Mission
 
 _S_PER_H = 3600.0
 
@@ -46,7 +47,6 @@ class FleetBattery:
 def _wheel_speeds_mm_s(model: RobotModel, u: list[float]) -> tuple[float, float]:
     """(right, left) a Create 2 turns its wheels at; a holonomic robot's equivalent."""
     if isinstance(model, Create2Model):
-        turn_m_s = u[1] * model.half_wheelbase_m
-        return 1000.0 * (u[0] + turn_m_s), 1000.0 * (u[0] - turn_m_s)
+        return wheel_speeds_mm_s(u[0], u[1])
     speed_mm_s = 1000.0 * (math.hypot(u[0], u[1]) + abs(u[2]) * CREATE2_WHEELBASE_M / 2.0)
     return speed_mm_s, speed_mm_s

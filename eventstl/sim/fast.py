@@ -169,7 +169,8 @@ def run_fast(
                 commands.append(u)
                 recorder.write(robot_state_topic(robot.name),
                                robot_state_payload(t, *pose, mode, float(charges[index]),
-                                                   feedback), log_time(t))
+                                                   [record.to_dict() for record in feedback]),
+                               log_time(t))
                 if not world.is_ideal:
                     recorder.write(truth_topic(robot.name),
                                    truth_payload(t, *sim.truth[index]), log_time(t))
