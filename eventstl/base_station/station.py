@@ -271,7 +271,7 @@ class BaseStation:
         lag_s = self.mission_time() - payload["t"]
         with self._lock:
             self.core.robot_state(robot, payload["x"], payload["y"], payload["theta"],
-                                  payload["battery"])
+                                  payload["t"], payload["battery"])
             self._check_skew(robot, lag_s)
             self._last_state_s[robot] = time.monotonic()
             self._check_gap(robot, payload["t"])

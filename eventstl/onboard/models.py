@@ -174,6 +174,17 @@ class Create2Model:
             omega *= scale
         return np.array([v, omega])
 
+    def wheel_row_bounds(self, u_previous: np.ndarray, accel_m_s2: float, dt_s: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds (m/s) on the wheel rows (right, left) of the next command: the wheel limit,
+        and no further than accel * dt from the previous command's wheel speeds, so the QP
+        picks a command the wheels can follow within a control period instead of jumping
+        between full-speed spins and full-speed drives the wheels need 1 s to swap."""
+        wheels = self.input_rows @ u_previous
+        step_m_s = accel_m_s2 * dt_s
+        return (np.maximum(self.input_rows_lower, wheels - step_m_s),
+                np.minimum(self.input_rows_upper, wheels + step_m_s))
+
     def max_rate(self, gradient: np.ndarray, state: np.ndarray) -> float:
         """Largest d/dt of a function with this gradient (over the control point) the wheels allow.
 
