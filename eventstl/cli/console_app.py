@@ -2,7 +2,8 @@
 
 The fleet table (poses, modes, battery), the plan and its active items, the events and the
 feedback as it arrives; one key per event (1-9) toggles it, `s` sends an estop (latched in
-every agent; the banner says when every robot reports it holds), `r` asks before it resumes;
+every agent; the banner says when the base station's broadcast confirms it, and how many robots
+report they hold), `r` asks before it resumes;
 a banner says when the base station or a robot is lost. The console keeps one Zenoh session
 open, so a key press is one put: it reaches the robots as fast as the message itself, with no
 process start-up.
@@ -22,7 +23,13 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import DataTable, Footer, RichLog, Static
 
-from eventstl.cli.console_state import EVENT_KEYS, ConsoleState, ConsoleView, StopState
+from eventstl.cli.console_state import (
+    EVENT_KEYS,
+    ConsoleState,
+    ConsoleView,
+    StopState,
+    estop_origin,
+)
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import DropCounter, estop_payload, event_payload
 from eventstl.wire.session import declare_json_subscriber, fetch_mission, put_json
@@ -36,8 +43,10 @@ class ConsoleLink:
     """The console on the network: what the fleet broadcasts goes into `state`; the keys'
     commands go out as puts on the open session."""
 
-    def __init__(self, session: zenoh.Session, keys: FleetKeys, state: ConsoleState) -> None:
+    def __init__(self, session: zenoh.Session, keys: FleetKeys, state: ConsoleState,
+                 operator: str | None = None) -> None:
         self._session = session
+        self._operator = operator
         self._keys = keys
         self.state = state
         self.drops = DropCounter()
@@ -51,8 +60,11 @@ class ConsoleLink:
                 plan=lambda payload: state.on_plan(payload, time.monotonic()),
                 events=state.on_events,
             ),
-            declare_json_subscriber(session, keys.feedback, "feedback",
-                                    lambda _key, payload: state.on_feedback(payload),
+            *(declare_json_subscriber(session, key, "feedback",
+                                      lambda _key, payload: state.on_feedback(payload),
+                                      self.drops) for key in keys.all_feedback),
+            declare_json_subscriber(session, keys.estop_state, "estop_state",
+                                    lambda _key, payload: state.on_estop_state(payload),
                                     self.drops),
         ]
         self._mission = threading.Thread(target=self._fetch_mission, daemon=True)
@@ -68,8 +80,8 @@ class ConsoleLink:
 
     def send_stop(self, stop: bool) -> None:
         """Estop (True) or resume (False) every robot of the fleet."""
-        put_json(self._session, self._keys.estop, "estop", estop_payload(stop))
-        self.state.requested_stop(stop)
+        self.state.requested_stop(stop)  # before the put: the confirmation may come at once
+        put_json(self._session, self._keys.estop, "estop", estop_payload(stop, self._operator))
 
     def close(self) -> None:
         self._stop.set()
@@ -102,7 +114,9 @@ def _banner(view: ConsoleView) -> tuple[str, str]:
     if view.lost_robots:
         return f"ROBOT LOST: {', '.join(view.lost_robots)}", "bold white on red"
     if view.stop is StopState.CONFIRMED:
-        return "ESTOP: every robot holds its wheels (r resumes)", "bold white on red"
+        return (f"ESTOP{estop_origin(view.estop)}, confirmed by the base station: "
+                f"{view.robots_held} of {len(view.robots)} robots hold (r resumes)",
+                "bold white on red")
     if view.stop in (StopState.SENT, StopState.RESUME_SENT):
         return view.stop.value.upper(), "bold black on yellow"
     name = view.mission["name"] if view.mission else "?"
