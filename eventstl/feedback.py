@@ -64,6 +64,7 @@ class FeedbackKind(str, Enum):
     STATE_GAP = "state_gap"
     ROBOT_OUT_OF_STEP = "robot_out_of_step"
     ROBOT_IN_STEP = "robot_in_step"
+    BATTERY_UNKNOWN = "battery_unknown"
 
     def __str__(self) -> str:
         """The plain string, so f-strings and %s print `deadline_missed` on every Python."""

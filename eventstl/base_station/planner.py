@@ -48,7 +48,7 @@ from eventstl.spec.ast import (
     Temporal,
     fold_events,
 )
-from eventstl.spec.predicates import PredicateValues
+from eventstl.spec.predicates import PredicateValues, observed_state
 
 MAX_GOALS_PER_ROBOT = 5
 """Orders of at most this many goals are tried (5! = 120) in the event-risk check."""
@@ -351,13 +351,18 @@ class Planner:
         return cached
 
     def step(self, t: float, x: np.ndarray, events: Mapping[str, bool],
-             pose_t: Mapping[str, float] | None = None) -> Plan:
-        """Advance to mission time t (s) with stacked state x and the sensed events.
+             pose_t: Mapping[str, float] | None = None,
+             battery: np.ndarray | None = None) -> Plan:
+        """Advance to mission time t (s) with stacked state x, the sensed events and the
+        robots' charges (N,) (fraction 0-1, NaN unknown; None: all unknown), which only
+        conditions read (`ROBOT.battery`).
 
         `pose_t`: the mission time (s) each robot's pose in x is from (default t); a deadline
         is reported missed only once the poses of its robots are from after it (waiting at
         most MAX_EVIDENCE_LAG_S), as `verify` judges each pose at its own time."""
-        h_values = self._predicate_values.values(x)
+        if battery is None:
+            battery = np.full(len(self._robot_index), np.nan)
+        h_values = self._predicate_values.values(observed_state(x, battery))
         h = h_values.tolist()
         feedback: list[FeedbackRecord] = []
         for index in self._tracked:

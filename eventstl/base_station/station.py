@@ -297,7 +297,7 @@ class BaseStation:
             if not self._from_live_session(key, robot, payload):
                 return
             self.core.robot_state(robot, payload["x"], payload["y"], payload["theta"],
-                                  payload["t"])
+                                  payload["t"], payload["battery"])
             self._check_skew(robot, lag_s)
             self._last_state_s[robot] = time.monotonic()
             self._check_gap(robot, payload["t"])

@@ -41,6 +41,7 @@ from eventstl.onboard.controller import (
 )
 from eventstl.onboard.margins import template_settings
 from eventstl.onboard.safety import Hold
+from eventstl.sim.battery import FleetBattery
 from eventstl.sim.fast_world import FastWorld
 from eventstl.sim.plot import plot_run
 from eventstl.sim.profiles import IDEAL, WorldProfile
@@ -119,6 +120,7 @@ def run_fast(
     controllers = [RobotController(mission, compiled.abstraction, robot.name, settings=settings,
                                    team=team) for robot in mission.robots]
     sim = FastWorld(mission, base.poses.copy(), world)
+    battery = FleetBattery(mission)
     step_times_us, step_cpu_us = [], []  # wall and this thread's CPU time: a loaded machine
     tick_times_us, tick_cpu_us = [], []  # inflates the first, the second much less
     relaxed_steps = 0
@@ -139,8 +141,10 @@ def run_fast(
                 for name, value in values:
                     base.set_event(name, value)
             estimates = sim.sense(t)
-            for name, (pose, sent_s) in sim.states_at_base(t).items():
-                base.robot_state(name, *pose, sent_s)
+            charges = battery.fractions()
+            for (name, (pose, sent_s)), charge in zip(sim.states_at_base(t).items(), charges,
+                                                      strict=True):
+                base.robot_state(name, *pose, sent_s, float(charge))
             started, cpu_started = time.perf_counter(), time.thread_time()
             tick = base.tick(t)
             tick_times_us.append((time.perf_counter() - started) * 1e6)
@@ -175,7 +179,7 @@ def run_fast(
                     recorder.write(FEEDBACK_TOPIC, record, log_time(t))
                 commands.append(u)
                 recorder.write(robot_state_topic(robot.name),
-                               robot_state_payload(t, *pose, mode, None,
+                               robot_state_payload(t, *pose, mode, float(charges[index]),
                                                    [record.to_dict() for record in feedback]),
                                log_time(t))
                 if not world.is_ideal:
@@ -187,6 +191,7 @@ def run_fast(
             step_cpu_us.append(control_cpu_s * 1e6)
             if step < steps:
                 sim.advance(t, commands, dt)
+                battery.drain(sim.models, commands, dt)
             if progress is not None:
                 progress(t, mission.sim.duration_s)
     extra = {

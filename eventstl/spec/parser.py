@@ -21,11 +21,14 @@ item; the k-th item (counting every item, named or not) is called `psik` when it
 name, so in `reach: ...` / `G(alarm -> ...)` the second item is `psi2`. At most two
 implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused.
 Interval bounds are non-negative number literals (seconds) with a <= b; `G phi` without an
-interval means [0, inf).
+interval means [0, inf). `ROBOT.battery` (charge 0-1) may appear only in the condition of
+`G(cond -> ...)`: it is observed, never steered.
 
 Every error is a MissionError whose line and column are in the mission file: the spec text's
 line k (0-based) is file line `first_line + k` and its column c is file column
-`c + first_col - 1` (the YAML block scalar's indentation). No user text is ever evaluated.
+`c + first_col - 1` (the YAML block scalar's indentation), or, for a spec that is not one
+block in the file (a quoted or folded YAML string), where `char_positions` puts each
+character. No user text is ever evaluated.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedTok
 from eventstl.spec.ast import (
     Always,
     And,
+    Battery,
     BinOp,
     Call,
     Conj,
@@ -74,6 +78,7 @@ from eventstl.spec.errors import MissionError
 from eventstl.spec.grammar import GRAMMAR, TEMPORAL_KEYWORDS
 
 STATE_FIELDS = ("x", "y", "theta")
+BATTERY_FIELD = "battery"  # ROBOT.battery: observed charge 0-1, only in conditions
 UNARY_FUNCTIONS = ("abs", "sqrt", "sin", "cos")
 FUNCTIONS = ("abs", "cos", "dist", "max", "min", "sin", "sqrt")
 SEPARATED = "separated"  # the every-pair-apart shorthand, a formula rather than a function
@@ -157,16 +162,23 @@ def parse_spec(
     robots: Sequence[str] = (),
     events: Sequence[str] = (),
     groups: Sequence[RobotGroup] = (),
+    char_positions: Sequence[Sequence[tuple[int, int]]] | None = None,
 ) -> Spec:
     """Parse a spec; `robots`, `events` and `groups` are the names the spec may use (mission
-    order)."""
+    order). `char_positions`, when given, is for each text line the file (line, col) of each
+    of its characters, for a spec whose lines are not one block in the file (a quoted or
+    folded YAML string); it replaces `first_line` and `first_col`."""
     names = _Names(tuple(robots), tuple(events), tuple(groups))
     parsed: list[tuple[Item, bool]] = []
     for index, raw_line in enumerate(split_lines(text)):
         content = raw_line.split("#", 1)[0].rstrip()
         if not content.strip():
             continue
-        line = _Line(content, path, first_line + index, first_col)
+        if char_positions is None:
+            line = _Line(content, path, first_line + index, first_col)
+        else:
+            positions = tuple(char_positions[index])
+            line = _Line(content, path, positions[0][0], positions[0][1], positions)
         parsed.append(line.parse_item(f"psi{len(parsed) + 1}", names))
     _check_item_names(parsed, names, path)
     return Spec(items=tuple(item for item, _ in parsed))
@@ -237,12 +249,21 @@ class _Line:
     path: str
     line: int
     first_col: int
+    positions: tuple[tuple[int, int], ...] | None = None  # file (line, col) of each character
 
     # --- positions and errors --------------------------------------------------------------
 
+    def file_pos(self, column: int) -> Pos:
+        """The file position of the line's 1-based `column` (one past its end: after it)."""
+        if self.positions is None:
+            return Pos(self.line, column + self.first_col - 1)
+        if column <= len(self.positions):
+            return Pos(*self.positions[column - 1])
+        line, col = self.positions[-1]
+        return Pos(line, col + column - len(self.positions))
+
     def pos(self, node: Tree | Token) -> Pos:
-        column = node.column if isinstance(node, Token) else node.meta.column
-        return Pos(self.line, column + self.first_col - 1)
+        return self.file_pos(node.column if isinstance(node, Token) else node.meta.column)
 
     def source(self, node: Tree | Token) -> str:
         if isinstance(node, Token):
@@ -254,7 +275,8 @@ class _Line:
         return MissionError(message, self.path, pos.line, pos.col)
 
     def error_at_column(self, column: int, message: str) -> MissionError:
-        return MissionError(message, self.path, self.line, column + self.first_col - 1)
+        pos = self.file_pos(column)
+        return MissionError(message, self.path, pos.line, pos.col)
 
     # --- the item ---------------------------------------------------------------------------
 
@@ -294,6 +316,8 @@ class _Line:
             message = f"unexpected character '{char}'"
             if char in _CHARACTER_HINTS:
                 message += f"; {_CHARACTER_HINTS[char]}"
+            elif char.isalpha():
+                message += "; names use ASCII letters, digits and _"
             return self.error_at_column(column, message)
         if isinstance(failure, UnexpectedToken):
             found = failure.token
@@ -576,13 +600,14 @@ class _Builder:
                 for pred in self.predicates(child, context, in_condition)
             ]
         if kind == "compare":
-            return [self.predicate(node, negated=False, text_node=outer)]
+            return [self.predicate(node, negated=False, text_node=outer, in_condition=in_condition)]
         if _is_separated(node):
             return self.separated(node)
         if kind == "not_":
             inner = _unwrap(node.children[0])
             if inner.data == "compare":
-                return [self.predicate(inner, negated=True, text_node=node)]
+                return [self.predicate(inner, negated=True, text_node=node,
+                                       in_condition=in_condition)]
             if inner.data != "name":
                 raise self.fail(
                     node,
@@ -618,8 +643,11 @@ class _Builder:
             f"expected a comparison like {_EXAMPLE_COMPARISON} {context}, got '{self.src(node)}'",
         )
 
-    def predicate(self, node: Tree, negated: bool, text_node: Tree) -> Predicate:
+    def predicate(self, node: Tree, negated: bool, text_node: Tree,
+                  in_condition: bool) -> Predicate:
         lhs, relop, rhs = node.children
+        if not in_condition:
+            self.refuse_battery(node)
         return Predicate(
             lhs=self.expr(lhs),
             op=str(relop),
@@ -628,6 +656,18 @@ class _Builder:
             text=self.line.source(text_node),
             pos=self.line.pos(text_node),
         )
+
+    def refuse_battery(self, node: Tree) -> None:
+        """A battery outside a condition would be a goal no controller can steer toward."""
+        for sub in node.iter_subtrees_topdown():
+            if sub.data == "field" and str(sub.children[1]) == BATTERY_FIELD:
+                robot = str(sub.children[0])
+                raise self.fail(
+                    sub,
+                    f"{robot}.battery cannot be steered, only observed: use it in the condition "
+                    f"of G(cond -> ...), as in G({robot}.battery < 0.2 -> F[0,120] "
+                    f"dist({robot}, [0, 0]) < 0.2)",
+                )
 
     def separated(self, node: Tree) -> list[Predicate]:
         """`separated([MEMBER, ...,] d)`: `dist(a, b) > d` for every pair, in member order.
@@ -715,10 +755,12 @@ class _Builder:
             robot_token, field_token = node.children
             robot = self.robot(robot_token)
             field = str(field_token)
+            if field == BATTERY_FIELD:
+                return Battery(robot)
             if field not in STATE_FIELDS:
+                fields = ", ".join((*STATE_FIELDS, BATTERY_FIELD))
                 raise self.fail(
-                    field_token,
-                    f"unknown field '{field}' of robot {robot} (fields: {', '.join(STATE_FIELDS)})",
+                    field_token, f"unknown field '{field}' of robot {robot} (fields: {fields})"
                 )
             return StateVar(robot, field)
         if _is_separated(node):
@@ -752,8 +794,8 @@ class _Builder:
         if name in self.names.robots:
             raise self.fail(
                 node,
-                f"robot '{name}' is not a number; use {name}.x, {name}.y, {name}.theta or "
-                f"dist({name}, ...)",
+                f"robot '{name}' is not a number; use {name}.x, {name}.y, {name}.theta, "
+                f"{name}.battery or dist({name}, ...)",
             )
         if name in self.names.events:
             raise self.fail(node, f"event '{name}' used where a number is expected")
