@@ -16,6 +16,7 @@ import rtamt
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     Conj,
     EventAnd,
@@ -23,6 +24,7 @@ from eventstl.spec.ast import (
     EventOr,
     EventRef,
     Eventually,
+    EventuallyAlways,
     Implies,
     Item,
     Num,
@@ -105,6 +107,12 @@ def to_rtamt(node) -> str:
         span = round(node.b - node.a, 1)
         until = f"(({hold}) until[0:{span:g}] (({hold}) and ({goal})))"
         return f"eventually[{node.a:g}:{node.a:g}]{until}" if node.a > 0 else until
+    if isinstance(node, AlwaysEventually):
+        inner = f"eventually[{node.c:g}:{node.d:g}]({to_rtamt(node.phi)})"
+        return f"always[{node.a:g}:{node.b:g}]({inner})"
+    if isinstance(node, EventuallyAlways):
+        inner = f"always[{node.c:g}:{node.d:g}]({to_rtamt(node.phi)})"
+        return f"eventually[{node.a:g}:{node.b:g}]({inner})"
     if isinstance(node, Implies):
         return f"always(({to_rtamt(node.cond)}) -> ({to_rtamt(node.body)}))"
     if isinstance(node, And):
@@ -206,3 +214,25 @@ def test_monitor_agrees_with_rtamt_on_served_and_missed_alarms():
         verdict = compare(Implies(random_condition(rng), reach, HERE), values, events)
         verdicts[verdict] += 1
     assert verdicts[SATISFIED] >= 10 and verdicts[VIOLATED] >= 10, verdicts
+
+
+def random_nested(rng: np.random.Generator):
+    """A patrol G[a,b] F[c,d] or a reach-then-stay F[a,b] G[c,d] of one or two predicates."""
+    a, b = window(rng, 6.0)
+    c, d = window(rng, 4.0)
+    node = AlwaysEventually if rng.random() < 0.5 else EventuallyAlways
+    return node(random_conj(rng), a, b, c, d, HERE)
+
+
+def test_monitor_agrees_with_rtamt_on_nested_windows():
+    """G[a,b] F[c,d] and F[a,b] G[c,d], alone and joined to other items, windows within the
+    trace and past its end."""
+    rng = np.random.default_rng(13)
+    verdicts = collections.Counter()
+    for round_number in range(120):
+        values, events = random_signals(rng)
+        formula = random_nested(rng)
+        if round_number % 3 == 0:
+            formula = (And if rng.random() < 0.5 else Or)(formula, random_item(rng))
+        verdicts[compare(formula, values, events)] += 1
+    assert verdicts[SATISFIED] >= 15 and verdicts[VIOLATED] >= 15, verdicts

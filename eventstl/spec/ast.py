@@ -172,6 +172,32 @@ class Until:
 
 
 @dataclass(frozen=True)
+class AlwaysEventually:
+    """`G[a,b] F[c,d] phi` (a patrol): at every instant t of [a,b], phi holds at some instant of
+    [t+c, t+d]; a, b, c, d in s, b may be math.inf (`G F[c,d] phi`)."""
+
+    phi: Conj
+    a: float
+    b: float
+    c: float
+    d: float
+    pos: Pos
+
+
+@dataclass(frozen=True)
+class EventuallyAlways:
+    """`F[a,b] G[c,d] phi` (reach, then stay): at some instant t of [a,b], phi holds all
+    through [t+c, t+d]; a, b, c, d in s, d may be math.inf (`F[a,b] G phi`)."""
+
+    phi: Conj
+    a: float
+    b: float
+    c: float
+    d: float
+    pos: Pos
+
+
+@dataclass(frozen=True)
 class Implies:
     """`G(cond -> body)`: whenever cond holds, body must hold from that instant."""
 
@@ -192,7 +218,7 @@ class Or:
     right: Temporal
 
 
-Temporal = Eventually | Always | Until | Implies | And | Or
+Temporal = Eventually | Always | Until | AlwaysEventually | EventuallyAlways | Implies | And | Or
 
 
 @dataclass(frozen=True)

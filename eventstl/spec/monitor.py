@@ -7,7 +7,8 @@ samples (sample 0 is mission time 0):
   conjunction the minimum;
 - `F[a,b] phi` at t is the maximum of phi over the samples in [t+a, t+b], `G[a,b] phi` the
   minimum, `phi1 U[a,b] phi2` the maximum over t2 in [t+a, t+b] of
-  min(phi2(t2), min of phi1 over [t+a, t2]);
+  min(phi2(t2), min of phi1 over [t+a, t2]); `G[a,b] F[c,d] phi` and `F[a,b] G[c,d] phi` are
+  the two windows composed (the inner formula's signal is the outer window's operand);
 - `G(cond -> psi)` at t is the minimum over t' >= t of max(-cond(t'), psi(t')); an event
   condition is +ROBUSTNESS_CAP while true and -ROBUSTNESS_CAP while false (`!`, `&`, `|` are
   -, min, max); a predicate condition has its own robustness;
@@ -38,6 +39,7 @@ import numpy as np
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     Conj,
     EventAnd,
@@ -46,6 +48,7 @@ from eventstl.spec.ast import (
     EventOr,
     EventRef,
     Eventually,
+    EventuallyAlways,
     Implies,
     Mission,
     Or,
@@ -417,6 +420,11 @@ class _Evaluator:
         if isinstance(formula, Always):
             first, last = self._offsets(formula)
             return self._window(self.conj(formula.phi), first, last, maximising=False)
+        if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
+            outer_max = isinstance(formula, EventuallyAlways)
+            inner = self._window(self.conj(formula.phi), *self._offsets(formula, inner=True),
+                                 maximising=not outer_max)
+            return self._window(inner, *self._offsets(formula), maximising=outer_max)
         if isinstance(formula, Until):
             first, last = self._offsets(formula)
             return self._until(self.conj(formula.hold), self.conj(formula.goal), first, last)
@@ -437,6 +445,12 @@ class _Evaluator:
                 return np.full(self.length, -np.inf)
             _, last = self._offsets(formula)
             return times + last * self.signals.period_s
+        if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
+            if math.isinf(formula.b) or math.isinf(formula.d):
+                return np.full(self.length, -np.inf)
+            _, last = self._offsets(formula)
+            _, inner_last = self._offsets(formula, inner=True)
+            return times + (last + inner_last) * self.signals.period_s
         if isinstance(formula, Implies):
             triggered = self.condition(formula.cond) >= 0.0
             body = np.where(triggered, self.deadlines(formula.body), -np.inf)
@@ -470,16 +484,22 @@ class _Evaluator:
             return np.maximum(self.condition(cond.left), self.condition(cond.right))
         raise TypeError(f"not a condition: {cond!r}")
 
-    def _offsets(self, formula: Eventually | Always | Until) -> tuple[int, int | None]:
-        """First and last sample offsets of [a, b] (last None for b = inf)."""
+    def _offsets(
+        self,
+        formula: Eventually | Always | Until | AlwaysEventually | EventuallyAlways,
+        inner: bool = False,
+    ) -> tuple[int, int | None]:
+        """First and last sample offsets of [a, b], or of a nested form's inner [c, d] (last
+        None for an unbounded end)."""
         period = self.signals.period_s
-        first = math.ceil(formula.a / period - _BOUND_TOLERANCE)
-        if math.isinf(formula.b):
+        a, b = (formula.c, formula.d) if inner else (formula.a, formula.b)
+        first = math.ceil(a / period - _BOUND_TOLERANCE)
+        if math.isinf(b):
             return first, None
-        last = math.floor(formula.b / period + _BOUND_TOLERANCE)
+        last = math.floor(b / period + _BOUND_TOLERANCE)
         if last < first:
             raise MissionError(
-                f"the window [{formula.a:g}, {formula.b:g}] holds no sample at the trace's "
+                f"the window [{a:g}, {b:g}] holds no sample at the trace's "
                 f"period {period:g} s",
                 self.signals.source_path,
                 formula.pos.line,
@@ -556,7 +576,7 @@ def _tidy(seconds: float) -> float:
 
 
 def _conjunctions(formula: Temporal) -> Iterator[Conj]:
-    if isinstance(formula, (Eventually, Always)):
+    if isinstance(formula, (Eventually, Always, AlwaysEventually, EventuallyAlways)):
         yield formula.phi
     elif isinstance(formula, Until):
         yield formula.hold

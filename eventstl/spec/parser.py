@@ -43,6 +43,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedTok
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     BinOp,
     Call,
@@ -54,6 +55,7 @@ from eventstl.spec.ast import (
     EventOr,
     EventRef,
     Eventually,
+    EventuallyAlways,
     Expr,
     Implies,
     Item,
@@ -80,6 +82,7 @@ SEPARATED = "separated"  # the every-pair-apart shorthand, a formula rather than
 RESERVED_NAMES = frozenset(TEMPORAL_KEYWORDS + FUNCTIONS + ("pi", SEPARATED))
 MAX_IMPLICATION_DEPTH = 2
 MAX_NESTING = 100  # parse-tree levels per item; keeps every later recursion shallow
+MAX_ALTERNATIVES = 16  # conjunctions a phi with '|' may expand to (F[a,b] phi, conditions)
 
 IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 # YAML's line breaks (PyYAML turns \r\n, \r and \x85 into \n but keeps \u2028 and \u2029).
@@ -418,8 +421,14 @@ class _Builder:
         if kind == "eventually":
             keyword, interval, body = node.children
             a, b = self.interval(interval)
-            context = f"after '{self.src(keyword)}{self.src(interval)}'"
-            return Eventually(self.conj(body, context), a, b, self.line.pos(keyword))
+            operator = f"{self.src(keyword)}{self.src(interval)}"
+            if _unwrap(body).data in ("always", "always_forever"):
+                c, d, phi = self.inner(node, _unwrap(body), operator, implication_depth)
+                return EventuallyAlways(phi, a, b, c, d, self.line.pos(keyword))
+            # F distributes over |: F[a,b] (p | q) is F[a,b] p | F[a,b] q, robustness and all.
+            pos = self.line.pos(keyword)
+            terms = self.alternatives(body, f"after '{operator}'")
+            return _balanced([Eventually(phi, a, b, pos) for phi in terms], Or)
         if kind == "always":
             keyword, interval, body = node.children
             if _unwrap(body).data == "implies":
@@ -429,19 +438,15 @@ class _Builder:
                     "G(cond -> ...) and put the interval on the inner formula",
                 )
             a, b = self.interval(interval)
-            context = f"after '{self.src(keyword)}{self.src(interval)}'"
-            return Always(self.conj(body, context), a, b, self.line.pos(keyword))
+            return self.always(keyword, body, a, b, f"{self.src(keyword)}{self.src(interval)}",
+                               implication_depth)
         if kind == "always_forever":
             keyword, body = node.children
             inner = _unwrap(body)
             if inner.data == "implies":
                 return self.implication(keyword, inner, implication_depth)
-            return Always(
-                self.conj(body, f"after '{self.src(keyword)}'"),
-                0.0,
-                math.inf,
-                self.line.pos(keyword),
-            )
+            return self.always(keyword, body, 0.0, math.inf, self.src(keyword),
+                               implication_depth)
         if kind == "until":
             hold, keyword, interval, goal = node.children
             a, b = self.interval(interval)
@@ -484,18 +489,64 @@ class _Builder:
             f"got '{self.src(node)}'",
         )
 
-    def implication(self, keyword: Token, node: Tree, implication_depth: int) -> Implies:
+    def always(
+        self,
+        keyword: Token,
+        body: Tree,
+        a: float,
+        b: float,
+        operator: str,
+        implication_depth: int,
+    ) -> Always | AlwaysEventually:
+        """`G[a,b] phi`, or the patrol `G[a,b] F[c,d] phi` when F is under the G."""
+        inner = _unwrap(body)
+        if inner.data == "eventually":
+            c, d, phi = self.inner(keyword, inner, operator, implication_depth)
+            return AlwaysEventually(phi, a, b, c, d, self.line.pos(keyword))
+        return Always(self.conj(body, f"after '{operator}'"), a, b, self.line.pos(keyword))
+
+    def inner(
+        self, outer: Tree | Token, node: Tree, operator: str, implication_depth: int
+    ) -> tuple[float, float, Conj]:
+        """The interval (s) and phi of the F or G nested under `operator`: G[a,b] F[c,d] phi
+        and F[a,b] G[c,d] phi are planned and monitored; deeper nesting, G G, F F and nesting
+        inside G(cond -> ...) are refused here."""
+        if implication_depth > 0:
+            raise self.fail(
+                outer,
+                f"'{operator}' over another temporal operator is supported at the top of an "
+                "item only, not inside G(cond -> ...)",
+            )
+        if node.data == "always_forever":
+            keyword, body = node.children
+            c, d = 0.0, math.inf
+        else:
+            keyword, interval, body = node.children
+            c, d = self.interval(interval)
+        inner_operator = self.src(keyword) + ("" if node.data == "always_forever"
+                                              else self.src(node.children[1]))
+        if _unwrap(body).data in _TEMPORAL_NODES:
+            raise self.fail(
+                body,
+                "temporal operators nest at most two deep, as G[a,b] F[c,d] phi (patrol) or "
+                f"F[a,b] G[c,d] phi (reach, then stay); put comparisons after "
+                f"'{operator} {inner_operator}'",
+            )
+        phi = self.conj(body, f"after '{operator} {inner_operator}'")
+        return c, d, phi
+
+    def implication(self, keyword: Token, node: Tree, implication_depth: int) -> Temporal:
+        """`G(cond -> psi)`; a condition with `|` between comparisons is one implication per
+        alternative, joined by `&` (G((p | q) -> psi) is G(p -> psi) & G(q -> psi), exactly)."""
         if implication_depth >= MAX_IMPLICATION_DEPTH:
             raise self.fail(
                 keyword,
                 f"at most {MAX_IMPLICATION_DEPTH} nested G(cond -> ...) levels are supported",
             )
         condition, _arrow, body = node.children
-        return Implies(
-            cond=self.condition(condition),
-            body=self.temporal(body, implication_depth + 1),
-            pos=self.line.pos(keyword),
-        )
+        psi = self.temporal(body, implication_depth + 1)
+        pos = self.line.pos(keyword)
+        return _balanced([Implies(cond, psi, pos) for cond in self.condition(condition)], And)
 
     def interval(self, node: Tree) -> tuple[float, float]:
         pair = node.children[0]
@@ -531,10 +582,12 @@ class _Builder:
 
     # --- cond, alpha, phi ------------------------------------------------------------------
 
-    def condition(self, node: Tree) -> EventExpr | Conj:
+    def condition(self, node: Tree) -> list[EventExpr | Conj]:
+        """An event expression, or the alternatives of a condition made of comparisons."""
         if any(sub.data == "compare" or _is_separated(sub) for sub in node.iter_subtrees()):
-            return self.conj(node, "in the condition of G(cond -> ...)", in_condition=True)
-        return self.events(node)
+            return list(self.alternatives(node, "in the condition of G(cond -> ...)",
+                                          in_condition=True))
+        return [self.events(node)]
 
     def events(self, node: Tree) -> EventExpr:
         node = _unwrap(node)
@@ -565,6 +618,32 @@ class _Builder:
     def conj(self, node: Tree, context: str, in_condition: bool = False) -> Conj:
         return Conj(tuple(self.predicates(node, context, in_condition)))
 
+    def alternatives(self, node: Tree, context: str, in_condition: bool = False) -> list[Conj]:
+        """phi with `|` as its disjunctive normal form: the conjunctions, one per alternative,
+        in the order written ((p | q) & r is p & r, then q & r); at most MAX_ALTERNATIVES."""
+        inner = _unwrap(node)
+        if inner.data == "or_":
+            terms = [term for child in inner.children
+                     for term in self.alternatives(child, context, in_condition)]
+        elif inner.data == "and_" and any(
+            sub.data == "or_" for child in inner.children for sub in child.iter_subtrees()
+        ):
+            terms = [Conj(())]
+            for child in inner.children:
+                terms = [Conj(left.preds + right.preds) for left in terms
+                         for right in self.alternatives(child, context, in_condition)]
+                if len(terms) > MAX_ALTERNATIVES:
+                    break
+        else:
+            return [self.conj(node, context, in_condition)]
+        if len(terms) > MAX_ALTERNATIVES:
+            raise self.fail(
+                node,
+                f"'{self.src(node)}' has more than {MAX_ALTERNATIVES} alternatives joined by "
+                "'|'; split it into several items",
+            )
+        return terms
+
     def predicates(self, node: Tree, context: str, in_condition: bool) -> list[Predicate]:
         outer = node
         node = _unwrap(node)
@@ -593,14 +672,16 @@ class _Builder:
         if kind == "or_":
             raise self.fail(
                 node,
-                f"'|' cannot join comparisons {context}: only '&' can; split the formula into "
-                "items joined by '|' instead",
+                f"'|' cannot join comparisons {context}: only '&' can here ('|' works under "
+                "F[a,b] and in the condition of G(cond -> ...)); write the alternatives as "
+                "whole formulas joined by '|'",
             )
         if kind in _TEMPORAL_NODES:
             raise self.fail(
                 node,
                 f"temporal operators cannot be nested {context}: F, G and U apply to "
-                "comparisons joined by '&'",
+                "comparisons joined by '&' (the nestings supported are G[a,b] F[c,d] phi and "
+                "F[a,b] G[c,d] phi, at the top of an item)",
             )
         if kind == "name":
             name = str(node.children[0])
