@@ -60,7 +60,10 @@ from eventstl.spec.abstraction import (
     HOLD,
     REACH,
     Abstraction,
+    AfterReach,
+    EveryInstant,
     Proposition,
+    Trigger,
     condition_text,
     spot_ap,
 )
@@ -559,16 +562,15 @@ class _ConflictSearch:
         return any(_crowds(a, b, self.separation) for a in left_disks for b in right_disks)
 
     def _windows_meet(self, left: int, right: int) -> bool:
-        """False when every proposition of both sets is untriggered and each of `left`'s
-        windows [a, b] (s) ends before each of `right`'s begins, or the other way round: the
-        planner never asks for such goals at the same time."""
-        props = [self.props_by_bit[bit] for bit in set_bits(left | right)]
-        if any(prop.trigger is not None for prop in props):
+        """False when the clock alone decides every window of both sets (`Abstraction.span`)
+        and each of `left`'s spans (s) ends before each of `right`'s begins, or the other way
+        round: the planner never asks for such goals at the same time."""
+        left_spans = [self.abstraction.span(self.props_by_bit[bit]) for bit in set_bits(left)]
+        right_spans = [self.abstraction.span(self.props_by_bit[bit]) for bit in set_bits(right)]
+        if None in left_spans or None in right_spans:
             return True
-        left_props = [self.props_by_bit[bit] for bit in set_bits(left)]
-        right_props = [self.props_by_bit[bit] for bit in set_bits(right)]
-        return any(first.a <= second.b and second.a <= first.b
-                   for first in left_props for second in right_props)
+        return any(first[0] <= second[1] and second[0] <= first[1]
+                   for first in left_spans for second in right_spans)
 
     def _crowded_groups(self, disks: list[list[Disk] | None]) -> list[tuple[int, ...]]:
         """Sets of 3..MAX_JOINT_ITEMS components, connected by goal disks of different robots
@@ -656,9 +658,12 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
 
 def _when_it_arises(props: list[Proposition], items: tuple[str, ...]) -> str:
     """When the automaton can ask for these propositions together, from their items' shapes."""
-    triggered = [prop for prop in props if prop.trigger is not None]
-    reach = list(dict.fromkeys(p.item for p in props if p.trigger is None and p.kind == REACH))
-    hold = list(dict.fromkeys(p.item for p in props if p.trigger is None and p.kind != REACH))
+    timed = (type(None), EveryInstant, AfterReach)  # opened by the clock, not by the inputs
+    triggered = [prop for prop in props if not isinstance(prop.trigger, timed)]
+    reach = list(dict.fromkeys(p.item for p in props
+                               if isinstance(p.trigger, timed) and p.kind == REACH))
+    hold = list(dict.fromkeys(p.item for p in props
+                              if isinstance(p.trigger, timed) and p.kind != REACH))
     if triggered:
         triggers = list(dict.fromkeys(_trigger_phrase(prop.trigger) for prop in triggered))
         text = f"this arises if {_join(triggers, 'and')}"
@@ -682,7 +687,7 @@ def _when_it_arises(props: list[Proposition], items: tuple[str, ...]) -> str:
     return "this arises whenever their windows overlap"
 
 
-def _trigger_phrase(trigger: EventExpr | Conj | None) -> str:
+def _trigger_phrase(trigger: Trigger | None) -> str:
     if isinstance(trigger, Conj):
         return f"{condition_text(trigger)} holds"
     if isinstance(trigger, EventRef):
@@ -693,7 +698,7 @@ def _trigger_phrase(trigger: EventExpr | Conj | None) -> str:
 def _trigger_events(props: list[Proposition]) -> tuple[str, ...]:
     names: list[str] = []
     for prop in props:
-        if prop.trigger is not None and not isinstance(prop.trigger, Conj):
+        if isinstance(prop.trigger, (EventRef, EventNot, EventAnd, EventOr)):
             names += _event_names(prop.trigger)
     return tuple(dict.fromkeys(names))
 

@@ -19,6 +19,7 @@ conflict it sequences them by deadline, as the one-product planner does.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 from collections.abc import Callable, Mapping
@@ -35,6 +36,8 @@ from eventstl.spec.abstraction import (
     REACH_MARGIN,
     Abstraction,
     Activation,
+    AfterReach,
+    EveryInstant,
     Proposition,
 )
 from eventstl.spec.ast import (
@@ -60,6 +63,9 @@ GOAL_MARGIN_M = 0.05
 """How far inside a goal disk a robot must get to count as arrived, for travel estimates."""
 CHOICE_CACHE_SIZE = 4096
 """Joint choices remembered per (states, inputs, deadline order); cleared when full."""
+
+TIME_TOLERANCE_S = 1e-9
+"""A tick this close to the end of a patrol's arming interval is inside it (float grid noise)."""
 
 Candidate = tuple[int, int, int, int, float, int]
 """(dst, uncontrollable positive mask, uncontrollable negative mask, required controllable mask,
@@ -93,6 +99,9 @@ def _has_disjunction(formula: Temporal) -> bool:
     if isinstance(formula, Implies):
         return _has_disjunction(formula.body)
     return False
+
+
+_EVENT_EXPRESSIONS = (EventRef, EventNot, EventAnd, EventOr)
 
 
 def _event_condition(expr: EventExpr) -> Callable[[Mapping[str, bool]], bool]:
@@ -239,6 +248,7 @@ class Planner:
         self._dynamic_mask = sum(1 << self._bits[index] for index, prop in enumerate(self._props)
                                  if index not in self._static.indices)
         self._obligations = [Obligations(prop) for prop in self._props]
+        self._reached_now: set[int] = set()  # REACH propositions whose obligation met this tick
         self._triggers = [self._compile_trigger(prop) for prop in self._props]
         self._distance = []
         for automaton in self._automata:
@@ -260,6 +270,12 @@ class Planner:
         self._candidates_by_state: list[dict[int, list[Candidate]]] = [
             {} for _ in self._automata
         ]
+        ends = sorted((span[1], self._bits[index]) for index, prop in enumerate(self._props)
+                      if (span := abstraction.span(prop)) is not None and prop.kind != COND)
+        self._ends = [end for end, _ in ends]
+        self._ended_masks = list(itertools.accumulate((1 << bit for _, bit in ends),
+                                                      lambda mask, bit: mask | bit, initial=0))
+        self._ended = 0
         self._violated: set[int] = set()
         self._missing: set[int] = set()
         self._risky: frozenset[str] = frozenset()
@@ -270,15 +286,25 @@ class Planner:
         """The joint state: one state per component automaton."""
         return tuple(self._state)
 
-    def _compile_trigger(self, prop: Proposition) -> Callable[[Mapping[str, bool], list], bool]:
+    def _compile_trigger(
+        self, prop: Proposition
+    ) -> Callable[[Mapping[str, bool], list, float], bool]:
+        """Whether prop's trigger holds, given the events, the predicates' h and the time (s)."""
         trigger = prop.trigger
         if trigger is None:
-            return lambda events, h: False
+            return lambda events, h, t: False
         if isinstance(trigger, Conj):
             indices = [self._predicate_index(pred) for pred in trigger.preds]
-            return lambda events, h: all(h[i] >= 0.0 for i in indices)
+            return lambda events, h, t: all(h[i] >= 0.0 for i in indices)
+        if isinstance(trigger, EveryInstant):
+            first, last = trigger.a - TIME_TOLERANCE_S, trigger.b + TIME_TOLERANCE_S
+            return lambda events, h, t: first <= t <= last
+        if isinstance(trigger, AfterReach):
+            reach = next(index for index, other in enumerate(self._props)
+                         if other.name == trigger.reach)
+            return lambda events, h, t: reach in self._reached_now
         condition = _event_condition(trigger)
-        return lambda events, h: condition(events)
+        return lambda events, h, t: condition(events)
 
     def _predicate_index(self, predicate) -> int:
         for index, compiled in enumerate(self._predicates):
@@ -317,7 +343,8 @@ class Planner:
         if window is None:
             if prop.trigger is None:
                 return mu and prop.a <= t <= prop.b
-            return mu
+            # A patrol with nothing due is met: it asks nothing until it arms again.
+            return True if isinstance(prop.trigger, EveryInstant) else mu
         return mu and window.start <= t <= window.end
 
     def _valuation(self, events: Mapping[str, bool], h: list[float], t: float) -> int:
@@ -349,11 +376,15 @@ class Planner:
         h_values = self._predicate_values.values(x)
         h = h_values.tolist()
         feedback: list[dict] = []
-        for index in self._tracked:
+        self._reached_now.clear()
+        for index in self._tracked:  # a reach-then-stay's REACH comes before its HOLD
             prop = self._props[index]
-            trigger = self._triggers[index](events, h)
+            trigger = self._triggers[index](events, h, t)
             met = self._met(index, h)
+            was_open = self._obligations[index].is_open
             missed = self._obligations[index].update(t, trigger, met)
+            if was_open and met and not missed and not self._obligations[index].is_open:
+                self._reached_now.add(index)
             if met or not self._obligations[index].is_open:
                 self._missing.discard(index)
             if missed and index not in self._missing and prop.item not in self._disjunctive_items:
@@ -362,6 +393,7 @@ class Planner:
                 feedback.append(self._missed_feedback(t, prop, missed))
         valuation = self._valuation(events, h, t) | self._static.holding(t, h_values)
         self._advance(valuation, t, feedback)
+        self._ended = self._ended_masks[bisect.bisect_left(self._ends, t)]
         if t - self._last_risk_check_t >= RISK_CHECK_PERIOD_S:
             self._last_risk_check_t = t
             feedback.extend(self._event_risks(t, x, events))
@@ -417,7 +449,7 @@ class Planner:
     def _choose(self, valuation: int) -> list[tuple[int, int] | None]:
         """Per component, the (destination, required mask) to aim for (module docstring)."""
         by_deadline = tuple(self._open_reach_bits_by_deadline())
-        key = (self.state, valuation & self._uncontrollable_mask, by_deadline)
+        key = (self.state, valuation & self._uncontrollable_mask, by_deadline, self._ended)
         cached = self._choice_cache.get(key)
         if cached is not None:
             return cached
@@ -447,7 +479,7 @@ class Planner:
         ranked.sort(key=lambda entry: entry[0])
         every_best = 0
         for _, _, options in ranked:
-            every_best |= options[0][2]
+            every_best |= options[0][2] & ~self._ended
         if self._is_compatible(every_best):  # the usual case: no two components conflict
             choice: list[tuple[int, int] | None] = [None] * len(self._automata)
             for _, number, options in ranked:
@@ -465,7 +497,8 @@ class Planner:
         """Greedy joint choice when the components' best edges conflict: each component in
         turn takes its best edge compatible with those taken before. A component left with no
         edge at all (one that cannot wait, such as a hold) is moved to the front and the
-        choice made again, at most once per component, so a goal never crowds out a hold."""
+        choice made again, at most once per component, so a goal never crowds out a hold.
+        Propositions whose every window has ended ask for nothing and conflict with nothing."""
         order = [(number, options) for _, number, options in ranked]
         for _ in range(len(order)):
             choice: list[tuple[int, int] | None] = [None] * len(self._automata)
@@ -473,9 +506,10 @@ class Planner:
             stranded = None
             for position, (number, options) in enumerate(order):
                 for _, dst, required in options:
-                    if not required & ~taken or self._is_compatible(taken | required):
+                    live = required & ~self._ended
+                    if not live & ~taken or self._is_compatible(taken | live):
                         choice[number] = (dst, required)
-                        taken |= required
+                        taken |= live
                         break
                 else:
                     if stranded is None and position > 0:
@@ -559,8 +593,8 @@ class Planner:
         window = self._obligations[index].window()
         if window is not None:
             return window if window.end >= t else None
-        if prop.kind == HOLD:
-            return None
+        if prop.kind == HOLD or isinstance(prop.trigger, EveryInstant):
+            return None  # a patrol with nothing due needs no CBF until it arms again
         # A required REACH proposition with nothing open keeps mu holding for one more window.
         return Window(t_int=t, start=t + prop.a, end=t + prop.b)
 
@@ -605,8 +639,8 @@ class Planner:
 
             def opens(index: int, sensed=sensed) -> bool:
                 trigger = self._triggers[index]
-                return (not isinstance(self._props[index].trigger, Conj)
-                        and trigger(sensed, []) and not trigger(events, []))
+                return (isinstance(self._props[index].trigger, _EVENT_EXPRESSIONS)
+                        and trigger(sensed, [], t) and not trigger(events, [], t))
 
             for robot, robot_goals in self._goals(t, opens).items():
                 if len(robot_goals) == len(open_goals.get(robot, ())):

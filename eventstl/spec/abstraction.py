@@ -8,6 +8,9 @@ The rules, item by item (`p`, `q` are propositions, `e` an event expression):
     F[a,b] phi          -> F p             p: REACH, the conjunction phi
     G[a,b] (m1 & m2)    -> (G p1 & G p2)   one HOLD per predicate, so each separation is its own
     phi1 U[a,b] phi2    -> (p1 U p2)       p1: HOLD for phi1, p2: REACH for phi2
+    G[a,b] F[c,d] phi   -> G F p           p: REACH on [c,d] armed at every instant of [a,b]
+    F[a,b] G[c,d] phi   -> (F p & G q)     p: REACH on [a+c, b+c]; q: HOLD on [0, d-c] from the
+                                           instant p is met (one q per predicate, as for G)
     G(e -> psi)         -> G(e -> psi')    events stay events
     G(phi -> psi)       -> G(c -> psi')    c: COND for phi (see below)
     psi1 & psi2, psi1 | psi2 -> & and |
@@ -16,6 +19,11 @@ A proposition is named after its item when the item makes exactly one (`reach1`,
 `ITEM_1`, `ITEM_2`, ... in order of appearance otherwise (`apart_1` .. `apart_6`). Propositions
 inside `G(cond -> ...)` carry `trigger=cond` (the innermost one when nested: it is that
 antecedent's onset which starts their window).
+
+The nested forms are planned with per-instant obligations (`base_station/obligations.py`):
+the patrol's REACH is armed at every instant s of [a,b] and due by s+d, like a trigger held on
+(`EveryInstant`); the reach-then-stay's HOLD starts when its REACH is first met, at the instant
+r = t+c of the t in [a,b] the run picked (`AfterReach`), and lasts until r-c+d.
 
 COND propositions are predicate antecedents. They are read, not steered: the planner evaluates
 them like events (true iff every predicate holds now, no window) and no CBF ever targets them,
@@ -31,6 +39,7 @@ from dataclasses import dataclass
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     Conj,
     EventAnd,
@@ -39,6 +48,7 @@ from eventstl.spec.ast import (
     EventOr,
     EventRef,
     Eventually,
+    EventuallyAlways,
     Implies,
     Item,
     Mission,
@@ -62,12 +72,33 @@ little odometry drift would undo it. The monitor still judges h >= 0."""
 
 
 @dataclass(frozen=True)
+class EveryInstant:
+    """The trigger of a patrol's REACH (`G[a,b] F[c,d] phi`): every instant of [a, b] (s)."""
+
+    a: float
+    b: float
+
+
+@dataclass(frozen=True)
+class AfterReach:
+    """The trigger of the HOLD of `F[a,b] G[c,d] phi`: the instant REACH proposition `reach`
+    of the same item is first met."""
+
+    reach: str
+
+
+Trigger = EventExpr | Conj | EveryInstant | AfterReach
+"""What opens a proposition's obligations; None (no trigger) opens one at t = 0."""
+
+
+@dataclass(frozen=True)
 class Proposition:
     """A controllable proposition pi_{mu,[a,b]} of the abstract LTL formula.
 
     `predicates` index `Abstraction.predicates` and are conjoined. `a`, `b` (s) are relative to
     the activation time t_int: the item's start (0) for top-level items, the trigger's onset for
-    items under `G(cond -> ...)`. `trigger` is that antecedent, None for top-level items.
+    items under `G(cond -> ...)` and for nested forms (`EveryInstant`, `AfterReach`). `trigger`
+    is that antecedent, None for top-level items.
     """
 
     name: str
@@ -77,7 +108,7 @@ class Proposition:
     b: float
     predicates: tuple[int, ...]
     robots: tuple[str, ...]
-    trigger: EventExpr | Conj | None
+    trigger: Trigger | None
 
 
 @dataclass(frozen=True)
@@ -124,6 +155,20 @@ class Abstraction:
                 return prop
         raise KeyError(name)
 
+    def span(self, prop: Proposition) -> tuple[float, float] | None:
+        """The mission-time interval (s) that holds every window of `prop` when the clock alone
+        decides them: [a, b] untriggered, and the nested forms' bounds; None when an event or
+        a condition opens them."""
+        trigger = prop.trigger
+        if trigger is None:
+            return prop.a, prop.b
+        if isinstance(trigger, EveryInstant):
+            return trigger.a + prop.a, trigger.b + prop.b
+        if isinstance(trigger, AfterReach):
+            reach = self.proposition(trigger.reach)
+            return reach.a + prop.a, reach.b + prop.b
+        return None
+
     def item_propositions(self, item: str) -> tuple[Proposition, ...]:
         return tuple(prop for prop in self.propositions if prop.item == item)
 
@@ -168,10 +213,15 @@ def spot_ap(name: str) -> str:
     return f'"{name}"'
 
 
-def condition_text(condition: EventExpr | Conj) -> str:
-    """A trigger as readable text: the event expression, or the predicates joined by `&`."""
+def condition_text(condition: Trigger) -> str:
+    """A trigger as readable text: the event expression, the predicates joined by `&`, or the
+    time a nested form's obligations open."""
     if isinstance(condition, Conj):
         return " & ".join(pred.text for pred in condition.preds)
+    if isinstance(condition, EveryInstant):
+        return f"each instant of [{condition.a:g}, {condition.b:g}] s"
+    if isinstance(condition, AfterReach):
+        return f"{condition.reach} is met"
     return _event_ltl(condition, quote=False)
 
 
@@ -199,6 +249,10 @@ def _count_propositions(formula: Temporal) -> int:
         return len(formula.phi.preds)
     if isinstance(formula, Until):
         return 2
+    if isinstance(formula, AlwaysEventually):
+        return 1
+    if isinstance(formula, EventuallyAlways):
+        return 1 + len(formula.phi.preds)
     if isinstance(formula, Implies):
         own = 1 if isinstance(formula.cond, Conj) else 0
         return own + _count_propositions(formula.body)
@@ -240,6 +294,10 @@ class _Builder:
         return self._formula(item.formula, trigger=None)
 
     def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None) -> str:
+        if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
+            if trigger is not None:
+                raise TypeError(f"nested windows under a condition are not planned: {formula!r}")
+            return self._nested(formula)
         if isinstance(formula, Eventually):
             name = self._add(REACH, formula.phi.preds, formula.a, formula.b, trigger)
             return f"F {name}"
@@ -267,13 +325,24 @@ class _Builder:
             return f"({left} {operator} {right})"
         raise TypeError(f"not a temporal formula: {formula!r}")
 
+    def _nested(self, formula: AlwaysEventually | EventuallyAlways) -> str:
+        if isinstance(formula, AlwaysEventually):
+            every = EveryInstant(formula.a, formula.b)
+            return f"G F {self._add(REACH, formula.phi.preds, formula.c, formula.d, every)}"
+        reach = self._add(REACH, formula.phi.preds, formula.a + formula.c,
+                          formula.b + formula.c, None)
+        after = AfterReach(self.propositions[-1].name)
+        holds = [self._add(HOLD, (pred,), 0.0, formula.d - formula.c, after)
+                 for pred in formula.phi.preds]
+        return "(" + " & ".join([f"F {reach}"] + [f"G {hold}" for hold in holds]) + ")"
+
     def _add(
         self,
         kind: str,
         preds: tuple[Predicate, ...],
         a: float,
         b: float,
-        trigger: EventExpr | Conj | None,
+        trigger: Trigger | None,
     ) -> str:
         indices = tuple(self._predicate(pred) for pred in preds)
         mentioned = {robot for index in indices for robot in self.compiled[index].robots}
@@ -298,9 +367,11 @@ def _spec_hash(
     compiled: list[CompiledPredicate],
     events: tuple[str, ...],
 ) -> str:
-    def trigger_data(trigger: EventExpr | Conj | None) -> object:
+    def trigger_data(trigger: Trigger | None) -> object:
         if isinstance(trigger, Conj):
             return [repr(_predicate_key(pred)) for pred in trigger.preds]
+        if isinstance(trigger, (EveryInstant, AfterReach)):
+            return repr(trigger)
         return None if trigger is None else _event_ltl(trigger)
 
     data = {
