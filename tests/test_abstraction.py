@@ -9,7 +9,15 @@ import spot
 from hypothesis import given
 from hypothesis import strategies as st
 
-from eventstl.spec.abstraction import COND, HOLD, REACH, abstract, spot_ap
+from eventstl.spec.abstraction import (
+    COND,
+    HOLD,
+    REACH,
+    AfterReach,
+    EveryInstant,
+    abstract,
+    spot_ap,
+)
 from eventstl.spec.ast import Conj, EventAnd, EventNot, EventRef
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission, parse_mission_text
@@ -165,3 +173,30 @@ def test_spot_reads_every_identifier_as_that_proposition(name: str) -> None:
     formula = spot.formula(spot_ap(name))
     assert formula.kind() == spot.op_ap
     assert formula.ap_name() == name
+
+
+def test_a_patrol_is_one_reach_armed_at_every_instant_of_its_window() -> None:
+    abstraction = abstract(mission("patrol: G[0,40] F[2,12] dist(r1, [1.5, 0]) < 0.3"))
+    assert summary(abstraction) == [("patrol", "patrol", REACH, 2.0, 12.0, ("r1",))]
+    assert abstraction.propositions[0].trigger == EveryInstant(0.0, 40.0)
+    assert abstraction.ltl == "G F patrol"
+    assert abstraction.span(abstraction.propositions[0]) == (2.0, 52.0)
+
+
+def test_reach_then_stay_is_a_reach_and_one_hold_per_predicate_started_by_it() -> None:
+    abstraction = abstract(mission("dock: F[0,15] G[1,10] (r1.x > 1 & r1.y < 2)"))
+    assert summary(abstraction) == [
+        ("dock_1", "dock", REACH, 1.0, 16.0, ("r1",)),
+        ("dock_2", "dock", HOLD, 0.0, 9.0, ("r1",)),
+        ("dock_3", "dock", HOLD, 0.0, 9.0, ("r1",)),
+    ]
+    assert {p.trigger for p in abstraction.propositions[1:]} == {AfterReach("dock_1")}
+    assert abstraction.ltl == "(F dock_1 & G dock_2 & G dock_3)"
+    assert abstraction.span(abstraction.propositions[1]) == (1.0, 25.0)
+    assert spot.formula(abstraction.ltl).is_ltl_formula()
+
+
+def test_eventually_of_alternatives_is_a_disjunction_of_reaches() -> None:
+    abstraction = abstract(mission("either: F[0,15] (r1.x > 1 | r2.x > 1)"))
+    assert abstraction.ltl == "(F either_1 | F either_2)"
+    assert [p.robots for p in abstraction.propositions] == [("r1",), ("r2",)]

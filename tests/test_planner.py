@@ -259,3 +259,79 @@ def test_a_met_reaction_keeps_its_plan_while_the_event_stays_on(planner_for) -> 
     plans = [planner.step(4.0 + 0.1 * step, at_exit, {"alarm": True}) for step in range(30)]
     assert all("psi3" in props_of(plan, "r1") for plan in plans), "r1 is held at the exit"
     assert len({plan.seq for plan in plans}) <= 2, "no new plan every tick"
+
+
+# --- nested windows ---------------------------------------------------------------------
+
+NESTED_MISSION = (
+    "name: nested\nrobots:\n"
+    "  r1: {{model: holonomic, start: [0, 0, 0], max_speed: [1, 1, 1]}}\n"
+    "spec: |\n  {item}\n"
+)
+
+
+def run(planner, mission, poses: list[tuple[float, tuple[float, float]]], until_s: float):
+    """Step the planner at 10 Hz to `until_s`, r1 at the last pose whose time has come."""
+    plans = []
+    for step in range(round(until_s * 10) + 1):
+        t = round(0.1 * step, 1)
+        x, y = [pose for start, pose in poses if start <= t][-1]
+        plans.append(planner.step(t, state_of(mission, r1=(x, y, 0.0)), {}))
+    return plans
+
+
+def test_a_patrol_arms_when_the_robot_leaves_and_asks_nothing_after_its_window(
+        planner_for) -> None:
+    mission = parse_mission_text(NESTED_MISSION.format(
+        item="patrol: G[0,20] F[0,5] dist(r1, [0, 0]) < 0.5"))
+    planner = planner_for(mission, disk_oracle)
+    plans = run(planner, mission, [(0.0, (0.0, 0.0)), (3.0, (3.0, 0.0)), (9.0, (0.0, 0.0)),
+                                   (12.0, (3.0, 0.0))], 40.0)
+    at = {plan.t: plan for plan in plans}
+    assert "patrol" not in props_of(at[2.0], "r1"), "at the goal nothing is due"
+    reach = next(a for a in at[3.0].active if a.prop == "patrol")
+    assert (reach.t_int, reach.a, reach.b) == (3.0, 0.0, 5.0), "armed at 3, due by 8"
+    missed = [(plan.t, record) for plan in plans for record in plan.feedback
+              if record["kind"] == "deadline_missed"]
+    assert [t for t, _ in missed] == [8.1, 17.1], "one report per run of missed instants"
+    assert "opened at t = 3.0 s passed its deadline (+5 s)" in missed[0][1]["message"]
+    assert "patrol" in props_of(at[19.0], "r1")
+    assert all("patrol" not in props_of(at[t], "r1") for t in (25.1, 30.0, 40.0)), \
+        "armed last at 20, due by 25: then the robot is free"
+
+
+def test_reach_then_stay_holds_from_the_instant_it_arrives(planner_for) -> None:
+    mission = parse_mission_text(NESTED_MISSION.format(
+        item="dock: F[0,10] G[0,4] dist(r1, [2, 0]) < 0.5"))
+    planner = planner_for(mission, disk_oracle)
+    plans = run(planner, mission, [(0.0, (0.0, 0.0)), (3.0, (2.0, 0.0))], 12.0)
+    at = {plan.t: plan for plan in plans}
+    assert props_of(at[1.0], "r1") == {"dock_1"}, "no hold before the robot arrives"
+    hold = next(a for a in at[3.0].active if a.prop == "dock_2")
+    assert (hold.t_int, hold.a, hold.b) == (3.0, 0.0, 4.0), "held over [3, 7]"
+    assert "dock_2" in props_of(at[6.9], "r1")
+    assert props_of(at[7.2], "r1") == set(), "the stay is over"
+    assert not any(plan.feedback for plan in plans)
+
+
+def test_leaving_during_the_stay_violates_it(planner_for) -> None:
+    mission = parse_mission_text(NESTED_MISSION.format(
+        item="dock: F[0,10] G[0,4] dist(r1, [2, 0]) < 0.5"))
+    planner = planner_for(mission, disk_oracle)
+    plans = run(planner, mission, [(0.0, (2.0, 0.0)), (2.0, (0.0, 0.0))], 6.0)
+    kinds = [(plan.t, record["kind"]) for plan in plans for record in plan.feedback]
+    assert kinds == [(2.0, "spec_violated")]
+
+
+def test_a_hold_whose_window_has_ended_does_not_block_a_later_goal(planner_for) -> None:
+    mission = parse_mission_text(
+        "name: later\nrobots:\n"
+        "  r1: {model: holonomic, start: [-1, -1, 0], max_speed: [1, 1, 1]}\n"
+        "spec: |\n  dock: G[0,25] dist(r1, [-1, -1]) < 0.3\n"
+        "  later: F[26,40] dist(r1, [1.5, -1.5]) < 0.3\n"
+    )
+    planner = planner_for(mission, disk_oracle)
+    x = state_of(mission)
+    assert "dock" in props_of(planner.step(0.0, x, {}), "r1")
+    assert "later" not in props_of(planner.step(20.0, x, {}), "r1")
+    assert props_of(planner.step(25.5, x, {}), "r1") == {"later"}

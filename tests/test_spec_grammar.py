@@ -9,6 +9,7 @@ import pytest
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     BinOp,
     Call,
@@ -19,6 +20,7 @@ from eventstl.spec.ast import (
     EventOr,
     EventRef,
     Eventually,
+    EventuallyAlways,
     Implies,
     Neg,
     Num,
@@ -125,6 +127,52 @@ def test_a_parenthesised_conjunction_of_temporal_formulas_is_not_mistaken_for_co
     assert isinstance(formula_.right.right, Always)
     line, col, message = error("F[0,1] r1.x < 1 & (r1.y < 2 & r2.x < 3)")
     assert (line, col) == (1, 19) and "F, G and U bind tighter than '&'" in message
+
+
+def test_patrol_and_reach_then_stay_keep_both_intervals():
+    patrol = formula("G[0,40] F[0,12] dist(r1, [1.5, 0]) < 0.3")
+    assert isinstance(patrol, AlwaysEventually)
+    assert (patrol.a, patrol.b, patrol.c, patrol.d, patrol.pos) == (0, 40, 0, 12, Pos(1, 1))
+    assert conj_shape(patrol.phi) == [(Dist(RobotPos("r1"), Point(1.5, 0.0)), "<", Num(0.3),
+                                       False)]
+    stay = formula("F[2,5] G[1, 4] (r1.x < 1 & r1.y < 2)")
+    assert isinstance(stay, EventuallyAlways)
+    assert (stay.a, stay.b, stay.c, stay.d) == (2, 5, 1, 4)
+    assert conj_shape(stay.phi) == [(X1, "<", Num(1.0), False), (Y1, "<", Num(2.0), False)]
+    assert formula("F[0,5] G r1.x < 1").d == math.inf
+    assert formula("G F[0,3] r1.x < 1").b == math.inf
+    assert formula("G[0,9] (F[0,3] (r1.x < 1))").d == 3  # parentheses change nothing
+    both = formula("G[0,9] F[0,3] r1.x < 1 & F[0,5] G[0,1] r2.x > 0")
+    assert isinstance(both.left, AlwaysEventually) and isinstance(both.right, EventuallyAlways)
+
+
+def test_eventually_distributes_over_disjunction_in_order():
+    either = formula("F[0,15] (r1.x < 1 | r1.y < 2)")
+    assert isinstance(either, Or)
+    assert [conj_shape(side.phi) for side in (either.left, either.right)] == [
+        [(X1, "<", Num(1.0), False)], [(Y1, "<", Num(2.0), False)]]
+    assert all((side.a, side.b) == (0, 15) for side in (either.left, either.right))
+    normal = formula("F[0,1] ((r1.x < 1 | r1.y < 2) & r2.x > 0)")
+    assert [conj_shape(side.phi) for side in (normal.left, normal.right)] == [
+        [(X1, "<", Num(1.0), False), (X2, ">", Num(0.0), False)],
+        [(Y1, "<", Num(2.0), False), (X2, ">", Num(0.0), False)]]
+
+
+def test_too_many_alternatives_are_an_error_at_the_formula():
+    text = "F[0,1] (" + " & ".join(f"(r1.x < {k} | r1.y < {k})" for k in range(5)) + ")"
+    line, col, message = error(text)
+    assert (line, col) == (1, 8) and "more than 16 alternatives" in message
+    assert len(spec(text.replace(" & (r1.x < 4 | r1.y < 4)", "")).items) == 1  # 16 is fine
+
+
+def test_a_disjunctive_state_condition_is_one_implication_per_alternative():
+    split = formula("G(r1.x < 1 | r1.y < 2 -> F[0,3] r2.x > 0)")
+    assert isinstance(split, And)
+    assert [conj_shape(side.cond) for side in (split.left, split.right)] == [
+        [(X1, "<", Num(1.0), False)], [(Y1, "<", Num(2.0), False)]]
+    assert split.left.body == split.right.body
+    events = formula("G(alarm | door -> F[0,3] r2.x > 0)")  # events keep their own |
+    assert isinstance(events, Implies) and isinstance(events.cond, EventOr)
 
 
 def test_implication_with_event_conditions():
@@ -298,7 +346,16 @@ ERRORS = [
         22,
         "at most 2 nested G(cond -> ...) levels",
     ),
-    ("F[0,1] (G[0,1] r1.x < 1)", 1, 9, "temporal operators cannot be nested after 'F[0,1]'"),
+    ("F[0,1] (F[0,1] r1.x < 1)", 1, 9, "temporal operators cannot be nested after 'F[0,1]'"),
+    ("G[0,1] G[0,1] r1.x < 1", 1, 8, "the nestings supported are G[a,b] F[c,d] phi and"),
+    ("G[0,9] F[0,1] G[0,1] r1.x < 1", 1, 15, "temporal operators nest at most two deep"),
+    ("F[0,9] G[0,1] (F[0,1] r1.x < 1)", 1, 15, "nest at most two deep"),
+    ("G(alarm -> G[0,9] F[0,1] r1.x < 1)", 1, 12, "supported at the top of an item only"),
+    ("G(alarm -> F[0,9] G r1.x < 1)", 1, 12, "'F[0,9]' over another temporal operator"),
+    ("G[0,9] F[0,1] (r1.x < 1 | r1.y < 1)", 1, 16, "'|' cannot join comparisons after 'G[0,9]"),
+    ("G[0,9] F[0,1] r1.x < 1 & r1.y < 1", 1, 26, "F, G and U bind tighter than '&'"),
+    ("G[0,9] F[3,1] r1.x < 1", 1, 9, "interval [3,1] is empty"),
+    ("(r1.x < 1 | r1.y < 1) U[0,1] r2.x < 1", 1, 2, "'|' cannot join comparisons before"),
     ("F[0,1] r1.x < 1 U[0,1] r1.y < 1", 1, 1, "temporal operators cannot be nested before"),
     ("G(F[0,1] r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "temporal operators cannot be nested"),
     ("G(alarm & r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "either events (alarm & !door) or"),

@@ -267,7 +267,7 @@ class Planner:
         self._disjunctive_items = frozenset(
             item.name for item in mission.spec.items if _has_disjunction(item.formula)
         )
-        self._candidates_by_state: list[dict[int, list[Candidate]]] = [
+        self._candidates_by_state: list[dict[tuple[int, int], list[Candidate]]] = [
             {} for _ in self._automata
         ]
         ends = sorted((span[1], self._bits[index]) for index, prop in enumerate(self._props)
@@ -385,12 +385,13 @@ class Planner:
             missed = self._obligations[index].update(t, trigger, met)
             if was_open and met and not missed and not self._obligations[index].is_open:
                 self._reached_now.add(index)
-            if met or not self._obligations[index].is_open:
-                self._missing.discard(index)
             if missed and index not in self._missing and prop.item not in self._disjunctive_items:
-                # One record per run of missed instants, not one per tick of a held trigger.
+                # One record per run of missed instants, not one per tick of a held trigger
+                # (nor one more for the run's last instants, missed as it ends).
                 self._missing.add(index)
                 feedback.append(self._missed_feedback(t, prop, missed))
+            if met or not self._obligations[index].is_open:
+                self._missing.discard(index)
         valuation = self._valuation(events, h, t) | self._static.holding(t, h_values)
         self._advance(valuation, t, feedback)
         self._ended = self._ended_masks[bisect.bisect_left(self._ends, t)]
@@ -521,9 +522,10 @@ class Planner:
 
     def _candidates(self, number: int, state: int) -> list[Candidate]:
         """The cubes out of component `number`'s `state` whose required propositions can hold
-        together (see `Candidate`); built at the first visit of each state."""
+        together (see `Candidate`), those whose windows have all ended aside; built at the
+        first visit of each state with each set of ended propositions."""
         by_state = self._candidates_by_state[number]
-        cached = by_state.get(state)
+        cached = by_state.get((state, self._ended))
         if cached is None:
             uncontrollable = ~self._controllable_mask
             distance = self._distance[number]
@@ -531,11 +533,11 @@ class Planner:
             for edge in self._automata[number].edges_from(state):
                 for positive, negative in edge.cubes:
                     required = positive & self._controllable_mask
-                    if self._is_compatible(required):
+                    if self._is_compatible(required & ~self._ended):
                         cached.append((edge.dst, positive & uncontrollable,
                                        negative & uncontrollable, required,
                                        1 + distance[edge.dst], required.bit_count()))
-            by_state[state] = cached
+            by_state[(state, self._ended)] = cached
         return cached
 
     def _open_reach_bits_by_deadline(self) -> list[int]:
