@@ -39,6 +39,7 @@ from eventstl.spec.abstraction import (
     AfterReach,
     EveryInstant,
     Proposition,
+    predicate_key,
 )
 from eventstl.spec.ast import (
     And,
@@ -51,6 +52,7 @@ from eventstl.spec.ast import (
     Implies,
     Mission,
     Or,
+    Predicate,
     Temporal,
 )
 from eventstl.spec.predicates import Disk, PredicateValues
@@ -306,9 +308,12 @@ class Planner:
         condition = _event_condition(trigger)
         return lambda events, h, t: condition(events)
 
-    def _predicate_index(self, predicate) -> int:
+    def _predicate_index(self, predicate: Predicate) -> int:
+        """The abstraction's index of `predicate`: the same h(x) written anywhere else counts
+        (the abstraction keeps one copy)."""
+        key = predicate_key(predicate)
         for index, compiled in enumerate(self._predicates):
-            if compiled.predicate == predicate:
+            if predicate_key(compiled.predicate) == key:
                 return index
         raise KeyError(predicate.text)
 

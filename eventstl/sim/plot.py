@@ -25,6 +25,7 @@ from matplotlib.patches import Circle
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     Conj,
     EventAnd,
@@ -33,6 +34,7 @@ from eventstl.spec.ast import (
     EventOr,
     EventRef,
     Eventually,
+    EventuallyAlways,
     Implies,
     Item,
     Mission,
@@ -355,6 +357,8 @@ def _spec_windows(
     end = float(trace.times_s[-1])
     if isinstance(formula, (Eventually, Always, Until)):
         return [(span[0] + formula.a, min(span[1] + formula.b, end))]
+    if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
+        return [(span[0] + formula.a + formula.c, min(span[1] + formula.b + formula.d, end))]
     if isinstance(formula, (And, Or)):
         return _spec_windows(formula.left, mission, trace, span) + _spec_windows(
             formula.right, mission, trace, span

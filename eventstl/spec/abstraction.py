@@ -237,7 +237,7 @@ def _event_ltl(expr: EventExpr, quote: bool = True) -> str:
     raise TypeError(f"not an event expression: {expr!r}")
 
 
-def _predicate_key(pred: Predicate) -> tuple[object, ...]:
+def predicate_key(pred: Predicate) -> tuple[object, ...]:
     """What makes two predicates the same h(x): not where they were written."""
     return (pred.lhs, pred.op, pred.rhs, pred.negated)
 
@@ -354,7 +354,7 @@ class _Builder:
         return spot_ap(name)
 
     def _predicate(self, pred: Predicate) -> int:
-        key = _predicate_key(pred)
+        key = predicate_key(pred)
         if key not in self._predicate_index:
             self._predicate_index[key] = len(self.compiled)
             self.compiled.append(compile_predicate(pred, self.mission.robot_names))
@@ -369,7 +369,7 @@ def _spec_hash(
 ) -> str:
     def trigger_data(trigger: Trigger | None) -> object:
         if isinstance(trigger, Conj):
-            return [repr(_predicate_key(pred)) for pred in trigger.preds]
+            return [repr(predicate_key(pred)) for pred in trigger.preds]
         if isinstance(trigger, (EveryInstant, AfterReach)):
             return repr(trigger)
         return None if trigger is None else _event_ltl(trigger)
@@ -384,7 +384,7 @@ def _spec_hash(
                 p.kind,
                 repr(p.a),
                 repr(p.b),
-                [repr(_predicate_key(compiled[i].predicate)) for i in p.predicates],
+                [repr(predicate_key(compiled[i].predicate)) for i in p.predicates],
                 list(p.robots),
                 trigger_data(p.trigger),
             ]

@@ -2,12 +2,20 @@
 
 The spec language (README.md, "The spec language"):
 
-    psi   := G[a,b] phi | F[a,b] phi | phi U[a,b] phi | G phi
+    psi   := F[a,b] phi | G[a,b] body | body U[a,b] body | G body
+           | G[a,b] F[c,d] body | F[a,b] G[c,d] body
            | G(cond -> psi) | psi & psi | psi | psi | (psi)
-    cond  := alpha | phi
+    body  := pred | !pred | separated(MEMBERS, d) | separated(d) | (conj)
+    conj  := body | conj & conj
+    phi   := body | (alts)
+    alts  := conj | alts | alts | alts & alts | (alts)
+    cond  := alpha | alts
     alpha := EVENT | !alpha | alpha & alpha | alpha | alpha | (alpha)
-    phi   := pred | !pred | phi & phi | (phi) | separated(MEMBERS, d) | separated(d)
     pred  := expr (< | <= | > | >=) expr
+
+F, G and U bind tighter than & and |. `F[a,b] (p | q)` becomes `F[a,b] p | F[a,b] q` and
+`G(p | q -> psi)` becomes `G(p -> psi) & G(q -> psi)` (both exact, robustness included), so
+every later stage sees conjunctions only.
 
 `separated(r1, r2, team_a, 0.3)` stands for `dist(a, b) > 0.3` for every pair a < b of the
 listed robots and groups' robots (in that order; every robot of the mission when only the
@@ -19,7 +27,8 @@ parentheses and arithmetic count towards the nesting limit.
 One item per line; `#` starts a comment; blank lines are skipped. `name: formula` names an
 item; the k-th item (counting every item, named or not) is called `psik` when it has no
 name, so in `reach: ...` / `G(alarm -> ...)` the second item is `psi2`. At most two
-implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused.
+implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused
+but for the two nested forms, at the top of an item only.
 Interval bounds are non-negative number literals (seconds) with a <= b; `G phi` without an
 interval means [0, inf).
 
