@@ -335,3 +335,35 @@ def test_components_find_what_the_one_automaton_finds(spec: str, tmp_path: Path)
     components = feedback_for(spec, tmp_path / "components")
     monolithic = feedback_for(spec, tmp_path / "monolithic", monolithic=True)
     assert findings(components) == findings(monolithic)
+
+
+# --- the nested forms ------------------------------------------------------------------------
+
+
+def test_patrols_too_far_apart_are_late_and_sequenced_not_unrealizable(tmp_path: Path) -> None:
+    feedback = feedback_for("""
+        east: G[0,20] F[0,4] dist(r1, [1.5, 0]) < 0.3
+        west: G[0,20] F[0,4] dist(r1, [-1.5, 0]) < 0.3
+    """, tmp_path)
+    late = {entry.items[0]: entry.message for entry in of_kind(feedback, "timing")}
+    assert set(late) == {"east", "west"}
+    assert "needs at least 6.0 s" in late["east"] and "after each instant of [0, 20] s" in \
+        late["east"]
+    (conflict,) = of_kind(feedback, "conflict")
+    assert "meeting them one after the other avoids it" in conflict.message
+    (realizable,) = of_kind(feedback, "realizability")
+    assert realizable.severity == "info"
+
+
+def test_a_stay_that_ends_before_a_later_goal_does_not_conflict_with_it(tmp_path: Path) -> None:
+    apart = feedback_for("""
+        dock: F[0,10] G[0,5] dist(r1, [-1, -1]) < 0.3
+        later: F[16,30] dist(r1, [1.5, -1.5]) < 0.3
+    """, tmp_path)
+    assert of_kind(apart, "conflict") == []
+    overlapping = feedback_for("""
+        dock: F[0,10] G[0,5] dist(r1, [-1, -1]) < 0.3
+        later: F[14,30] dist(r1, [1.5, -1.5]) < 0.3
+    """, tmp_path)
+    (conflict,) = of_kind(overlapping, "conflict")
+    assert conflict.items == ("dock", "later")
