@@ -272,8 +272,11 @@ class Planner:
         self._candidates_by_state: list[dict[tuple[int, int], list[Candidate]]] = [
             {} for _ in self._automata
         ]
+        # Holds and patrols whose every window is past ask for nothing (a missed REACH is
+        # still pursued, late): they are set aside when choosing, see `_ended`.
         ends = sorted((span[1], self._bits[index]) for index, prop in enumerate(self._props)
-                      if (span := abstraction.span(prop)) is not None and prop.kind != COND)
+                      if (span := abstraction.span(prop)) is not None
+                      and (prop.kind == HOLD or isinstance(prop.trigger, EveryInstant)))
         self._ends = [end for end, _ in ends]
         self._ended_masks = list(itertools.accumulate((1 << bit for _, bit in ends),
                                                       lambda mask, bit: mask | bit, initial=0))
@@ -504,7 +507,8 @@ class Planner:
         turn takes its best edge compatible with those taken before. A component left with no
         edge at all (one that cannot wait, such as a hold) is moved to the front and the
         choice made again, at most once per component, so a goal never crowds out a hold.
-        Propositions whose every window has ended ask for nothing and conflict with nothing."""
+        Holds and patrols whose every window has ended ask for nothing and conflict with
+        nothing."""
         order = [(number, options) for _, number, options in ranked]
         for _ in range(len(order)):
             choice: list[tuple[int, int] | None] = [None] * len(self._automata)
