@@ -251,6 +251,10 @@ class Planner:
                                  if index not in self._static.indices)
         self._obligations = [Obligations(prop) for prop in self._props]
         self._reached_now: set[int] = set()  # REACH propositions whose obligation met this tick
+        index_of = {prop.name: index for index, prop in enumerate(self._props)}
+        self._trigger_source = {index: index_of[prop.trigger.reach]
+                                for index, prop in enumerate(self._props)
+                                if isinstance(prop.trigger, AfterReach)}
         self._triggers = [self._compile_trigger(prop) for prop in self._props]
         self._distance = []
         for automaton in self._automata:
@@ -274,12 +278,13 @@ class Planner:
         ]
         # Holds and patrols whose every window is past ask for nothing (a missed REACH is
         # still pursued, late): they are set aside when choosing, see `_ended`.
-        ends = sorted((span[1], self._bits[index]) for index, prop in enumerate(self._props)
-                      if (span := abstraction.span(prop)) is not None
-                      and (prop.kind == HOLD or isinstance(prop.trigger, EveryInstant)))
+        ends = sorted((prop.b, self._bits[index]) for index, prop in enumerate(self._props)
+                      if prop.kind == HOLD and prop.trigger is None)
         self._ends = [end for end, _ in ends]
         self._ended_masks = list(itertools.accumulate((1 << bit for _, bit in ends),
                                                       lambda mask, bit: mask | bit, initial=0))
+        self._nested = [index for index, prop in enumerate(self._props)
+                        if isinstance(prop.trigger, (EveryInstant, AfterReach))]
         self._ended = 0
         self._violated: set[int] = set()
         self._missing: set[int] = set()
@@ -305,8 +310,7 @@ class Planner:
             first, last = trigger.a - TIME_TOLERANCE_S, trigger.b + TIME_TOLERANCE_S
             return lambda events, h, t: first <= t <= last
         if isinstance(trigger, AfterReach):
-            reach = next(index for index, other in enumerate(self._props)
-                         if other.name == trigger.reach)
+            reach = self._trigger_source[self._props.index(prop)]
             return lambda events, h, t: reach in self._reached_now
         condition = _event_condition(trigger)
         return lambda events, h, t: condition(events)
@@ -370,6 +374,18 @@ class Planner:
                 mask |= 1 << self._bits[index]
         return mask
 
+    def _nested_done(self, index: int, t: float) -> bool:
+        """Whether a nested form's proposition can never be due again: a patrol past its
+        arming interval with nothing open; a stay whose REACH is closed (met or missed) and
+        whose hold, if it was armed, has ended."""
+        prop = self._props[index]
+        if self._obligations[index].is_open:
+            return False
+        trigger = prop.trigger
+        if isinstance(trigger, EveryInstant):
+            return t > trigger.b + TIME_TOLERANCE_S
+        return not self._obligations[self._trigger_source[index]].is_open
+
     def _is_compatible(self, required: int) -> bool:
         cached = self._compatible_cache.get(required)
         if cached is None:
@@ -403,6 +419,9 @@ class Planner:
         valuation = self._valuation(events, h, t) | self._static.holding(t, h_values)
         self._advance(valuation, t, feedback)
         self._ended = self._ended_masks[bisect.bisect_left(self._ends, t)]
+        for index in self._nested:
+            if self._nested_done(index, t):
+                self._ended |= 1 << self._bits[index]
         if t - self._last_risk_check_t >= RISK_CHECK_PERIOD_S:
             self._last_risk_check_t = t
             feedback.extend(self._event_risks(t, x, events))
