@@ -335,3 +335,14 @@ def test_a_hold_whose_window_has_ended_does_not_block_a_later_goal(planner_for) 
     assert "dock" in props_of(planner.step(0.0, x, {}), "r1")
     assert "later" not in props_of(planner.step(20.0, x, {}), "r1")
     assert props_of(planner.step(25.5, x, {}), "r1") == {"later"}
+
+
+def test_a_goal_waits_for_a_stay_only_while_it_lasts(planner_for) -> None:
+    mission = parse_mission_text(NESTED_MISSION.format(
+        item="dock: F[0,10] G[0,4] dist(r1, [2, 0]) < 0.5\n"
+             "  other: F[0,30] dist(r1, [-2, 0]) < 0.5"))
+    planner = planner_for(mission, disk_oracle)
+    plans = run(planner, mission, [(0.0, (0.0, 0.0)), (3.0, (2.0, 0.0))], 8.0)
+    at = {plan.t: plan for plan in plans}
+    assert props_of(at[5.0], "r1") == {"dock_2"}, "the stay [3, 7] comes first"
+    assert props_of(at[7.5], "r1") == {"other"}, "then the other goal, not at 10 + 4 s"
