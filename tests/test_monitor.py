@@ -13,6 +13,7 @@ import pytest
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     Conj,
     EventAnd,
@@ -20,6 +21,7 @@ from eventstl.spec.ast import (
     EventOr,
     EventRef,
     Eventually,
+    EventuallyAlways,
     Implies,
     Item,
     Num,
@@ -469,3 +471,36 @@ def test_resampling_keeps_unknown_samples_unknown():
                                             False]
     with pytest.raises(ValueError, match="unknown samples"):
         Trace(np.arange(5, dtype=float), np.zeros((5, 3)), {}, unknown={"r1": [True]})
+
+
+# --- nested windows ---------------------------------------------------------------------
+
+
+def test_a_patrol_needs_a_visit_in_every_window():
+    # G[0,4] F[0,2]: visits at t = 1 and t = 4 serve the instants 0..1 and 2..4.
+    mu = [-1.0, 0.5, -2.0, -1.5, 0.3, -3.0, -3.0]
+    verdict = judge(AlwaysEventually(conj(MU), 0, 4, 0, 2, HERE), {MU: mu})
+    assert verdict.robustness == 0.3 and verdict.verdict == SATISFIED and verdict.complete
+    mu[4] = -0.2  # now nothing serves the instants 2..4
+    late = judge(AlwaysEventually(conj(MU), 0, 4, 0, 2, HERE), {MU: mu})
+    assert late.robustness == -0.2 and late.verdict == VIOLATED
+    assert late.first_violation_t == 4.0  # the instant 2 is lost at its deadline 2 + 2
+
+
+def test_reach_then_stay_takes_the_best_instant_to_start_the_stay():
+    # F[0,3] G[0,2]: staying from t = 2 (min 0.7) beats t = 1 (0.2), t = 0 (-1), t = 3 (-2).
+    mu = [-1.0, 0.2, 0.9, 0.8, 0.7, -2.0]
+    verdict = judge(EventuallyAlways(conj(MU), 0, 3, 0, 2, HERE), {MU: mu})
+    assert verdict.robustness == 0.7 and verdict.verdict == SATISFIED and verdict.complete
+    forever = judge(EventuallyAlways(conj(MU), 0, 3, 0, math.inf, HERE), {MU: mu})
+    assert forever.robustness == -2.0 and forever.verdict == VIOLATED  # no stay to the end
+
+
+def test_an_unbounded_patrol_is_undecided_at_best():
+    mu = np.tile([1.0, -1.0], 10)
+    verdict = judge(AlwaysEventually(conj(MU), 0, math.inf, 0, 3, HERE), {MU: mu})
+    assert verdict.verdict == UNDECIDED and not verdict.complete
+    assert verdict.deadline_beyond_end_s == 22.0  # the last instant's window [19, 22]
+    mu[5:9] = -1.0  # the instant 5 is never served: violated whatever comes after the end
+    assert judge(AlwaysEventually(conj(MU), 0, math.inf, 0, 3, HERE), {MU: mu}).verdict \
+        == VIOLATED

@@ -446,11 +446,14 @@ class _Evaluator:
             _, last = self._offsets(formula)
             return times + last * self.signals.period_s
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
-            if math.isinf(formula.b) or math.isinf(formula.d):
-                return np.full(self.length, -np.inf)
+            # At most one of the two windows is unbounded (G F[c,d], F[a,b] G); an unbounded
+            # G ranges over the recorded instants, whose inner windows still look ahead.
             _, last = self._offsets(formula)
             _, inner_last = self._offsets(formula, inner=True)
-            return times + (last + inner_last) * self.signals.period_s
+            period = self.signals.period_s
+            if last is None:
+                return np.full(self.length, times[-1] + inner_last * period)
+            return times + (last + (inner_last or 0)) * period
         if isinstance(formula, Implies):
             triggered = self.condition(formula.cond) >= 0.0
             body = np.where(triggered, self.deadlines(formula.body), -np.inf)
