@@ -4,6 +4,7 @@ the naive method fails."""
 from __future__ import annotations
 
 import itertools
+import json
 import math
 from pathlib import Path
 
@@ -346,3 +347,22 @@ def test_a_goal_waits_for_a_stay_only_while_it_lasts(planner_for) -> None:
     at = {plan.t: plan for plan in plans}
     assert props_of(at[5.0], "r1") == {"dock_2"}, "the stay [3, 7] comes first"
     assert props_of(at[7.5], "r1") == {"other"}, "then the other goal, not at 10 + 4 s"
+
+
+def test_a_planner_restored_mid_stay_and_mid_patrol_plans_the_same(planner_for) -> None:
+    """A restarted base station continues from its journal: the stay's hold and the patrol's
+    open instants come back with it."""
+    mission = parse_mission_text(NESTED_MISSION.format(
+        item="dock: F[0,10] G[0,4] dist(r1, [2, 0]) < 0.5\n"
+             "  patrol: G[0,20] F[0,9] dist(r1, [0, 0]) < 0.5"))
+    before = planner_for(mission, disk_oracle)
+    run(before, mission, [(0.0, (0.0, 0.0)), (3.0, (2.0, 0.0))], 5.0)
+    snapshot = json.loads(json.dumps(before.snapshot()))
+    after = planner_for(mission, disk_oracle)
+    after.restore(snapshot)
+    x = state_of(mission, r1=(2.0, 0.0, 0.0))
+    assert after.step(5.1, x, {}).active == before.step(5.1, x, {}).active
+    assert props_of(after.step(5.2, x, {}), "r1") == {"dock_2"}, "the stay [3, 7] goes on"
+    patrol = next(a for a in after.step(7.5, x, {}).active if a.prop == "patrol")
+    assert patrol.t_int + patrol.b == pytest.approx(12.0), \
+        "then the patrol, due 9 s after its oldest open instant (3 s, from before the restart)"
