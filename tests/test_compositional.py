@@ -59,6 +59,20 @@ def test_paper_examples_plan_alike(name: str, alarm_at_s: float | None, tmp_path
     assert_planners_agree(mission, tmp_path, schedule)
 
 
+def test_two_patrols_of_one_robot_are_met_by_both_planners(tmp_path: Path) -> None:
+    """The one automaton of G F a & G F b alternates a and b as the components do (which comes
+    first is a tie they break differently). With examples/patrol.yaml's five items the one
+    automaton lets the patrols lapse (docs/planner.md)."""
+    mission = parse_mission_text(
+        "name: two-patrols\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\nspec: |\n"
+        "  a: G[0,30] F[0,12] dist(r1, [1.5, 0]) < 0.3\n"
+        "  b: G[0,30] F[0,12] dist(r1, [0, 1]) < 0.3\n"
+        "sim: {duration: 42, rate_hz: 10}\n")
+    for monolithic in (False, True):
+        _, verdicts, _ = goals_and_verdicts(mission, tmp_path, monolithic)
+        assert all(satisfied for satisfied, _ in verdicts.values()), (monolithic, verdicts)
+
+
 ROBOTS = (
     "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.6, 0.6, 0.5]}\n"
     "  r2: {model: holonomic, start: [0, 1.5, 0], max_speed: [0.6, 0.6, 0.5]}\n"
