@@ -63,7 +63,6 @@ from eventstl.spec.abstraction import (
     AfterReach,
     EveryInstant,
     Proposition,
-    Trigger,
     condition_text,
     spot_ap,
 )
@@ -687,7 +686,7 @@ def _when_it_arises(props: list[Proposition], items: tuple[str, ...]) -> str:
     return "this arises whenever their windows overlap"
 
 
-def _trigger_phrase(trigger: Trigger | None) -> str:
+def _trigger_phrase(trigger: EventExpr | Conj | None) -> str:
     if isinstance(trigger, Conj):
         return f"{condition_text(trigger)} holds"
     if isinstance(trigger, EventRef):
@@ -698,7 +697,7 @@ def _trigger_phrase(trigger: Trigger | None) -> str:
 def _trigger_events(props: list[Proposition]) -> tuple[str, ...]:
     names: list[str] = []
     for prop in props:
-        if isinstance(prop.trigger, (EventRef, EventNot, EventAnd, EventOr)):
+        if isinstance(prop.trigger, EventExpr):
             names += _event_names(prop.trigger)
     return tuple(dict.fromkeys(names))
 

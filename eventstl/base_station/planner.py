@@ -103,9 +103,6 @@ def _has_disjunction(formula: Temporal) -> bool:
     return False
 
 
-_EVENT_EXPRESSIONS = (EventRef, EventNot, EventAnd, EventOr)
-
-
 def _event_condition(expr: EventExpr) -> Callable[[Mapping[str, bool]], bool]:
     if isinstance(expr, EventRef):
         name = expr.name
@@ -669,7 +666,7 @@ class Planner:
 
             def opens(index: int, sensed=sensed) -> bool:
                 trigger = self._triggers[index]
-                return (isinstance(self._props[index].trigger, _EVENT_EXPRESSIONS)
+                return (isinstance(self._props[index].trigger, EventExpr)
                         and trigger(sensed, [], t) and not trigger(events, [], t))
 
             for robot, robot_goals in self._goals(t, opens).items():

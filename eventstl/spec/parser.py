@@ -648,8 +648,8 @@ class _Builder:
         if len(terms) > MAX_ALTERNATIVES:
             raise self.fail(
                 node,
-                f"'{self.src(node)}' has more than {MAX_ALTERNATIVES} alternatives joined by "
-                "'|'; split it into several items",
+                f"'{self.src(node)}' has more than {MAX_ALTERNATIVES} alternatives (each "
+                "'|' under '&' multiplies them); write it with fewer",
             )
         return terms
 
