@@ -366,3 +366,15 @@ def test_a_planner_restored_mid_stay_and_mid_patrol_plans_the_same(planner_for) 
     patrol = next(a for a in after.step(7.5, x, {}).active if a.prop == "patrol")
     assert patrol.t_int + patrol.b == pytest.approx(12.0), \
         "then the patrol, due 9 s after its oldest open instant (3 s, from before the restart)"
+
+
+def test_a_condition_written_like_another_items_goal_is_the_same_predicate(planner_for) -> None:
+    """The abstraction keeps one copy of a predicate written twice; the planner used to look
+    the condition's copy up by its position and fail to build."""
+    mission = parse_mission_text(NESTED_MISSION.format(
+        item="go: F[0,10] dist(r1, [1, 0]) < 0.3\n"
+             "  back: G(dist(r1, [1, 0]) < 0.3 | r1.y > 5 -> F[0,8] dist(r1, [0, 0]) < 0.3)"))
+    planner = planner_for(mission, disk_oracle)
+    assert props_of(planner.step(0.0, state_of(mission), {}), "r1") == {"go"}
+    arrived = planner.step(0.1, state_of(mission, r1=(1.0, 0.0, 0.0)), {})
+    assert props_of(arrived, "r1") == {"back_2"}, "the condition held: back to [0, 0]"
