@@ -11,18 +11,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from eventstl.base_station.apriori import (
-    CompatibilityChecker,
-    Feedback,
-    _disk_region_point,
-    apriori_feedback,
-    compatibility_oracle,
-    timing_feedback,
-)
+from eventstl.base_station.apriori import apriori_feedback, timing_feedback
 from eventstl.base_station.automaton import build_product
+from eventstl.base_station.compatibility import CompatibilityChecker, compatibility_oracle
+from eventstl.feedback import Feedback
+from eventstl.geometry import REACH_MARGIN_M, Disk, disk_region_point
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.mission import load_mission, parse_mission_text
-from eventstl.spec.predicates import Disk
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -207,7 +202,7 @@ disk_strategy = st.builds(
 @settings(max_examples=200, deadline=None)
 @given(st.lists(disk_strategy, min_size=1, max_size=4))
 def test_disk_regions_are_decided_exactly(disks: list[Disk]) -> None:
-    point = _disk_region_point(disks)
+    point = disk_region_point(disks)
     if point is not None:
         for disk in disks:
             distance = math.dist(point, disk.center)
@@ -280,13 +275,14 @@ def timing_for(**deadlines: float) -> dict[str, Feedback]:
 def test_goals_out_of_reach_before_their_deadlines() -> None:
     late = timing_for(far=2, turn=2, react=3, spin=5)
     assert sorted(late) == ["far", "react", "spin", "turn"]
-    # r1 (a Create 2, 0.5 m/s) from [0, 0] to within 0.5 of [5, 5]
-    assert late["far"].data["needed_s"] == pytest.approx((math.hypot(5, 5) - 0.5) / 0.5)
+    # r1 (a Create 2, 0.5 m/s) from [0, 0] to within 0.5 of [5, 5], the arrival margin inside
+    assert late["far"].data["needed_s"] == pytest.approx(
+        (math.hypot(5, 5) - 0.5 + REACH_MARGIN_M) / 0.5)
     assert "from its start" in late["far"].message
     # r2 turns at 0.5 rad/s from heading 0 to within 0.1 of pi
     assert late["turn"].data["needed_s"] == pytest.approx((math.pi - 0.1) / 0.5, abs=0.01)
     # after the alarm r1 may be anywhere in far's region: its far side is 7.81 m from react's
-    expected = (math.hypot(5, 6) + 0.5 - 0.5) / 0.5
+    expected = (math.hypot(5, 6) + 0.5 - 0.5 + REACH_MARGIN_M) / 0.5
     assert late["react"].data["needed_s"] == pytest.approx(expected)
     assert "far side of far's region" in late["react"].message
     assert "after alarm" in late["react"].message
@@ -345,10 +341,10 @@ def test_patrols_too_far_apart_are_late_and_sequenced_not_unrealizable(tmp_path:
         east: G[0,20] F[0,4] dist(r1, [1.5, 0]) < 0.3
         west: G[0,20] F[0,4] dist(r1, [-1.5, 0]) < 0.3
     """, tmp_path)
-    late = {entry.items[0]: entry.message for entry in of_kind(feedback, "timing")}
+    late = {entry.items[0]: entry for entry in of_kind(feedback, "timing")}
     assert set(late) == {"east", "west"}
-    assert "needs at least 6.0 s" in late["east"] and "after each instant of [0, 20] s" in \
-        late["east"]
+    assert late["east"].data["needed_s"] > 6.0  # 3 m from the far side of west at 0.5 m/s
+    assert "but has 4 s after each instant of [0, 20] s" in late["east"].message
     (conflict,) = of_kind(feedback, "conflict")
     assert "meeting them one after the other avoids it" in conflict.message
     (realizable,) = of_kind(feedback, "realizability")

@@ -29,11 +29,12 @@ import numpy as np
 
 from eventstl.base_station.automaton import Automaton, Edge, ProductAutomaton, set_bits
 from eventstl.base_station.obligations import Obligations, Window
+from eventstl.feedback import FeedbackKind, FeedbackRecord
+from eventstl.geometry import REACH_MARGIN_M, Disk, arrival_margin_m, disk_travel_m
 from eventstl.spec.abstraction import (
     COND,
     HOLD,
     REACH,
-    REACH_MARGIN,
     Abstraction,
     Activation,
     AfterReach,
@@ -44,25 +45,20 @@ from eventstl.spec.abstraction import (
 from eventstl.spec.ast import (
     And,
     Conj,
-    EventAnd,
     EventExpr,
-    EventNot,
-    EventOr,
-    EventRef,
     Implies,
     Mission,
     Or,
     Predicate,
     Temporal,
+    fold_events,
 )
-from eventstl.spec.predicates import Disk, PredicateValues
+from eventstl.spec.predicates import PredicateValues
 
 MAX_GOALS_PER_ROBOT = 5
 """Orders of at most this many goals are tried (5! = 120) in the event-risk check."""
 RISK_CHECK_PERIOD_S = 0.5
 """How often the planner asks "what if an event were sensed now?" (s)."""
-GOAL_MARGIN_M = 0.05
-"""How far inside a goal disk a robot must get to count as arrived, for travel estimates."""
 CHOICE_CACHE_SIZE = 4096
 """Joint choices remembered per (states, inputs, deadline order); cleared when full."""
 
@@ -89,7 +85,7 @@ class Plan:
     state: tuple[int, ...]
     next: tuple[int, ...]
     active: tuple[Activation, ...]
-    feedback: tuple[dict, ...]
+    feedback: tuple[FeedbackRecord, ...]
 
 
 def _has_disjunction(formula: Temporal) -> bool:
@@ -104,18 +100,14 @@ def _has_disjunction(formula: Temporal) -> bool:
 
 
 def _event_condition(expr: EventExpr) -> Callable[[Mapping[str, bool]], bool]:
-    if isinstance(expr, EventRef):
-        name = expr.name
-        return lambda events: bool(events.get(name, False))
-    if isinstance(expr, EventNot):
-        inner = _event_condition(expr.arg)
-        return lambda events: not inner(events)
-    left, right = _event_condition(expr.left), _event_condition(expr.right)
-    if isinstance(expr, EventAnd):
-        return lambda events: left(events) and right(events)
-    if isinstance(expr, EventOr):
-        return lambda events: left(events) or right(events)
-    raise TypeError(f"not an event condition: {expr!r}")
+    """The expression as a test on the events' values (unknown events are off)."""
+    return fold_events(
+        expr,
+        ref=lambda name: lambda events: bool(events.get(name, False)),
+        not_=lambda inner: lambda events: not inner(events),
+        and_=lambda left, right: lambda events: left(events) and right(events),
+        or_=lambda left, right: lambda events: left(events) or right(events),
+    )
 
 
 @dataclass
@@ -331,13 +323,13 @@ class Planner:
         return all(h[i] >= level for i in self._props[index].predicates)
 
     def _arrival(self, prop: Proposition) -> float:
-        """The h a REACH proposition must reach to count as met: REACH_MARGIN, or half a small
+        """The h a REACH proposition must reach to count as met: REACH_MARGIN_M, or half a small
         goal disk's radius (m) so that a tiny disk can still be met."""
         if prop.kind != REACH:
             return 0.0
         disks = [self._predicates[i].shape for i in prop.predicates]
-        radii = [disk.radius for disk in disks if isinstance(disk, Disk) and disk.inside]
-        return min([REACH_MARGIN] + [0.5 * radius for radius in radii])
+        return min([REACH_MARGIN_M] + [arrival_margin_m(disk) for disk in disks
+                                       if isinstance(disk, Disk)])
 
     def _prop_holds(self, index: int, t: float, h: list[float]) -> bool:
         prop = self._props[index]
@@ -396,7 +388,7 @@ class Planner:
         """Advance to mission time t (s) with stacked state x and the sensed events."""
         h_values = self._predicate_values.values(x)
         h = h_values.tolist()
-        feedback: list[dict] = []
+        feedback: list[FeedbackRecord] = []
         self._reached_now.clear()
         for index in self._tracked:  # a reach-then-stay's REACH comes before its HOLD
             prop = self._props[index]
@@ -439,7 +431,7 @@ class Planner:
             active = self._last_key[2]  # the same objects: listeners can tell by identity
         return Plan(t, self._seq, self.state, next_state, active, tuple(feedback))
 
-    def _advance(self, valuation: int, t: float, feedback: list[dict]) -> None:
+    def _advance(self, valuation: int, t: float, feedback: list[FeedbackRecord]) -> None:
         """Move every component along an enabled edge (the one aimed for, if enabled)."""
         for number, automaton in enumerate(self._automata):
             state = self._state[number]
@@ -457,19 +449,16 @@ class Planner:
             distance = self._distance[number]
             self._state[number] = min(enabled, key=lambda dst: (distance[dst], dst != state))
 
-    def _violation_feedback(self, t: float, number: int, valuation: int) -> dict:
+    def _violation_feedback(self, t: float, number: int, valuation: int) -> FeedbackRecord:
         items = self.product.components[number].items
         false_holds = sorted({prop.item for prop, bit in zip(self._props, self._bits, strict=True)
                               if prop.kind == HOLD and prop.item in items
                               and not valuation >> bit & 1})
-        return {
-            "t": t,
-            "kind": "spec_violated",
-            "items": false_holds or list(items),
-            "robots": [],
-            "message": f"no transition of the automaton of {', '.join(items)} allows the "
-            "current valuation: the run has violated the spec",
-        }
+        return FeedbackRecord(
+            t, FeedbackKind.SPEC_VIOLATED, tuple(false_holds or items),
+            f"no transition of the automaton of {', '.join(items)} allows the current "
+            "valuation: the run has violated the spec",
+        )
 
     def _choose(self, valuation: int) -> list[tuple[int, int] | None]:
         """Per component, the (destination, required mask) to aim for (module docstring)."""
@@ -625,29 +614,31 @@ class Planner:
         # A required REACH proposition with nothing open keeps mu holding for one more window.
         return Window(t_int=t, start=t + prop.a, end=t + prop.b)
 
-    def _missed_feedback(self, t: float, prop: Proposition, missed: list[float]) -> dict:
+    def _missed_feedback(
+        self, t: float, prop: Proposition, missed: list[float]
+    ) -> FeedbackRecord:
         when = ", ".join(f"{instant:.1f}" for instant in missed[:3])
         more = "" if len(missed) <= 3 else f" and {len(missed) - 3} more"
-        return {
-            "t": t,
-            "kind": "deadline_missed",
-            "items": [prop.item],
-            "robots": list(prop.robots),
-            "message": f"{prop.item}: the obligation opened at t = {when}{more} s "
-            f"passed its deadline (+{prop.b:g} s) unmet",
-        }
+        return FeedbackRecord(
+            t, FeedbackKind.DEADLINE_MISSED, (prop.item,),
+            f"{prop.item}: the obligation opened at t = {when}{more} s passed its deadline "
+            f"(+{prop.b:g} s) unmet",
+            robots=tuple(prop.robots),
+        )
 
 
-    def _goal_disk(self, prop: Proposition) -> tuple[str, tuple[float, float], float] | None:
-        """(robot, centre, radius m) when a REACH proposition is one robot inside one disk."""
+    def _goal_disk(self, prop: Proposition) -> Disk | None:
+        """The disk when a REACH proposition is one robot inside one disk."""
         if prop.kind != REACH or len(prop.predicates) != 1:
             return None
         shape = self._predicates[prop.predicates[0]].shape
         if isinstance(shape, Disk) and shape.inside:
-            return shape.robot, shape.center, shape.radius
+            return shape
         return None
 
-    def _event_risks(self, t: float, x: np.ndarray, events: Mapping[str, bool]) -> list[dict]:
+    def _event_risks(
+        self, t: float, x: np.ndarray, events: Mapping[str, bool]
+    ) -> list[FeedbackRecord]:
         """Feedback for each event that, sensed now, would leave a robot too little time.
 
         For every event that is off, each robot's open REACH obligations plus those the event
@@ -674,29 +665,26 @@ class Planner:
                     continue
                 if (self._can_visit_in_time(robot, open_goals.get(robot, []), t, x)
                         and not self._can_visit_in_time(robot, robot_goals, t, x)):
-                    risky.setdefault(event, []).extend(goal[3] for goal in robot_goals)
+                    risky.setdefault(event, []).extend(item for _, _, item in robot_goals)
         newly = frozenset(risky) - self._risky
         self._risky = frozenset(risky)
-        records = []
+        records: list[FeedbackRecord] = []
         for event in sorted(newly):
             items = sorted(set(risky[event]))
-            records.append({
-                "t": t,
-                "kind": "event_risk",
-                "items": items,
-                "robots": [],
-                "events": [event],
-                "message": f"if {event} is sensed now the spec may be violated: "
-                f"{', '.join(items)} cannot all be met in time at maximum speed",
-            })
+            records.append(FeedbackRecord(
+                t, FeedbackKind.EVENT_RISK, tuple(items),
+                f"if {event} is sensed now the spec may be violated: {', '.join(items)} "
+                "cannot all be met in time at maximum speed",
+                events=(event,),
+            ))
         return records
 
     def _goals(
         self, t: float, opens: Callable[[int], bool]
-    ) -> dict[str, list[tuple[tuple[float, float], float, float, str]]]:
-        """Per robot, (centre, radius m, deadline s, item) of the goal disks it must still
-        visit: open obligations, plus the propositions `opens(index)` says would open now."""
-        goals: dict[str, list[tuple[tuple[float, float], float, float, str]]] = {}
+    ) -> dict[str, list[tuple[Disk, float, str]]]:
+        """Per robot, (disk, deadline s, item) of the goal disks it must still visit: open
+        obligations, plus the propositions `opens(index)` says would open now."""
+        goals: dict[str, list[tuple[Disk, float, str]]] = {}
         for index, prop in enumerate(self._props):
             disk = self._goal_disks[index]
             if disk is None or prop.item in self._disjunctive_items:
@@ -709,14 +697,13 @@ class Planner:
             else:
                 continue
             if math.isfinite(deadline):
-                robot, center, radius = disk
-                goals.setdefault(robot, []).append((center, radius, deadline, prop.item))
+                goals.setdefault(disk.robot, []).append((disk, deadline, prop.item))
         return goals
 
     def _can_visit_in_time(
         self,
         robot: str,
-        goals: list[tuple[tuple[float, float], float, float, str]],
+        goals: list[tuple[Disk, float, str]],
         t: float,
         x: np.ndarray,
     ) -> bool:
@@ -726,9 +713,10 @@ class Planner:
         speed = self._robot_speed[robot]
         for order in itertools.permutations(goals[:MAX_GOALS_PER_ROBOT]):
             here, now, in_time = start, t, True
-            for center, radius, deadline, _ in order:
+            for disk, deadline, _ in order:
+                center = disk.center
                 gap = math.dist(here, center)
-                travel = max(0.0, gap - radius + GOAL_MARGIN_M)
+                travel = disk_travel_m(here, disk)
                 now += travel / speed
                 if now > deadline:
                     in_time = False

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from eventstl.feedback import FeedbackKind, FeedbackRecord
+from eventstl.geometry import REACH_MARGIN_M, Disk, disk_travel_m
 from eventstl.onboard.cbf import (
     TemplateSettings,
     compose_lse,
@@ -31,9 +33,9 @@ from eventstl.onboard.qp import (
     SOLVED,
     CbfQp,
 )
-from eventstl.spec.abstraction import HOLD, REACH, REACH_MARGIN, Abstraction, Activation
+from eventstl.spec.abstraction import HOLD, REACH, Abstraction, Activation
 from eventstl.spec.ast import Mission
-from eventstl.spec.predicates import CompiledPredicate, Disk, Separation
+from eventstl.spec.predicates import CompiledPredicate, Separation
 
 MIN_LOOK_AHEAD_M = 0.02
 """The shortest control-point lead a Create 2 gets (m); see _look_ahead_for."""
@@ -91,7 +93,7 @@ class ControlResult:
     wheel_mm_s: tuple[int, int] | None
     status: str
     slack: float
-    feedback: list[dict]
+    feedback: list[FeedbackRecord]
     active_items: tuple[str, ...]
     safety_slack: float = 0.0
     detour: bool = False
@@ -104,8 +106,8 @@ class _Term:
 
     predicate: CompiledPredicate
     share: float
-    disk: tuple[tuple[float, float], float, bool] | None
-    """(centre, radius m, inside) when h is a disk around a point for this robot."""
+    disk: Disk | None
+    """When h is a disk around a point for this robot."""
     robot_slices: tuple[slice, ...]
     leads_m: tuple[float, ...]
     """Control-point lead of each robot of the predicate (0 for holonomic robots)."""
@@ -159,19 +161,17 @@ def activations_by_robot(activations: Sequence[Activation]) -> dict[str, list[Ac
     return grouped
 
 
-def _own_disk(
-    predicate: CompiledPredicate, robot: str
-) -> tuple[tuple[float, float], float, bool] | None:
+def _own_disk(predicate: CompiledPredicate, robot: str) -> Disk | None:
     shape = predicate.shape
     if not isinstance(shape, Disk) or shape.robot != robot:
         return None
-    return (shape.center, shape.radius, shape.inside)
+    return shape
 
 
 def _look_ahead_for(abstraction: Abstraction, robot: str) -> float:
     """A Create 2 control-point distance (m) that still fits the robot's smallest goal disk.
 
-    The REACH template asks the control point to be REACH_MARGIN + l inside a goal disk, so
+    The REACH template asks the control point to be REACH_MARGIN_M + l inside a goal disk, so
     the default l = 0.1 m cannot meet a disk of radius 0.15 m or less and the QP would fight
     it at full wheel speed. Smaller goals get a shorter lead (slower sideways corrections),
     kept to 70% of what the disk allows and at least MIN_LOOK_AHEAD_M.
@@ -186,7 +186,7 @@ def _look_ahead_for(abstraction: Abstraction, robot: str) -> float:
     ]
     if not radii:
         return CREATE2_LOOK_AHEAD_M
-    fitting = 0.7 * min(radii) - REACH_MARGIN
+    fitting = 0.7 * min(radii) - REACH_MARGIN_M
     return min(CREATE2_LOOK_AHEAD_M, max(MIN_LOOK_AHEAD_M, fitting))
 
 
@@ -363,7 +363,7 @@ class RobotController:
         x = np.asarray(x, dtype=float)
         if x.shape != (self._state_size,):
             raise ValueError(f"state has shape {x.shape}, expected ({self._state_size},)")
-        feedback: list[dict] = []
+        feedback: list[FeedbackRecord] = []
         if not np.isfinite(x).all():
             return self._stop(t, "state is not finite", feedback, ())
         own = x[self._slice]
@@ -459,7 +459,7 @@ class RobotController:
             rows=count,
         )
 
-    def _deadlock_verdict(self, t: float, feedback: list[dict]) -> DeadlockVerdict:
+    def _deadlock_verdict(self, t: float, feedback: list[FeedbackRecord]) -> DeadlockVerdict:
         """Whether to detour this tick, with a `deadlock` record when a detour has failed."""
         if self._deadlock is None:
             return CLEAR
@@ -471,20 +471,14 @@ class RobotController:
         if verdict.report:
             items = sorted({item for item, _ in self._goals})
             blockers = [self._robot_names[k] for k in sorted(self._blockers)]
-            feedback.append(
-                {
-                    "t": t,
-                    "kind": "deadlock",
-                    "items": items,
-                    "robots": [self.robot_name, *blockers],
-                    "message": (
-                        f"{self.robot_name} has made no progress towards {', '.join(items)} "
-                        f"for {verdict.stalled_s:.1f} s, held back by "
-                        f"{', '.join(blockers) or 'its safety constraints'}, and has "
-                        f"{max(self._spare_s, 0.0):.1f} s to spare before its deadline"
-                    ),
-                }
-            )
+            feedback.append(FeedbackRecord(
+                t, FeedbackKind.DEADLOCK, tuple(items),
+                f"{self.robot_name} has made no progress towards {', '.join(items)} for "
+                f"{verdict.stalled_s:.1f} s, held back by "
+                f"{', '.join(blockers) or 'its safety constraints'}, and has "
+                f"{max(self._spare_s, 0.0):.1f} s to spare before its deadline",
+                robots=(self.robot_name, *blockers),
+            ))
         return verdict
 
     def _row_reach(self, share: float) -> float:
@@ -514,7 +508,7 @@ class RobotController:
         activation: Activation,
         term: _Term,
         control_matrix: np.ndarray,
-        feedback: list[dict],
+        feedback: list[FeedbackRecord],
     ) -> None:
         """One REACH predicate's row, its goal for the nominal command and its deadline check."""
         h, gradient, own_gradient, offset = self._evaluate(term)
@@ -530,7 +524,7 @@ class RobotController:
         )
         self._add_goal(term, h, tuple(own_gradient.tolist()), offset)
         self._check_deadline(t, x, activation, term, h, gradient, offset, feedback)
-        if h < REACH_MARGIN:
+        if h < REACH_MARGIN_M:
             self._goals.append((activation.item, activation.prop))
             self._progress += h
         self._add_row(
@@ -633,9 +627,8 @@ class RobotController:
         self, term: _Term, h: float, own_gradient: tuple[float, float, float], offset: float
     ) -> None:
         margin = self.settings.templates.reach_margin
-        if term.disk is not None and term.disk[2]:
-            center, radius, _ = term.disk
-            self._nominal.add_disk(center, radius - margin - offset)
+        if term.disk is not None and term.disk.inside:
+            self._nominal.add_disk(term.disk.center, term.disk.radius - margin - offset)
         else:
             self._nominal.add_gradient_goal(h, own_gradient, 2.0 * margin + offset)
 
@@ -648,23 +641,22 @@ class RobotController:
         h: float,
         gradient: np.ndarray,
         offset: float,
-        feedback: list[dict],
+        feedback: list[FeedbackRecord],
     ) -> None:
         """Feedback when the predicate's set is farther than the robot can go before t_int + b.
 
-        Disks use the geometric distance of the axle; other predicates the first-order
-        estimate |h| / (fastest rate of h the robots involved can produce).
+        Disks use the geometric distance of the axle to where the disk counts as met; other
+        predicates the first-order estimate |h| / (fastest rate of h the robots involved can
+        produce).
         """
         key = (activation.item, activation.prop)
         remaining = activation.t_int + activation.b - t
         if math.isinf(remaining):
             return
         if term.disk is not None:
-            center, radius, inside = term.disk
             own = x[self._slice]
-            distance = math.hypot(own[0] - center[0], own[1] - center[1])
-            gap = max(distance - radius, 0.0) if inside else max(radius - distance, 0.0)
-            needed = gap / self.model.max_speed_m_s
+            travel_m = disk_travel_m((float(own[0]), float(own[1])), term.disk)
+            needed = travel_m / self.model.max_speed_m_s
         else:
             shortfall = -(h + offset)
             if shortfall <= 0.0:
@@ -682,22 +674,16 @@ class RobotController:
             return
         # Reported once until the deadline is reachable again, not once per re-anchored window.
         self._reported_deadlines.add(key)
-        feedback.append(
-            {
-                "t": t,
-                "kind": "deadline_unreachable",
-                "items": [activation.item],
-                "robots": [self.robot_name],
-                "message": (
-                    f"{self.robot_name} needs at least {needed:.2f} s to satisfy "
-                    f"{activation.item} ({activation.prop}) but only {max(remaining, 0.0):.2f} s "
-                    "remain at its bounded speed"
-                ),
-            }
-        )
+        feedback.append(FeedbackRecord(
+            t, FeedbackKind.DEADLINE_UNREACHABLE, (activation.item,),
+            f"{self.robot_name} needs at least {needed:.2f} s to satisfy {activation.item} "
+            f"({activation.prop}) but only {max(remaining, 0.0):.2f} s remain at its bounded "
+            "speed",
+            robots=(self.robot_name,),
+        ))
 
     def _report_violation(
-        self, t: float, slack: np.ndarray, count: int, feedback: list[dict]
+        self, t: float, slack: np.ndarray, count: int, feedback: list[FeedbackRecord]
     ) -> None:
         tolerance = self.settings.slack_tolerance
         if self.composition == "rows":
@@ -708,35 +694,24 @@ class RobotController:
         if violated_items == self._violated_items:
             return
         self._violated_items = violated_items
-        feedback.append(
-            {
-                "t": t,
-                "kind": "qp_infeasible",
-                "items": list(violated_items),
-                "robots": [self.robot_name],
-                "message": (
-                    f"{self.robot_name} cannot satisfy the CBFs of {', '.join(violated_items)} "
-                    f"within its input bounds (largest violation {float(slack.max()):.3g}); "
-                    "using the least-violating command"
-                ),
-            }
-        )
+        feedback.append(FeedbackRecord(
+            t, FeedbackKind.QP_INFEASIBLE, violated_items,
+            f"{self.robot_name} cannot satisfy the CBFs of {', '.join(violated_items)} within "
+            f"its input bounds (largest violation {float(slack.max()):.3g}); using the "
+            "least-violating command",
+            robots=(self.robot_name,),
+        ))
 
     def _stop(
-        self, t: float, reason: str, feedback: list[dict], items: tuple[str, ...]
+        self, t: float, reason: str, feedback: list[FeedbackRecord], items: tuple[str, ...]
     ) -> ControlResult:
         self._speed_m_s = 0.0
         if reason != self._stopped_reason:
             self._stopped_reason = reason
-            feedback.append(
-                {
-                    "t": t,
-                    "kind": "controller_stopped",
-                    "items": list(items),
-                    "robots": [self.robot_name],
-                    "message": f"{self.robot_name} stopped: {reason}",
-                }
-            )
+            feedback.append(FeedbackRecord(
+                t, FeedbackKind.CONTROLLER_STOPPED, items, f"{self.robot_name} stopped: {reason}",
+                robots=(self.robot_name,),
+            ))
         return ControlResult(
             u=self._zero.copy(),
             wheel_mm_s=self.model.wheel_mm_s(self._zero),

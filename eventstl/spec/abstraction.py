@@ -42,11 +42,7 @@ from eventstl.spec.ast import (
     AlwaysEventually,
     And,
     Conj,
-    EventAnd,
     EventExpr,
-    EventNot,
-    EventOr,
-    EventRef,
     Eventually,
     EventuallyAlways,
     Implies,
@@ -56,6 +52,7 @@ from eventstl.spec.ast import (
     Predicate,
     Temporal,
     Until,
+    fold_events,
 )
 from eventstl.spec.errors import MissionError
 from eventstl.spec.predicates import CompiledPredicate, compile_predicate
@@ -63,12 +60,6 @@ from eventstl.spec.predicates import CompiledPredicate, compile_predicate
 REACH = "reach"  # F[a,b] phi, and the goal of phi1 U[a,b] phi2: phi must hold once in the window
 HOLD = "hold"  # G[a,b] phi, and the hold part of an until: phi must hold all through the window
 COND = "cond"  # the predicate antecedent of G(phi -> psi): observed, never a CBF target
-REACH_MARGIN = 0.05
-"""A REACH proposition counts as met at run time once h >= this (units of h: m, rad).
-
-The onboard REACH template drives h to this margin by its deadline, and the planner keeps the
-CBF on until the robot is that far inside, rather than dropping it on the boundary where a
-little odometry drift would undo it. The monitor still judges h >= 0."""
 
 
 @dataclass(frozen=True)
@@ -226,15 +217,13 @@ def condition_text(condition: Trigger) -> str:
 
 
 def _event_ltl(expr: EventExpr, quote: bool = True) -> str:
-    if isinstance(expr, EventRef):
-        return spot_ap(expr.name) if quote else expr.name
-    if isinstance(expr, EventNot):
-        return f"!{_event_ltl(expr.arg, quote)}"
-    if isinstance(expr, EventAnd):
-        return f"({_event_ltl(expr.left, quote)} & {_event_ltl(expr.right, quote)})"
-    if isinstance(expr, EventOr):
-        return f"({_event_ltl(expr.left, quote)} | {_event_ltl(expr.right, quote)})"
-    raise TypeError(f"not an event expression: {expr!r}")
+    return fold_events(
+        expr,
+        ref=lambda name: spot_ap(name) if quote else name,
+        not_=lambda arg: f"!{arg}",
+        and_=lambda left, right: f"({left} & {right})",
+        or_=lambda left, right: f"({left} | {right})",
+    )
 
 
 def predicate_key(pred: Predicate) -> tuple[object, ...]:

@@ -23,6 +23,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.spec.abstraction import Abstraction, Activation, Proposition, abstract
 from eventstl.spec.ast import Mission
 from eventstl.spec.mission import parse_mission_text
@@ -629,15 +630,16 @@ def truth_payload(t_s: float, x_m: float, y_m: float, theta_rad: float) -> dict[
             "theta": float(theta_rad)}
 
 
-def feedback_payload(t_s: float, kind: str, items: Sequence[str], message: str) -> dict[str, Any]:
-    return {"v": WIRE_VERSION, "t": float(t_s), "kind": kind, "items": list(items),
+def feedback_payload(
+    t_s: float, kind: FeedbackKind, items: Sequence[str], message: str
+) -> dict[str, Any]:
+    return {"v": WIRE_VERSION, "t": float(t_s), "kind": kind.value, "items": list(items),
             "message": message}
 
 
-def feedback_from_record(record: Mapping[str, Any]) -> dict[str, Any]:
-    """The wire payload of a feedback record from the planner or a controller (which carry
-    `t`, `kind`, `items`, `message` and may add `robots`, `events`)."""
-    return {"v": WIRE_VERSION, **record}
+def feedback_from_record(record: FeedbackRecord) -> dict[str, Any]:
+    """The wire payload of a feedback record from the planner or a controller."""
+    return {"v": WIRE_VERSION, **record.to_dict()}
 
 
 def estop_payload(stop: bool) -> dict[str, Any]:
