@@ -22,10 +22,12 @@ from eventstl.onboard.controller import (
     STATUS_STOPPED,
     ControllerSettings,
     RobotController,
+    team_points,
 )
 from eventstl.onboard.deadlock import DeadlockMonitor, DeadlockSettings
 from eventstl.onboard.models import Create2Model, make_model
 from eventstl.onboard.nominal import NominalSettings
+from eventstl.onboard.team import TeamPoints
 from eventstl.sim.scenarios import crossing_mission
 from eventstl.spec.abstraction import HOLD, REACH, Activation, Proposition, abstract
 from eventstl.spec.ast import EventRef
@@ -155,6 +157,35 @@ def test_reach_with_a_late_window_waits_for_it():
     run = run_closed_loop(mission, duration=12.0)
     assert 5.0 <= run["reached"]["late"] <= 10.0
     assert run["trajectory"][49][:2] == pytest.approx([0.0, 0.0])  # still home at t = 5
+
+
+@pytest.mark.parametrize("model", ["holonomic", "create2"])
+def test_a_robot_that_met_its_goal_settles_into_it_while_its_plan_keeps_it_apart(model):
+    """The reach is dropped at the disk's edge; with the separation still on, the robot goes
+    on to the goal's centre instead of parking on the edge (where it walls off the goals
+    behind it in a crowd); with nothing left in its plan it stops where the reach was met."""
+    bounds = ", max_speed: [0.5, 0.5, 0.5]" if model == "holonomic" else ""
+    robots = (f"  r1: {{model: {model}, start: [0, 0, 0]{bounds}}}\n"
+              f"  r2: {{model: {model}, start: [0, 3, 0]{bounds}}}")
+    goal = "go: F[0,10] dist(r1, [2, 0]) < 0.5"
+    apart = "apart: G[0,20] dist(r1, r2) > 0.3"
+    kept_apart = parse_mission_text(mission_text(robots, f"{goal}\n{apart}"))
+    alone = parse_mission_text(mission_text(robots, goal))
+    lead = make_model(kept_apart.robots[0]).look_ahead_m
+    for mission, settles in ((kept_apart, True), (alone, False)):
+        run = run_closed_loop(mission, duration=20.0)
+        assert run["reached"]["go"] <= 10.0
+        met = run["trajectory"][round(run["reached"]["go"] / 0.1)]
+        final = run["trajectory"][-1]
+        assert math.hypot(met[0] - 2.0, met[1]) > 0.4  # met on the edge of the 0.5 m disk
+        x, y, theta = final[:3]
+        point = (x + lead * math.cos(theta), y + lead * math.sin(theta))
+        if settles:
+            assert math.hypot(point[0] - 2.0, point[1]) < 0.06
+            assert run["trajectory"][-2][:3] == pytest.approx(final[:3])  # and then stands
+        else:
+            assert final[:3] == pytest.approx(met[:3], abs=0.06)
+        assert run["min_distance"] >= 0.3
 
 
 @pytest.mark.parametrize("model", ["holonomic", "create2"])
@@ -337,6 +368,10 @@ def test_activations_of_other_robots_and_outside_their_windows_are_ignored():
     during = controller.step(5.0, x, mine + others)
     assert during.status == STATUS_OK and during.active_items == ("go1",)
     assert during.u[0] > 0.5
+    # One plan kept across its window's edges, both of which are inside the window.
+    plan = tuple(mine + others)
+    opened = [controller.step(t, x, plan).active_items for t in (3.9, 4.0, 9.0, 14.0, 14.1, 4.5)]
+    assert opened == [(), ("go1",), ("go1",), ("go1",), (), ("go1",)]
 
 
 def test_non_finite_state_stops_the_robot_and_says_why():
@@ -453,6 +488,33 @@ def test_separation_rows_left_out_change_no_command(model):
             rows_pruned += a.rows
             rows_full += b.rows
     assert rows_pruned < rows_full / 2  # and most rows were indeed left out
+
+
+@pytest.mark.parametrize("model", ["holonomic", "create2"])
+def test_controllers_sharing_the_team_points_command_what_each_alone_would(model):
+    """sim --fast hands one TeamPoints to every controller; each robot may also see its own
+    state (a world with latency), which must not be mixed up with the state of another."""
+    mission = crossing_mission(8, model)
+    abstraction = abstract(mission)
+    plan = every_activation(abstraction, state_of(mission))
+    settings = ControllerSettings(deadlock=None)  # nothing carried from tick to tick
+    team = team_points(mission, abstraction)
+    shared = [RobotController(mission, abstraction, name, settings=settings, team=team)
+              for name in mission.robot_names]
+    rng = np.random.default_rng(8)
+    for trial in range(10):
+        x = np.column_stack(
+            [rng.uniform(-2, 2, 8), rng.uniform(-2, 2, 8), rng.uniform(-np.pi, np.pi, 8)]
+        ).ravel()
+        for k, controller in enumerate(shared):
+            view = x.copy()
+            if trial % 2:
+                view[3 * k : 3 * k + 2] += 0.05  # this robot's own estimate differs
+            alone = RobotController(mission, abstraction, controller.robot_name, settings=settings)
+            assert np.array_equal(controller.step(0.1 * trial, view, plan).u,
+                                  alone.step(0.1 * trial, view, plan).u)
+    with pytest.raises(ValueError, match="leads"):
+        RobotController(mission, abstraction, "r1", team=TeamPoints(np.full(8, 0.05)))
 
 
 def test_sixteen_create2s_cross_a_4_m_circle_with_no_relaxed_safety_row():

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import getpass
+import socket
 
 import zenoh
 
@@ -50,6 +52,18 @@ def security_from_args(args: argparse.Namespace, identity: str,
                                "DIR as well")
         return None
     return Security.from_directory(args.secure, args.identity or identity)
+
+
+def operator_name(args: argparse.Namespace, identity: str) -> str:
+    """Who sends an operator's command, for the base station's estop broadcast: the identity
+    of `--secure` (default `identity`), else user@host on an open network."""
+    if args.secure is not None:
+        return args.identity or identity
+    try:
+        user = getpass.getuser()
+    except (OSError, KeyError):  # no login name (a container without one): still say where
+        user = "?"
+    return f"{user}@{socket.gethostname()}"
 
 
 def router_security(security: Security, directory: str, keys: FleetKeys,

@@ -35,11 +35,13 @@ MAX_ITERATIONS = 100
 
 @dataclass
 class QpSolution:
-    """The solver's answer; `u` and `slack` may share a buffer with the solver (copy to keep)."""
+    """The solver's answer; `u` and `slack` may share a buffer with the solver (copy to keep).
+    largest_slack: the largest entry of `slack` (0 when the nominal command was the answer)."""
 
     u: np.ndarray
     slack: np.ndarray
     status: str
+    largest_slack: float = 0.0
 
 
 class _Problem:
@@ -142,7 +144,9 @@ class CbfQp:
         status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties, row_bounds)
         solution = problem.solver.result.x
         n_u = self.model.input_size
-        return QpSolution(u=solution[:n_u], slack=solution[n_u:], status=status)
+        slack = solution[n_u:]
+        return QpSolution(u=solution[:n_u], slack=slack, status=status,
+                          largest_slack=float(slack.max()) if m else 0.0)
 
     def _admissible(self, u: np.ndarray, cbf_rows: np.ndarray, cbf_lower: np.ndarray,
                     row_bounds: tuple[np.ndarray, np.ndarray]) -> bool:
