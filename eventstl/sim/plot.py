@@ -26,10 +26,12 @@ from matplotlib.patches import Circle
 from eventstl.geometry import CREATE2_BODY_RADIUS_M, Disk
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     Conj,
     EventExpr,
     Eventually,
+    EventuallyAlways,
     Implies,
     Item,
     Mission,
@@ -352,6 +354,8 @@ def _spec_windows(
     end = float(trace.times_s[-1])
     if isinstance(formula, (Eventually, Always, Until)):
         return [(span[0] + formula.a, min(span[1] + formula.b, end))]
+    if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
+        return [(span[0] + formula.a + formula.c, min(span[1] + formula.b + formula.d, end))]
     if isinstance(formula, (And, Or)):
         return _spec_windows(formula.left, mission, trace, span) + _spec_windows(
             formula.right, mission, trace, span
