@@ -41,6 +41,8 @@ class FeedbackKind(str, Enum):
     RESUME = "resume"
     DEADMAN = "deadman"
     DEADMAN_CLEARED = "deadman_cleared"
+    DUPLICATE_AGENT = "duplicate_agent"
+    DUPLICATE_AGENT_GONE = "duplicate_agent_gone"
     BASE_LOST = "base_lost"
     BASE_BACK = "base_back"
     RUN_ENDED = "run_ended"  # the base ended its run cleanly; its robots hold, saying so
@@ -63,6 +65,7 @@ class FeedbackKind(str, Enum):
     STATE_GAP = "state_gap"
     ROBOT_OUT_OF_STEP = "robot_out_of_step"
     ROBOT_IN_STEP = "robot_in_step"
+    BATTERY_UNKNOWN = "battery_unknown"
 
     def __str__(self) -> str:
         """The plain string, so f-strings and %s print `deadline_missed` on every Python."""

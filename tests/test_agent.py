@@ -26,7 +26,7 @@ from eventstl.cli import main
 from eventstl.drivers.create2 import Create2Driver
 from eventstl.drivers.deadman import Deadman
 from eventstl.drivers.fake_create import FakeCreate2
-from eventstl.drivers.oi import OIMode
+from eventstl.drivers.oi import PASSIVE_SLEEP_S, OIMode
 from eventstl.onboard.agent import RobotAgent, robot_mission
 from eventstl.onboard.safety import WAITING_MODE, Hold
 from eventstl.sim.disturbances import DelayStage
@@ -36,6 +36,8 @@ from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import (
+    DROP_KEYS_KEPT,
+    OTHER_KEYS,
     DropCounter,
     encode,
     estop_payload,
@@ -132,6 +134,7 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
     def start(pose_source: str = "odometry", mode: str = "safe",
               clock_offset_s: float = 0.0,
               deadman_timeout_s: float = LOADED_DEADMAN_TIMEOUT_S,
+              sleep_after_s: float = PASSIVE_SLEEP_S,
               network: Callable | None = None) -> Stack:
         """`clock_offset_s` shifts the agent's t0: its mission clock runs that much behind the
         base station's, as a robot computer's clock that is off does."""
@@ -147,11 +150,11 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
         robot_session = zenoh_client()
         payload = fetch_mission(robot_session, KEYS)
         mission = robot_mission(payload, "r1")
-        fake = FakeCreate2(mission.robot("r1").start)
+        fake = FakeCreate2(mission.robot("r1").start, sleep_after_s=sleep_after_s)
         cleanups.append(fake.close)
         driver = Create2Driver(fake.port_path, mode, start_pose=mission.robot("r1").start,
                                frame_wait_s=0.0, not_answering_after_s=0.5,
-                               connect_timeout_s=1.0)
+                               connect_timeout_s=1.0, sleep_after_s=sleep_after_s)
         driver.connect()
         # A real watchdog, with a timeout a loaded machine's thread scheduling never reaches.
         deadman = Deadman.start(fake.port_path, timeout_s=deadman_timeout_s)
@@ -195,6 +198,31 @@ def test_an_event_changes_the_activations_and_starts_the_wheels(start_stack, wai
     assert [activation.robot for activation in answer] == ["r1"]
     assert answer[0].t_int > 0.0
     assert stack.agent.mode in CONTROLLING
+
+
+def test_a_second_agent_for_r1_holds_from_its_first_tick_and_the_first_holds_too(
+        start_stack, zenoh_client, wait_until):
+    stack = start_stack()
+    _driving(stack, wait_until)
+    session = zenoh_client()
+    with FakeCreate2(MISSION.robot("r1").start) as other:
+        driver = Create2Driver(other.port_path, frame_wait_s=0.0, connect_timeout_s=1.0)
+        driver.connect()
+        # No deadman: nothing else would hold its first tick. Ticked here, not in a thread.
+        second = RobotAgent(session, stack.agent.mission, stack.agent.t0_ns, "r1", driver,
+                            keys=KEYS)
+        try:
+            assert wait_until(lambda: second.activations)  # r1 is active in the plan it has
+            second.tick()
+            assert second.mode == Hold.DUPLICATE.value
+            assert other.wheel_speeds_mm_s() == STOPPED
+            assert wait_until(lambda: stack.agent.mode == Hold.DUPLICATE.value and stack.stopped())
+            for _ in range(10):
+                second.tick()
+                assert other.wheel_speeds_mm_s() == STOPPED
+        finally:
+            second.close()
+    assert wait_until(stack.moving)  # the first r1 alone again
 
 
 def test_the_agent_publishes_its_state_and_its_liveliness(start_stack, zenoh_client, wait_until):
@@ -367,6 +395,41 @@ def test_a_robot_that_stops_answering_is_reported_reconnected_and_held_until_tol
     assert "(0.500 m, 0.250 m, 0.000 rad)" in stack.feedback.first("pose_set")["message"]
     stack.feedback.first("pose_known")
     assert wait_until(stack.moving)
+
+
+def test_an_idle_or_estopped_agent_keeps_its_create_awake_past_the_passive_sleep_time(
+        start_stack, wait_until):
+    sleep_s = 1.0  # the OI's five minutes, shortened
+    stack = start_stack(sleep_after_s=sleep_s)
+    assert wait_until(lambda: stack.agent.mode in CONTROLLING)
+    for hold in (None, True):  # idle, waiting for the alarm; then estopped
+        if hold:
+            stack.put(KEYS.estop, "estop", estop_payload(True))
+            assert wait_until(lambda: stack.agent.mode == Hold.ESTOP.value)
+        until = time.monotonic() + 3 * sleep_s
+        while time.monotonic() < until:
+            assert not stack.fake.asleep and stack.fake.mode == OIMode.SAFE
+            assert stack.agent.mode != Hold.NOT_ANSWERING.value
+            time.sleep(0.05)
+    stack.put(KEYS.estop, "estop", estop_payload(False))
+    _driving(stack, wait_until)
+
+
+def test_a_flood_of_states_is_dropped_unread_bounded_and_counted(start_stack, wait_until):
+    stack = start_stack()
+    assert wait_until(lambda: stack.agent.activations)
+    state = encode("robot_state", robot_state_payload(0.0, 3.0, 3.0, 0.0, "ok", None))
+    for index in range(2000):
+        stack.client.put(KEYS.robot_state(f"stray{index}"), state)
+        stack.client.put(KEYS.robot_state("r2"), state)
+    # r2's own key: beyond its rate, dropped before decoding
+    assert wait_until(lambda: "dropped unread" in getattr(
+        stack.agent.drops.snapshot().get(KEYS.robot_state("r2")), "last_reason", ""))
+    # keys of no mission robot: counted, under a bounded number of names
+    assert wait_until(lambda: OTHER_KEYS in stack.agent.drops.snapshot())
+    assert len(stack.agent.drops.snapshot()) <= DROP_KEYS_KEPT + 2
+    assert "'stray" in stack.agent.drops.snapshot()[OTHER_KEYS].last_reason
+    _driving(stack, wait_until)
 
 
 def test_garbage_on_every_key_is_dropped_and_counted(start_stack, wait_until):

@@ -337,13 +337,6 @@ ERRORS = [
     ),
     (HEADER + "spec: 12\n", 6, 7, "spec must be text"),
     (HEADER + "spec: |\n  # nothing yet\n", 6, 7, "spec has no items"),
-    (HEADER + "spec: >\n  F[0,1] r1.x < 1\n", 6, 7, "write the spec as a literal block (spec: |)"),
-    (
-        HEADER + "spec: F[0,1] r1.x < 1\n  & F[0,1] r1.y < 1\n",
-        6,
-        7,
-        "write the spec as a literal block",
-    ),
     (
         HEADER + "spec: |\n  F[0,1] r1.x < 1\n  F[0,1] r3.x < 1\n",
         8,
@@ -356,7 +349,7 @@ ERRORS = [
         HEADER + SPEC + "sim: {speed: 2}\n",
         8,
         7,
-        "unknown key 'speed' in sim (allowed: duration, rate_hz, events)",
+        "unknown key 'speed' in sim (allowed: duration, rate_hz, events, battery)",
     ),
     (HEADER + SPEC + "sim: {duration: 0}\n", 8, 17, "sim duration must be > 0 s"),
     (HEADER + SPEC + "sim: {duration: ten}\n", 8, 17, "sim duration must be a number, got 'ten'"),

@@ -16,7 +16,8 @@ import numpy as np
 from eventstl.base_station.automaton import ProductAutomaton, build_product
 from eventstl.base_station.compatibility import compatibility_oracle
 from eventstl.base_station.planner import Plan, Planner
-from eventstl.spec.abstraction import Abstraction, abstract
+from eventstl.feedback import FeedbackKind, FeedbackRecord
+from eventstl.spec.abstraction import COND, Abstraction, abstract
 from eventstl.spec.ast import Mission
 from eventstl.wire.messages import (
     activation_to_payload,
@@ -106,7 +107,8 @@ class FleetEstop:
 
 
 class BaseStationCore:
-    """Holds the environment events and the robots' last poses, and runs the planner."""
+    """Holds the environment events and the robots' last poses and charges, and runs the
+    planner."""
 
     def __init__(self, compiled: CompiledMission, t0_ns: int) -> None:
         self.compiled = compiled
@@ -120,6 +122,9 @@ class BaseStationCore:
         )
         self.events = {name: False for name in self.mission.events}
         self.poses = np.array([value for robot in self.mission.robots for value in robot.start])
+        self.battery = np.full(len(self.mission.robots), np.nan)  # fraction 0-1, NaN unknown
+        self._battery_items = _battery_items(compiled.abstraction)
+        self._battery_unknown: dict[str, bool] = {}  # robot -> reported yet (once per run)
         self._pose_slices = {robot.name: slice(3 * k, 3 * k + 3)
                              for k, robot in enumerate(self.mission.robots)}
         self.pose_t: dict[str, float] = {}
@@ -149,15 +154,18 @@ class BaseStationCore:
         return True
 
     def robot_state(self, robot: str, x_m: float, y_m: float, theta_rad: float,
-                    t_s: float | None = None) -> bool:
-        """Record a robot's latest pose, taken at mission time `t_s` (s; None: now); False for
-        a robot not in the mission."""
+                    t_s: float | None = None, battery: float | None = None) -> bool:
+        """Record a robot's latest pose, taken at mission time `t_s` (s; None: now), and its
+        charge (fraction 0-1, None: unknown); False for a robot not in the mission."""
         where = self._pose_slices.get(robot)
         if where is None:
             return False
         self.poses[where] = (x_m, y_m, theta_rad)
         if t_s is not None and math.isfinite(t_s):
             self.pose_t[robot] = t_s
+        self.battery[where.start // 3] = np.nan if battery is None else battery
+        if battery is None and robot in self._battery_items:
+            self._battery_unknown.setdefault(robot, False)
         return True
 
     def hold_robot(self, robot: str, held: bool) -> None:
@@ -169,7 +177,8 @@ class BaseStationCore:
 
     def tick(self, t: float) -> BaseTick:
         """Plan at mission time t (s) and return the payloads due now."""
-        decision = self.planner.step(t, self.poses, self.events, self.pose_t or None)
+        decision = self.planner.step(t, self.poses, self.events, self.pose_t or None,
+                                     battery=self.battery)
         plan = None
         if (decision.seq != self._last_plan_seq or self._last_plan_t is None or self._held_changed
                 or t - self._last_plan_t >= PLAN_HEARTBEAT_S - HEARTBEAT_SLACK_S):
@@ -188,7 +197,25 @@ class BaseStationCore:
             events = events_payload(t, self.events)
             self._last_events_t, self._events_changed = t, False
         feedback = [feedback_from_record(record) for record in decision.feedback]
+        feedback.extend(self._battery_unknown_feedback(t))
         return BaseTick(plan=plan, events=events, feedback=feedback, decision=decision)
+
+    def _battery_unknown_feedback(self, t: float) -> list[dict[str, Any]]:
+        """One record per robot whose charge a condition reads but which reports none: the
+        condition cannot hold, so its items never trigger (never a silent default)."""
+        records = []
+        for robot, reported in self._battery_unknown.items():
+            if reported:
+                continue
+            items = self._battery_items[robot]
+            records.append(feedback_from_record(FeedbackRecord(
+                t, FeedbackKind.BATTERY_UNKNOWN, items,
+                f"{robot} reports no battery charge, so the {robot}.battery conditions of "
+                f"{', '.join(items)} cannot hold until it does",
+                robots=(robot,),
+            )))
+            self._battery_unknown[robot] = True
+        return records
 
     def snapshot(self) -> dict[str, Any]:
         """The run's decisions so far as JSON data, for the base station's journal."""
@@ -204,3 +231,14 @@ class BaseStationCore:
         self.planner.restore(snapshot.get("planner"))
         self.events = dict(events)
         self._events_changed = True
+
+
+def _battery_items(abstraction: Abstraction) -> dict[str, tuple[str, ...]]:
+    """Robot -> the items with a condition on its charge."""
+    items: dict[str, dict[str, None]] = {}
+    for prop in abstraction.propositions:
+        if prop.kind == COND and any(abstraction.predicates[index].reads_battery
+                                     for index in prop.predicates):
+            for robot in prop.robots:
+                items.setdefault(robot, {})[prop.item] = None
+    return {robot: tuple(names) for robot, names in items.items()}

@@ -19,6 +19,7 @@ conflict it sequences them by deadline, as the one-product planner does.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 from collections.abc import Callable, Mapping
@@ -36,7 +37,10 @@ from eventstl.spec.abstraction import (
     REACH,
     Abstraction,
     Activation,
+    AfterReach,
+    EveryInstant,
     Proposition,
+    predicate_key,
 )
 from eventstl.spec.ast import (
     And,
@@ -45,10 +49,11 @@ from eventstl.spec.ast import (
     Implies,
     Mission,
     Or,
+    Predicate,
     Temporal,
     fold_events,
 )
-from eventstl.spec.predicates import PredicateValues
+from eventstl.spec.predicates import PredicateValues, observed_state
 
 MAX_GOALS_PER_ROBOT = 5
 """Orders of at most this many goals are tried (5! = 120) in the event-risk check."""
@@ -59,6 +64,9 @@ MAX_EVIDENCE_LAG_S = 1.0
 states stop coming is reported by the base station as lost."""
 CHOICE_CACHE_SIZE = 4096
 """Joint choices remembered per (states, inputs, deadline order); cleared when full."""
+
+TIME_TOLERANCE_S = 1e-9
+"""A tick this close to the end of a patrol's arming interval is inside it (float grid noise)."""
 
 Candidate = tuple[int, int, int, int, float, int]
 """(dst, uncontrollable positive mask, uncontrollable negative mask, required controllable mask,
@@ -234,6 +242,11 @@ class Planner:
         self._dynamic_mask = sum(1 << self._bits[index] for index, prop in enumerate(self._props)
                                  if index not in self._static.indices)
         self._obligations = [Obligations(prop) for prop in self._props]
+        self._reached_now: set[int] = set()  # REACH propositions whose obligation met this tick
+        index_of = {prop.name: index for index, prop in enumerate(self._props)}
+        self._trigger_source = {index: index_of[prop.trigger.reach]
+                                for index, prop in enumerate(self._props)
+                                if isinstance(prop.trigger, AfterReach)}
         self._judged = [Obligations(prop) for prop in self._props]
         """The same obligations as `verify` judges them (mu is h >= 0, no arrival margin, at
         the time the poses are from): what `deadline_missed` is reported from, so feedback
@@ -263,9 +276,19 @@ class Planner:
         self._disjunctive_items = frozenset(
             item.name for item in mission.spec.items if _has_disjunction(item.formula)
         )
-        self._candidates_by_state: list[dict[int, list[Candidate]]] = [
+        self._candidates_by_state: list[dict[tuple[int, int], list[Candidate]]] = [
             {} for _ in self._automata
         ]
+        # Holds and patrols whose every window is past ask for nothing (a missed REACH is
+        # still pursued, late): they are set aside when choosing, see `_ended`.
+        ends = sorted((prop.b, self._bits[index]) for index, prop in enumerate(self._props)
+                      if prop.kind == HOLD and prop.trigger is None)
+        self._ends = [end for end, _ in ends]
+        self._ended_masks = list(itertools.accumulate((1 << bit for _, bit in ends),
+                                                      lambda mask, bit: mask | bit, initial=0))
+        self._nested = [index for index, prop in enumerate(self._props)
+                        if isinstance(prop.trigger, (EveryInstant, AfterReach))]
+        self._ended = 0
         self._violated: set[int] = set()
         self._missing: set[int] = set()
         self._risky: frozenset[str] = frozenset()
@@ -276,19 +299,31 @@ class Planner:
         """The joint state: one state per component automaton."""
         return tuple(self._state)
 
-    def _compile_trigger(self, prop: Proposition) -> Callable[[Mapping[str, bool], list], bool]:
+    def _compile_trigger(
+        self, prop: Proposition
+    ) -> Callable[[Mapping[str, bool], list, float], bool]:
+        """Whether prop's trigger holds, given the events, the predicates' h and the time (s)."""
         trigger = prop.trigger
         if trigger is None:
-            return lambda events, h: False
+            return lambda events, h, t: False
         if isinstance(trigger, Conj):
             indices = [self._predicate_index(pred) for pred in trigger.preds]
-            return lambda events, h: all(h[i] >= 0.0 for i in indices)
+            return lambda events, h, t: all(h[i] >= 0.0 for i in indices)
+        if isinstance(trigger, EveryInstant):
+            first, last = trigger.a - TIME_TOLERANCE_S, trigger.b + TIME_TOLERANCE_S
+            return lambda events, h, t: first <= t <= last
+        if isinstance(trigger, AfterReach):
+            reach = self._trigger_source[self._props.index(prop)]
+            return lambda events, h, t: reach in self._reached_now
         condition = _event_condition(trigger)
-        return lambda events, h: condition(events)
+        return lambda events, h, t: condition(events)
 
-    def _predicate_index(self, predicate) -> int:
+    def _predicate_index(self, predicate: Predicate) -> int:
+        """The abstraction's index of `predicate`: the same h(x) written anywhere else counts
+        (the abstraction keeps one copy)."""
+        key = predicate_key(predicate)
         for index, compiled in enumerate(self._predicates):
-            if compiled.predicate == predicate:
+            if predicate_key(compiled.predicate) == key:
                 return index
         raise KeyError(predicate.text)
 
@@ -323,7 +358,8 @@ class Planner:
         if window is None:
             if prop.trigger is None:
                 return mu and prop.a <= t <= prop.b
-            return mu
+            # A patrol with nothing due is met: it asks nothing until it arms again.
+            return True if isinstance(prop.trigger, EveryInstant) else mu
         return mu and window.start <= t <= window.end
 
     def _valuation(self, events: Mapping[str, bool], h: list[float], t: float) -> int:
@@ -341,6 +377,18 @@ class Planner:
                 mask |= 1 << self._bits[index]
         return mask
 
+    def _nested_done(self, index: int, t: float) -> bool:
+        """Whether a nested form's proposition can never be due again: a patrol past its
+        arming interval with nothing open; a stay whose REACH is closed (met or missed) and
+        whose hold, if it was armed, has ended."""
+        prop = self._props[index]
+        if self._obligations[index].is_open:
+            return False
+        trigger = prop.trigger
+        if isinstance(trigger, EveryInstant):
+            return t > trigger.b + TIME_TOLERANCE_S
+        return not self._obligations[self._trigger_source[index]].is_open
+
     def _is_compatible(self, required: int) -> bool:
         cached = self._compatible_cache.get(required)
         if cached is None:
@@ -351,20 +399,30 @@ class Planner:
         return cached
 
     def step(self, t: float, x: np.ndarray, events: Mapping[str, bool],
-             pose_t: Mapping[str, float] | None = None) -> Plan:
-        """Advance to mission time t (s) with stacked state x and the sensed events.
+             pose_t: Mapping[str, float] | None = None,
+             battery: np.ndarray | None = None) -> Plan:
+        """Advance to mission time t (s) with stacked state x, the sensed events and the
+        robots' charges (N,) (fraction 0-1, NaN unknown; None: all unknown), which only
+        conditions read (`ROBOT.battery`).
 
         `pose_t`: the mission time (s) each robot's pose in x is from (default t); a deadline
         is reported missed only once the poses of its robots are from after it (waiting at
         most MAX_EVIDENCE_LAG_S), as `verify` judges each pose at its own time."""
-        h_values = self._predicate_values.values(x)
+        if battery is None:
+            battery = np.full(len(self._robot_index), np.nan)
+        h_values = self._predicate_values.values(observed_state(x, battery))
         h = h_values.tolist()
         feedback: list[FeedbackRecord] = []
-        for index in self._tracked:
+        self._reached_now.clear()
+        for index in self._tracked:  # a reach-then-stay's REACH comes before its HOLD
             prop = self._props[index]
-            trigger = self._triggers[index](events, h)
+            trigger = self._triggers[index](events, h, t)
             self._rearms[index] = prop.trigger is not None and trigger
-            self._obligations[index].update(t, trigger, self._met(index, h))
+            was_open = self._obligations[index].is_open
+            arrived = self._met(index, h)
+            passed = self._obligations[index].update(t, trigger, arrived)
+            if was_open and arrived and not passed and not self._obligations[index].is_open:
+                self._reached_now.add(index)
             judged_t = t
             if pose_t is not None:
                 judged_t = max(min((pose_t.get(robot, t) for robot in prop.robots), default=t),
@@ -382,6 +440,10 @@ class Planner:
                 self._missing.discard(index)
         valuation = self._valuation(events, h, t) | self._static.holding(t, h_values)
         self._advance(valuation, t, feedback)
+        self._ended = self._ended_masks[bisect.bisect_left(self._ends, t)]
+        for index in self._nested:
+            if self._nested_done(index, t):
+                self._ended |= 1 << self._bits[index]
         if t - self._last_risk_check_t >= RISK_CHECK_PERIOD_S:
             self._last_risk_check_t = t
             feedback.extend(self._event_risks(t, x, events))
@@ -435,7 +497,7 @@ class Planner:
                 ) -> list[tuple[int, int] | None]:
         """Per component, the (destination, required mask) to aim for (module docstring);
         `by_deadline`: the open REACH bits in the order to serve them."""
-        key = (self.state, valuation & self._uncontrollable_mask, by_deadline)
+        key = (self.state, valuation & self._uncontrollable_mask, by_deadline, self._ended)
         cached = self._choice_cache.get(key)
         if cached is not None:
             return cached
@@ -465,7 +527,7 @@ class Planner:
         ranked.sort(key=lambda entry: entry[0])
         every_best = 0
         for _, _, options in ranked:
-            every_best |= options[0][2]
+            every_best |= options[0][2] & ~self._ended
         if self._is_compatible(every_best):  # the usual case: no two components conflict
             choice: list[tuple[int, int] | None] = [None] * len(self._automata)
             for _, number, options in ranked:
@@ -483,7 +545,9 @@ class Planner:
         """Greedy joint choice when the components' best edges conflict: each component in
         turn takes its best edge compatible with those taken before. A component left with no
         edge at all (one that cannot wait, such as a hold) is moved to the front and the
-        choice made again, at most once per component, so a goal never crowds out a hold."""
+        choice made again, at most once per component, so a goal never crowds out a hold.
+        Holds and patrols whose every window has ended ask for nothing and conflict with
+        nothing."""
         order = [(number, options) for _, number, options in ranked]
         for _ in range(len(order)):
             choice: list[tuple[int, int] | None] = [None] * len(self._automata)
@@ -491,9 +555,10 @@ class Planner:
             stranded = None
             for position, (number, options) in enumerate(order):
                 for _, dst, required in options:
-                    if not required & ~taken or self._is_compatible(taken | required):
+                    live = required & ~self._ended
+                    if not live & ~taken or self._is_compatible(taken | live):
                         choice[number] = (dst, required)
-                        taken |= required
+                        taken |= live
                         break
                 else:
                     if stranded is None and position > 0:
@@ -505,9 +570,10 @@ class Planner:
 
     def _candidates(self, number: int, state: int) -> list[Candidate]:
         """The cubes out of component `number`'s `state` whose required propositions can hold
-        together (see `Candidate`); built at the first visit of each state."""
+        together (see `Candidate`), those whose windows have all ended aside; built at the
+        first visit of each state with each set of ended propositions."""
         by_state = self._candidates_by_state[number]
-        cached = by_state.get(state)
+        cached = by_state.get((state, self._ended))
         if cached is None:
             uncontrollable = ~self._controllable_mask
             distance = self._distance[number]
@@ -515,11 +581,11 @@ class Planner:
             for edge in self._automata[number].edges_from(state):
                 for positive, negative in edge.cubes:
                     required = positive & self._controllable_mask
-                    if self._is_compatible(required):
+                    if self._is_compatible(required & ~self._ended):
                         cached.append((edge.dst, positive & uncontrollable,
                                        negative & uncontrollable, required,
                                        1 + distance[edge.dst], required.bit_count()))
-            by_state[state] = cached
+            by_state[(state, self._ended)] = cached
         return cached
 
     def _open_reach_bits_in_order(self, t: float, x: np.ndarray) -> list[int]:
@@ -600,8 +666,8 @@ class Planner:
         window = self._obligations[index].window()
         if window is not None:
             return window if window.end >= t else None
-        if prop.kind == HOLD:
-            return None
+        if prop.kind == HOLD or isinstance(prop.trigger, EveryInstant):
+            return None  # a patrol with nothing due needs no CBF until it arms again
         # A required REACH proposition with nothing open keeps mu holding for one more window.
         return Window(t_int=t, start=t + prop.a, end=t + prop.b)
 
@@ -648,8 +714,8 @@ class Planner:
 
             def opens(index: int, sensed=sensed) -> bool:
                 trigger = self._triggers[index]
-                return (not isinstance(self._props[index].trigger, Conj)
-                        and trigger(sensed, []) and not trigger(events, []))
+                return (isinstance(self._props[index].trigger, EventExpr)
+                        and trigger(sensed, [], t) and not trigger(events, [], t))
 
             for robot, robot_goals in self._goals(t, opens).items():
                 if len(robot_goals) == len(open_goals.get(robot, ())):

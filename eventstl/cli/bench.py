@@ -1,7 +1,8 @@
 """`eventstl bench`: run the benchmarks of `eventstl.bench`.
 
 Benchmarks are timing measurements, not tests: each `eventstl/bench/bench_*.py` has
-`run(json: bool) -> dict` returning named results. They are part of the package, so an
+`run(json: bool) -> dict` returning named results; one with `ONLY_WHEN_ASKED = True` (the
+hour-long soak) runs only when named with --only. They are part of the package, so an
 installed eventstl (deploy/install.sh) runs them as a checkout does; the example missions
 they use ship with it too.
 """
@@ -56,11 +57,13 @@ def run(args: argparse.Namespace) -> int:
     for name in names:
         if args.only and name not in args.only:
             continue
+        module = importlib.import_module(f"{PACKAGE}.bench_{name}")
+        if not args.only and getattr(module, "ONLY_WHEN_ASKED", False):
+            continue  # an hour-long soak runs only by name
         if not args.json:
             sys.stdout.write(f"== {name}\n")
             sys.stdout.flush()
         try:
-            module = importlib.import_module(f"{PACKAGE}.bench_{name}")
             results[name] = module.run(json=args.json)
         except KeyboardInterrupt:  # Ctrl-C: keep what the finished benchmarks measured
             interrupted = name

@@ -27,10 +27,12 @@ from eventstl.base_station.scene import HalfPlane, half_plane
 from eventstl.geometry import CREATE2_BODY_RADIUS_M, Disk
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     Conj,
     EventExpr,
     Eventually,
+    EventuallyAlways,
     Implies,
     Item,
     Mission,
@@ -436,6 +438,8 @@ def _spec_windows(
     end = float(trace.times_s[-1])
     if isinstance(formula, (Eventually, Always, Until)):
         return [(span[0] + formula.a, min(span[1] + formula.b, end))]
+    if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
+        return [(span[0] + formula.a + formula.c, min(span[1] + formula.b + formula.d, end))]
     if isinstance(formula, (And, Or)):
         return _spec_windows(formula.left, mission, trace, span) + _spec_windows(
             formula.right, mission, trace, span
@@ -456,7 +460,8 @@ def _trigger_held(cond: EventExpr | Conj, mission: Mission, trace: Trace) -> np.
     """Where an implication's condition holds, sample by sample."""
     if isinstance(cond, Conj):
         values = [
-            compile_predicate(pred, mission.robot_names).values(trace.states) for pred in cond.preds
+            compile_predicate(pred, mission.robot_names).values(trace.observed(mission.robot_names))
+            for pred in cond.preds
         ]
         return np.minimum.reduce(values) >= 0.0
     return fold_events(cond, ref=lambda name: trace.events[name], not_=np.logical_not,

@@ -84,7 +84,18 @@ class Neg:
     operand: Expr
 
 
-Expr = Num | StateVar | Dist | Call | BinOp | Neg
+@dataclass(frozen=True)
+class Battery:
+    """`ROBOT.battery`: its charge as a fraction 0-1 of capacity (Create 2 packets 25/26).
+
+    Observed, never steered: the parser admits it only in the condition of G(cond -> ...),
+    so no CBF ever targets it; the planner and the monitor read it from the robot's states.
+    """
+
+    robot: str
+
+
+Expr = Num | StateVar | Battery | Dist | Call | BinOp | Neg
 
 
 # --- predicates and their conjunctions ----------------------------------------------------
@@ -208,6 +219,32 @@ class Until:
 
 
 @dataclass(frozen=True)
+class AlwaysEventually:
+    """`G[a,b] F[c,d] phi` (a patrol): at every instant t of [a,b], phi holds at some instant of
+    [t+c, t+d]; a, b, c, d in s, b may be math.inf (`G F[c,d] phi`)."""
+
+    phi: Conj
+    a: float
+    b: float
+    c: float
+    d: float
+    pos: Pos
+
+
+@dataclass(frozen=True)
+class EventuallyAlways:
+    """`F[a,b] G[c,d] phi` (reach, then stay): at some instant t of [a,b], phi holds all
+    through [t+c, t+d]; a, b, c, d in s, d may be math.inf (`F[a,b] G phi`)."""
+
+    phi: Conj
+    a: float
+    b: float
+    c: float
+    d: float
+    pos: Pos
+
+
+@dataclass(frozen=True)
 class Implies:
     """`G(cond -> body)`: whenever cond holds, body must hold from that instant."""
 
@@ -228,7 +265,7 @@ class Or:
     right: Temporal
 
 
-Temporal = Eventually | Always | Until | Implies | And | Or
+Temporal = Eventually | Always | Until | AlwaysEventually | EventuallyAlways | Implies | And | Or
 
 
 @dataclass(frozen=True)
@@ -296,11 +333,23 @@ class ScheduledEvent:
     values: tuple[tuple[str, bool], ...]
 
 
+DEFAULT_SIM_BATTERY = 0.9
+"""A simulated robot's charge at the start (fraction 0-1) unless `sim: battery:` says."""
+
+
 @dataclass(frozen=True)
 class SimSettings:
+    """`sim:` of the mission file; `battery` is (robot, start charge 0-1) for the robots it
+    names, so a test can start a robot near a threshold."""
+
     duration_s: float
     rate_hz: float
     events: tuple[ScheduledEvent, ...]
+    battery: tuple[tuple[str, float], ...] = ()
+
+    def start_battery(self, robot: str) -> float:
+        """The charge (fraction 0-1) both simulators start `robot` with."""
+        return dict(self.battery).get(robot, DEFAULT_SIM_BATTERY)
 
 
 @dataclass(frozen=True)

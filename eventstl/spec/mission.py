@@ -10,11 +10,14 @@ The file (docs/architecture.md) is a mapping with these keys:
                max_speed: [vx m/s, vy m/s, omega rad/s], each > 0; required for holonomic
                           robots, refused for create2 (its wheels bound it)
     groups:  (optional) mapping group name -> list of robot ids, for separated(GROUP, d)
-    spec:    the Event-based STL spec, one item per line (required; a literal block `spec: |`
-             or a one-line string)
-    sim:     (optional) duration s (default 30), rate_hz (default 10, at most 1000),
+    spec:    the Event-based STL spec, one item per line (required; any YAML string: a
+             literal block `spec: |` reads best, quoted and folded ones load as YAML reads
+             them, with every character's file position found by `char_positions`)
+    sim:     (optional) duration s (default 30), rate_hz (default 10, at most 1000, at
+             least two samples over the duration),
              events: list of {t: s, NAME: true|false, ...} in time order, 0 <= t <= duration
-             (default: no scheduled changes)
+             (default: no scheduled changes), battery: mapping robot id -> start charge
+             0..1 in both simulators (default 0.9 each)
 
 Robot ids, event names and group names are identifiers that are not words of the spec
 language (F, G, U, pi, dist, abs, sqrt, sin, cos, min, max, separated) and differ from each
@@ -26,7 +29,9 @@ function of the text: a robot re-parsing `Mission.source_text` gets the same mis
 
 from __future__ import annotations
 
+import bisect
 import math
+import re
 from pathlib import Path
 
 import yaml
@@ -52,7 +57,11 @@ MODELS = ("create2", "holonomic")
 
 _TOP_KEYS = ("name", "events", "robots", "groups", "spec", "sim")
 _ROBOT_KEYS = ("model", "start", "max_speed")
-_SIM_KEYS = ("duration", "rate_hz", "events")
+_SIM_KEYS = ("duration", "rate_hz", "events", "battery")
+_YAML12_FLOAT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?\Z")
+_ADDED_BY_QUOTING = frozenset(" \t\r\n\\'\"")
+"""What quotes, escapes and folds put between a spread spec's characters in the file."""
+_ESCAPE_LENGTH = 10  # an escape (\u00e9) is at most this long in the file
 _TAG = "tag:yaml.org,2002:"
 _SCALAR_TAGS = {_TAG + kind for kind in ("str", "int", "float", "bool", "null")}
 
@@ -184,6 +193,8 @@ class _Reader:
 
     def number(self, node: Node, what: str) -> float:
         value = self.scalar(node, what)
+        if isinstance(value, str) and node.style is None and _YAML12_FLOAT.match(value):
+            value = float(value)  # `1e7`: a number in YAML 1.2, text to PyYAML's YAML 1.1
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(node, f"{what} must be a number, got {_describe(node)}")
         try:
@@ -214,8 +225,8 @@ class _Reader:
         if not is_identifier(name):
             raise self.error(
                 node,
-                f"{what} '{name}' is not a name: use letters, digits and _, not starting with "
-                "a digit",
+                f"{what} '{name}' is not a name: use ASCII letters, digits and _, not starting "
+                "with a digit",
             )
         if name in RESERVED_NAMES:
             raise self.error(node, f"{what} '{name}' is a reserved word of the spec language")
@@ -240,7 +251,7 @@ class _Reader:
         robot_names = tuple(robot.name for robot in robots)
         groups = self.groups(top["groups"][1], robot_names, events) if "groups" in top else ()
         spec = self.spec(top["spec"][1], robot_names, events, groups)
-        sim = self.sim(top["sim"][1], events) if "sim" in top else _default_sim()
+        sim = self.sim(top["sim"][1], events, robot_names) if "sim" in top else _default_sim()
         return Mission(
             name=name,
             events=events,
@@ -349,36 +360,87 @@ class _Reader:
         groups: tuple[RobotGroup, ...],
     ) -> Spec:
         text = self.text_value(node, "spec")
-        first_line, first_col = self.spec_origin(node)
-        spec = parse_spec(text, self.path, first_line, first_col, robots, events, groups)
+        if node.style == "|":
+            first_line, first_col = self.block_origin(node)
+            spec = parse_spec(text, self.path, first_line, first_col, robots, events, groups)
+        else:
+            spec = self.spread_spec(node, text, robots, events, groups)
         if not spec.items:
             raise self.error(node, "spec has no items")
         return spec
 
-    def spec_origin(self, node: ScalarNode) -> tuple[int, int]:
-        """File line and column of the spec text's first character (see parse_spec)."""
-        mark = node.start_mark
-        if node.style == "|":
-            first_line = mark.line + 2  # the line after the `|` indicator, 1-based
-            source_lines = split_lines(self.text)
-            for offset, text_line in enumerate(split_lines(node.value)):
-                source_index = first_line - 1 + offset
-                if text_line.strip() and source_index < len(source_lines):
-                    source_line = source_lines[source_index]
-                    if source_line.endswith(text_line):
-                        return first_line, len(source_line) - len(text_line) + 1
-                    break
-            return first_line, mark.column + 1
-        if node.style == ">" or "\n" in node.value or node.end_mark.line != mark.line:
-            raise self.error(
-                node,
-                "write the spec as a literal block (spec: |) with one item per line, or as "
-                "one line",
-            )
-        quote = 1 if node.style in ("'", '"') else 0
-        return mark.line + 1, mark.column + 1 + quote
+    def spread_spec(
+        self,
+        node: ScalarNode,
+        text: str,
+        robots: tuple[str, ...],
+        events: tuple[str, ...],
+        groups: tuple[RobotGroup, ...],
+    ) -> Spec:
+        """A spec in any other style (plain, quoted as `yaml.safe_dump` writes it, folded
+        `>`), on one file line or several: its lines are what YAML made of them."""
+        positions = self.char_positions(node)
+        try:
+            return parse_spec(text, self.path, robots=robots, events=events, groups=groups,
+                              char_positions=positions)
+        except MissionError as failure:
+            joined = any(line and line[0][0] != line[-1][0] for line in positions)
+            if node.style not in (None, ">") or not joined:
+                raise
+            hint = ("; note that YAML folded this spec, joining file lines into one item: write "
+                    "it as a literal block (spec: |) for one item per line")
+            raise MissionError(failure.message + hint, failure.path, failure.line,
+                               failure.col) from None
 
-    def sim(self, node: Node, events: tuple[str, ...]) -> SimSettings:
+    def block_origin(self, node: ScalarNode) -> tuple[int, int]:
+        """File line and column of a literal block's first character (see parse_spec)."""
+        mark = node.start_mark
+        first_line = mark.line + 2  # the line after the `|` indicator, 1-based
+        source_lines = split_lines(self.text)
+        for offset, text_line in enumerate(split_lines(node.value)):
+            source_index = first_line - 1 + offset
+            if text_line.strip() and source_index < len(source_lines):
+                source_line = source_lines[source_index]
+                if source_line.endswith(text_line):
+                    return first_line, len(source_line) - len(text_line) + 1
+                break
+        return first_line, mark.column + 1
+
+    def char_positions(self, node: ScalarNode) -> list[list[tuple[int, int]]]:
+        """File (line, col) of every character of each line of a spec that is not a literal
+        block, by walking the value and its source together: a value character is the
+        next matching source character past what quoting and folding add (quotes,
+        backslashes, line breaks, indentation). Escapes that change a character (\\t,
+        \\u00e9) leave it at the nearest place found, so positions stay as exact as the
+        style allows. PyYAML's values break lines with single characters."""
+        start = node.start_mark.index
+        source = self.text[start:node.end_mark.index]
+        cursor = 0
+        places: list[int] = []
+        for char in node.value:
+            if char == "\n" and source.startswith("\\n", cursor):  # an escaped line break
+                places.append(start + cursor)
+                cursor += 2
+                continue
+            found = cursor
+            while (found < len(source) and source[found] != char
+                   and source[found] in _ADDED_BY_QUOTING):
+                found += 1
+            if not (found < len(source) and source[found] == char):
+                nearby = source.find(char, cursor, cursor + _ESCAPE_LENGTH)
+                found = nearby if nearby >= 0 else cursor
+            places.append(start + min(found, len(source) - 1))
+            cursor = min(found + 1, len(source))
+        starts = _line_starts(self.text)
+        positions: list[list[tuple[int, int]]] = []
+        offset = 0
+        for line in split_lines(node.value):
+            positions.append([_file_position(places[offset + k], starts)
+                              for k in range(len(line))])
+            offset += len(line) + 1
+        return positions
+
+    def sim(self, node: Node, events: tuple[str, ...], robots: tuple[str, ...]) -> SimSettings:
         fields = self.mapping(node, "sim", _SIM_KEYS)
         duration = DEFAULT_SIM_DURATION_S
         if "duration" in fields:
@@ -394,10 +456,35 @@ class _Reader:
                 raise self.error(
                     rate_node, f"sim rate_hz must be > 0 and at most {MAX_SIM_RATE_HZ:g}"
                 )
+        if duration * rate < 1.0:
+            where = fields["rate_hz"][1] if "rate_hz" in fields else fields["duration"][1]
+            raise self.error(
+                where,
+                f"sim rate_hz {rate:g} over the {duration:g} s duration gives a single sample; "
+                f"a run needs at least {1.0 / duration:g} Hz (two samples, at 0 and at the end)",
+            )
         changes: tuple[ScheduledEvent, ...] = ()
         if "events" in fields:
             changes = self.scheduled_events(fields["events"][1], events, duration)
-        return SimSettings(duration_s=duration, rate_hz=rate, events=changes)
+        battery = self.battery(fields["battery"][1], robots) if "battery" in fields else ()
+        return SimSettings(duration_s=duration, rate_hz=rate, events=changes, battery=battery)
+
+    def battery(self, node: Node, robots: tuple[str, ...]) -> tuple[tuple[str, float], ...]:
+        """`sim: battery: {r1: 0.21}`: start charges, fraction 0..1, of named robots."""
+        starts = []
+        for key, (key_node, value_node) in self.mapping(node, "sim battery", None).items():
+            if key not in robots:
+                raise self.error(
+                    key_node, f"unknown robot '{key}' in sim battery (robots: {', '.join(robots)})"
+                )
+            charge = self.number(value_node, f"sim battery of {key}")
+            if not 0.0 <= charge <= 1.0:
+                raise self.error(
+                    value_node,
+                    f"sim battery of {key} is a charge fraction in [0, 1], got {charge:g}",
+                )
+            starts.append((key, charge))
+        return tuple(starts)
 
     def scheduled_events(
         self, node: Node, events: tuple[str, ...], duration: float
@@ -436,6 +523,22 @@ class _Reader:
                 )
             changes.append(ScheduledEvent(t=t, values=tuple(values)))
         return tuple(changes)
+
+
+def _line_starts(text: str) -> list[int]:
+    """Index of the first character of each line, counting lines as YAML does."""
+    starts, index = [0], 0
+    for line in split_lines(text)[:-1]:
+        index += len(line)
+        index += 2 if text.startswith("\r\n", index) else 1
+        starts.append(index)
+    return starts
+
+
+def _file_position(index: int, starts: list[int]) -> tuple[int, int]:
+    """1-based (line, col) of the file's character `index`, given its line starts."""
+    line = bisect.bisect_right(starts, index)
+    return line, index - starts[line - 1] + 1
 
 
 def _default_sim() -> SimSettings:

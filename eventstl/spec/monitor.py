@@ -7,11 +7,14 @@ samples (sample 0 is mission time 0):
   conjunction the minimum;
 - `F[a,b] phi` at t is the maximum of phi over the samples in [t+a, t+b], `G[a,b] phi` the
   minimum, `phi1 U[a,b] phi2` the maximum over t2 in [t+a, t+b] of
-  min(phi2(t2), min of phi1 over [t+a, t2]);
+  min(phi2(t2), min of phi1 over [t+a, t2]); `G[a,b] F[c,d] phi` and `F[a,b] G[c,d] phi` are
+  the two windows composed (the inner formula's signal is the outer window's operand);
 - `G(cond -> psi)` at t is the minimum over t' >= t of max(-cond(t'), psi(t')); an event
   condition is +ROBUSTNESS_CAP while true and -ROBUSTNESS_CAP while false (`!`, `&`, `|` are
   -, min, max); a predicate condition has its own robustness;
-- items joined by `&` take the minimum, by `|` the maximum.
+- items joined by `&` take the minimum, by `|` the maximum;
+- `ROBOT.battery` (conditions only) is the charge the robot reported (`Trace.battery`);
+  samples without one are unknown, judged like a gap's.
 
 A run is judged on its horizon: `G` without bounds and `G(cond -> psi)` range over the recorded
 instants. A finite window that reaches past the last sample is cut: the reported robustness uses
@@ -38,10 +41,12 @@ import numpy as np
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
     Conj,
     EventExpr,
     Eventually,
+    EventuallyAlways,
     Implies,
     Mission,
     Or,
@@ -53,7 +58,7 @@ from eventstl.spec.ast import (
     fold_events,
 )
 from eventstl.spec.errors import MissionError
-from eventstl.spec.predicates import compile_predicate
+from eventstl.spec.predicates import compile_predicate, observed_state
 
 ROBUSTNESS_CAP = 1e6
 """Robustness of a true event (its negation when false) and the bound on reported robustness."""
@@ -76,12 +81,15 @@ class Trace:
     (x m, y m, theta rad) per robot in mission order; `events` maps each environment event to
     its (T,) bool value at each sample. `unknown` maps a robot (by name) to the (T,) samples
     at which its pose is not known, only interpolated across a gap in its reports.
+    `battery` maps a robot to its (T,) reported charge (fraction 0-1, NaN where it reported
+    none); a robot not in it has no known charge.
     """
 
     times_s: np.ndarray
     states: np.ndarray
     events: dict[str, np.ndarray]
     unknown: dict[str, np.ndarray] = field(default_factory=dict)
+    battery: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         times = np.asarray(self.times_s, dtype=float)
@@ -109,6 +117,14 @@ class Trace:
                 raise ValueError(f"unknown samples of {name!r} have shape {values.shape}, "
                                  f"expected {times.shape}")
             unknown[name] = values
+        battery = {}
+        for name, values in self.battery.items():
+            values = np.asarray(values, dtype=float)
+            if values.shape != times.shape:
+                raise ValueError(f"battery of {name!r} has shape {values.shape}, "
+                                 f"expected {times.shape}")
+            battery[name] = values
+        object.__setattr__(self, "battery", battery)
         object.__setattr__(self, "times_s", times)
         object.__setattr__(self, "states", states)
         object.__setattr__(self, "events", events)
@@ -117,6 +133,13 @@ class Trace:
     @property
     def robot_count(self) -> int:
         return self.states.shape[1] // 3
+
+    def observed(self, robot_names: tuple[str, ...]) -> np.ndarray:
+        """(T, 4N): the states, then each robot's charge (NaN unknown), for predicates that
+        read a battery (`spec.predicates.observed_state`)."""
+        unknown = np.full(self.times_s.shape, np.nan)
+        charges = np.column_stack([self.battery.get(name, unknown) for name in robot_names])
+        return observed_state(self.states, charges)
 
     def sample_period_s(self) -> float | None:
         """The grid step in s if the samples are uniform (one sample: None)."""
@@ -134,7 +157,7 @@ def resample(trace: Trace, period_s: float) -> Trace:
 
     Positions are interpolated linearly, headings along the unwrapped angle (kept on the branch
     of the preceding sample, so a heading near +-pi does not swing through 0), events hold their
-    last value (zero-order hold, as they were sensed).
+    last value (zero-order hold, as they were sensed), and so do the charges.
     """
     if not period_s > 0.0:
         raise ValueError(f"period_s must be positive, got {period_s}")
@@ -152,11 +175,12 @@ def resample(trace: Trace, period_s: float) -> Trace:
         else:
             states[:, column] = np.interp(grid, times, values)
     events = {name: values[previous] for name, values in trace.events.items()}
+    battery = {name: values[previous] for name, values in trace.battery.items()}
     # A grid sample between two original ones is unknown if either of them is.
     following = np.clip(previous + 1, 0, times.size - 1)
     unknown = {name: values[previous] | values[following]
                for name, values in trace.unknown.items()}
-    return Trace(times_s=grid, states=states, events=events, unknown=unknown)
+    return Trace(times_s=grid, states=states, events=events, unknown=unknown, battery=battery)
 
 
 @dataclass(frozen=True)
@@ -252,11 +276,17 @@ def evaluate(mission: Mission, trace: Trace, period_s: float | None = None) -> M
         resampled = True
     compiled = {pred: compile_predicate(pred, mission.robot_names)
                 for pred in spec_predicates(mission.spec)}
-    predicate_values = {pred: predicate.values(trace.states)
+    observed = (trace.observed(mission.robot_names)
+                if any(predicate.reads_battery for predicate in compiled.values()) else None)
+    predicate_values = {pred: predicate.values(trace.states if observed is None else observed)
                         for pred, predicate in compiled.items()}
     unknown = {}
     for pred, predicate in compiled.items():
         masks = [trace.unknown[robot] for robot in predicate.robots if robot in trace.unknown]
+        if predicate.reads_battery:
+            # A charge the robot did not report is unknown, like a gap: both ways must agree.
+            masks.append(np.isnan(predicate_values[pred]))
+            predicate_values[pred] = np.nan_to_num(predicate_values[pred], nan=0.0)
         if masks and np.any(np.logical_or.reduce(masks)):
             unknown[pred] = np.logical_or.reduce(masks)
     report = evaluate_spec(
@@ -417,6 +447,11 @@ class _Evaluator:
         if isinstance(formula, Always):
             first, last = self._offsets(formula)
             return self._window(self.conj(formula.phi), first, last, maximising=False)
+        if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
+            outer_max = isinstance(formula, EventuallyAlways)
+            inner = self._window(self.conj(formula.phi), *self._offsets(formula, inner=True),
+                                 maximising=not outer_max)
+            return self._window(inner, *self._offsets(formula), maximising=outer_max)
         if isinstance(formula, Until):
             first, last = self._offsets(formula)
             return self._until(self.conj(formula.hold), self.conj(formula.goal), first, last)
@@ -437,6 +472,15 @@ class _Evaluator:
                 return np.full(self.length, -np.inf)
             _, last = self._offsets(formula)
             return times + last * self.signals.period_s
+        if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
+            # At most one of the two windows is unbounded (G F[c,d], F[a,b] G); an unbounded
+            # G ranges over the recorded instants, whose inner windows still look ahead.
+            _, last = self._offsets(formula)
+            _, inner_last = self._offsets(formula, inner=True)
+            period = self.signals.period_s
+            if last is None:
+                return np.full(self.length, times[-1] + inner_last * period)
+            return times + (last + (inner_last or 0)) * period
         if isinstance(formula, Implies):
             triggered = self.condition(formula.cond) >= 0.0
             body = np.where(triggered, self.deadlines(formula.body), -np.inf)
@@ -468,16 +512,22 @@ class _Evaluator:
             or_=np.maximum,
         )
 
-    def _offsets(self, formula: Eventually | Always | Until) -> tuple[int, int | None]:
-        """First and last sample offsets of [a, b] (last None for b = inf)."""
+    def _offsets(
+        self,
+        formula: Eventually | Always | Until | AlwaysEventually | EventuallyAlways,
+        inner: bool = False,
+    ) -> tuple[int, int | None]:
+        """First and last sample offsets of [a, b], or of a nested form's inner [c, d] (last
+        None for an unbounded end)."""
         period = self.signals.period_s
-        first = math.ceil(formula.a / period - _BOUND_TOLERANCE)
-        if math.isinf(formula.b):
+        a, b = (formula.c, formula.d) if inner else (formula.a, formula.b)
+        first = math.ceil(a / period - _BOUND_TOLERANCE)
+        if math.isinf(b):
             return first, None
-        last = math.floor(formula.b / period + _BOUND_TOLERANCE)
+        last = math.floor(b / period + _BOUND_TOLERANCE)
         if last < first:
             raise MissionError(
-                f"the window [{formula.a:g}, {formula.b:g}] holds no sample at the trace's "
+                f"the window [{a:g}, {b:g}] holds no sample at the trace's "
                 f"period {period:g} s",
                 self.signals.source_path,
                 formula.pos.line,
@@ -554,7 +604,7 @@ def _tidy(seconds: float) -> float:
 
 
 def _conjunctions(formula: Temporal) -> Iterator[Conj]:
-    if isinstance(formula, (Eventually, Always)):
+    if isinstance(formula, (Eventually, Always, AlwaysEventually, EventuallyAlways)):
         yield formula.phi
     elif isinstance(formula, Until):
         yield formula.hold

@@ -2,12 +2,20 @@
 
 The spec language (README.md, "The spec language"):
 
-    psi   := G[a,b] phi | F[a,b] phi | phi U[a,b] phi | G phi
+    psi   := F[a,b] phi | G[a,b] body | body U[a,b] body | G body
+           | G[a,b] F[c,d] body | F[a,b] G[c,d] body
            | G(cond -> psi) | psi & psi | psi | psi | (psi)
-    cond  := alpha | phi
+    body  := pred | !pred | separated(MEMBERS, d) | separated(d) | (conj)
+    conj  := body | conj & conj
+    phi   := body | (alts)
+    alts  := conj | alts | alts | alts & alts | (alts)
+    cond  := alpha | alts
     alpha := EVENT | !alpha | alpha & alpha | alpha | alpha | (alpha)
-    phi   := pred | !pred | phi & phi | (phi) | separated(MEMBERS, d) | separated(d)
     pred  := expr (< | <= | > | >=) expr
+
+F, G and U bind tighter than & and |. `F[a,b] (p | q)` becomes `F[a,b] p | F[a,b] q` and
+`G(p | q -> psi)` becomes `G(p -> psi) & G(q -> psi)` (both exact, robustness included), so
+every later stage sees conjunctions only.
 
 `separated(r1, r2, team_a, 0.3)` stands for `dist(a, b) > 0.3` for every pair a < b of the
 listed robots and groups' robots (in that order; every robot of the mission when only the
@@ -19,13 +27,17 @@ parentheses and arithmetic count towards the nesting limit.
 One item per line; `#` starts a comment; blank lines are skipped. `name: formula` names an
 item; the k-th item (counting every item, named or not) is called `psik` when it has no
 name, so in `reach: ...` / `G(alarm -> ...)` the second item is `psi2`. At most two
-implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused.
+implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused
+but for the two nested forms, at the top of an item only.
 Interval bounds are non-negative number literals (seconds) with a <= b; `G phi` without an
-interval means [0, inf).
+interval means [0, inf). `ROBOT.battery` (charge 0-1) may appear only in the condition of
+`G(cond -> ...)`: it is observed, never steered.
 
 Every error is a MissionError whose line and column are in the mission file: the spec text's
 line k (0-based) is file line `first_line + k` and its column c is file column
-`c + first_col - 1` (the YAML block scalar's indentation). No user text is ever evaluated.
+`c + first_col - 1` (the YAML block scalar's indentation), or, for a spec that is not one
+block in the file (a quoted or folded YAML string), where `char_positions` puts each
+character. No user text is ever evaluated.
 """
 
 from __future__ import annotations
@@ -43,7 +55,9 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedTok
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEventually,
     And,
+    Battery,
     BinOp,
     Call,
     Conj,
@@ -54,6 +68,7 @@ from eventstl.spec.ast import (
     EventOr,
     EventRef,
     Eventually,
+    EventuallyAlways,
     Expr,
     Implies,
     Item,
@@ -74,12 +89,14 @@ from eventstl.spec.errors import MissionError
 from eventstl.spec.grammar import GRAMMAR, TEMPORAL_KEYWORDS
 
 STATE_FIELDS = ("x", "y", "theta")
+BATTERY_FIELD = "battery"  # ROBOT.battery: observed charge 0-1, only in conditions
 UNARY_FUNCTIONS = ("abs", "sqrt", "sin", "cos")
 FUNCTIONS = ("abs", "cos", "dist", "max", "min", "sin", "sqrt")
 SEPARATED = "separated"  # the every-pair-apart shorthand, a formula rather than a function
 RESERVED_NAMES = frozenset(TEMPORAL_KEYWORDS + FUNCTIONS + ("pi", SEPARATED))
 MAX_IMPLICATION_DEPTH = 2
 MAX_NESTING = 100  # parse-tree levels per item; keeps every later recursion shallow
+MAX_ALTERNATIVES = 16  # conjunctions a phi with '|' may expand to (F[a,b] phi, conditions)
 
 IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 # YAML's line breaks (PyYAML turns \r\n, \r and \x85 into \n but keeps \u2028 and \u2029).
@@ -157,16 +174,23 @@ def parse_spec(
     robots: Sequence[str] = (),
     events: Sequence[str] = (),
     groups: Sequence[RobotGroup] = (),
+    char_positions: Sequence[Sequence[tuple[int, int]]] | None = None,
 ) -> Spec:
     """Parse a spec; `robots`, `events` and `groups` are the names the spec may use (mission
-    order)."""
+    order). `char_positions`, when given, is for each text line the file (line, col) of each
+    of its characters, for a spec whose lines are not one block in the file (a quoted or
+    folded YAML string); it replaces `first_line` and `first_col`."""
     names = _Names(tuple(robots), tuple(events), tuple(groups))
     parsed: list[tuple[Item, bool]] = []
     for index, raw_line in enumerate(split_lines(text)):
         content = raw_line.split("#", 1)[0].rstrip()
         if not content.strip():
             continue
-        line = _Line(content, path, first_line + index, first_col)
+        if char_positions is None:
+            line = _Line(content, path, first_line + index, first_col)
+        else:
+            positions = tuple(char_positions[index])
+            line = _Line(content, path, positions[0][0], positions[0][1], positions)
         parsed.append(line.parse_item(f"psi{len(parsed) + 1}", names))
     _check_item_names(parsed, names, path)
     return Spec(items=tuple(item for item, _ in parsed))
@@ -237,12 +261,21 @@ class _Line:
     path: str
     line: int
     first_col: int
+    positions: tuple[tuple[int, int], ...] | None = None  # file (line, col) of each character
 
     # --- positions and errors --------------------------------------------------------------
 
+    def file_pos(self, column: int) -> Pos:
+        """The file position of the line's 1-based `column` (one past its end: after it)."""
+        if self.positions is None:
+            return Pos(self.line, column + self.first_col - 1)
+        if column <= len(self.positions):
+            return Pos(*self.positions[column - 1])
+        line, col = self.positions[-1]
+        return Pos(line, col + column - len(self.positions))
+
     def pos(self, node: Tree | Token) -> Pos:
-        column = node.column if isinstance(node, Token) else node.meta.column
-        return Pos(self.line, column + self.first_col - 1)
+        return self.file_pos(node.column if isinstance(node, Token) else node.meta.column)
 
     def source(self, node: Tree | Token) -> str:
         if isinstance(node, Token):
@@ -254,7 +287,8 @@ class _Line:
         return MissionError(message, self.path, pos.line, pos.col)
 
     def error_at_column(self, column: int, message: str) -> MissionError:
-        return MissionError(message, self.path, self.line, column + self.first_col - 1)
+        pos = self.file_pos(column)
+        return MissionError(message, self.path, pos.line, pos.col)
 
     # --- the item ---------------------------------------------------------------------------
 
@@ -294,6 +328,8 @@ class _Line:
             message = f"unexpected character '{char}'"
             if char in _CHARACTER_HINTS:
                 message += f"; {_CHARACTER_HINTS[char]}"
+            elif char.isalpha():
+                message += "; names use ASCII letters, digits and _"
             return self.error_at_column(column, message)
         if isinstance(failure, UnexpectedToken):
             found = failure.token
@@ -418,8 +454,14 @@ class _Builder:
         if kind == "eventually":
             keyword, interval, body = node.children
             a, b = self.interval(interval)
-            context = f"after '{self.src(keyword)}{self.src(interval)}'"
-            return Eventually(self.conj(body, context), a, b, self.line.pos(keyword))
+            operator = f"{self.src(keyword)}{self.src(interval)}"
+            if _unwrap(body).data in ("always", "always_forever"):
+                c, d, phi = self.inner(node, _unwrap(body), operator, implication_depth)
+                return EventuallyAlways(phi, a, b, c, d, self.line.pos(keyword))
+            # F distributes over |: F[a,b] (p | q) is F[a,b] p | F[a,b] q, robustness and all.
+            pos = self.line.pos(keyword)
+            terms = self.alternatives(body, f"after '{operator}'")
+            return _balanced([Eventually(phi, a, b, pos) for phi in terms], Or)
         if kind == "always":
             keyword, interval, body = node.children
             if _unwrap(body).data == "implies":
@@ -429,19 +471,15 @@ class _Builder:
                     "G(cond -> ...) and put the interval on the inner formula",
                 )
             a, b = self.interval(interval)
-            context = f"after '{self.src(keyword)}{self.src(interval)}'"
-            return Always(self.conj(body, context), a, b, self.line.pos(keyword))
+            return self.always(keyword, body, a, b, f"{self.src(keyword)}{self.src(interval)}",
+                               implication_depth)
         if kind == "always_forever":
             keyword, body = node.children
             inner = _unwrap(body)
             if inner.data == "implies":
                 return self.implication(keyword, inner, implication_depth)
-            return Always(
-                self.conj(body, f"after '{self.src(keyword)}'"),
-                0.0,
-                math.inf,
-                self.line.pos(keyword),
-            )
+            return self.always(keyword, body, 0.0, math.inf, self.src(keyword),
+                               implication_depth)
         if kind == "until":
             hold, keyword, interval, goal = node.children
             a, b = self.interval(interval)
@@ -484,18 +522,64 @@ class _Builder:
             f"got '{self.src(node)}'",
         )
 
-    def implication(self, keyword: Token, node: Tree, implication_depth: int) -> Implies:
+    def always(
+        self,
+        keyword: Token,
+        body: Tree,
+        a: float,
+        b: float,
+        operator: str,
+        implication_depth: int,
+    ) -> Always | AlwaysEventually:
+        """`G[a,b] phi`, or the patrol `G[a,b] F[c,d] phi` when F is under the G."""
+        inner = _unwrap(body)
+        if inner.data == "eventually":
+            c, d, phi = self.inner(keyword, inner, operator, implication_depth)
+            return AlwaysEventually(phi, a, b, c, d, self.line.pos(keyword))
+        return Always(self.conj(body, f"after '{operator}'"), a, b, self.line.pos(keyword))
+
+    def inner(
+        self, outer: Tree | Token, node: Tree, operator: str, implication_depth: int
+    ) -> tuple[float, float, Conj]:
+        """The interval (s) and phi of the F or G nested under `operator`: G[a,b] F[c,d] phi
+        and F[a,b] G[c,d] phi are planned and monitored; deeper nesting, G G, F F and nesting
+        inside G(cond -> ...) are refused here."""
+        if implication_depth > 0:
+            raise self.fail(
+                outer,
+                f"'{operator}' over another temporal operator is supported at the top of an "
+                "item only, not inside G(cond -> ...)",
+            )
+        if node.data == "always_forever":
+            keyword, body = node.children
+            c, d = 0.0, math.inf
+        else:
+            keyword, interval, body = node.children
+            c, d = self.interval(interval)
+        inner_operator = self.src(keyword) + ("" if node.data == "always_forever"
+                                              else self.src(node.children[1]))
+        if _unwrap(body).data in _TEMPORAL_NODES:
+            raise self.fail(
+                body,
+                "temporal operators nest at most two deep, as G[a,b] F[c,d] phi (patrol) or "
+                f"F[a,b] G[c,d] phi (reach, then stay); put comparisons after "
+                f"'{operator} {inner_operator}'",
+            )
+        phi = self.conj(body, f"after '{operator} {inner_operator}'")
+        return c, d, phi
+
+    def implication(self, keyword: Token, node: Tree, implication_depth: int) -> Temporal:
+        """`G(cond -> psi)`; a condition with `|` between comparisons is one implication per
+        alternative, joined by `&` (G((p | q) -> psi) is G(p -> psi) & G(q -> psi), exactly)."""
         if implication_depth >= MAX_IMPLICATION_DEPTH:
             raise self.fail(
                 keyword,
                 f"at most {MAX_IMPLICATION_DEPTH} nested G(cond -> ...) levels are supported",
             )
         condition, _arrow, body = node.children
-        return Implies(
-            cond=self.condition(condition),
-            body=self.temporal(body, implication_depth + 1),
-            pos=self.line.pos(keyword),
-        )
+        psi = self.temporal(body, implication_depth + 1)
+        pos = self.line.pos(keyword)
+        return _balanced([Implies(cond, psi, pos) for cond in self.condition(condition)], And)
 
     def interval(self, node: Tree) -> tuple[float, float]:
         pair = node.children[0]
@@ -531,10 +615,12 @@ class _Builder:
 
     # --- cond, alpha, phi ------------------------------------------------------------------
 
-    def condition(self, node: Tree) -> EventExpr | Conj:
+    def condition(self, node: Tree) -> list[EventExpr | Conj]:
+        """An event expression, or the alternatives of a condition made of comparisons."""
         if any(sub.data == "compare" or _is_separated(sub) for sub in node.iter_subtrees()):
-            return self.conj(node, "in the condition of G(cond -> ...)", in_condition=True)
-        return self.events(node)
+            return list(self.alternatives(node, "in the condition of G(cond -> ...)",
+                                          in_condition=True))
+        return [self.events(node)]
 
     def events(self, node: Tree) -> EventExpr:
         node = _unwrap(node)
@@ -565,6 +651,32 @@ class _Builder:
     def conj(self, node: Tree, context: str, in_condition: bool = False) -> Conj:
         return Conj(tuple(self.predicates(node, context, in_condition)))
 
+    def alternatives(self, node: Tree, context: str, in_condition: bool = False) -> list[Conj]:
+        """phi with `|` as its disjunctive normal form: the conjunctions, one per alternative,
+        in the order written ((p | q) & r is p & r, then q & r); at most MAX_ALTERNATIVES."""
+        inner = _unwrap(node)
+        if inner.data == "or_":
+            terms = [term for child in inner.children
+                     for term in self.alternatives(child, context, in_condition)]
+        elif inner.data == "and_" and any(
+            sub.data == "or_" for child in inner.children for sub in child.iter_subtrees()
+        ):
+            terms = [Conj(())]
+            for child in inner.children:
+                terms = [Conj(left.preds + right.preds) for left in terms
+                         for right in self.alternatives(child, context, in_condition)]
+                if len(terms) > MAX_ALTERNATIVES:
+                    break
+        else:
+            return [self.conj(node, context, in_condition)]
+        if len(terms) > MAX_ALTERNATIVES:
+            raise self.fail(
+                node,
+                f"'{self.src(node)}' has more than {MAX_ALTERNATIVES} alternatives (each "
+                "'|' under '&' multiplies them); write it with fewer",
+            )
+        return terms
+
     def predicates(self, node: Tree, context: str, in_condition: bool) -> list[Predicate]:
         outer = node
         node = _unwrap(node)
@@ -576,13 +688,14 @@ class _Builder:
                 for pred in self.predicates(child, context, in_condition)
             ]
         if kind == "compare":
-            return [self.predicate(node, negated=False, text_node=outer)]
+            return [self.predicate(node, negated=False, text_node=outer, in_condition=in_condition)]
         if _is_separated(node):
             return self.separated(node)
         if kind == "not_":
             inner = _unwrap(node.children[0])
             if inner.data == "compare":
-                return [self.predicate(inner, negated=True, text_node=node)]
+                return [self.predicate(inner, negated=True, text_node=node,
+                                       in_condition=in_condition)]
             if inner.data != "name":
                 raise self.fail(
                     node,
@@ -593,14 +706,16 @@ class _Builder:
         if kind == "or_":
             raise self.fail(
                 node,
-                f"'|' cannot join comparisons {context}: only '&' can; split the formula into "
-                "items joined by '|' instead",
+                f"'|' cannot join comparisons {context}: only '&' can here ('|' works under "
+                "F[a,b] and in the condition of G(cond -> ...)); write the alternatives as "
+                "whole formulas joined by '|'",
             )
         if kind in _TEMPORAL_NODES:
             raise self.fail(
                 node,
                 f"temporal operators cannot be nested {context}: F, G and U apply to "
-                "comparisons joined by '&'",
+                "comparisons joined by '&' (the nestings supported are G[a,b] F[c,d] phi and "
+                "F[a,b] G[c,d] phi, at the top of an item)",
             )
         if kind == "name":
             name = str(node.children[0])
@@ -618,8 +733,11 @@ class _Builder:
             f"expected a comparison like {_EXAMPLE_COMPARISON} {context}, got '{self.src(node)}'",
         )
 
-    def predicate(self, node: Tree, negated: bool, text_node: Tree) -> Predicate:
+    def predicate(self, node: Tree, negated: bool, text_node: Tree,
+                  in_condition: bool) -> Predicate:
         lhs, relop, rhs = node.children
+        if not in_condition:
+            self.refuse_battery(node)
         return Predicate(
             lhs=self.expr(lhs),
             op=str(relop),
@@ -628,6 +746,18 @@ class _Builder:
             text=self.line.source(text_node),
             pos=self.line.pos(text_node),
         )
+
+    def refuse_battery(self, node: Tree) -> None:
+        """A battery outside a condition would be a goal no controller can steer toward."""
+        for sub in node.iter_subtrees_topdown():
+            if sub.data == "field" and str(sub.children[1]) == BATTERY_FIELD:
+                robot = str(sub.children[0])
+                raise self.fail(
+                    sub,
+                    f"{robot}.battery cannot be steered, only observed: use it in the condition "
+                    f"of G(cond -> ...), as in G({robot}.battery < 0.2 -> F[0,120] "
+                    f"dist({robot}, [0, 0]) < 0.2)",
+                )
 
     def separated(self, node: Tree) -> list[Predicate]:
         """`separated([MEMBER, ...,] d)`: `dist(a, b) > d` for every pair, in member order.
@@ -715,10 +845,12 @@ class _Builder:
             robot_token, field_token = node.children
             robot = self.robot(robot_token)
             field = str(field_token)
+            if field == BATTERY_FIELD:
+                return Battery(robot)
             if field not in STATE_FIELDS:
+                fields = ", ".join((*STATE_FIELDS, BATTERY_FIELD))
                 raise self.fail(
-                    field_token,
-                    f"unknown field '{field}' of robot {robot} (fields: {', '.join(STATE_FIELDS)})",
+                    field_token, f"unknown field '{field}' of robot {robot} (fields: {fields})"
                 )
             return StateVar(robot, field)
         if _is_separated(node):
@@ -752,8 +884,8 @@ class _Builder:
         if name in self.names.robots:
             raise self.fail(
                 node,
-                f"robot '{name}' is not a number; use {name}.x, {name}.y, {name}.theta or "
-                f"dist({name}, ...)",
+                f"robot '{name}' is not a number; use {name}.x, {name}.y, {name}.theta, "
+                f"{name}.battery or dist({name}, ...)",
             )
         if name in self.names.events:
             raise self.fail(node, f"event '{name}' used where a number is expected")
