@@ -77,6 +77,7 @@ def test_a_robot_may_publish_only_its_own_state_feedback_and_token(lab):
     assert _may(r2, Message.PUT, Flow.EGRESS, KEYS.estop_state)  # it hears the base's estop
     assert _may(r2, Message.LIVELINESS_TOKEN, Flow.INGRESS, KEYS.alive("robot", "r2"))
     assert _may(r2, Message.PUT, Flow.EGRESS, KEYS.plan)  # it hears the plan
+    assert _may(r2, Message.PUT, Flow.EGRESS, KEYS.feedback)  # and the base's `run_ended`
     assert _may(r2, Message.QUERY, Flow.INGRESS, KEYS.mission)
     for key in (KEYS.robot_state("r1"), KEYS.plan, KEYS.events, KEYS.estop, KEYS.event("alarm"),
                 KEYS.mocap("r2"), KEYS.robot_feedback("r1"), KEYS.feedback, KEYS.estop_state):

@@ -105,8 +105,9 @@ def uses_of(identity: Identity, keys: FleetKeys, robots: Sequence[str],
         robot = identity.name
         return Uses(
             publish=(keys.robot_state(robot), keys.robot_feedback(robot)),
-            subscribe=(keys.plan, keys.estop, keys.estop_state, keys.any_robot_state,
-                       keys.mocap(robot), keys.robot_pose(robot)),
+            # the base's feedback too: it says when the run ended (no `base_lost` then)
+            subscribe=(keys.plan, keys.estop, keys.estop_state, keys.feedback,
+                       keys.any_robot_state, keys.mocap(robot), keys.robot_pose(robot)),
             query=(keys.mission,),
             # its token carries its Zenoh session (alive/robot/rX/ZID): one id, one robot
             tokens=(keys.alive(ROLE_ROBOT, robot), f"{keys.alive(ROLE_ROBOT, robot)}/*"),
