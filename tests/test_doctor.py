@@ -14,6 +14,7 @@ import pytest
 
 from eventstl.cli import main
 from eventstl.cli.doctor import Level, check_create2, chrony_offset_s
+from eventstl.wire.pki import init_lab
 
 MISSION = """\
 name: doctor-test
@@ -144,3 +145,29 @@ def test_doctor_is_listed_in_help(capsys) -> None:
     with pytest.raises(SystemExit):
         main(["doctor", "--help"])
     assert "--port DEV" in capsys.readouterr().out
+
+
+def test_doctor_reaches_a_secure_base_with_a_certificate_and_fails_without(tmp_path, free_port,
+                                                                          capsys) -> None:
+    pki = tmp_path / "pki"
+    init_lab(pki, robots=["r1"], operators=["operator"])
+    mission = tmp_path / "m.yaml"
+    mission.write_text(MISSION)
+    endpoint = f"tls/127.0.0.1:{free_port}"
+    process = _start(["base", str(mission), "--listen", endpoint, "--secure", str(pki)],
+                     "base station of fleet", stderr=subprocess.PIPE)
+    drain = subprocess.Popen(["cat"], stdin=process.stderr, stdout=subprocess.DEVNULL)
+    try:
+        # a robot computer checks as its own identity
+        code = main(["doctor", "--connect", endpoint, "--secure", str(pki), "--identity", "r1"])
+        lines = _lines(capsys.readouterr().out)
+        assert code == 0, lines
+        assert lines["base station"].startswith("ok ") and "mission 'doctor-test'" in lines[
+            "base station"]
+        assert lines["clock offset"].startswith("ok "), lines
+        # without a certificate the TLS router does not answer a plain client
+        assert main(["doctor", "--connect", f"tcp/127.0.0.1:{free_port}"]) == 1
+        assert _lines(capsys.readouterr().out)["base station"].startswith("fail ")
+    finally:
+        _stop(process)
+        drain.wait(timeout=10)

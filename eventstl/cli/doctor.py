@@ -24,12 +24,17 @@ from dataclasses import dataclass
 from enum import Enum
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from eventstl import __version__
 from eventstl.cli.fleet import add_connect_option, add_fleet_option
 from eventstl.cli.ports import serial_device_problem
+from eventstl.cli.security import add_security_options, security_from_args
 from eventstl.wire.keys import FleetKeys
+from eventstl.wire.pki import OPERATOR_IDENTITY
+
+if TYPE_CHECKING:
+    from eventstl.wire.session import Security
 
 UDEV_LINK = "/dev/create2"
 SERIAL_GROUP = "dialout"
@@ -74,6 +79,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "(default: no robot checks, as on the base station)")
     add_connect_option(parser)
     add_fleet_option(parser)
+    add_security_options(parser, f"{OPERATOR_IDENTITY}; a robot computer gives its robot id")
     parser.add_argument("--no-base", action="store_true",
                         help="skip the base station and clock checks (a robot on the bench)")
     parser.set_defaults(run=run)
@@ -241,13 +247,14 @@ class _PlanClock:
         self.arrived.set()
 
 
-def check_base(connect: str, keys: FleetKeys) -> list[Check]:
-    """The base station answers with its mission, and its plans say how far the clocks are."""
+def check_base(connect: str, keys: FleetKeys, security: Security | None = None) -> list[Check]:
+    """The base station answers with its mission, and its plans say how far the clocks are
+    (over TLS as `security`'s identity on a secure lab network)."""
     from eventstl.base_station.station import CLOCK_SKEW_LIMIT_S
     from eventstl.wire.messages import DropCounter
     from eventstl.wire.session import declare_json_subscriber, open_client, query_mission
 
-    session = open_client(connect, BASE_TIMEOUT_S)
+    session = open_client(connect, BASE_TIMEOUT_S, security=security)
     if session is None:
         return [Check("base station", Level.FAIL, f"no Zenoh router answers on {connect}",
                       "is `eventstl base` running there? is --connect its address (tcp/HOST:"
@@ -296,7 +303,8 @@ def checks(args: argparse.Namespace) -> Iterator[Check]:
     if args.no_base:
         yield Check("base station", Level.SKIP, "--no-base")
     else:
-        yield from check_base(args.connect, FleetKeys(args.fleet))
+        security = security_from_args(args, OPERATOR_IDENTITY)
+        yield from check_base(args.connect, FleetKeys(args.fleet), security)
     yield check_chrony()
 
 
