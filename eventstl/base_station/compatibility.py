@@ -221,17 +221,28 @@ class CompatibilityChecker:
     # -- witness search
 
     def _search_box(self, mission: Mission) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds of the witness search: around the starts and every disk, theta in [-pi, pi]."""
+        """Bounds of the witness search: around the starts, every disk and the nearest point
+        of every other predicate's set (a half-plane `r3.y > 2` lies beyond the disks), theta
+        in [-pi, pi]."""
         xs = [robot.start[0] for robot in mission.robots]
         ys = [robot.start[1] for robot in mission.robots]
         reach = 1.0
-        for compiled in self._predicates:
+        for index, compiled in enumerate(self._predicates):
             if isinstance(compiled.shape, Disk):
                 xs.append(compiled.shape.center[0])
                 ys.append(compiled.shape.center[1])
                 reach = max(reach, compiled.shape.radius + 1.0)
             elif isinstance(compiled.shape, Separation):
                 reach = max(reach, compiled.shape.distance + 1.0)
+            elif not compiled.reads_battery:
+                # one projection of the start onto the linearised set: exact for half-planes
+                value, gradient = compiled.value_and_gradient(self._start)
+                norm_squared = float(gradient @ gradient)
+                if value < 0.0 and norm_squared > 1e-18:
+                    point = self._start + (SEARCH_MARGIN - value) / norm_squared * gradient
+                    for robot in self._predicate_robots[index]:
+                        xs.append(float(point[3 * robot]))
+                        ys.append(float(point[3 * robot + 1]))
         count = len(mission.robots)
         low = np.tile([min(xs) - reach, min(ys) - reach, -math.pi], count)
         high = np.tile([max(xs) + reach, max(ys) + reach, math.pi], count)
