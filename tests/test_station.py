@@ -423,13 +423,16 @@ def test_the_estop_latch_is_broadcast_on_change_and_every_second_with_who_and_wh
 
 
 def test_states_and_feedback_from_a_session_not_the_robots_live_one_are_dropped(
-        start_station, zenoh_client, compiled, tmp_path, wait_until):
+        zenoh_client, compiled, tmp_path, wait_until):
     """Defence in depth behind the router's access control: a process that speaks as r1
     without being r1's live session (a spoofer, an agent left over) is counted, not heard."""
     client = zenoh_client()
     feedback = Collected(client, KEYS.feedback, "feedback")
     with RunRecorder(tmp_path / "run.mcap") as recorder:
-        station = start_station(recorder=recorder)
+        # its own thread, stopped before the run log closes (a tick after would write to it)
+        station = BaseStation(zenoh_client(), compiled, keys=KEYS, recorder=recorder)
+        thread = threading.Thread(target=station.run, daemon=True)
+        thread.start()
         r1 = RobotVoice(zenoh_client(), "r1")
         joined(station, wait_until, r1)
         impostor = zenoh_client()  # no token as r1: its own session id, or none at all
@@ -452,6 +455,9 @@ def test_states_and_feedback_from_a_session_not_the_robots_live_one_are_dropped(
         assert drops[KEYS.robot_feedback("r1")].count == 3
         assert r1.session_id in drops[KEYS.robot_state("r1")].last_reason
         assert list(station.core.poses[:2]) == [0.5, 0.0]  # r1's word, not the impostor's
+        station.stop()
+        thread.join(timeout=10)
+        station.close()
     run = read_run(tmp_path / "run.mcap")
     assert [state["x"] for state in run.states["r1"]] == [0.5]
     assert [record["message"] for record in run.feedback if record["kind"] == "hazard"] == [
