@@ -320,7 +320,10 @@ def test_malformed_payloads_on_every_key_are_dropped_counted_and_reported(
         start_station, zenoh_client, wait_until):
     client = zenoh_client()
     feedback = Collected(client, KEYS.feedback, "feedback")
+    plans = Collected(client, KEYS.plan, "plan")
     station = start_station()
+    # its first plan heard: the router knows the station's subscriptions, so no put is lost
+    assert wait_until(lambda: plans.all())
     keys = [KEYS.event("alarm"), KEYS.robot_state("r1"), KEYS.robot_feedback("r1"), KEYS.plan,
             KEYS.events, KEYS.estop, KEYS.mocap("r1"), KEYS.mission]
     for key in keys:
@@ -340,7 +343,6 @@ def test_malformed_payloads_on_every_key_are_dropped_counted_and_reported(
     assert wait_until(lambda: {key for record in feedback.all() if record["kind"] == "bad_payload"
                                for key in heard if key in record["message"]} == set(heard),
                       timeout_s=30.0)
-    plans = Collected(client, KEYS.plan, "plan")
     put_json(client, KEYS.event("alarm"), "event", event_payload(True))
     assert wait_until(lambda: any("answer" in _active_items(plan, "r1") for plan in plans.all()))
 
