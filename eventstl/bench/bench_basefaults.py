@@ -20,7 +20,6 @@ import itertools
 import json as json_module
 import os
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -34,6 +33,7 @@ from pathlib import Path
 import zenoh
 
 from eventstl.base_station.recorder import read_run
+from eventstl.bench.processes import free_endpoint
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import (
@@ -63,11 +63,6 @@ SETTLE_S = 2.0
 """Quiet time after each round, so the base's drain and report of it are inside the round."""
 TIMEOUT_S = 30.0
 
-
-def _free_endpoint() -> str:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
 def _rss_kib(pid: int) -> int:
@@ -165,7 +160,7 @@ def _max_gap_s(times: list[float]) -> float:
 def _running_base(directory: Path) -> Iterator[tuple[Base, zenoh.Session, Listener]]:
     """A started base, a client session on it and what it hears, once plans come; the base
     is stopped (SIGTERM) afterwards."""
-    base = Base(directory, _free_endpoint())
+    base = Base(directory, free_endpoint())
     base.start()
     try:
         session = open_session("client", connect=base.endpoint, connect_timeout_s=TIMEOUT_S)

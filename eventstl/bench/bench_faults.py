@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import statistics
 import struct
 import subprocess
@@ -37,6 +36,7 @@ from pathlib import Path
 import serial
 import zenoh
 
+from eventstl.bench.processes import free_endpoint
 from eventstl.drivers import oi
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.drivers.oi import Opcode
@@ -67,11 +67,6 @@ WAIT_STILL_S = 2.0
 DUPLICATE_WATCH_S = 3.0
 """How long the second agent's Create is watched for any wheel command."""
 
-
-def _free_endpoint() -> str:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
 def _wait(condition: Callable[[], object], what: str, timeout_s: float = TIMEOUT_S) -> None:
@@ -106,7 +101,7 @@ class _Run:
     def __init__(self, directory: Path) -> None:
         self.directory = directory
         directory.mkdir()
-        self.endpoint = _free_endpoint()
+        self.endpoint = free_endpoint()
         self.fake = FakeCreate2((0.0, 0.0, 0.0))
         self.stack = Stack(directory)
         mission = directory / "mission.yaml"

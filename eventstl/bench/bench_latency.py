@@ -19,7 +19,6 @@ All times come from one monotonic clock: the simulated robot's command log uses 
 
 from __future__ import annotations
 
-import socket
 import statistics
 import struct
 import tempfile
@@ -31,6 +30,7 @@ from pathlib import Path
 
 from eventstl.base_station.core import CompiledMission, compile_mission
 from eventstl.base_station.station import BaseStation
+from eventstl.bench.processes import free_endpoint
 from eventstl.cli.security import router_security
 from eventstl.drivers.create2 import Create2Driver
 from eventstl.drivers.fake_create import FakeCreate2
@@ -60,11 +60,6 @@ TRIAL_TIMEOUT_S = 15.0
 PHYSICAL_MISSION = Path(__file__).resolve().parents[1] / "examples" / "paper_physical.yaml"
 PHYSICAL_TICKS = 300
 
-
-def _free_endpoint() -> str:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
 
 
 @dataclass(frozen=True)
@@ -139,7 +134,7 @@ class _Stack:
 
     def __init__(self, compiled: CompiledMission, events: dict[str, bool] | None = None,
                  lab: _Lab | None = None) -> None:
-        self.endpoint = _free_endpoint()
+        self.endpoint = free_endpoint()
         if lab is not None:
             self.endpoint = self.endpoint.replace("tcp/", "tls/")
         self.router = open_session("router", listen=self.endpoint,
@@ -240,7 +235,7 @@ def time_base_loss(compiled: CompiledMission) -> dict:
 def time_physical_base_tick() -> dict:
     """The base station's tick on the physical demo, in mission time steps of its rate."""
     compiled = compile_mission(load_mission(PHYSICAL_MISSION))
-    router = open_session("router", listen=_free_endpoint())
+    router = open_session("router", listen=free_endpoint())
     try:
         with BaseStation(router, compiled, keys=KEYS) as station:
             for tick in range(PHYSICAL_TICKS):
