@@ -14,6 +14,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
 
 from eventstl.base_station.recorder import MCAP_MAGIC, read_run
 
@@ -44,14 +46,34 @@ def chunks(data: bytes) -> list[tuple[int, int, float, float]]:
             for at, length, start, end in found]
 
 
+def rechunked(source: Path, target: Path, chunk_bytes: int) -> Path:
+    """`source`'s messages written again in chunks of about `chunk_bytes` (uncompressed): the
+    recorder cuts a chunk every 0.2 s of wall time, so how many a fast run has depends on the
+    machine's speed."""
+    with source.open("rb") as stream, target.open("wb") as out:
+        reader = make_reader(stream)
+        writer = Writer(out, chunk_size=chunk_bytes, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="test rechunk")
+        summary = reader.get_summary()
+        schema_ids = {schema.id: writer.register_schema(schema.name, schema.encoding, schema.data)
+                      for schema in summary.schemas.values()}
+        channel_ids = {channel.id: writer.register_channel(
+            channel.topic, channel.message_encoding, schema_ids[channel.schema_id],
+            channel.metadata) for channel in summary.channels.values()}
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            writer.add_message(channel_ids[channel.id], message.log_time, message.data,
+                               message.publish_time, message.sequence)
+        writer.finish()
+    return target
+
+
 @pytest.fixture(scope="module")
 def fast_log(tmp_path_factory) -> Path:
-    """The physical demo's log from `eventstl sim --fast` (several chunks: the recorder
-    flushes every 0.2 s of wall time)."""
+    """The physical demo's log from `eventstl sim --fast`, in chunks of 32 KiB (several)."""
     out_dir = tmp_path_factory.mktemp("fast")
     result = eventstl("sim", str(EXAMPLE), "--fast", "--out", str(out_dir))
     assert result.returncode == 0, result.stderr
-    return out_dir / "run.mcap"
+    return rechunked(out_dir / "run.mcap", out_dir / "rechunked.mcap", 32 * 1024)
 
 
 def test_a_damaged_chunk_in_the_middle_loses_only_its_span(fast_log, tmp_path):
