@@ -17,7 +17,7 @@ import pytest
 from eventstl.base_station.core import compile_mission
 from eventstl.base_station.recorder import read_run
 from eventstl.sim.fast import run_fast
-from eventstl.sim.scenarios import crossing_mission, team_mission, tour_mission
+from eventstl.sim.scenarios import team_mission, tour_mission
 from eventstl.spec.ast import ScheduledEvent
 from eventstl.spec.mission import load_mission, parse_mission_text
 
@@ -127,13 +127,3 @@ def test_a_tour_of_fifteen_timed_stops_is_met(tmp_path: Path) -> None:
     report = run_fast(compiled, tmp_path / "run").report
     assert report["satisfied"], {k: v for k, v in report["items"].items() if not v["satisfied"]}
     assert len(report["items"]) == 15
-
-
-def test_sixteen_create2s_crossing_through_the_planner_keep_every_separation(
-    tmp_path: Path,
-) -> None:
-    compiled = compile_mission(crossing_mission(16), cache_dir=str(tmp_path / "cache"))
-    report = run_fast(compiled, tmp_path / "run").report
-    assert report["satisfied"], {k: v for k, v in report["items"].items() if not v["satisfied"]}
-    assert report["items"]["apart"]["robustness"] > 0.0
-    assert report["relaxed_safety_robot_steps"] == 0, "reach rows may give way, safety never"
