@@ -5,7 +5,8 @@
 are real Zenoh clients in this process: one with no certificate, one with a certificate of
 another CA, and robot r2's real identity (a robot computer taken over). Each attack is judged
 by its effect: the true wheel speeds of the simulated Create, and what an honest observer
-hears from the base station, never by log lines.
+hears from the base station, never by log lines. The paper's physical demo on the secure
+stack is checked in tests/test_stack.py, on the one full-stack demo run the suite makes.
 """
 
 from __future__ import annotations
@@ -54,8 +55,6 @@ sim: {duration: 120, rate_hz: 10}
 """
 """r1 waits idle until `go`, then drives straight ahead (+x); r2's agent is not running (its
 identity is the attacker's)."""
-PHYSICAL = Path(__file__).resolve().parent.parent / "examples" / "paper_physical.yaml"
-SIM_TIMEOUT_S = 240.0
 STARTUP_TIMEOUT_S = 60.0
 CLI_TIMEOUT_S = 60.0
 CLI_ZENOH_TIMEOUT_S = "20"
@@ -341,18 +340,3 @@ def test_an_identity_with_no_rights_is_reported_once_by_the_base(fleet):
     time.sleep(2 * SETTLE_S)
     assert fleet.base_log().count("'r7' connected but has no rights") == 1, fleet.base_log()
     assert fleet.observer.latest(fleet.observer.states)["mode"] != "estop"  # r7's was refused
-
-
-def test_the_physical_demo_is_satisfied_on_the_secure_simulated_stack(tmp_path):
-    pki, out = tmp_path / "pki", tmp_path / "out"
-    run = subprocess.run(
-        [sys.executable, "-m", "eventstl", "sim", str(PHYSICAL), "--secure", str(pki),
-         "--listen", f"tls/127.0.0.1:{free_tcp_port()}", "--out", str(out)],
-        capture_output=True, text=True, timeout=SIM_TIMEOUT_S)
-    assert run.returncode == 0, (run.stdout, run.stderr)
-    report = json.loads((out / "report.json").read_text())
-    assert report["satisfied"] and report["secure"]
-    assert {path.stem for path in pki.glob("*.key")} == {"ca", "base", "r1", "r2", "operator",
-                                                         "mocap"}
-    base_log = (out / "logs" / "base.log").read_text()
-    assert "on tls/127.0.0.1:" in base_log and "no rights" not in base_log

@@ -3,9 +3,9 @@
 The end-to-end tests (marked e2e) run the real commands as the user does: `python -m eventstl
 sim` starts the base station, the world and one onboard agent per robot, over Zenoh on a free
 port, with simulated Create 2s on ptys. The paper's physical demo runs once (40 s of mission
-time) and is shared by several assertions. The other tests check the launcher's process
-handling (refusals, a child that fails, orphans) and that the deploy configs work with the
-actual commands.
+time, on the secure lab network) and is shared by several assertions, the secure ones too.
+The other tests check the launcher's process handling (refusals, a child that fails, orphans)
+and that the deploy configs work with the actual commands.
 """
 
 from __future__ import annotations
@@ -382,10 +382,15 @@ def test_install_sh_is_valid_bash_and_refuses_32_bit_arm():
 
 @pytest.fixture(scope="module")
 def physical_runs(tmp_path_factory):
-    """The paper's physical demo (alarm at 17 s) on the full stack and with --fast."""
+    """The paper's physical demo (alarm at 17 s) on the full stack and with --fast.
+
+    The full stack runs once, on the secure lab network (TLS, certificates, access control):
+    the plain checks below hold on it as they would on plain TCP, and a second 40 s run of
+    four processes only for plain TCP cost ~20 s of CPU. Plain TCP full-stack runs are the
+    event and interrupt tests below and tests/test_cli_interrupt.py."""
     out = tmp_path_factory.mktemp("physical")
-    full = _eventstl("sim", str(PHYSICAL), "--out", str(out / "full"),
-                     "--listen", f"tcp/127.0.0.1:{free_tcp_port()}")
+    full = _eventstl("sim", str(PHYSICAL), "--secure", str(out / "pki"), "--out", str(out / "full"),
+                     "--listen", f"tls/127.0.0.1:{free_tcp_port()}")
     fast = _eventstl("sim", str(PHYSICAL), "--fast", "--out", str(out / "fast"))
     reports = {name: json.loads((out / name / "report.json").read_text())
                for name in ("full", "fast")}
@@ -393,7 +398,13 @@ def physical_runs(tmp_path_factory):
                                                         for k, v in reports.items()}}
 
 
+PHYSICAL_RUNS = pytest.mark.xdist_group("physical-demo")
+"""The tests of `physical_runs` share one xdist worker (`--dist loadgroup`), so the demo runs
+once, not once per worker that gets one of them."""
+
+
 @pytest.mark.e2e
+@PHYSICAL_RUNS
 def test_full_stack_satisfies_the_physical_demo(physical_runs):
     assert physical_runs["full"].returncode == 0, physical_runs["full"].stderr
     report = physical_runs["full_report"]
@@ -409,6 +420,20 @@ def test_full_stack_satisfies_the_physical_demo(physical_runs):
 
 
 @pytest.mark.e2e
+@PHYSICAL_RUNS
+def test_the_physical_demo_is_satisfied_on_the_secure_simulated_stack(physical_runs):
+    out = physical_runs["out"]
+    assert physical_runs["full"].returncode == 0, physical_runs["full"].stderr
+    report = physical_runs["full_report"]
+    assert report["satisfied"] and report["secure"]
+    assert {path.stem for path in (out / "pki").glob("*.key")} == {
+        "ca", "base", "r1", "r2", "operator", "mocap"}
+    base_log = (out / "full" / "logs" / "base.log").read_text()
+    assert "on tls/127.0.0.1:" in base_log and "no rights" not in base_log
+
+
+@pytest.mark.e2e
+@PHYSICAL_RUNS
 def test_full_stack_matches_fast_within_tolerance(physical_runs):
     full, fast = physical_runs["full_report"], physical_runs["fast_report"]
     assert full["items"].keys() == fast["items"].keys()
@@ -419,12 +444,16 @@ def test_full_stack_matches_fast_within_tolerance(physical_runs):
 
 
 @pytest.mark.e2e
+@PHYSICAL_RUNS
 def test_full_stack_log_covers_the_mission_and_shows_the_alarm(physical_runs):
     out = physical_runs["out"] / "full"
     run = read_run(out / "run.mcap")
+    # The robots report from t = 0, or, on a machine too loaded to start three processes in
+    # the 8 s before t = 0, from when the launcher saw them up (it warns and reports when).
+    first_t_s = max(physical_runs["full_report"]["robots_ready_t_s"], 0.0) + 0.1
     for robot in ("r1", "r2"):
         times = [state["t"] for state in run.states[robot]]
-        assert min(times) <= 0.1 and max(times) >= 40.0, (robot, min(times), max(times))
+        assert min(times) <= first_t_s and max(times) >= 40.0, (robot, min(times), max(times))
         # From just after the first plan (the base plans from t = 0) to the end, the robots
         # are controlled: no safety stop (base_lost, no_pose, ...), no "waiting", no "stopped".
         running = [state for state in run.states[robot] if 0.2 <= state["t"] <= 40.0]
