@@ -30,6 +30,24 @@ COMMAND_MODULES = (
     "eventstl.cli.doctor",
     "eventstl.cli.bench",
 )
+COMMANDS_OF = {
+    "eventstl.cli.check": ("check",),
+    "eventstl.cli.sim": ("sim",),
+    "eventstl.cli.fleet": ("base", "robot", "robot-stop", "pose", "event", "estop", "resume",
+                           "status"),
+    "eventstl.cli.pki": ("pki",),
+    "eventstl.cli.runs": ("verify", "plot"),
+    "eventstl.cli.sweep": ("sweep",),
+    "eventstl.cli.calibrate": ("calibrate",),
+    "eventstl.cli.fake_create": ("fake-create",),
+    "eventstl.cli.console": ("console",),
+    "eventstl.cli.doctor": ("doctor",),
+    "eventstl.cli.bench": ("bench",),
+}
+"""The commands each module's add_parser() adds. A command names its module, so only that one
+(and what it imports) is loaded: every e2e test starts several `eventstl` processes, and
+importing all eleven costs about 0.3 s of CPU each time. `--help`, a name not listed here and
+shell completion load every module."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,7 +59,8 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or of the commands of `command`'s module only."""
     parser = _Parser(
         prog="eventstl",
         description="Run Event-based STL missions on teams of iRobot Create 2 robots.",
@@ -49,14 +68,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"eventstl {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for module_name in COMMAND_MODULES:
+    modules = [name for name in COMMAND_MODULES if command in COMMANDS_OF.get(name, ())]
+    for module_name in modules or COMMAND_MODULES:
         importlib.import_module(module_name).add_parser(subparsers)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    if "_ARGCOMPLETE" in os.environ:
+    words = sys.argv[1:] if argv is None else argv
+    completing = "_ARGCOMPLETE" in os.environ
+    parser = build_parser(words[0] if words and not completing else None)
+    if completing:
         # The shell asks for completions (README "Shell completion"): answer and exit.
         import argcomplete
 

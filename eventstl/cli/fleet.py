@@ -17,13 +17,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zenoh
-from rich.console import Console, Group
-from rich.live import Live
-from rich.table import Table
-from rich.text import Text
 
 from eventstl.cli.console_state import estop_origin
 from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
@@ -69,6 +65,10 @@ from eventstl.wire.session import (
     put_json,
 )
 from eventstl.wire.watch import declare_fleet_watch
+
+if TYPE_CHECKING:  # rich is imported by `status` only: every other command starts faster
+    from rich.console import Group
+    from rich.table import Table
 
 DEFAULT_TIMEOUT_S = 3.0
 DEFAULT_STATUS_WINDOW_S = 1.5
@@ -873,6 +873,8 @@ class _FleetWatch:
 
 
 def _robot_table(view: _FleetView, now_s: float) -> Table:
+    from rich.table import Table
+
     table = Table(title="robots", title_justify="left")
     for column in ("id", "alive", "x m", "y m", "theta rad", "mode", "battery", "last seen"):
         table.add_column(column, justify="left" if column in ("id", "mode") else "right")
@@ -900,6 +902,8 @@ def _joint_state_text(state: list[int], next_state: list[int]) -> str:
 
 
 def _plan_table(plan: dict[str, Any]) -> Table:
+    from rich.table import Table
+
     table = Table(
         title=f"{_joint_state_text(plan['state'], plan['next'])} "
         f"(plan #{plan['seq']} at t={plan['t']:.2f} s)",
@@ -915,6 +919,9 @@ def _plan_table(plan: dict[str, Any]) -> Table:
 
 
 def _render(view: _FleetView, now_s: float, drops: DropCounter) -> Group:
+    from rich.console import Group
+    from rich.text import Text
+
     parts: list[Any] = []
     bases = ", ".join(sorted(view.bases)) if view.bases else "none seen"
     parts.append(Text(f"base station: {bases}"))
@@ -945,6 +952,10 @@ def run_status(args: argparse.Namespace) -> int:
     if session is None:
         sys.stderr.write(f"{silence}: no Zenoh router there\n")
         return 1
+    from rich.console import Console
+    from rich.live import Live
+    from rich.text import Text
+
     console = Console()
     with session:
         watch = _FleetWatch(session, keys)
