@@ -4,6 +4,10 @@
 - `zenoh_router`: a router session listening on a free port; `.endpoint` is what to connect to.
 - `zenoh_client`: call it to open a client session on that router; all are closed afterwards.
 - `wait_until`: poll a condition instead of sleeping a fixed time (no wall-clock asserts).
+
+End-to-end tests (marked e2e: real processes, the longest) run first, each module's in its
+order: under pytest-xdist a long one collected last would leave one worker busy while the
+others have nothing left to do.
 """
 
 from __future__ import annotations
@@ -96,3 +100,8 @@ def own_state_dir(tmp_path_factory, monkeypatch) -> None:
     """Every test's base stations keep their estop latch and run journal in a directory of
     their own (the default is under $XDG_STATE_HOME), so no test sees another's estop."""
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state")))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """End-to-end tests first (a stable sort: otherwise in collection order)."""
+    items.sort(key=lambda item: item.get_closest_marker("e2e") is None)

@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from eventstl.sim.scenarios import tour_mission_text
 
 EXIT_INTERRUPTED = 130
@@ -97,6 +99,7 @@ def test_ctrl_c_ends_a_fast_sim_and_writes_the_outputs_of_what_ran(tmp_path):
     _interrupted_outputs(out_dir)
 
 
+@pytest.mark.e2e
 def test_ctrl_c_ends_a_full_stack_sim_and_writes_the_outputs_of_what_ran(tmp_path, free_port):
     mission = tmp_path / "long.yaml"
     mission.write_text(LONG_MISSION)
