@@ -6,15 +6,18 @@ import json
 from pathlib import Path
 
 import eventstl
+from eventstl.bench import bench_prep
 from eventstl.cli import main
 from eventstl.cli.bench import benchmark_names
 
 
-def test_bench_prep_prints_json_results(capsys) -> None:
+def test_bench_prep_prints_json_results(capsys, monkeypatch) -> None:
+    monkeypatch.setattr(bench_prep, "RUNS", 1)  # what is reported, not how fast: one run
     assert main(["bench", "--only", "prep", "--json"]) == 0
     results = json.loads(capsys.readouterr().out)
     assert set(results) == {"prep"}
     prep = results["prep"]
+    assert prep["runs"] == 1 and prep["cold_median_s"] > 0.0
     assert (prep["components"], prep["states"], prep["edges"]) == (9, 17, 29)
     assert prep["monolithic_states"] == 280 and prep["monolithic_edges"] == 21120
 
