@@ -1,7 +1,7 @@
 """Payloads of every kind round-trip; every malformed variant is a BadPayload with a reason.
 
-The `jsonschema` library is the independent oracle: the schemas must be valid draft 2020-12
-schemas and agree with `decode` on which payloads are valid.
+The `jsonschema` library is the independent oracle: the schemas msgspec writes for the
+structs must be valid draft 2020-12 schemas and agree with `decode` on which payloads are valid.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import threading
 from pathlib import Path
 
 import jsonschema
+import msgspec
 import pytest
 
 from eventstl.feedback import FeedbackKind
@@ -58,7 +59,6 @@ from eventstl.wire.messages import (
     robot_state_payload,
     set_pose_payload,
     truth_payload,
-    validate,
 )
 
 SOURCE = "name: tiny\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\nspec: |\n  F[0,5] dist(r1, [1, 0]) < 0.5\n"  # noqa: E501
@@ -97,15 +97,16 @@ ACTIVATIONS = (
 )
 
 
-def _examples() -> dict[str, dict]:
+def _examples() -> dict[str, msgspec.Struct]:
     mission = _tiny_mission()
     return {
         "event": event_payload(True),
         "events": events_payload(3.5, {"alarm": True, "door": False}),
         "plan": plan_payload(4.0, 7, (3, 0), (5, 1), ACTIVATIONS),
-        "robot_state": robot_state_payload(1.25, 0.5, -0.25, 3.1, "run", 0.75,
-                                           [{"item": "psi1", "slack": 0.1}],
-                                           session_id="a1b2c3"),
+        "robot_state": robot_state_payload(
+            1.25, 0.5, -0.25, 3.1, "run", 0.75,
+            [feedback_payload(1.0, FeedbackKind.DEADLOCK, ["psi1"], "r1 is stuck", ["r1"])],
+            session_id="a1b2c3"),
         "mocap": mocap_payload(1.0, 2.0, 3.0, -1.0),
         "set_pose": set_pose_payload(1.2, -0.35, 1.57),
         "truth": truth_payload(1.0, 2.0, 3.0, -1.0),
@@ -119,6 +120,11 @@ def _examples() -> dict[str, dict]:
 
 
 EXAMPLES = _examples()
+
+
+def _data(kind: str) -> dict:
+    """The example of `kind` as the JSON data a sender puts (a fresh copy to change)."""
+    return json.loads(encode(kind, EXAMPLES[kind]))
 
 
 def _oracle_accepts(kind: str, payload: object) -> bool:
@@ -144,18 +150,21 @@ def test_every_kind_round_trips_and_carries_the_version(kind):
     assert json.loads(data)["v"] == 1
     assert decode(kind, data) == payload
     assert decode(kind, data.decode("utf-8")) == payload
-    assert _oracle_accepts(kind, payload)
+    assert decode(kind, memoryview(data)) == payload
+    assert isinstance(decode(kind, data), type(payload))
+    assert _oracle_accepts(kind, json.loads(data))
 
 
 def test_activations_round_trip_through_a_plan_including_an_infinite_end():
     decoded = decode("plan", encode("plan", EXAMPLES["plan"]))
-    assert decoded["active"][1]["b"] is None
+    assert decoded.active[1].b is None
+    assert b'"b":null' in encode("plan", decoded)
     assert plan_activations(decoded) == ACTIVATIONS
-    assert activation_from_payload(decoded["active"][1]).b == math.inf
+    assert activation_from_payload(decoded.active[1]).b == math.inf
 
 
 def test_mission_payload_describes_the_mission():
-    payload = EXAMPLES["mission"]
+    payload = _data("mission")
     assert payload["t0"] == 1_700_000_000_123_456_789
     assert payload["source"] == SOURCE
     assert payload["robots"][0] == {"id": "r1", "model": "create2", "start": [0.0, 0.0, 0.0],
@@ -179,39 +188,43 @@ def test_mission_payload_joins_a_propositions_predicates_with_and():
     )
     abstraction = abstract(mission)
     payload = mission_payload(mission, abstraction.propositions, 0, 10.0, abstraction)
-    assert [entry["predicate"] for entry in payload["propositions"]] == [
+    assert [entry.predicate for entry in payload.propositions] == [
         "dist(r1, [1, 0]) < 0.5 & r1.theta > 1", "r1.x < 2", "r1.y < 2"]
     # Without the abstraction the mission is abstracted again, to the same texts.
     assert mission_payload(mission, abstraction.propositions, 0, 10.0) == payload
-    assert mission_payload(mission, (), 0, 10.0)["propositions"] == []
+    assert mission_payload(mission, (), 0, 10.0).propositions == []
 
 
 def test_a_mission_payload_without_predicate_texts_decodes():
     """Senders built before the field existed leave it out."""
-    payload = copy.deepcopy(EXAMPLES["mission"])
+    payload = _data("mission")
     for entry in payload["propositions"]:
         del entry["predicate"]
-    assert decode("mission", json.dumps(payload)) == payload
+    decoded = decode("mission", json.dumps(payload))
+    assert [entry.predicate for entry in decoded.propositions] == [None, None]
+    assert json.loads(encode("mission", decoded)) == payload
     assert _oracle_accepts("mission", payload)
 
 
 @pytest.mark.parametrize("kind, field", [("robot_state", "session"), ("estop", "by")])
 def test_payloads_of_senders_without_the_optional_fields_decode(kind, field):
     """Logs and agents from before the session id (and the operator's name) still verify."""
-    payload = {key: value for key, value in EXAMPLES[kind].items() if key != field}
-    assert decode(kind, encode(kind, payload)) == payload
+    payload = {key: value for key, value in _data(kind).items() if key != field}
+    decoded = decode(kind, json.dumps(payload))
+    assert getattr(decoded, field) is None
+    assert json.loads(encode(kind, decoded)) == payload  # None is left out, as before
     assert _oracle_accepts(kind, payload)
 
 
 @pytest.mark.parametrize("kind, field, value", [("robot_state", "session", 7),
-                                                ("estop", "by", None),
+                                                ("estop", "by", 3),
                                                 ("estop_state", "since", 1.5)])
 def test_optional_fields_of_the_wrong_type_are_refused(kind, field, value):
-    payload = {**EXAMPLES[kind], field: value}
+    payload = {**_data(kind), field: value}
     with pytest.raises(BadPayload, match=field):
         decode(kind, json.dumps(payload))
     with pytest.raises(BadPayload, match=field):
-        encode(kind, payload)
+        encode(kind, msgspec.structs.replace(EXAMPLES[kind], **{field: value}))
 
 
 def test_mission_is_re_parsed_from_the_payload_source():
@@ -222,8 +235,11 @@ def test_mission_is_re_parsed_from_the_payload_source():
 
 
 def test_unknown_extra_fields_are_accepted_for_forward_compatibility():
-    payload = dict(EXAMPLES["mocap"], quality=0.9)
-    assert decode("mocap", json.dumps(payload)) == payload
+    payload = dict(_data("mocap"), quality=0.9)
+    assert decode("mocap", json.dumps(payload)) == EXAMPLES["mocap"]
+    state = _data("robot_state")
+    state["feedback"][0]["severity"] = "high"  # nested structs too
+    assert decode("robot_state", json.dumps(state)) == EXAMPLES["robot_state"]
 
 
 # --- malformed payloads ----------------------------------------------------------------------
@@ -254,7 +270,7 @@ def test_foreign_bytes_are_bad_payloads(kind, data):
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("version", [0, 2, "1", 1.5, True, None])
 def test_wrong_version_is_refused(kind, version):
-    payload = dict(EXAMPLES[kind], v=version)
+    payload = dict(_data(kind), v=version)
     with pytest.raises(BadPayload) as caught:
         decode(kind, json.dumps(payload))
     assert "version" in caught.value.reason
@@ -263,19 +279,19 @@ def test_wrong_version_is_refused(kind, version):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_missing_version_is_refused(kind):
-    payload = {name: value for name, value in EXAMPLES[kind].items() if name != "v"}
+    payload = {name: value for name, value in _data(kind).items() if name != "v"}
     with pytest.raises(BadPayload, match="missing field 'v'"):
         decode(kind, json.dumps(payload))
 
 
 def _field_cases() -> list[tuple[str, str]]:
-    return [(kind, name) for kind in KINDS for name in EXAMPLES[kind]
+    return [(kind, name) for kind in KINDS for name in _data(kind)
             if name in SCHEMAS[kind]["required"] and name != "v"]
 
 
 @pytest.mark.parametrize(("kind", "field"), _field_cases())
 def test_every_missing_field_is_named(kind, field):
-    payload = {name: value for name, value in EXAMPLES[kind].items() if name != field}
+    payload = {name: value for name, value in _data(kind).items() if name != field}
     with pytest.raises(BadPayload) as caught:
         decode(kind, json.dumps(payload))
     assert caught.value.reason == f"missing field {field!r}"
@@ -293,7 +309,7 @@ def _wrong_value(value: object) -> object:
 
 @pytest.mark.parametrize(("kind", "field"), _field_cases())
 def test_every_ill_typed_field_is_named(kind, field):
-    payload = dict(EXAMPLES[kind])
+    payload = _data(kind)
     payload[field] = _wrong_value(payload[field])
     with pytest.raises(BadPayload) as caught:
         decode(kind, json.dumps(payload))
@@ -304,33 +320,36 @@ def test_every_ill_typed_field_is_named(kind, field):
 @pytest.mark.parametrize(
     ("kind", "change", "reason"),
     [
-        ("event", lambda p: p.update(value=1), "field 'value' must be boolean, got integer"),
-        ("estop", lambda p: p.update(stop="true"), "field 'stop' must be boolean, got string"),
+        ("event", lambda p: p.update(value=1), "field 'value' must be bool, got int"),
+        ("estop", lambda p: p.update(stop="true"), "field 'stop' must be bool, got str"),
         ("events", lambda p: p["values"].update(alarm="on"),
-         "field 'values.alarm' must be boolean"),
-        ("plan", lambda p: p.update(seq=-1), "field 'seq' must be >= 0"),
-        ("plan", lambda p: p.update(state=[1.5]), "field 'state[0]' must be integer, got number"),
+         "field 'values[...]' must be bool, got str"),
+        ("plan", lambda p: p.update(seq=-1), "field 'seq' must be int >= 0, got -1"),
+        ("plan", lambda p: p.update(state=[1.5]), "field 'state[0]' must be int, got float"),
         ("plan", lambda p: p["active"][1].pop("t_int"), "missing field 'active[1].t_int'"),
         ("plan", lambda p: p["active"][0].update(robot=None),
-         "field 'active[0].robot' must be string, got null"),
-        ("plan", lambda p: p["active"][0].update(a=None), "field 'active[0].a' must be number"),
-        ("robot_state", lambda p: p.update(battery=1.5), "field 'battery' must be <= 1"),
-        ("robot_state", lambda p: p.update(x=True), "field 'x' must be number, got boolean"),
+         "field 'active[0].robot' must be str, got null"),
+        ("plan", lambda p: p["active"][0].update(a=None),
+         "field 'active[0].a' must be float, got null"),
+        ("robot_state", lambda p: p.update(battery=1.5),
+         "field 'battery' must be float <= 1.0, got 1.5"),
+        ("robot_state", lambda p: p.update(x=True), "field 'x' must be float, got bool"),
         ("robot_state", lambda p: p.update(feedback=[1]),
-         "field 'feedback[0]' must be object"),
-        ("feedback", lambda p: p.update(items=["psi1", 3]), "field 'items[1]' must be string"),
+         "field 'feedback[0]' must be object, got int"),
+        ("feedback", lambda p: p.update(items=["psi1", 3]),
+         "field 'items[1]' must be str, got int"),
         ("mission", lambda p: p["robots"][0].update(start=[0, 0]),
-         "field 'robots[0].start' needs at least 3 entries"),
-        ("mission", lambda p: p.update(t0=1.5), "field 't0' must be integer"),
-        ("mission", lambda p: p.update(rate_hz=0), "field 'rate_hz' must be > 0"),
+         "field 'robots[0].start' must be array of length 3, got [0, 0]"),
+        ("mission", lambda p: p.update(t0=1.5), "field 't0' must be int, got float"),
+        ("mission", lambda p: p.update(rate_hz=0), "field 'rate_hz' must be float > 0.0, got 0"),
         ("mission", lambda p: p["propositions"][0].pop("kind"),
          "missing field 'propositions[0].kind'"),
         ("mission", lambda p: p["propositions"][1].update(predicate=["dist(r1, r2) > 0.3"]),
-         "field 'propositions[1].predicate' must be string, got array"),
+         "field 'propositions[1].predicate' must be str | null, got array"),
     ],
 )
 def test_nested_and_ranged_fields_are_checked(kind, change, reason):
-    payload = copy.deepcopy(EXAMPLES[kind])
+    payload = _data(kind)
     change(payload)
     with pytest.raises(BadPayload) as caught:
         decode(kind, json.dumps(payload))
@@ -347,65 +366,55 @@ def test_non_finite_numbers_are_refused(number):
 
 def test_battery_may_be_unknown():
     payload = robot_state_payload(0.0, 0.0, 0.0, 0.0, "idle", None)
-    assert decode("robot_state", encode("robot_state", payload))["battery"] is None
-
-
-@pytest.mark.parametrize("kind", KINDS)
-def test_builders_pass_the_strict_check_and_it_changes_no_byte(kind):
-    assert encode(kind, EXAMPLES[kind], strict=True) == encode(kind, EXAMPLES[kind])
+    assert decode("robot_state", encode("robot_state", payload)).battery is None
 
 
 @pytest.mark.parametrize(("kind", "field"), _field_cases())
-def test_encode_refuses_a_missing_or_ill_typed_top_level_field_as_decode_does(kind, field):
-    missing = {name: value for name, value in EXAMPLES[kind].items() if name != field}
-    ill_typed = dict(EXAMPLES[kind], **{field: _wrong_value(EXAMPLES[kind][field])})
-    for payload in (missing, ill_typed):
-        with pytest.raises(BadPayload) as by_decode:
-            decode(kind, json.dumps(payload))
-        for strict in (False, True):
-            with pytest.raises(BadPayload) as by_encode:
-                encode(kind, payload, strict=strict)
-            assert by_encode.value.reason == by_decode.value.reason
+def test_encode_refuses_an_ill_typed_field_as_decode_does(kind, field):
+    """Structs are not checked when built; `encode` reads its bytes back as a receiver would."""
+    data = _data(kind)
+    data[field] = _wrong_value(data[field])
+    with pytest.raises(BadPayload) as by_decode:
+        decode(kind, json.dumps(data))
+    wrong = msgspec.structs.replace(EXAMPLES[kind], **{field: data[field]})
+    with pytest.raises(BadPayload) as by_encode:
+        encode(kind, wrong)
+    assert by_encode.value.reason == by_decode.value.reason
 
 
 def test_encode_refuses_what_no_receiver_could_read():
-    with pytest.raises(BadPayload, match="must be finite"):
+    with pytest.raises(BadPayload, match="field 'x' must be float, got null .NaN and infinity"):
         encode("mocap", mocap_payload(0.0, math.nan, 0.0, 0.0))
-    with pytest.raises(BadPayload, match="missing field 'stop'"):
-        encode("estop", {"v": 1})
     with pytest.raises(BadPayload, match="version"):
-        encode("estop", {"v": 2, "stop": True})
-    with pytest.raises(BadPayload, match="field 'x' must be number, got boolean"):
-        encode("mocap", dict(EXAMPLES["mocap"], x=True))
-    nested_nan = copy.deepcopy(EXAMPLES["plan"])
-    nested_nan["active"][0]["h0"] = math.inf
-    with pytest.raises(BadPayload, match="not JSON compliant"):
-        encode("plan", nested_nan)
-    with pytest.raises(BadPayload, match="not JSON serializable"):
-        encode("robot_state", dict(EXAMPLES["robot_state"], feedback=[{"when": object()}]))
+        encode("estop", msgspec.structs.replace(estop_payload(True), v=2))
+    with pytest.raises(BadPayload, match="field 'x' must be float, got bool"):
+        encode("mocap", msgspec.structs.replace(EXAMPLES["mocap"], x=True))
+    nested_inf = copy.deepcopy(EXAMPLES["plan"])
+    nested_inf.active[0].h0 = math.inf
+    with pytest.raises(BadPayload, match=r"field 'active\[0\].h0' must be float, got null"):
+        encode("plan", nested_inf)
+    with pytest.raises(BadPayload, match="Encoding objects of type object is unsupported"):
+        encode("event", msgspec.structs.replace(EXAMPLES["event"], value=object()))
 
 
-def test_encode_accepts_what_the_schema_accepts_in_other_python_types():
-    assert decode("plan", encode("plan", dict(EXAMPLES["plan"], seq=7.0)))["seq"] == 7
-    payload = dict(EXAMPLES["mocap"], x=2)
-    assert decode("mocap", encode("mocap", payload)) == payload
+def test_encode_takes_only_the_struct_of_its_kind():
+    with pytest.raises(TypeError, match="a truth payload is a TruthPayload, got MocapPayload"):
+        encode("truth", EXAMPLES["mocap"])
+    with pytest.raises(TypeError, match="got dict"):
+        encode("estop", {"v": 1, "stop": True})
 
 
-def test_only_the_strict_encode_looks_inside_nested_fields():
-    """Our builders' nested fields are proven valid above; the hot path trusts them."""
-    payload = copy.deepcopy(EXAMPLES["plan"])
-    payload["active"][0]["robot"] = None
-    with pytest.raises(BadPayload, match="field 'active\\[0\\].robot' must be string"):
-        encode("plan", payload, strict=True)
-    with pytest.raises(BadPayload):
-        decode("plan", encode("plan", payload))
+def test_an_integer_where_a_number_is_asked_is_a_number():
+    payload = dict(_data("mocap"), x=2)
+    decoded = decode("mocap", json.dumps(payload))
+    assert decoded.x == 2 and json.loads(encode("mocap", decoded)) == payload
 
 
 def test_unknown_kind_is_a_programming_error():
     with pytest.raises(ValueError, match="unknown payload kind"):
         decode("telemetry", b"{}")
     with pytest.raises(ValueError, match="unknown payload kind"):
-        validate("telemetry", {"v": 1})
+        encode("telemetry", EXAMPLES["event"])
 
 
 def test_bad_payload_message_names_kind_and_reason():
@@ -422,8 +431,8 @@ def test_drop_counter_counts_per_key_and_keeps_the_last_reason():
     assert drops.decode("estop", "k/a", b"{") is None
     assert drops.decode("estop", "k/a", b'{"v": 2, "stop": true}') is None
     assert drops.decode("estop", "k/b", b"[]") is None
-    assert drops.decode("estop", "k/b", encode("estop", estop_payload(True))) == {"v": 1,
-                                                                                  "stop": True}
+    assert drops.decode("estop", "k/b", encode("estop", estop_payload(True))) == \
+        estop_payload(True)
     snapshot = drops.snapshot()
     assert snapshot["k/a"].count == 2 and "version 2" in snapshot["k/a"].last_reason
     assert snapshot["k/b"].count == 1 and "JSON object" in snapshot["k/b"].last_reason
@@ -480,8 +489,8 @@ def test_drop_counter_names_a_bounded_number_of_keys():
 # --- plans against the mission ---------------------------------------------------------------
 
 
-def _plan_with(entries: list[dict]) -> dict:
-    return {"v": 1, "t": 0.0, "seq": 1, "state": [0], "next": [0], "active": entries}
+def _plan_with(entries: list) -> msgspec.Struct:
+    return plan_payload(0.0, 1, [0], [0], (), encoded_active=entries)
 
 
 def test_plan_bounds_accept_the_missions_activations_and_refuse_others():
@@ -497,15 +506,15 @@ def test_plan_bounds_accept_the_missions_activations_and_refuse_others():
     flood = every * 300
     assert "at most" in bounds.problem(_plan_with(flood))
     assert "twice" in bounds.problem(_plan_with(every[:1] * 2))
-    stranger = dict(every[0], robot="r9")
+    stranger = msgspec.structs.replace(every[0], robot="r9")
     assert "does not have" in bounds.problem(_plan_with([stranger]))
-    wrong_item = dict(every[0], item="psi9")
+    wrong_item = msgspec.structs.replace(every[0], item="psi9")
     assert "does not have" in bounds.problem(_plan_with([wrong_item]))
 
 
 def _mutations(value, rng):
     """Copies of a payload with one value somewhere replaced by a value of another kind."""
-    replacements = [None, True, 1, 1.5, -7, float("inf"), "x", [], {}, [1.5], {"a": 1}]
+    replacements = [None, True, 1, 1.5, -7, "x", [], {}, [1.5], {"a": 1}]
     if isinstance(value, dict):
         for key in list(value):
             for inner in _mutations(value[key], rng):
@@ -518,17 +527,22 @@ def _mutations(value, rng):
     yield rng.choice(replacements)
 
 
+def _decodes(kind: str, payload: object) -> bool:
+    try:
+        decode(kind, json.dumps(payload))
+    except BadPayload:
+        return False
+    return True
+
+
 @pytest.mark.parametrize("kind", KINDS)
-def test_the_fast_check_agrees_with_the_reasoned_one(kind):
+def test_decode_agrees_with_the_schema_on_every_mutation(kind):
+    """The structs and the JSON Schemas written from them accept the same payloads."""
     import random
 
-    from eventstl.wire.messages import _CHECKS, _problem
-
     rng = random.Random(kind)
-    payload = json.loads(encode(kind, EXAMPLES[kind]))
-    assert _CHECKS[kind](payload) and _problem(payload, SCHEMAS[kind], "") is None
-    disagreements = [
-        candidate for candidate in _mutations(payload, rng)
-        if _CHECKS[kind](candidate) != (_problem(candidate, SCHEMAS[kind], "") is None)
-    ]
+    payload = _data(kind)
+    assert _decodes(kind, payload) and _oracle_accepts(kind, payload)
+    disagreements = [candidate for candidate in _mutations(payload, rng)
+                     if _decodes(kind, candidate) != _oracle_accepts(kind, candidate)]
     assert disagreements == []

@@ -20,6 +20,12 @@ from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.spec.abstraction import COND, Abstraction, abstract
 from eventstl.spec.ast import Mission
 from eventstl.wire.messages import (
+    ActivationPayload,
+    EstopStatePayload,
+    EventsPayload,
+    FeedbackPayload,
+    MissionPayload,
+    PlanPayload,
     activation_to_payload,
     estop_state_payload,
     events_payload,
@@ -61,9 +67,9 @@ def compile_mission(mission: Mission, cache_dir: str | None = None,
 class BaseTick:
     """What the base station publishes after one tick (None: nothing due on that key)."""
 
-    plan: dict[str, Any] | None
-    events: dict[str, Any] | None
-    feedback: list[dict[str, Any]] = field(default_factory=list)
+    plan: PlanPayload | None
+    events: EventsPayload | None
+    feedback: list[FeedbackPayload] = field(default_factory=list)
     decision: Plan | None = None
 
 
@@ -94,10 +100,10 @@ class FleetEstop:
         self._changed = True
         return True
 
-    def payload(self) -> dict[str, Any]:
+    def payload(self) -> EstopStatePayload:
         return estop_state_payload(self.stop, self.seq, self.since_ns, self.by)
 
-    def due(self, now_s: float) -> dict[str, Any] | None:
+    def due(self, now_s: float) -> EstopStatePayload | None:
         """The broadcast due at monotonic time `now_s` (s), or None."""
         if not (self._changed or self._last_sent_s is None
                 or now_s - self._last_sent_s >= ESTOP_HEARTBEAT_S - HEARTBEAT_SLACK_S):
@@ -136,9 +142,9 @@ class BaseStationCore:
         self._last_plan_seq = -1
         self._last_events_t: float | None = None
         self._encoded_for: tuple | None = None
-        self._encoded_active: list[dict[str, Any]] = []
+        self._encoded_active: list[ActivationPayload] = []
 
-    def mission_payload(self) -> dict[str, Any]:
+    def mission_payload(self) -> MissionPayload:
         return mission_payload(
             self.mission, self.compiled.abstraction.propositions, self.t0_ns,
             self.mission.sim.rate_hz, abstraction=self.compiled.abstraction,
@@ -200,7 +206,7 @@ class BaseStationCore:
         feedback.extend(self._battery_unknown_feedback(t))
         return BaseTick(plan=plan, events=events, feedback=feedback, decision=decision)
 
-    def _battery_unknown_feedback(self, t: float) -> list[dict[str, Any]]:
+    def _battery_unknown_feedback(self, t: float) -> list[FeedbackPayload]:
         """One record per robot whose charge a condition reads but which reports none: the
         condition cannot hold, so its items never trigger (never a silent default)."""
         records = []

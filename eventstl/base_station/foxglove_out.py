@@ -14,9 +14,9 @@ import logging
 import threading
 import time
 from types import TracebackType
-from typing import Any
 
 import foxglove
+import msgspec
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from eventstl.base_station.recorder import (
@@ -31,7 +31,7 @@ from eventstl.base_station.recorder import (
 )
 from eventstl.base_station.scene import FoxgloveMessage, SceneFeed
 from eventstl.spec.errors import MissionError
-from eventstl.wire.messages import SCHEMAS, encode
+from eventstl.wire.messages import SCHEMAS, decode, encode
 
 log = logging.getLogger(__name__)
 
@@ -127,7 +127,8 @@ class FoxgloveTee:
             for topic, schema, message_encoding in feed.channels():
                 live.declare(topic, schema, message_encoding)
 
-    def write(self, topic: str, payload: dict[str, Any], log_time_ns: int | None = None) -> None:
+    def write(self, topic: str, payload: msgspec.Struct,
+              log_time_ns: int | None = None) -> None:
         """As `RunRecorder.write`: raises ValueError for a topic that is not a run-log topic,
         BadPayload for a payload `encode` refuses."""
         kind = topic_kind(topic)
@@ -162,7 +163,7 @@ class FoxgloveTee:
         if self._failed:
             return []
         try:
-            return self.feed.observe(kind, json.loads(data), log_time_ns,
+            return self.feed.observe(kind, decode(kind, data), log_time_ns,
                                      robot=robot_of_topic(topic))
         except Exception:
             self._failed = True

@@ -23,8 +23,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, BinaryIO, Protocol
+from typing import Any, BinaryIO, Protocol, TypeVar
 
+import msgspec
 import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -39,7 +40,19 @@ from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.monitor import Trace
 from eventstl.wire.keys import check_chunk
-from eventstl.wire.messages import SCHEMAS, BadPayload, decode, encode, mission_from_payload
+from eventstl.wire.messages import (
+    SCHEMAS,
+    BadPayload,
+    EventsPayload,
+    FeedbackPayload,
+    MissionPayload,
+    PlanPayload,
+    RobotStatePayload,
+    TruthPayload,
+    decode,
+    encode,
+    mission_from_payload,
+)
 
 MISSION_TOPIC = "/mission"
 EVENTS_TOPIC = "/events"
@@ -124,7 +137,7 @@ def _kind_of(topic: str) -> str:
 class PayloadLog(Protocol):
     """Where a run's payloads are logged: a `RunRecorder`, or what stands in for one."""
 
-    def write(self, topic: str, payload: dict[str, Any],
+    def write(self, topic: str, payload: msgspec.Struct,
               log_time_ns: int | None = None) -> None: ...
 
     def write_encoded(self, topic: str, kind: str, data: bytes,
@@ -168,7 +181,7 @@ class RunRecorder:
             )
         return self._channel_ids[topic]
 
-    def write(self, topic: str, payload: dict[str, Any], log_time_ns: int | None = None) -> None:
+    def write(self, topic: str, payload: msgspec.Struct, log_time_ns: int | None = None) -> None:
         """Log `payload` on `topic` at `log_time_ns` (Unix ns, default now).
 
         Raises ValueError for a topic that is not a run-log topic, BadPayload for a payload
@@ -260,11 +273,14 @@ def _gaps(times_s: np.ndarray) -> list[tuple[float, float]]:
     return [(float(times_s[index]), float(times_s[index + 1])) for index in steps]
 
 
-def _sorted_by_time(samples: list[dict[str, Any]]) -> tuple[np.ndarray, list[dict[str, Any]]]:
+_Timed = TypeVar("_Timed", RobotStatePayload, TruthPayload, EventsPayload)
+
+
+def _sorted_by_time(samples: list[_Timed]) -> tuple[np.ndarray, list[_Timed]]:
     """Samples ordered by mission time; of samples with the same time the last logged wins."""
-    by_time: dict[float, dict[str, Any]] = {}
+    by_time: dict[float, _Timed] = {}
     for sample in samples:
-        by_time[float(sample["t"])] = sample
+        by_time[float(sample.t)] = sample
     times = sorted(by_time)
     return np.asarray(times, dtype=float), [by_time[t] for t in times]
 
@@ -282,14 +298,14 @@ class RunLog:
 
     path: str
     mission: Mission
-    mission_payload: dict[str, Any]
-    states: dict[str, list[dict[str, Any]]]
-    events: list[dict[str, Any]]
-    plans: list[dict[str, Any]]
-    feedback: list[dict[str, Any]]
+    mission_payload: MissionPayload
+    states: dict[str, list[RobotStatePayload]]
+    events: list[EventsPayload]
+    plans: list[PlanPayload]
+    feedback: list[FeedbackPayload]
     truncated: bool = False
     segments: tuple[str, ...] = ()
-    truths: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    truths: dict[str, list[TruthPayload]] = field(default_factory=dict)
     """Per robot, the true poses a simulator logged (empty for a real run)."""
     lost_s: tuple[tuple[float, float | None], ...] = ()
     """Mission-time (from, to) spans (s) of damaged chunks in the middle of the log: what
@@ -298,14 +314,14 @@ class RunLog:
     @property
     def t0_ns(self) -> int:
         """Mission start, Unix ns; payload times `t` are seconds after it."""
-        return int(self.mission_payload["t0"])
+        return int(self.mission_payload.t0)
 
     @property
     def recorded_until_s(self) -> float:
         """The latest mission time (s) any logged payload reports; 0 if none does."""
         payloads = [*self.events, *self.plans, *self.feedback]
         payloads.extend(state for states in self.states.values() for state in states)
-        return max((float(payload["t"]) for payload in payloads), default=0.0)
+        return max((float(payload.t) for payload in payloads), default=0.0)
 
     @property
     def has_truth(self) -> bool:
@@ -324,7 +340,7 @@ class RunLog:
         monitor does not take the interpolation for what the robot did. With `truth`, the
         poses are the simulator's true ones instead of the robots' estimates.
         """
-        rate = float(self.mission_payload["rate_hz"] if rate_hz is None else rate_hz)
+        rate = float(self.mission_payload.rate_hz if rate_hz is None else rate_hz)
         if not (rate > 0.0 and math.isfinite(rate)):
             raise MissionError(f"trace rate must be a positive number of Hz, got {rate_hz!r}")
         robot_samples = []
@@ -346,7 +362,7 @@ class RunLog:
             if mask.any():
                 unknown[robot] = mask
         for index, (times, samples) in enumerate(robot_samples):
-            columns = {name: np.array([sample[name] for sample in samples], dtype=float)
+            columns = {name: np.array([getattr(sample, name) for sample in samples], dtype=float)
                        for name in ("x", "y", "theta")}
             states[:, 3 * index] = np.interp(grid_s, times, columns["x"])
             states[:, 3 * index + 1] = np.interp(grid_s, times, columns["y"])
@@ -372,8 +388,8 @@ class RunLog:
         sampled = {}
         for robot in self.mission.robot_names:
             times, samples = _sorted_by_time(self.states.get(robot, []))
-            held = np.array([math.nan] + [math.nan if sample["battery"] is None
-                                          else sample["battery"] for sample in samples])
+            held = np.array([math.nan] + [math.nan if sample.battery is None
+                                          else sample.battery for sample in samples])
             sampled[robot] = held[np.searchsorted(np.asarray(times, dtype=float), grid_s,
                                                   side="right")]
         return sampled
@@ -382,9 +398,9 @@ class RunLog:
         times, broadcasts = _sorted_by_time(self.events)
         sampled = {}
         for name in self.mission.events:
-            known = [(t, message["values"][name])
+            known = [(t, message.values[name])
                      for t, message in zip(times, broadcasts, strict=True)
-                     if name in message["values"]]
+                     if name in message.values]
             change_times = np.array([t for t, _ in known], dtype=float)
             held = np.array([False] + [value for _, value in known], dtype=bool)
             # Index 0 of `held` is the value before the first broadcast.
@@ -529,8 +545,8 @@ class _Segment:
     its damaged chunks (None: to its end)."""
 
     path: str
-    mission_payload: dict[str, Any]
-    payloads: list[tuple[str, str, dict[str, Any]]]
+    mission_payload: MissionPayload
+    payloads: list[tuple[str, str, Any]]
     complete: bool
     lost_s: tuple[tuple[float, float | None], ...] = ()
 
@@ -549,8 +565,8 @@ def _read_segment(path: str | Path) -> _Segment:
         except Exception:
             stream.seek(0)
             salvage = _salvaged_messages(stream.read(), path_text)
-    mission_payload: dict[str, Any] | None = None
-    payloads: list[tuple[str, str, dict[str, Any]]] = []
+    mission_payload: MissionPayload | None = None
+    payloads: list[tuple[str, str, Any]] = []
     for topic, log_time_ns, data in salvage.messages:
         kind = topic_kind(topic)
         if kind is None:
@@ -578,14 +594,14 @@ def _read_segment(path: str | Path) -> _Segment:
                                "recording was cut short before anything was saved", path_text)
         raise MissionError(f"the run log has no {MISSION_TOPIC} message; is it an eventstl "
                            "run log?", path_text)
-    t0_ns = int(mission_payload["t0"])
+    t0_ns = int(mission_payload.t0)
     lost_s = tuple(((after - t0_ns) / 1e9, None if before is None else (before - t0_ns) / 1e9)
                    for after, before in salvage.lost_ns if after is not None)
     return _Segment(path_text, mission_payload, payloads, salvage.complete, lost_s)
 
 
-def _same_run(first: dict[str, Any], other: dict[str, Any]) -> bool:
-    return first["t0"] == other["t0"] and first["source"] == other["source"]
+def _same_run(first: MissionPayload, other: MissionPayload) -> bool:
+    return first.t0 == other.t0 and first.source == other.source
 
 
 def read_run(path: str | Path) -> RunLog:
@@ -605,9 +621,9 @@ def read_run(path: str | Path) -> RunLog:
         segment = _read_segment(candidate)
         if _same_run(first.mission_payload, segment.mission_payload):
             segments.append(segment)
-    states: dict[str, list[dict[str, Any]]] = {}
-    truths: dict[str, list[dict[str, Any]]] = {}
-    lists: dict[str, list[dict[str, Any]]] = {"events": [], "plan": [], "feedback": []}
+    states: dict[str, list[RobotStatePayload]] = {}
+    truths: dict[str, list[TruthPayload]] = {}
+    lists: dict[str, list[Any]] = {"events": [], "plan": [], "feedback": []}
     for segment in segments:
         for topic, kind, payload in segment.payloads:
             if kind == "robot_state":

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
+import msgspec
 import numpy as np
 from foxglove import Schema
 from foxglove.messages import (
@@ -57,6 +58,12 @@ from eventstl.geometry import CREATE2_BODY_RADIUS_M, Disk
 from eventstl.spec.abstraction import HOLD, REACH, Proposition
 from eventstl.spec.ast import Num, Predicate, StateVar
 from eventstl.spec.predicates import LARGEST_VALUE, Separation
+from eventstl.wire.messages import (
+    ActivationPayload,
+    FeedbackPayload,
+    PlanPayload,
+    RobotStatePayload,
+)
 
 SCENE_TOPIC = "/scene"
 TF_TOPIC = "/tf"
@@ -204,7 +211,7 @@ class SceneFeed:
         self.events = {name: False for name in self.mission.events}
         self._props = [prop for prop in self.abstraction.propositions
                        if prop.kind in (REACH, HOLD)]
-        self._activation_of: dict[str, tuple[float, dict[str, Any]]] = {}
+        self._activation_of: dict[str, tuple[float, ActivationPayload]] = {}
         self._outcome: dict[str, tuple[float, RegionState]] = {}
         self._extent = self._scene_extent()
         self.t0_ns = 0
@@ -233,53 +240,53 @@ class SceneFeed:
 
     # ---- payloads in ---------------------------------------------------------------------------
 
-    def observe(self, kind: str, payload: dict[str, Any], log_time_ns: int,
+    def observe(self, kind: str, payload: msgspec.Struct, log_time_ns: int,
                 robot: str | None = None) -> list[FoxgloveMessage]:
         """The Foxglove messages one logged payload of `kind` brings (`robot` for
         robot_state); payloads are ones the wire already validated."""
         if kind == "mission":
-            self.t0_ns = int(payload["t0"])
+            self.t0_ns = int(payload.t0)
             return [self._scene(0.0, log_time_ns)]
         if kind == "robot_state":
             return self._robot_state(robot, payload, log_time_ns)
         if kind == "plan":
             self._plan(payload)
-            return [self._scene(float(payload["t"]), log_time_ns),
+            return [self._scene(float(payload.t), log_time_ns),
                     self._status(payload, log_time_ns)]
         if kind == "events":
-            self.events.update({name: bool(value) for name, value in payload["values"].items()
+            self.events.update({name: bool(value) for name, value in payload.values.items()
                                 if name in self.events})
             return []
         if kind == "feedback":
             return [self._log(payload, log_time_ns)]
         return []
 
-    def _robot_state(self, robot: str | None, payload: dict[str, Any],
+    def _robot_state(self, robot: str | None, payload: RobotStatePayload,
                      log_time_ns: int) -> list[FoxgloveMessage]:
         index = self._index.get(robot) if robot is not None else None
         if index is None:
             return []
-        self.poses[3 * index:3 * index + 3] = (payload["x"], payload["y"], payload["theta"])
+        self.poses[3 * index:3 * index + 3] = (payload.x, payload.y, payload.theta)
         transform = FrameTransform(
             timestamp=_stamp(log_time_ns), parent_frame_id=WORLD_FRAME, child_frame_id=robot,
-            translation=Vector3(x=payload["x"], y=payload["y"], z=0.0),
-            rotation=_yaw(payload["theta"]),
+            translation=Vector3(x=payload.x, y=payload.y, z=0.0),
+            rotation=_yaw(payload.theta),
         )
         return [_protobuf(FrameTransforms(transforms=[transform]), TF_TOPIC, log_time_ns)]
 
-    def _plan(self, payload: dict[str, Any]) -> None:
+    def _plan(self, payload: PlanPayload) -> None:
         """Keep one activation per proposition. One that (re)appears clears the last outcome;
         one the plan drops gets its outcome (module doc)."""
-        t = float(payload["t"])
-        activations: dict[str, tuple[float, dict[str, Any]]] = {}
-        for entry in payload["active"]:
-            activations.setdefault(entry["prop"], (float(entry["t_int"]), entry))
+        t = float(payload.t)
+        activations: dict[str, tuple[float, ActivationPayload]] = {}
+        for entry in payload.active:
+            activations.setdefault(entry.prop, (float(entry.t_int), entry))
         for prop in activations.keys() - self._activation_of.keys():
             self._outcome.pop(prop, None)
         for prop in self._activation_of.keys() - activations.keys():
             t_int, entry = self._activation_of[prop]
             if self._outcome.get(prop, (None,))[0] != t_int:
-                late = entry["b"] is not None and t > t_int + float(entry["b"])
+                late = entry.b is not None and t > t_int + float(entry.b)
                 reach = self.abstraction.proposition(prop).kind == REACH
                 self._outcome[prop] = (t_int, RegionState.VIOLATED if reach and late
                                        else RegionState.MET)
@@ -302,12 +309,12 @@ class SceneFeed:
         outcome = self._outcome.get(prop.name)
         if outcome is not None:
             return outcome[1]
-        end = math.inf if entry["b"] is None else t_int + float(entry["b"])
+        end = math.inf if entry.b is None else t_int + float(entry.b)
         h = self.h(prop)
         if prop.kind == REACH:
             state = (RegionState.MET if h >= 0.0 else
                      RegionState.VIOLATED if t > end else RegionState.ACTIVE)
-        elif t >= t_int + float(entry["a"]) and h < 0.0:
+        elif t >= t_int + float(entry.a) and h < 0.0:
             state = RegionState.VIOLATED
         else:
             state = RegionState.MET if t > end else RegionState.ACTIVE
@@ -410,17 +417,17 @@ class SceneFeed:
             return plane.bound, (y_min + y_max) / 2
         return (x_min + x_max) / 2, plane.bound
 
-    def _status(self, payload: dict[str, Any], log_time_ns: int) -> FoxgloveMessage:
-        t = float(payload["t"])
+    def _status(self, payload: PlanPayload, log_time_ns: int) -> FoxgloveMessage:
+        t = float(payload.t)
         items = [item.name for item in self.mission.spec.items
-                 if item.name in {entry["item"] for entry in payload["active"]}]
+                 if item.name in {entry.item for entry in payload.active}]
         h = _robustness({prop.name: self.h(prop) for prop in self._props})
         active_h = [h[name] for name in self._activation_of if name in h]
         status = {
             "t": t,
-            "seq": payload["seq"],
-            "state": payload["state"],
-            "next": payload["next"],
+            "seq": payload.seq,
+            "state": payload.state,
+            "next": payload.next,
             "active_items": items,
             "events": dict(self.events),
             "h": h,
@@ -432,12 +439,12 @@ class SceneFeed:
         return FoxgloveMessage(STATUS_TOPIC, _STATUS_SCHEMA, "json",
                                json.dumps(status).encode("utf-8"), log_time_ns)
 
-    def _log(self, payload: dict[str, Any], log_time_ns: int) -> FoxgloveMessage:
-        kind = payload["kind"]
+    def _log(self, payload: FeedbackPayload, log_time_ns: int) -> FoxgloveMessage:
+        kind = payload.kind
         level = (LogLevel.Error if kind in VIOLATION_KINDS else
                  LogLevel.Info if kind in INFO_FEEDBACK else LogLevel.Warning)
-        items = ", ".join(payload["items"])
-        message = f"[{kind}]{' ' + items + ':' if items else ''} {payload['message']}"
+        items = ", ".join(payload.items)
+        message = f"[{kind}]{' ' + items + ':' if items else ''} {payload.message}"
         return _protobuf(Log(timestamp=_stamp(log_time_ns), level=level, message=message,
                              name="eventstl"), LOG_TOPIC, log_time_ns)
 

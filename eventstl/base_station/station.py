@@ -57,6 +57,7 @@ from collections.abc import Callable
 from enum import Enum
 from typing import Any
 
+import msgspec
 import zenoh
 
 from eventstl.base_station.core import BaseStationCore, CompiledMission, FleetEstop
@@ -75,7 +76,16 @@ from eventstl.feedback import FeedbackKind
 from eventstl.onboard.limits import MAX_RATE_HZ
 from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
-from eventstl.wire.messages import DropCounter, encode, feedback_payload
+from eventstl.wire.messages import (
+    DropCounter,
+    EstopPayload,
+    EventPayload,
+    FeedbackPayload,
+    RobotStatePayload,
+    TruthPayload,
+    encode,
+    feedback_payload,
+)
 from eventstl.wire.ratelimit import RateLimit
 from eventstl.wire.session import declare_json_subscriber
 
@@ -146,7 +156,7 @@ class BaseStation:
         recorder: PayloadLog | None = None,
         base_id: str = "base",
         start_delay_s: float = 0.0,
-        on_feedback: Callable[[dict[str, Any]], None] | None = None,
+        on_feedback: Callable[[FeedbackPayload], None] | None = None,
         fleet_state: FleetState | None = None,
         core: BaseStationCore | None = None,
         run_log: str | None = None,
@@ -256,18 +266,18 @@ class BaseStation:
         query.reply(self.keys.mission, self._mission_bytes,
                     encoding=zenoh.Encoding.APPLICATION_JSON)
 
-    def _on_event(self, key: str, payload: dict[str, Any]) -> None:
+    def _on_event(self, key: str, payload: EventPayload) -> None:
         name = self.keys.chunk_after(key, "event")
         with self._lock:
-            self.core.set_event(name, payload["value"])
+            self.core.set_event(name, payload.value)
         self._ticker.wake()
 
-    def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
-        stop = payload["stop"]
+    def _on_estop(self, _key: str, payload: EstopPayload) -> None:
+        stop = payload.stop
         with self._lock:
-            changed = self._estop.command(stop, payload.get("by"), time.time_ns())
+            changed = self._estop.command(stop, payload.by, time.time_ns())
         if changed:
-            log.warning("%s by %s", "estop" if stop else "resume", payload.get("by", "(unnamed)"))
+            log.warning("%s by %s", "estop" if stop else "resume", payload.by or "(unnamed)")
             self._ticker.wake()  # the loop broadcasts the change
         if changed and self._fleet_state is not None:
             try:
@@ -276,11 +286,12 @@ class BaseStation:
                 log.error("cannot persist the estop in %s: %s; a restarted base station will "
                           "not know it", self._fleet_state.estop_path, error.strerror)
 
-    def _from_live_session(self, key: str, robot: str, payload: dict[str, Any]) -> bool:
+    def _from_live_session(self, key: str, robot: str,
+                           payload: RobotStatePayload | FeedbackPayload) -> bool:
         """Whether `payload` comes from a live session of `robot` (its token names the session;
         "" for both a token and a payload without one); counts the drop if not. Under the lock.
         """
-        session_id = payload.get("session", "")
+        session_id = payload.session or ""
         sessions = self._sessions[robot]
         if session_id in sessions:
             return True
@@ -290,17 +301,17 @@ class BaseStation:
                              f"another process speaks as {robot}")
         return False
 
-    def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
+    def _on_robot_state(self, key: str, payload: RobotStatePayload) -> None:
         robot = self.keys.chunk_after(key, "robot")
-        lag_s = self.mission_time() - payload["t"]
+        lag_s = self.mission_time() - payload.t
         with self._lock:
             if not self._from_live_session(key, robot, payload):
                 return
-            self.core.robot_state(robot, payload["x"], payload["y"], payload["theta"],
-                                  payload["t"], payload["battery"])
+            self.core.robot_state(robot, payload.x, payload.y, payload.theta,
+                                  payload.t, payload.battery)
             self._check_skew(robot, lag_s)
             self._last_state_s[robot] = time.monotonic()
-            self._check_gap(robot, payload["t"])
+            self._check_gap(robot, payload.t)
             if robot in self._missing:
                 self._missing.discard(robot)
                 self._pending.append((FeedbackKind.ROBOT_REJOINED, self._items_of[robot],
@@ -308,7 +319,7 @@ class BaseStation:
         if self._recorder is not None:
             self._recorder.write(robot_state_topic(robot), payload)
 
-    def _on_truth(self, key: str, payload: dict[str, Any]) -> None:
+    def _on_truth(self, key: str, payload: TruthPayload) -> None:
         robot = self.keys.chunk_after(key, "sim")
         if robot not in self._items_of:
             self.drops.drop(key, f"robot {robot!r} is not in mission {self.mission.name!r}")
@@ -407,7 +418,7 @@ class BaseStation:
                     f"cannot meet {', '.join(self._items_of[robot]) or 'any item'}",
                 ))
 
-    def _on_robot_feedback(self, key: str, payload: dict[str, Any]) -> None:
+    def _on_robot_feedback(self, key: str, payload: FeedbackPayload) -> None:
         robot = self.keys.chunk_after(key, "robot")
         with self._lock:
             if not self._from_live_session(key, robot, payload):
@@ -514,15 +525,15 @@ class BaseStation:
         self._publish("feedback", FEEDBACK_TOPIC, feedback_payload(
             t, FeedbackKind.RUN_ENDED, (), f"the base station ended the run at t = {t:.1f} s"), t)
 
-    def _publish(self, kind: str, topic: str, payload: dict[str, Any], t: float) -> None:
+    def _publish(self, kind: str, topic: str, payload: msgspec.Struct, t: float) -> None:
         data = encode(kind, payload)
         self._publishers[kind].put(data)
         if self._recorder is not None:
             self._recorder.write_encoded(topic, kind, data, self.t0_ns + int(round(t * 1e9)))
 
-    def _send_feedback(self, record: dict[str, Any], t: float) -> None:
+    def _send_feedback(self, record: FeedbackPayload, t: float) -> None:
         self._publish("feedback", FEEDBACK_TOPIC, record, t)
-        log.info("feedback t=%.2f s [%s] %s", record["t"], record["kind"], record["message"])
+        log.info("feedback t=%.2f s [%s] %s", record.t, record.kind, record.message)
         if self._on_feedback is not None:
             self._on_feedback(record)
 

@@ -17,7 +17,6 @@
 from __future__ import annotations
 
 import itertools
-import json as json_module
 import os
 import signal
 import statistics
@@ -35,9 +34,14 @@ import zenoh
 from eventstl.base_station.recorder import read_run
 from eventstl.bench.processes import free_endpoint
 from eventstl.drivers.fake_create import FakeCreate2
+from eventstl.feedback import FeedbackKind
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import (
     DropCounter,
+    EstopStatePayload,
+    FeedbackPayload,
+    PlanPayload,
+    decode,
     encode,
     estop_payload,
     event_payload,
@@ -92,8 +96,8 @@ class Listener:
     def __init__(self, session) -> None:
         self.lock = threading.Lock()
         self.plans: list[tuple[float, dict]] = []
-        self.feedback: list[dict] = []
-        self.estops: list[tuple[float, dict]] = []
+        self.feedback: list[FeedbackPayload] = []
+        self.estops: list[tuple[float, EstopStatePayload]] = []
         drops = DropCounter()
         self._subscribers = [
             declare_json_subscriber(session, KEYS.plan, "plan", self._on_plan, drops),
@@ -102,15 +106,15 @@ class Listener:
                                     drops),
         ]
 
-    def _on_plan(self, _key: str, payload: dict) -> None:
+    def _on_plan(self, _key: str, payload: PlanPayload) -> None:
         with self.lock:
             self.plans.append((time.monotonic(), payload))
 
-    def _on_feedback(self, _key: str, payload: dict) -> None:
+    def _on_feedback(self, _key: str, payload: FeedbackPayload) -> None:
         with self.lock:
             self.feedback.append(payload)
 
-    def _on_estop(self, _key: str, payload: dict) -> None:
+    def _on_estop(self, _key: str, payload: EstopStatePayload) -> None:
         with self.lock:
             self.estops.append((time.monotonic(), payload))
 
@@ -120,7 +124,7 @@ class Listener:
 
     def bad_payloads(self) -> int:
         with self.lock:
-            return sum(record["kind"] == "bad_payload" for record in self.feedback)
+            return sum(record.kind == FeedbackKind.BAD_PAYLOAD for record in self.feedback)
 
 
 class Base:
@@ -254,8 +258,8 @@ def time_agent_flood(directory: Path) -> dict:
 def time_restart(directory: Path) -> dict:
     with _running_base(directory) as (base, session, listener):
         put_json(session, KEYS.event("go"), "event", event_payload(True))
-        _wait(lambda: any(entry["item"] == "answer" for _, plan in listener.plans[-1:]
-                          for entry in plan["active"]), "the plan answering go")
+        _wait(lambda: any(entry.item == "answer" for _, plan in listener.plans[-1:]
+                          for entry in plan.active), "the plan answering go")
         time.sleep(1.0)
         t0_before = fetch_t0(session)
         base.kill()
@@ -267,7 +271,7 @@ def time_restart(directory: Path) -> dict:
         with listener.lock:
             resumed = listener.plans[-1][1]
         same_run = fetch_t0(session) == t0_before
-        answering = any(entry["item"] == "answer" for entry in resumed["active"])
+        answering = any(entry.item == "answer" for entry in resumed.active)
 
         # Estop, kill, restart: how soon does the restarted base put the stop again to a
         # robot that starts (subscribes, then declares its liveliness token)?
@@ -281,12 +285,12 @@ def time_restart(directory: Path) -> dict:
             robot_listener = Listener(robot)
             robot.liveliness().declare_token(KEYS.alive("robot", "r1"))
             _wait(lambda: [seen for seen, payload in robot_listener.estops
-                           if payload["stop"]], "the estop put again")
+                           if payload.stop], "the estop put again")
             estop_again_s = robot_listener.estops[0][0] - restarted_s
             put_json(robot, KEYS.estop, "estop", estop_payload(False))
     log = read_run(directory / "run.mcap")
     killed_t_s = (killed_ns - log.t0_ns) / 1e9
-    before_kill = [plan["t"] for plan in log.plans if plan["t"] <= killed_t_s]
+    before_kill = [plan.t for plan in log.plans if plan.t <= killed_t_s]
     return {
         "restart_to_first_plan_s": round(first_plan_s, 3),
         "same_run": same_run,
@@ -300,7 +304,7 @@ def time_restart(directory: Path) -> dict:
 def fetch_t0(session) -> int | None:
     for reply in session.get(KEYS.mission, timeout=2.0):
         if reply.ok is not None:
-            return int(json_module.loads(reply.ok.payload.to_bytes())["t0"])
+            return int(decode("mission", reply.ok.payload.to_bytes()).t0)
     return None
 
 

@@ -40,6 +40,7 @@ from eventstl.bench.processes import free_endpoint
 from eventstl.drivers import oi
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.drivers.oi import Opcode
+from eventstl.feedback import FeedbackKind
 from eventstl.sim.stack import Stack
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import DropCounter, event_payload, set_pose_payload
@@ -125,7 +126,7 @@ class _Run:
         confirmed = threading.Event()
         subscriber = declare_json_subscriber(
             self.client, KEYS.robot_feedback("r1"), "feedback",
-            lambda _key, payload: payload["kind"] == "pose_set" and confirmed.set(),
+            lambda _key, payload: payload.kind == FeedbackKind.POSE_SET and confirmed.set(),
             DropCounter())
         try:
             while not confirmed.wait(0.5):

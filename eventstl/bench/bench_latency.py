@@ -154,7 +154,7 @@ class _Stack:
                                frame_wait_s=0.0, not_answering_after_s=0.5,
                                connect_timeout_s=1.0)
         driver.connect()
-        self.agent = RobotAgent(self.robot_session, mission, payload["t0"], "r1", driver,
+        self.agent = RobotAgent(self.robot_session, mission, payload.t0, "r1", driver,
                                 keys=KEYS)
         self.agent_thread = threading.Thread(target=self.agent.run, daemon=True)
         self.agent_thread.start()

@@ -8,7 +8,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 from yaml.nodes import MappingNode, ScalarNode
@@ -19,6 +19,9 @@ from eventstl.drivers.calibration import WheelCalibration
 from eventstl.drivers.odometry import Pose
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import FleetKeys, check_chunk
+
+if TYPE_CHECKING:
+    from eventstl.wire.messages import MocapPayload
 
 FIRST_FIX_TIMEOUT_S = 5.0
 MAX_FIX_AGE_S = 0.5
@@ -63,9 +66,9 @@ class _LatestFix:
         self._pose: Pose | None = None
         self._received_s = -float("inf")
 
-    def __call__(self, _key: str, payload: dict[str, Any]) -> None:
+    def __call__(self, _key: str, payload: MocapPayload) -> None:
         with self._lock:
-            self._pose = (payload["x"], payload["y"], payload["theta"])
+            self._pose = (payload.x, payload.y, payload.theta)
             self._received_s = time.monotonic()
 
     def pose(self) -> Pose:

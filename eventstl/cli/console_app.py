@@ -119,7 +119,7 @@ def _banner(view: ConsoleView) -> tuple[str, str]:
                 "bold white on red")
     if view.stop in (StopState.SENT, StopState.RESUME_SENT):
         return view.stop.value.upper(), "bold black on yellow"
-    name = view.mission["name"] if view.mission else "?"
+    name = view.mission.name if view.mission else "?"
     return f"mission {name}: running", "bold black on green"
 
 
@@ -127,13 +127,13 @@ def _plan_text(view: ConsoleView) -> str:
     plan = view.plan
     if plan is None:
         return "plan: none received"
-    items = sorted({entry["item"] for entry in plan["active"]})
-    lines = [f"plan #{plan['seq']} at t={plan['t']:.1f} s; active items: "
+    items = sorted({entry.item for entry in plan.active})
+    lines = [f"plan #{plan.seq} at t={plan.t:.1f} s; active items: "
              f"{', '.join(items) or 'none'}"]
-    for entry in plan["active"]:
-        end = "inf" if entry["b"] is None else f"{entry['t_int'] + entry['b']:.1f}"
-        lines.append(f"  {entry['item']} / {entry['prop']} on {entry['robot']}: "
-                     f"[{entry['t_int'] + entry['a']:.1f}, {end}] s")
+    for entry in plan.active:
+        end = "inf" if entry.b is None else f"{entry.t_int + entry.b:.1f}"
+        lines.append(f"  {entry.item} / {entry.prop} on {entry.robot}: "
+                     f"[{entry.t_int + entry.a:.1f}, {end}] s")
     return "\n".join(lines)
 
 
@@ -149,9 +149,9 @@ def _robot_row(robot: Any, now_s: float) -> tuple[str, ...]:
     state = robot.state
     if state is None:
         return (robot.robot, "yes" if robot.alive else "no", "-", "-", "-", "-", "-", "never")
-    battery = "?" if state["battery"] is None else f"{100 * state['battery']:.0f}%"
-    return (robot.robot, "yes" if robot.alive else "no", f"{state['x']:.2f}",
-            f"{state['y']:.2f}", f"{state['theta']:.2f}", state["mode"], battery,
+    battery = "?" if state.battery is None else f"{100 * state.battery:.0f}%"
+    return (robot.robot, "yes" if robot.alive else "no", f"{state.x:.2f}",
+            f"{state.y:.2f}", f"{state.theta:.2f}", state.mode, battery,
             f"{now_s - robot.seen_s:.1f} s ago")
 
 
@@ -210,9 +210,9 @@ class ConsoleApp(App):
         log = self.query_one("#feedback", RichLog)
         new = min(view.feedback_total - self._feedback_shown, len(view.feedback))
         for record in view.feedback[len(view.feedback) - new:]:
-            items = ", ".join(record["items"])
-            log.write(f"t={record['t']:.1f} s [{record['kind']}]"
-                      f"{' ' + items + ':' if items else ''} {record['message']}")
+            items = ", ".join(record.items)
+            log.write(f"t={record.t:.1f} s [{record.kind}]"
+                      f"{' ' + items + ':' if items else ''} {record.message}")
         self._feedback_shown = view.feedback_total
 
     def action_toggle_event(self, index: int) -> None:

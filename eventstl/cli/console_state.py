@@ -19,7 +19,15 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from enum import Enum
-from typing import Any
+
+from eventstl.wire.messages import (
+    EstopStatePayload,
+    EventsPayload,
+    FeedbackPayload,
+    MissionPayload,
+    PlanPayload,
+    RobotStatePayload,
+)
 
 LOST_AFTER_S = 1.0
 """As the agents' Zenoh lease: a robot or base silent this long is shown lost."""
@@ -29,13 +37,13 @@ EVENT_KEYS = "123456789"
 MODE_ESTOP = "estop"
 
 
-def estop_origin(estop: dict[str, Any] | None) -> str:
+def estop_origin(estop: EstopStatePayload | None) -> str:
     """" by alice at 14:02:07" of an estop_state broadcast (local time), as much as it knows."""
     if estop is None:
         return ""
-    by = f" by {estop['by']}" if estop["by"] else ""
-    at = (f" at {datetime.fromtimestamp(estop['since'] / 1e9):%H:%M:%S}"
-          if estop["since"] is not None else "")
+    by = f" by {estop.by}" if estop.by else ""
+    at = (f" at {datetime.fromtimestamp(estop.since / 1e9):%H:%M:%S}"
+          if estop.since is not None else "")
     return by + at
 
 
@@ -52,7 +60,7 @@ class StopState(Enum):
 class RobotView:
     robot: str
     alive: bool = False
-    state: dict[str, Any] | None = None
+    state: RobotStatePayload | None = None
     seen_s: float | None = None  # monotonic time of its last state
 
 
@@ -61,32 +69,32 @@ class ConsoleView:
     """One consistent picture for the screen."""
 
     now_s: float
-    mission: dict[str, Any] | None
+    mission: MissionPayload | None
     base_alive: bool
     base_lost: bool
     robots: tuple[RobotView, ...]
     lost_robots: tuple[str, ...]
-    plan: dict[str, Any] | None
+    plan: PlanPayload | None
     events: dict[str, bool]
     event_keys: tuple[tuple[str, str], ...]
-    feedback: tuple[dict[str, Any], ...]
+    feedback: tuple[FeedbackPayload, ...]
     feedback_total: int  # feedback records received so far; `feedback` holds the newest
     stop: StopState
-    estop: dict[str, Any] | None  # the base's latest estop_state broadcast
+    estop: EstopStatePayload | None  # the base's latest estop_state broadcast
     robots_held: int  # live robots reporting mode estop
 
 
 @dataclass
 class _Fleet:
-    mission: dict[str, Any] | None = None
+    mission: MissionPayload | None = None
     base_alive: bool = False
-    plan: dict[str, Any] | None = None
+    plan: PlanPayload | None = None
     plan_seen_s: float | None = None
     events: dict[str, bool] = field(default_factory=dict)
     robots: dict[str, RobotView] = field(default_factory=dict)
     feedback: deque = field(default_factory=lambda: deque(maxlen=FEEDBACK_SHOWN))
     feedback_total: int = 0
-    estop: dict[str, Any] | None = None
+    estop: EstopStatePayload | None = None
     estop_pending: bool | None = None  # the estop (True) or resume sent, not yet confirmed
 
 
@@ -100,11 +108,11 @@ class ConsoleState:
 
     # ---- from the fleet (Zenoh threads) -----------------------------------------------------
 
-    def on_mission(self, payload: dict[str, Any]) -> None:
+    def on_mission(self, payload: MissionPayload) -> None:
         with self._lock:
             self._fleet.mission = payload
-            for robot in payload["robots"]:
-                self._fleet.robots.setdefault(robot["id"], RobotView(robot["id"]))
+            for robot in payload.robots:
+                self._fleet.robots.setdefault(robot.id, RobotView(robot.id))
 
     def on_base_token(self, alive: bool) -> None:
         with self._lock:
@@ -115,27 +123,27 @@ class ConsoleState:
             view = self._fleet.robots.get(robot, RobotView(robot))
             self._fleet.robots[robot] = replace(view, alive=alive)
 
-    def on_state(self, robot: str, payload: dict[str, Any], now_s: float) -> None:
+    def on_state(self, robot: str, payload: RobotStatePayload, now_s: float) -> None:
         with self._lock:
             view = self._fleet.robots.get(robot, RobotView(robot, alive=True))
             self._fleet.robots[robot] = replace(view, state=payload, seen_s=now_s)
 
-    def on_plan(self, payload: dict[str, Any], now_s: float) -> None:
+    def on_plan(self, payload: PlanPayload, now_s: float) -> None:
         with self._lock:
             self._fleet.plan, self._fleet.plan_seen_s = payload, now_s
 
-    def on_events(self, payload: dict[str, Any]) -> None:
+    def on_events(self, payload: EventsPayload) -> None:
         with self._lock:
-            self._fleet.events = dict(payload["values"])
+            self._fleet.events = dict(payload.values)
 
-    def on_estop_state(self, payload: dict[str, Any]) -> None:
+    def on_estop_state(self, payload: EstopStatePayload) -> None:
         """The base station's broadcast of the fleet's latch: it confirms what was sent."""
         with self._lock:
             self._fleet.estop = payload
-            if payload["stop"] == self._fleet.estop_pending:
+            if payload.stop == self._fleet.estop_pending:
                 self._fleet.estop_pending = None
 
-    def on_feedback(self, payload: dict[str, Any]) -> None:
+    def on_feedback(self, payload: FeedbackPayload) -> None:
         with self._lock:
             self._fleet.feedback.append(payload)
             self._fleet.feedback_total += 1
@@ -161,7 +169,7 @@ class ConsoleState:
             lost = tuple(view.robot for view in robots if self._lost(view, now_s))
             base_lost = not fleet.base_alive or (
                 fleet.plan_seen_s is not None and now_s - fleet.plan_seen_s > self._lost_after_s)
-            names = tuple(fleet.mission["events"]) if fleet.mission else tuple(fleet.events)
+            names = tuple(fleet.mission.events) if fleet.mission else tuple(fleet.events)
             return ConsoleView(
                 now_s=now_s, mission=fleet.mission, base_alive=fleet.base_alive,
                 base_lost=base_lost, robots=robots, lost_robots=lost, plan=fleet.plan,
@@ -170,7 +178,7 @@ class ConsoleState:
                 feedback=tuple(fleet.feedback), feedback_total=fleet.feedback_total,
                 stop=self._stop_state(), estop=fleet.estop,
                 robots_held=sum(1 for view in robots if view.robot not in lost and view.state
-                                and view.state["mode"] == MODE_ESTOP),
+                                and view.state.mode == MODE_ESTOP),
             )
 
     def _lost(self, view: RobotView, now_s: float) -> bool:
@@ -182,5 +190,5 @@ class ConsoleState:
         pending = self._fleet.estop_pending
         if pending is not None:
             return StopState.SENT if pending else StopState.RESUME_SENT
-        latched = self._fleet.estop is not None and self._fleet.estop["stop"]
+        latched = self._fleet.estop is not None and self._fleet.estop.stop
         return StopState.CONFIRMED if latched else StopState.RUNNING

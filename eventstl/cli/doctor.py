@@ -34,6 +34,7 @@ from eventstl.wire.keys import FleetKeys
 from eventstl.wire.pki import OPERATOR_IDENTITY
 
 if TYPE_CHECKING:
+    from eventstl.wire.messages import PlanPayload
     from eventstl.wire.session import Security
 
 UDEV_LINK = "/dev/create2"
@@ -242,8 +243,8 @@ class _PlanClock:
         self.offsets_s: list[float] = []
         self.arrived = threading.Event()
 
-    def on_plan(self, _key: str, payload: dict[str, Any]) -> None:
-        self.offsets_s.append((time.time_ns() - self._t0_ns) / 1e9 - payload["t"])
+    def on_plan(self, _key: str, payload: PlanPayload) -> None:
+        self.offsets_s.append((time.time_ns() - self._t0_ns) / 1e9 - payload.t)
         self.arrived.set()
 
 
@@ -265,10 +266,10 @@ def check_base(connect: str, keys: FleetKeys, security: Security | None = None) 
             return [Check("base station", Level.FAIL, f"a router answers on {connect}, but no "
                           f"base station of fleet {keys.fleet!r} serves a mission",
                           "start `eventstl base MISSION` (with the same --fleet)")]
-        robots = ", ".join(robot["id"] for robot in mission["robots"])
-        checks = [Check("base station", Level.OK, f"{connect}: mission {mission['name']!r} "
-                        f"(robots {robots}; events {', '.join(mission['events']) or 'none'})")]
-        clock = _PlanClock(int(mission["t0"]))
+        robots = ", ".join(robot.id for robot in mission.robots)
+        checks = [Check("base station", Level.OK, f"{connect}: mission {mission.name!r} "
+                        f"(robots {robots}; events {', '.join(mission.events) or 'none'})")]
+        clock = _PlanClock(int(mission.t0))
         subscriber = declare_json_subscriber(session, keys.plan, "plan", clock.on_plan,
                                              DropCounter())
         clock.arrived.wait(PLAN_WAIT_S)

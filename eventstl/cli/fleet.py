@@ -57,7 +57,17 @@ from eventstl.wire.keys import (
     FleetKeys,
     check_chunk,
 )
-from eventstl.wire.messages import DropCounter, estop_payload, event_payload, set_pose_payload
+from eventstl.wire.messages import (
+    DropCounter,
+    EstopStatePayload,
+    EventsPayload,
+    FeedbackPayload,
+    PlanPayload,
+    RobotStatePayload,
+    estop_payload,
+    event_payload,
+    set_pose_payload,
+)
 from eventstl.wire.pki import BASE_IDENTITY, OPERATOR_IDENTITY
 from eventstl.wire.session import (
     Security,
@@ -282,10 +292,10 @@ def run_base(args: argparse.Namespace) -> int:
         if recorder is not None or live is not None:
             payload_log = FoxgloveTee(SceneFeed(compiled), recorder, live)
         try:
-            violations: list[dict[str, Any]] = []
+            violations: list[FeedbackPayload] = []
 
-            def note_violation(record: dict[str, Any]) -> None:
-                if record["kind"] in VIOLATION_KINDS:
+            def note_violation(record: FeedbackPayload) -> None:
+                if record.kind in VIOLATION_KINDS:
                     violations.append(record)
 
             station = BaseStation(session, compiled, keys=keys, rate_hz=args.rate,
@@ -310,7 +320,7 @@ def run_base(args: argparse.Namespace) -> int:
     if station.drops.total:
         sys.stderr.write(station.drops.summary() + "\n")
     if violations:
-        items = sorted({item for record in violations for item in record["items"]})
+        items = sorted({item for record in violations for item in record.items})
         sys.stderr.write(f"the run violated {', '.join(items) or 'the spec'}\n")
         return 1
     return 0
@@ -526,7 +536,7 @@ def run_robot(args: argparse.Namespace) -> int:
                 driver.set_pose(*mission.robot(robot_id).start)
                 _log_to_stderr(f"robot {robot_id}")
                 # A simulated clock offset o: this robot's mission time is t + o.
-                t0_ns = payload["t0"] - round(clock_offset_s * 1e9)
+                t0_ns = payload.t0 - round(clock_offset_s * 1e9)
                 agent = RobotAgent(session, mission, t0_ns, robot_id, driver, keys=keys,
                                    rate_hz=args.rate, pose_source=args.pose, deadman=deadman,
                                    journal=journal, skew_limit_s=args.skew_limit,
@@ -619,14 +629,14 @@ class _EventConfirmation:
         self.base_events: tuple[str, ...] | None = None
         self.confirmed_at_s: float | None = None
 
-    def on_events(self, _key: str, payload: dict[str, Any]) -> None:
+    def on_events(self, _key: str, payload: EventsPayload) -> None:
         self.heard_base = True
-        values = payload["values"]
+        values = payload.values
         if self.name not in values:
             self.base_events = tuple(sorted(values))
             self.done.set()
         elif values[self.name] == self.value:
-            self.confirmed_at_s = payload["t"]
+            self.confirmed_at_s = payload.t
             self.done.set()
 
 
@@ -695,8 +705,8 @@ def run_stop(args: argparse.Namespace) -> int:
         return 1
     confirmed = threading.Event()
 
-    def on_estop_state(_key: str, payload: dict[str, Any]) -> None:
-        if payload["stop"] == args.stop:
+    def on_estop_state(_key: str, payload: EstopStatePayload) -> None:
+        if payload.stop == args.stop:
             confirmed.set()
 
     with session:
@@ -749,8 +759,8 @@ def run_pose(args: argparse.Namespace) -> int:
         return 1
     confirmed = threading.Event()
 
-    def on_feedback(_key: str, payload: dict[str, Any]) -> None:
-        if payload["kind"] == FeedbackKind.POSE_SET and payload.get("robots") == [robot_id]:
+    def on_feedback(_key: str, payload: FeedbackPayload) -> None:
+        if payload.kind == FeedbackKind.POSE_SET and payload.robots == [robot_id]:
             confirmed.set()
 
     with session:
@@ -794,7 +804,7 @@ def _add_status(subparsers: argparse._SubParsersAction) -> None:
 @dataclass
 class _RobotView:
     alive: bool = False
-    state: dict[str, Any] | None = None
+    state: RobotStatePayload | None = None
     seen_s: float | None = None  # monotonic time of the last state
 
 
@@ -802,9 +812,9 @@ class _RobotView:
 class _FleetView:
     robots: dict[str, _RobotView] = field(default_factory=dict)
     bases: set[str] = field(default_factory=set)
-    plan: dict[str, Any] | None = None
-    events: dict[str, Any] | None = None
-    estop: dict[str, Any] | None = None  # the base's estop_state broadcast
+    plan: PlanPayload | None = None
+    events: EventsPayload | None = None
+    estop: EstopStatePayload | None = None  # the base's estop_state broadcast
 
     @property
     def empty(self) -> bool:
@@ -842,21 +852,21 @@ class _FleetWatch:
             else:
                 self._view.bases.discard(base_id)
 
-    def _on_state(self, robot_id: str, payload: dict[str, Any]) -> None:
+    def _on_state(self, robot_id: str, payload: RobotStatePayload) -> None:
         with self._lock:
             robot = self._robot(robot_id)
             robot.state = payload
             robot.seen_s = time.monotonic()
 
-    def _on_plan(self, payload: dict[str, Any]) -> None:
+    def _on_plan(self, payload: PlanPayload) -> None:
         with self._lock:
             self._view.plan = payload
 
-    def _on_events(self, payload: dict[str, Any]) -> None:
+    def _on_events(self, payload: EventsPayload) -> None:
         with self._lock:
             self._view.events = payload
 
-    def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_estop(self, _key: str, payload: EstopStatePayload) -> None:
         with self._lock:
             self._view.estop = payload
 
@@ -881,9 +891,9 @@ def _robot_table(view: _FleetView, now_s: float) -> Table:
         if state is None:
             pose, mode, battery, seen = ("-", "-", "-"), "-", "-", "never"
         else:
-            pose = tuple(f"{state[name]:.2f}" for name in ("x", "y", "theta"))
-            mode = state["mode"]
-            battery = "?" if state["battery"] is None else f"{100 * state['battery']:.0f}%"
+            pose = tuple(f"{value:.2f}" for value in (state.x, state.y, state.theta))
+            mode = state.mode
+            battery = "?" if state.battery is None else f"{100 * state.battery:.0f}%"
             seen = f"{now_s - robot.seen_s:.1f} s ago"
         table.add_row(robot_id, "yes" if robot.alive else "no", *pose, mode, battery, seen)
     return table
@@ -899,18 +909,18 @@ def _joint_state_text(state: list[int], next_state: list[int]) -> str:
     return f"automata: {moving} of {len(state)} components heading for a new state"
 
 
-def _plan_table(plan: dict[str, Any]) -> Table:
+def _plan_table(plan: PlanPayload) -> Table:
     table = Table(
-        title=f"{_joint_state_text(plan['state'], plan['next'])} "
-        f"(plan #{plan['seq']} at t={plan['t']:.2f} s)",
+        title=f"{_joint_state_text(plan.state, plan.next)} "
+        f"(plan #{plan.seq} at t={plan.t:.2f} s)",
         title_justify="left",
     )
     for column in ("item", "proposition", "robot", "window s"):
         table.add_column(column)
-    for active in plan["active"]:
-        end = "inf" if active["b"] is None else f"{active['t_int'] + active['b']:.2f}"
-        table.add_row(active["item"], active["prop"], active["robot"],
-                      f"[{active['t_int'] + active['a']:.2f}, {end}]")
+    for active in plan.active:
+        end = "inf" if active.b is None else f"{active.t_int + active.b:.2f}"
+        table.add_row(active.item, active.prop, active.robot,
+                      f"[{active.t_int + active.a:.2f}, {end}]")
     return table
 
 
@@ -926,12 +936,12 @@ def _render(view: _FleetView, now_s: float, drops: DropCounter) -> Group:
     if view.events is None:
         parts.append(Text("events: none received"))
     else:
-        values = view.events["values"]
+        values = view.events.values
         shown = ", ".join(f"{name}={'on' if values[name] else 'off'}" for name in sorted(values))
-        parts.append(Text(f"events at t={view.events['t']:.2f} s: {shown or 'none'}"))
+        parts.append(Text(f"events at t={view.events.t:.2f} s: {shown or 'none'}"))
     if view.estop is not None:
         parts.append(Text(f"ESTOP{estop_origin(view.estop)} (latched until resume)"
-                          if view.estop["stop"] else "estop: released"))
+                          if view.estop.stop else "estop: released"))
     if drops.total:
         parts.append(Text(drops.summary()))
     return Group(*parts)

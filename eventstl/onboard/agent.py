@@ -63,6 +63,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+import msgspec
 import numpy as np
 import zenoh
 
@@ -101,7 +102,15 @@ from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
     DropCounter,
+    EstopPayload,
+    EstopStatePayload,
+    FeedbackPayload,
+    MissionPayload,
+    MocapPayload,
     PlanBounds,
+    PlanPayload,
+    RobotStatePayload,
+    SetPosePayload,
     encode,
     feedback_from_record,
     feedback_payload,
@@ -130,7 +139,7 @@ OTHER_SESSIONS_KEPT = 8
 """Other live sessions claiming this robot id that are tracked: more are still a duplicate."""
 
 
-def robot_mission(payload: dict[str, Any], robot_id: str) -> Mission:
+def robot_mission(payload: MissionPayload, robot_id: str) -> Mission:
     """The mission of a mission payload, checked to be one this robot can run.
 
     Raises MissionError if the source does not parse, `robot_id` is not one of its robots,
@@ -187,7 +196,7 @@ class RobotAgent:
         deadman: Deadman | None = None,
         journal: RunJournal | None = None,
         skew_limit_s: float = DEFAULT_SKEW_LIMIT_S,
-        on_feedback: Callable[[dict[str, Any]], None] | None = None,
+        on_feedback: Callable[[FeedbackPayload], None] | None = None,
         pose_error: PoseErrorBounds | None = None,
         wheel_accel_m_s2: float | None = None,
         network: Callable[[Callable[..., None]], Callable[..., None]] | None = None,
@@ -250,7 +259,7 @@ class RobotAgent:
         self._bases_gone = False  # every base token went away since the mission was fetched
         self._run_ended = False  # the base said it ended its run (FeedbackKind.RUN_ENDED)
         self._mission_check_due = False  # a base came back: which run does it serve?
-        self._base_run: dict[str, Any] | MissionError | None = None  # its answer
+        self._base_run: MissionPayload | MissionError | None = None  # its answer
         self._estop = EstopLatch()
         self._other_sessions: set[str] = set()  # other agents' Zenoh sessions running as robot_id
         # Sessions whose token went away: a session id is never reused, so a late reply to the
@@ -340,7 +349,7 @@ class RobotAgent:
 
     # ---- Zenoh callbacks (Zenoh threads) --------------------------------------------------------
 
-    def _on_plan(self, key: str, payload: dict[str, Any]) -> None:
+    def _on_plan(self, key: str, payload: PlanPayload) -> None:
         if self.drops.refuse(key, self._plan_bounds.problem(payload)):
             return
         activations = plan_activations(payload)
@@ -353,28 +362,28 @@ class RobotAgent:
             return
         received_t = self.mission_time()
         with self._lock:
-            changed = payload["seq"] != self._plan_seq
-            self._plan_seq = payload["seq"]
+            changed = payload.seq != self._plan_seq
+            self._plan_seq = payload.seq
             self._activations = activations
             self._plan_received_s = time.monotonic()
-            self._skew.add(received_t, payload["t"])
+            self._skew.add(received_t, payload.t)
         if changed:
             self._ticker.wake()
 
-    def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
+    def _on_robot_state(self, key: str, payload: RobotStatePayload) -> None:
         where = self._slices[self.keys.chunk_after(key, "robot")]  # subscribed per robot
         with self._lock:
-            self._others[where] = (payload["x"], payload["y"], payload["theta"])
+            self._others[where] = (payload.x, payload.y, payload.theta)
 
-    def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
-        stop = payload["stop"]
+    def _on_estop(self, _key: str, payload: EstopPayload) -> None:
+        stop = payload.stop
         with self._lock:
             self._estop.command(stop, time.monotonic())
         self._stop_at_once(stop)
 
-    def _on_estop_state(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_estop_state(self, _key: str, payload: EstopStatePayload) -> None:
         with self._lock:
-            stop = self._estop.broadcast(payload["stop"], time.monotonic())
+            stop = self._estop.broadcast(payload.stop, time.monotonic())
         if stop:
             self._stop_at_once(True)
 
@@ -390,8 +399,8 @@ class RobotAgent:
                 self._driver_lock.release()
         self._ticker.wake()
 
-    def _on_fleet_feedback(self, _key: str, payload: dict[str, Any]) -> None:
-        if payload["kind"] == FeedbackKind.RUN_ENDED:
+    def _on_fleet_feedback(self, _key: str, payload: FeedbackPayload) -> None:
+        if payload.kind == FeedbackKind.RUN_ENDED:
             with self._lock:
                 self._run_ended = True
 
@@ -422,15 +431,15 @@ class RobotAgent:
                 self._other_sessions.add(session_id)
         self._ticker.wake()
 
-    def _on_mocap(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_mocap(self, _key: str, payload: MocapPayload) -> None:
         with self._lock:
-            self._mocap = (payload["x"], payload["y"], payload["theta"])
+            self._mocap = (payload.x, payload.y, payload.theta)
             self._mocap_received_s = time.monotonic()
-            self._mocap_t = payload["t"]
+            self._mocap_t = payload.t
 
-    def _on_told_pose(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_told_pose(self, _key: str, payload: SetPosePayload) -> None:
         with self._lock:
-            self._told_pose = (payload["x"], payload["y"], payload["theta"])
+            self._told_pose = (payload.x, payload.y, payload.theta)
         self._ticker.wake()
 
     # ---- the loop (one thread) -------------------------------------------------------------
@@ -516,9 +525,9 @@ class RobotAgent:
             self._put_state(encode("robot_state", robot_state_payload(
                 t, *self._pose, self.mode, self._battery, feedback, self._session_id)))
         for record in feedback:
-            self._feedback_publisher.put(encode("feedback", {**record,
-                                                             "session": self._session_id}))
-            log.info("feedback t=%.2f s [%s] %s", record["t"], record["kind"], record["message"])
+            self._feedback_publisher.put(encode("feedback", msgspec.structs.replace(
+                record, session=self._session_id)))
+            log.info("feedback t=%.2f s [%s] %s", record.t, record.kind, record.message)
             if self._on_feedback is not None:
                 self._on_feedback(record)
         self._drain_stray(now_s)
@@ -616,7 +625,7 @@ class RobotAgent:
 
     def _ask_base_run(self) -> None:
         """One mission query (worker thread); an answer is left for the loop."""
-        answer: dict[str, Any] | MissionError | None
+        answer: MissionPayload | MissionError | None
         try:
             answer = query_mission(self._session, self.keys)
         except MissionError as error:
@@ -628,18 +637,18 @@ class RobotAgent:
                 self._base_run = answer
         self._ticker.wake()
 
-    def _join_run(self, answer: dict[str, Any] | MissionError) -> None:
+    def _join_run(self, answer: MissionPayload | MissionError) -> None:
         """Take the t0 of the base station's run if it runs this agent's mission; otherwise
         note why the robot must stay stopped."""
         if isinstance(answer, MissionError):
             self._foreign_run = answer.message
             return
-        if answer["source"] != self.mission.source_text:
+        if answer.source != self.mission.source_text:
             self._foreign_run = (f"the base station now runs another mission "
-                                 f"({answer['name']!r}); restart this agent to join it")
+                                 f"({answer.name!r}); restart this agent to join it")
             return
         self._foreign_run = None
-        t0_ns = int(answer["t0"])
+        t0_ns = int(answer.t0)
         if t0_ns != self.t0_ns:
             with self._lock:
                 self._skew = ClockSkew()  # lags against the old t0 say nothing
@@ -684,8 +693,8 @@ class RobotAgent:
         return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
                 "re-entering its mode once the cause clears")
 
-    def _feedback(self, t: float, kind: FeedbackKind, message: str) -> dict[str, Any]:
-        return {**feedback_payload(t, kind, self._items, message), "robots": [self.robot_id]}
+    def _feedback(self, t: float, kind: FeedbackKind, message: str) -> FeedbackPayload:
+        return feedback_payload(t, kind, self._items, message, robots=[self.robot_id])
 
     # ---- shutdown ----------------------------------------------------------------------------
 

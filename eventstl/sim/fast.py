@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
 from eventstl.base_station.core import BaseStationCore, CompiledMission
@@ -78,7 +79,8 @@ def write_outputs(out_dir: Path, mcap_path: Path, extra: dict, plot: bool = True
         "log_truncated": run.truncated,
         "log_lost_s": [list(span) for span in run.lost_s],
         "feedback": [
-            {key: value for key, value in record.items() if key != "v"} for record in run.feedback
+            {key: value for key, value in msgspec.to_builtins(record).items() if key != "v"}
+            for record in run.feedback
         ],
         **extra,
     }
@@ -184,15 +186,16 @@ def run_fast(
                 for record in sim.hold_feedback(index, t, hold):
                     recorder.write(FEEDBACK_TOPIC, record, log_time(t))
                 commands.append(u)
+                records = [feedback_from_record(record) for record in feedback]
                 recorder.write(robot_state_topic(robot.name),
                                robot_state_payload(t, *pose, mode, float(charges[index]),
-                                                   [record.to_dict() for record in feedback]),
+                                                   records),
                                log_time(t))
                 if not world.is_ideal:
                     recorder.write(truth_topic(robot.name),
                                    truth_payload(t, *sim.truth[index]), log_time(t))
-                for record in feedback:
-                    recorder.write(FEEDBACK_TOPIC, feedback_from_record(record), log_time(t))
+                for record in records:
+                    recorder.write(FEEDBACK_TOPIC, record, log_time(t))
             step_times_us.append(control_s * 1e6)
             step_cpu_us.append(control_cpu_s * 1e6)
             if step < steps:

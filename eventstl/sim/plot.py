@@ -52,6 +52,7 @@ from eventstl.spec.monitor import (
     spec_predicates,
 )
 from eventstl.spec.predicates import Separation, compile_predicate
+from eventstl.wire.messages import FeedbackPayload, PlanPayload
 
 ROBOT_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 VERDICT_COLOURS = {SATISFIED: "#2e9e44", VIOLATED: "#d1342f"}
@@ -119,8 +120,8 @@ def plot_run(
     mission: Mission,
     trace: Trace,
     out_path: str | Path,
-    plans: Sequence[dict] | None = None,
-    feedback: Sequence[dict] | None = None,
+    plans: Sequence[PlanPayload] | None = None,
+    feedback: Sequence[FeedbackPayload] | None = None,
     snapshot_times: Sequence[float] | None = None,
     report: MonitorReport | None = None,
 ) -> None:
@@ -395,16 +396,16 @@ def _draw_robot(
     axes.text(x, y, label, ha="center", va="center", fontsize=8, fontweight="bold", zorder=7)
 
 
-def _planned_windows(plans: Sequence[dict] | None, end: float
+def _planned_windows(plans: Sequence[PlanPayload] | None, end: float
                      ) -> dict[str, set[tuple[float, float]]]:
     """Per item, the windows (s) its activations in the plans asked for, clipped at `end`."""
     planned: dict[str, set[tuple[float, float]]] = {}
     for plan in plans or ():
-        for active in plan.get("active", ()):
-            t_int = float(active["t_int"])
-            last = end if active["b"] is None else t_int + float(active["b"])
-            planned.setdefault(active.get("item"), set()).add(
-                (t_int + float(active["a"]), min(last, end)))
+        for active in plan.active:
+            t_int = float(active.t_int)
+            last = end if active.b is None else t_int + float(active.b)
+            planned.setdefault(active.item, set()).add(
+                (t_int + float(active.a), min(last, end)))
     return planned
 
 
@@ -480,8 +481,8 @@ def _draw_timeline(
     mission: Mission,
     trace: Trace,
     report: MonitorReport,
-    plans: Sequence[dict] | None,
-    feedback: Sequence[dict] | None,
+    plans: Sequence[PlanPayload] | None,
+    feedback: Sequence[FeedbackPayload] | None,
     snapshots: list[int],
 ) -> None:
     """One row per event (shaded while it holds) above one row per item (its windows)."""
@@ -531,7 +532,7 @@ def _draw_timeline(
         handles.append(
             Line2D([], [], color="black", marker="x", linestyle="none", label="first violation")
         )
-    feedback_times = [float(entry["t"]) for entry in feedback or ()]
+    feedback_times = [float(entry.t) for entry in feedback or ()]
     feedback_times = [t for t in feedback_times if times[0] <= t <= times[-1]]
     for t in feedback_times:
         axes.axvline(t, color=FEEDBACK_COLOUR, linewidth=1.2, linestyle="--")

@@ -352,7 +352,7 @@ class StackRun:
         served = self.stack.wait_for(lambda: query_mission(session, self.keys),
                                      "the base station did not serve the mission",
                                      self.deadline)
-        t0_ns = int(served["t0"])
+        t0_ns = int(served.t0)
         self.stack.start("world", ROLE_WORLD, [
             "-m", "eventstl.sim.world", "--connect", self.endpoint, "--fleet", self.keys.fleet,
             "--ports", str(self.ports_path), *self.secure_args(MOCAP_IDENTITY), *self.world_args,

@@ -163,7 +163,7 @@ def run_world(connect: str, fleet: str, ports_file: Path, rate_hz: float | None,
         payload = fetch_mission(session, keys, timeout_s=timeout_s)
         if payload is None:
             raise MissionError(f"no base station served {keys.mission} within {timeout_s:g} s")
-        mission, t0_ns = mission_from_payload(payload), int(payload["t0"])
+        mission, t0_ns = mission_from_payload(payload), int(payload.t0)
         now_s = (time.time_ns() - t0_ns) / 1e9
         with Termination() as termination, World(mission, world, now_s) as simulated:
             token = session.liveliness().declare_token(keys.alive(ROLE_WORLD, WORLD_ID))

@@ -1,9 +1,9 @@
 """The wire between the base station, the robots and the CLI: Zenoh keys and JSON payloads.
 
-`keys` names every key of the wire table (docs/architecture.md), `messages` builds and
-checks the payloads, `session` opens Zenoh sessions (plain or TLS) and puts/subscribes JSON
-on them, `pki` makes and loads the lab's certificates and `acl` turns a mission and its
-identities into the router's access control.
+`keys` names every key of the wire table (docs/architecture.md), `messages` types the
+payloads (one msgspec struct per kind) and checks them, `session` opens Zenoh sessions
+(plain or TLS) and puts/subscribes JSON on them, `pki` makes and loads the lab's
+certificates and `acl` turns a mission and its identities into the router's access control.
 """
 
 from __future__ import annotations
@@ -38,7 +38,6 @@ from eventstl.wire.messages import (
     plan_payload,
     robot_state_payload,
     set_pose_payload,
-    validate,
 )
 from eventstl.wire.session import (
     ZenohUnavailable,
@@ -81,5 +80,4 @@ __all__ = [
     "robot_state_payload",
     "set_pose_payload",
     "session_config",
-    "validate",
 ]

@@ -18,11 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import zenoh
 
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_SECURE_ENDPOINT, FleetKeys
-from eventstl.wire.messages import BadPayload, DropCounter, decode, encode
+from eventstl.wire.messages import BadPayload, DropCounter, MissionPayload, decode, encode
 from eventstl.wire.pki import CA_NAME, Identity, load_identity
 from eventstl.wire.ratelimit import RateLimit
 
@@ -207,7 +208,7 @@ def open_client(
         return None
 
 
-def put_json(session: zenoh.Session, key: str, kind: str, payload: dict[str, Any]) -> None:
+def put_json(session: zenoh.Session, key: str, kind: str, payload: msgspec.Struct) -> None:
     """Validate and put one payload of `kind` on `key` (raises BadPayload if it is wrong)."""
     session.put(key, encode(kind, payload), encoding=zenoh.Encoding.APPLICATION_JSON)
 
@@ -216,11 +217,12 @@ def declare_json_subscriber(
     session: zenoh.Session,
     key_expr: str,
     kind: str,
-    on_payload: Callable[[str, dict[str, Any]], None],
+    on_payload: Callable[[str, Any], None],
     drops: DropCounter,
     limit: RateLimit | None = None,
 ) -> zenoh.Subscriber:
-    """Subscribe to `kind` payloads on `key_expr`; `on_payload(key, payload)` gets valid ones.
+    """Subscribe to `kind` payloads on `key_expr`; `on_payload(key, payload)` gets valid ones
+    (decoded into their struct, messages.TYPES[kind]).
 
     Malformed payloads are counted in `drops` and never reach `on_payload`; so are, before
     any decoding, those over the `limit` of their key. The callback runs on a Zenoh thread:
@@ -241,7 +243,7 @@ def declare_json_subscriber(
 
 
 def query_mission(session: zenoh.Session, keys: FleetKeys,
-                  timeout_s: float = MISSION_QUERY_TIMEOUT_S) -> dict[str, Any] | None:
+                  timeout_s: float = MISSION_QUERY_TIMEOUT_S) -> MissionPayload | None:
     """Ask once for the mission payload the base station serves (with its t0, Unix ns).
 
     None if no base station answers within `timeout_s` (a router with no base station of
@@ -265,7 +267,7 @@ def fetch_mission(
     on_wait: Callable[[], None] | None = None,
     *,
     timeout_s: float | None = None,
-) -> dict[str, Any] | None:
+) -> MissionPayload | None:
     """The base station's mission payload, asking every MISSION_QUERY_TIMEOUT_S until one
     answers.
 

@@ -10,15 +10,12 @@ threads: keep them short and thread-safe.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import zenoh
 
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
-from eventstl.wire.messages import DropCounter
+from eventstl.wire.messages import DropCounter, EventsPayload, PlanPayload, RobotStatePayload
 from eventstl.wire.session import declare_json_subscriber
-
-Payload = dict[str, Any]
 
 
 def declare_alive_subscriber(
@@ -42,15 +39,15 @@ def declare_fleet_watch(
     *,
     robot_token: Callable[[str, bool], None],
     base_token: Callable[[str, bool], None],
-    state: Callable[[str, Payload], None],
-    plan: Callable[[Payload], None],
-    events: Callable[[Payload], None],
+    state: Callable[[str, RobotStatePayload], None],
+    plan: Callable[[PlanPayload], None],
+    events: Callable[[EventsPayload], None],
 ) -> list[zenoh.Subscriber]:
     """Subscribe to the fleet: robot and base liveliness (`robot_token(id, alive)`,
     `base_token(id, alive)`), robot states (`state(robot_id, payload)`), the plan and the
     events; malformed payloads are counted in `drops`. Undeclare the list to stop."""
 
-    def on_state(key: str, payload: Payload) -> None:
+    def on_state(key: str, payload: RobotStatePayload) -> None:
         robot = keys.chunk_after(key, "robot")
         if robot is not None:
             state(robot, payload)
