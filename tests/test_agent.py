@@ -86,11 +86,11 @@ class Feedback:
 
     def kinds(self) -> list[str]:
         with self._lock:
-            return [record["kind"] for record in self._records]
+            return [record.kind for record in self._records]
 
     def of(self, kind: str) -> list[dict]:
         with self._lock:
-            return [record for record in self._records if record["kind"] == kind]
+            return [record for record in self._records if record.kind == kind]
 
     def first(self, kind: str, timeout_s: float = 10.0) -> dict:
         """The first record of `kind`, waiting for it to arrive."""
@@ -158,7 +158,7 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
         driver.connect()
         # A real watchdog, with a timeout a loaded machine's thread scheduling never reaches.
         deadman = Deadman.start(fake.port_path, timeout_s=deadman_timeout_s)
-        t0_ns = payload["t0"] + round(clock_offset_s * 1e9)
+        t0_ns = payload.t0 + round(clock_offset_s * 1e9)
         agent = RobotAgent(robot_session, mission, t0_ns, "r1", driver, keys=KEYS,
                            pose_source=pose_source, deadman=deadman, network=network)
         agent_thread = threading.Thread(target=agent.run, daemon=True)
@@ -232,11 +232,11 @@ def test_the_agent_publishes_its_state_and_its_liveliness(start_stack, zenoh_cli
     declare_json_subscriber(watcher, KEYS.robot_state("r1"), "robot_state",
                             lambda _key, payload: states.append(payload), DropCounter())
     assert wait_until(lambda: "r1" in stack.base.alive_robots)
-    assert wait_until(lambda: states and states[-1]["mode"] in CONTROLLING)
+    assert wait_until(lambda: states and states[-1].mode in CONTROLLING)
     state = states[-1]
-    assert state["battery"] == pytest.approx(0.9, abs=0.01)
-    assert (state["x"], state["y"]) == pytest.approx((0.0, 0.0), abs=1e-3)
-    assert abs(state["t"] - stack.base.mission_time()) < 5.0
+    assert state.battery == pytest.approx(0.9, abs=0.01)
+    assert (state.x, state.y) == pytest.approx((0.0, 0.0), abs=1e-3)
+    assert abs(state.t - stack.base.mission_time()) < 5.0
 
 
 def test_estop_stops_at_once_latches_and_resume_restarts(start_stack, wait_until):
@@ -245,7 +245,7 @@ def test_estop_stops_at_once_latches_and_resume_restarts(start_stack, wait_until
     stack.put(KEYS.estop, "estop", estop_payload(True))
     assert wait_until(stack.stopped)
     assert wait_until(lambda: stack.agent.mode == Hold.ESTOP.value)
-    assert stack.feedback.first("estop")["robots"] == ["r1"]
+    assert stack.feedback.first("estop").robots == ["r1"]
     time.sleep(0.3)  # latched: plans keep coming, the wheels stay still
     assert stack.stopped() and stack.agent.mode == Hold.ESTOP.value
     stack.put(KEYS.estop, "estop", estop_payload(False))
@@ -263,7 +263,7 @@ def test_a_base_that_ends_its_run_is_not_reported_lost(start_stack, wait_until):
     stack.base_session.close()
     assert wait_until(stack.stopped, timeout_s=3.0)
     assert wait_until(lambda: stack.agent.mode == Hold.RUN_ENDED.value)
-    assert "ended the run" in stack.feedback.first("run_ended")["message"]  # the base's
+    assert "ended the run" in stack.feedback.first("run_ended").message  # the base's
     # The robot's last word is the run's end (a plan late under load may say base_lost first).
     assert wait_until(lambda: [kind for kind in stack.feedback.kinds()
                                if kind in ("base_lost", "run_ended")][-1] == "run_ended")
@@ -332,7 +332,7 @@ def test_a_missing_plan_heartbeat_stops_the_wheels(start_stack, wait_until):
     stack.base_thread.join(timeout=10)
     assert wait_until(stack.stopped, timeout_s=3.0)
     assert wait_until(lambda: stack.agent.mode == Hold.BASE_LOST.value)
-    assert "no plan" in stack.feedback.first("base_lost")["message"]
+    assert "no plan" in stack.feedback.first("base_lost").message
 
 
 def test_a_bump_stops_the_robot_until_it_clears(start_stack, wait_until):
@@ -341,7 +341,7 @@ def test_a_bump_stops_the_robot_until_it_clears(start_stack, wait_until):
     stack.fake.set_bump(left=True)
     assert wait_until(stack.stopped)
     assert wait_until(lambda: stack.agent.mode == Hold.HAZARD.value)
-    assert "bump left" in stack.feedback.first("hazard")["message"]
+    assert "bump left" in stack.feedback.first("hazard").message
     time.sleep(0.2)
     assert stack.stopped()
     stack.fake.set_bump()
@@ -356,7 +356,7 @@ def test_a_wheel_drop_trip_is_reported_and_the_mode_recovered_once_it_clears(sta
     stack.fake.set_wheel_drop(left=True)
     stack.feedback.first("robot_tripped")
     assert stack.stopped() and stack.fake.mode == OIMode.PASSIVE
-    assert "wheel drop left" in stack.feedback.first("hazard")["message"]
+    assert "wheel drop left" in stack.feedback.first("hazard").message
     stack.fake.set_wheel_drop()
     assert wait_until(lambda: stack.fake.mode == OIMode.SAFE)
     assert wait_until(stack.moving)
@@ -368,7 +368,7 @@ def test_in_full_mode_a_cliff_stops_the_robot_without_a_firmware_trip(start_stac
     _driving(stack, wait_until)
     stack.fake.set_cliff(right=True)
     assert wait_until(stack.stopped)
-    assert "cliff right" in stack.feedback.first("hazard")["message"]
+    assert "cliff right" in stack.feedback.first("hazard").message
     assert stack.fake.mode == OIMode.FULL and not stack.feedback.of("robot_tripped")
     stack.fake.set_cliff()
     assert wait_until(stack.moving)
@@ -381,7 +381,7 @@ def test_a_robot_that_stops_answering_is_reported_reconnected_and_held_until_tol
     stack.fake.stop_answering()
     stack.feedback.first("robot_not_answering")
     unknown = stack.feedback.first("pose_unknown")  # at its first reconnect attempt
-    assert "serial link was re-connected" in unknown["message"]
+    assert "serial link was re-connected" in unknown.message
     stack.fake.resume_answering()
     stack.feedback.first("robot_answering")
     assert wait_until(lambda: stack.agent.mode == Hold.POSE_UNKNOWN.value)
@@ -392,7 +392,7 @@ def test_a_robot_that_stops_answering_is_reported_reconnected_and_held_until_tol
         time.sleep(0.01)
     stack.fake.set_pose(0.5, 0.25, 0.0)  # moved while it was not answering
     stack.put(KEYS.robot_pose("r1"), "set_pose", set_pose_payload(0.5, 0.25, 0.0))
-    assert "(0.500 m, 0.250 m, 0.000 rad)" in stack.feedback.first("pose_set")["message"]
+    assert "(0.500 m, 0.250 m, 0.000 rad)" in stack.feedback.first("pose_set").message
     stack.feedback.first("pose_known")
     assert wait_until(stack.moving)
 
@@ -477,7 +477,7 @@ def test_mocap_pose_source_waits_for_a_fix_and_stops_when_it_goes_stale(start_st
     assert stack.moving()
     assert wait_until(stack.stopped, timeout_s=3.0)  # no more fixes
     assert wait_until(lambda: stack.agent.mode == Hold.NO_POSE.value)
-    assert "no motion-capture pose" in stack.feedback.first("no_pose")["message"]
+    assert "no motion-capture pose" in stack.feedback.first("no_pose").message
 
 
 def test_the_agent_keeps_its_distance_from_the_other_robots_reported_pose(start_stack,
@@ -642,8 +642,8 @@ def test_a_robot_whose_clock_is_off_by_more_than_the_limit_holds_with_feedback(s
                                                                                wait_until):
     stack = start_stack(clock_offset_s=0.3)
     held = stack.feedback.first("clock_skew_hold")
-    assert "ms behind the base station's" in held["message"]
-    assert held["robots"] == ["r1"]
+    assert "ms behind the base station's" in held.message
+    assert held.robots == ["r1"]
     assert wait_until(lambda: stack.agent.mode == Hold.CLOCK_SKEW.value)
     stack.put(KEYS.event("alarm"), "event", event_payload(True))
     assert wait_until(lambda: len(stack.agent.activations) > 1)  # the alarm's plan came
@@ -656,7 +656,7 @@ def test_a_robot_whose_clock_is_off_by_more_than_the_limit_holds_with_feedback(s
 def test_a_robot_whose_clock_is_a_little_off_warns_once_and_drives(start_stack, wait_until):
     stack = start_stack(clock_offset_s=0.05)
     warning = stack.feedback.first("clock_skew_warning")
-    assert "behind the base station's" in warning["message"]
+    assert "behind the base station's" in warning.message
     _driving(stack, wait_until)
     assert stack.agent.mode in CONTROLLING
     assert len(stack.feedback.of("clock_skew_warning")) == 1
@@ -670,7 +670,7 @@ def test_a_killed_watchdog_holds_the_robot_until_the_agent_has_restarted_it(star
     first = stack.agent.deadman.pid
     os.kill(first, signal.SIGKILL)
     gone = stack.feedback.first("deadman")
-    assert "the deadman watchdog is gone" in gone["message"]
+    assert "the deadman watchdog is gone" in gone.message
     assert wait_until(stack.stopped)
     stack.feedback.first("deadman_cleared")
     assert stack.agent.deadman.pid != first
@@ -694,7 +694,7 @@ def test_a_tick_that_overruns_is_stopped_by_the_deadman_and_then_waits_for_a_fre
     stack.agent.controller.step = overrunning_step
     assert stopped_during_overrun.wait(15.0)
     held = stack.feedback.first("deadman")
-    assert "waiting for a fresh plan" in held["message"]
+    assert "waiting for a fresh plan" in held.message
     stack.feedback.first("deadman_cleared")
     assert wait_until(stack.moving)
 
@@ -711,14 +711,14 @@ def test_a_simulated_network_delays_the_plans_the_agent_hears_and_the_states_it_
         lags: list[float] = []
 
         def on_state(_key: str, payload: dict) -> None:
-            lags.append((time.time_ns() - stack.base.t0_ns) / 1e9 - payload["t"])
+            lags.append((time.time_ns() - stack.base.t0_ns) / 1e9 - payload.t)
 
         watcher = zenoh_client()
         declare_json_subscriber(watcher, KEYS.robot_state("r1"), "robot_state", on_state,
                                 DropCounter())
         held = stack.feedback.first("clock_skew_hold", timeout_s=20.0)
-        ahead_ms = re.search(r"(\d+) ms ahead", held["message"])
-        assert ahead_ms and int(ahead_ms.group(1)) >= 1000 * latency_s - 5, held["message"]
+        ahead_ms = re.search(r"(\d+) ms ahead", held.message)
+        assert ahead_ms and int(ahead_ms.group(1)) >= 1000 * latency_s - 5, held.message
         assert wait_until(lambda: len(lags) > 5)
         assert min(lags) >= latency_s - 0.01, "every state arrives a latency after it was sent"
         stack.put(KEYS.event("alarm"), "event", event_payload(True))

@@ -106,10 +106,10 @@ def test_the_planner_sends_the_robot_home_only_once_its_reported_charge_is_low()
     core.robot_state("r1", 2.0, 0.0, 0.0, battery=None)
     tick = core.tick(0.0)
     assert [a for a in tick.decision.active if a.item == "home"] == []  # unknown: not low
-    unknown = [record for record in tick.feedback if record["kind"] == "battery_unknown"]
-    assert [(record["robots"], record["items"]) for record in unknown] == [(["r1"], ["home"])]
+    unknown = [record for record in tick.feedback if record.kind == "battery_unknown"]
+    assert [(record.robots, record.items) for record in unknown] == [(["r1"], ["home"])]
     core.robot_state("r1", 2.0, 0.0, 0.0, battery=None)
-    assert not [r for r in core.tick(0.05).feedback if r["kind"] == "battery_unknown"]  # once
+    assert not [r for r in core.tick(0.05).feedback if r.kind == "battery_unknown"]  # once
     core.robot_state("r1", 2.0, 0.0, 0.0, battery=0.5)
     assert home_activations(0.1) == []
     core.robot_state("r1", 2.0, 0.0, 0.0, battery=0.19)
@@ -225,7 +225,7 @@ def battery_stack(zenoh_client) -> Iterator:
                                connect_timeout_s=1.0)
         driver.connect()
         deadman = Deadman.start(fake.port_path, timeout_s=2.0)
-        agent = RobotAgent(session, robot, payload["t0"], "r1", driver, keys=keys,
+        agent = RobotAgent(session, robot, payload.t0, "r1", driver, keys=keys,
                            deadman=deadman)
         agent_thread = threading.Thread(target=agent.run, daemon=True)
         agent_thread.start()

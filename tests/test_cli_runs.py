@@ -365,7 +365,7 @@ def test_verdicts_resting_on_a_gap_in_a_robots_states_are_undecided(eventstl, tm
     path = tmp_path / "gappy.mcap"
     with RunRecorder(path) as recorder:
         for topic, payload, log_time_ns in run_messages():
-            if topic == robot_state_topic("r2") and 5.0 < payload["t"] < 17.0:
+            if topic == robot_state_topic("r2") and 5.0 < payload.t < 17.0:
                 continue  # r2 went unheard: its arrival at [2, 1] (t = 10 s) is not logged
             recorder.write(topic, payload, log_time_ns)
     code, report = verify_json(eventstl, capsys, str(path))

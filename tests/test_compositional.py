@@ -31,9 +31,9 @@ def goals_and_verdicts(mission, tmp_path: Path, monolithic: bool, schedule=None)
     outputs = run_fast(compiled, tmp_path / ("one" if monolithic else "components"), schedule)
     plans = []  # when the chosen goals change, and to what (state changes alone differ)
     for plan in read_run(outputs.mcap_path).plans:
-        goals = sorted((a["prop"], a["robot"], round(a["t_int"], 3)) for a in plan["active"])
+        goals = sorted((a.prop, a.robot, round(a.t_int, 3)) for a in plan.active)
         if not plans or plans[-1][1] != goals:
-            plans.append((round(plan["t"], 3), goals))
+            plans.append((round(plan.t, 3), goals))
     verdicts = {name: (item["satisfied"], round(item["robustness"], 9))
                 for name, item in outputs.report["items"].items()}
     return plans, verdicts, len(compiled.automaton.components)
@@ -118,7 +118,7 @@ def test_generated_teams_are_satisfied(robots: int, tmp_path: Path) -> None:
     assert exits and all(not report["items"][name]["vacuous"] for name in exits)
     assert report["relaxed_robot_steps"] == 0
     alarms = [record for record in report["feedback"]
-              if record["kind"] in ("deadline_missed", "spec_violated", "qp_infeasible")]
+              if record.kind in ("deadline_missed", "spec_violated", "qp_infeasible")]
     assert alarms == [], "the run-time feedback agrees with the verdict"
 
 

@@ -12,18 +12,29 @@ from test_e2e_fleet import KEYS, Fleet
 
 from eventstl.cli.console_app import ConsoleApp, ConsoleLink, _banner
 from eventstl.cli.console_state import ConsoleState, StopState
+from eventstl.spec.mission import parse_mission_text
+from eventstl.wire.messages import (
+    EstopStatePayload,
+    RobotStatePayload,
+    estop_state_payload,
+    mission_payload,
+    plan_payload,
+    robot_state_payload,
+)
 from eventstl.wire.session import open_session
 
-MISSION = {"name": "m", "robots": [{"id": "r1"}, {"id": "r2"}], "events": ["go", "alarm"]}
+MISSION = mission_payload(parse_mission_text(
+    "name: m\nevents: [go, alarm]\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
+    "  r2: {model: create2, start: [1, 0, 0]}\nspec: |\n  F[0,5] dist(r1, [1, 0]) < 0.5\n"),
+    (), 0, 10.0)
 
 
-def state(mode: str, t: float = 1.0) -> dict:
-    return {"v": 1, "t": t, "x": 1.0, "y": 2.0, "theta": 0.5, "mode": mode, "battery": 0.8,
-            "feedback": []}
+def state(mode: str, t: float = 1.0) -> RobotStatePayload:
+    return robot_state_payload(t, 1.0, 2.0, 0.5, mode, 0.8)
 
 
-def estop_state(stop: bool, seq: int, by: str | None = "alice") -> dict:
-    return {"v": 1, "stop": stop, "seq": seq, "since": 1_700_000_000_000_000_000, "by": by}
+def estop_state(stop: bool, seq: int, by: str | None = "alice") -> EstopStatePayload:
+    return estop_state_payload(stop, seq, 1_700_000_000_000_000_000, by)
 
 
 def test_an_estop_is_confirmed_by_the_base_stations_broadcast_not_by_the_request() -> None:
@@ -66,7 +77,7 @@ def test_silent_or_departed_robots_and_base_are_lost() -> None:
     console = ConsoleState(lost_after_s=1.0)
     console.on_mission(MISSION)
     console.on_base_token(True)
-    console.on_plan({"t": 1.0, "seq": 0, "state": [0], "next": [0], "active": []}, now_s=5.0)
+    console.on_plan(plan_payload(1.0, 0, [0], [0], ()), now_s=5.0)
     console.on_robot_token("r1", True)
     console.on_state("r1", state("ok"), now_s=5.0)
     view = console.snapshot(5.5)
@@ -75,7 +86,7 @@ def test_silent_or_departed_robots_and_base_are_lost() -> None:
     view = console.snapshot(6.2)
     assert view.lost_robots == ("r1", "r2") and view.base_lost
     assert _banner(view)[0].startswith("BASE STATION LOST")
-    console.on_plan({"t": 2.0, "seq": 0, "state": [0], "next": [0], "active": []}, now_s=6.2)
+    console.on_plan(plan_payload(2.0, 0, [0], [0], ()), now_s=6.2)
     assert _banner(console.snapshot(6.3))[0] == "ROBOT LOST: r1, r2"
     assert console.snapshot(6.3).event_keys == (("1", "go"), ("2", "alarm"))
 
@@ -117,7 +128,7 @@ def test_the_console_toggles_an_event_and_its_estop_is_confirmed(tmp_path, wait_
                 await pilot.press("s")
                 assert await _until(fleet.stopped, timeout_s=3.0)(pilot), fleet.logs()
                 assert await _until(lambda: app.view().stop is StopState.CONFIRMED)(pilot)
-                assert app.view().estop["by"] == "tester" and app.view().estop["seq"] == 1
+                assert app.view().estop.by == "tester" and app.view().estop.seq == 1
                 assert await _until(lambda: app.view().robots_held == 1)(pilot)
                 assert _banner(app.view())[0].startswith("ESTOP by tester at ")
                 # resume asks first: n keeps the stop, r then y releases it
@@ -129,7 +140,7 @@ def test_the_console_toggles_an_event_and_its_estop_is_confirmed(tmp_path, wait_
                 await pilot.press("y")
                 assert await _until(fleet.moving)(pilot), fleet.logs()
                 assert await _until(lambda: app.view().stop is StopState.RUNNING)(pilot)
-                assert app.view().estop == {**app.view().estop, "stop": False, "seq": 2}
+                assert (app.view().estop.stop, app.view().estop.seq) == (False, 2)
                 # the robot dies: the banner on the screen says it is lost
                 fleet.kill_robot()
                 shown = lambda: str(app.query_one("#banner").render())  # noqa: E731

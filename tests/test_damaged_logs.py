@@ -100,10 +100,10 @@ def test_a_damaged_chunk_in_the_middle_loses_only_its_span(fast_log, tmp_path):
     margin_s = 1e-6
     for robot, states in intact.states.items():
         outside = [state for state in states
-                   if not start_s - margin_s <= state["t"] <= end_s + margin_s]
+                   if not start_s - margin_s <= state.t <= end_s + margin_s]
         inside = [state for state in salvaged.states[robot] if state not in outside]
         assert [state for state in salvaged.states[robot] if state in outside] == outside
-        assert all(abs(state["t"] - start_s) < margin_s or abs(state["t"] - end_s) < margin_s
+        assert all(abs(state.t - start_s) < margin_s or abs(state.t - end_s) < margin_s
                    for state in inside)
 
 

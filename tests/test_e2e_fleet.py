@@ -113,7 +113,7 @@ class Wire:
         """Whether the latest plan switches on a CBF of r1."""
         with self._lock:
             plan = self._plan
-        return plan is not None and any(active["robot"] == "r1" for active in plan["active"])
+        return plan is not None and any(active.robot == "r1" for active in plan.active)
 
     def states(self, since_ns: int = 0) -> list[tuple[int, dict[str, Any]]]:
         """r1's states received at or after Unix time `since_ns`."""
@@ -123,18 +123,18 @@ class Wire:
     def mode(self) -> str | None:
         """r1's mode in its latest state."""
         with self._lock:
-            return self._states[-1][1]["mode"] if self._states else None
+            return self._states[-1][1].mode if self._states else None
 
     def feedback(self, kind: str, since_ns: int = 0) -> list[dict[str, Any]]:
         """Feedback records of `kind` received at or after Unix time `since_ns`."""
         with self._lock:
             return [record for received_ns, record in self._feedback
-                    if record["kind"] == kind and received_ns >= since_ns]
+                    if record.kind == kind and received_ns >= since_ns]
 
     def estop_times(self, stop: bool) -> list[float]:
         """Monotonic times (s) at which estop puts with this `stop` value arrived here."""
         with self._lock:
-            return [seen for seen, payload in self._estops if payload["stop"] == stop]
+            return [seen for seen, payload in self._estops if payload.stop == stop]
 
     def mission_t0(self) -> int | None:
         """t0 (Unix ns) of the mission the base station serves now, None if none answers."""
@@ -358,8 +358,8 @@ def test_killing_the_base_station_stops_the_wheels_and_only_a_restart_of_its_mis
 
     def on_the_new_clock() -> bool:
         """A state of r1, controlled again, stamped with the new run's mission time."""
-        return any(state["mode"] in CONTROLLING
-                   and abs(state["t"] - (received_ns - new_t0_ns) / 1e9) < 0.5
+        return any(state.mode in CONTROLLING
+                   and abs(state.t - (received_ns - new_t0_ns) / 1e9) < 0.5
                    for received_ns, state in fleet.wire.states(restarted_ns))
 
     fleet.wait_for(on_the_new_clock, "r1 controlling on the new base station's mission time")
@@ -423,17 +423,17 @@ def test_a_killed_robot_is_reported_lost_and_a_restarted_one_rejoins_and_drives(
     fleet.wait_for(lambda: fleet.wire.feedback("robot_lost"), "robot_lost feedback",
                    timeout_s=10.0)
     lost = fleet.wire.feedback("robot_lost")[0]
-    assert "robot r1 is lost" in lost["message"] and lost["items"] == ["answer"]
+    assert "robot r1 is lost" in lost.message and lost.items == ["answer"]
     assert not fleet.wire.feedback("robot_rejoined")
 
     fleet.fake.set_pose(1.5, 0.5, 0.0)  # carried away while its agent was down
     restarted_s = fleet.fake.now()
     fleet.start_robot()
     fleet.wait_for(lambda: fleet.wire.feedback("robot_rejoined"), "robot_rejoined feedback")
-    assert fleet.wire.feedback("robot_rejoined")[0]["items"] == ["answer"]
+    assert fleet.wire.feedback("robot_rejoined")[0].items == ["answer"]
     # Restarted during its run on odometry: it does not know where it is, and says so.
     fleet.wait_for(lambda: fleet.wire.feedback("pose_unknown"), "pose_unknown feedback")
-    assert "restarted during the run" in fleet.wire.feedback("pose_unknown")[0]["message"]
+    assert "restarted during the run" in fleet.wire.feedback("pose_unknown")[0].message
     assert fleet.stays_stopped()
     fleet.tell_pose()
     fleet.wait_for(lambda: _started_then_drove(fleet.fake, restarted_s) and fleet.moving(),
@@ -442,7 +442,7 @@ def test_a_killed_robot_is_reported_lost_and_a_restarted_one_rejoins_and_drives(
     fleet.wait_for(lambda: fleet.wire.states(driving_ns), "r1's states again")
     x_m, y_m, _ = fleet.fake.pose()
     state = fleet.wire.states()[-1][1]
-    assert abs(state["x"] - x_m) < 0.3 and abs(state["y"] - y_m) < 0.3  # not the start (0, 0)
+    assert abs(state.x - x_m) < 0.3 and abs(state.y - y_m) < 0.3  # not the start (0, 0)
 
 
 def test_garbage_on_every_fleet_key_kills_no_process_and_the_robot_still_answers(fleet):
@@ -457,7 +457,7 @@ def test_garbage_on_every_fleet_key_kills_no_process_and_the_robot_still_answers
             fleet.wire.session.put(key, data)
 
     def reported_by_base() -> set[str]:
-        messages = " ".join(record["message"] for record in fleet.wire.feedback("bad_payload"))
+        messages = " ".join(record.message for record in fleet.wire.feedback("bad_payload"))
         return {key for key in keys if f"on {key} " in messages}
 
     base_listens = {KEYS.event("go"), KEYS.event("nonexistent"), KEYS.robot_state("r1"),
@@ -501,7 +501,7 @@ def test_a_robot_restarted_during_an_estop_stays_stopped_until_resume(fleet):
     restarted_ns = time.time_ns()
     fleet.start_robot()  # as systemd restarts a crashed agent
     fleet.wait_for(lambda: [record for record in fleet.wire.feedback("estop", restarted_ns)
-                            if "r1 is emergency-stopped" in record["message"]],
+                            if "r1 is emergency-stopped" in record.message],
                    "the restarted r1 held by the estop")
     assert fleet.stays_stopped()
     assert fleet.wire.feedback("pose_unknown", restarted_ns)
@@ -553,7 +553,7 @@ def test_a_killed_base_station_restarted_continues_the_run_and_its_log(fleet, re
     record_property("base_restart_to_wheels_turning_s", time.monotonic() - restarted_s)
     assert "continuing the run journaled in" in fleet.log_text(fleet.base)
     fleet.wait_for(lambda: [state for ns, state in fleet.wire.states(killed_ns)
-                            if state["mode"] in CONTROLLING and state["x"] > 0.05],
+                            if state.mode in CONTROLLING and state.x > 0.05],
                    "r1 controlled on the continued run")
     fleet.base.send_signal(signal.SIGTERM)
     fleet.base.wait(timeout=30)
@@ -590,7 +590,7 @@ def test_a_second_agent_as_r1_is_refused_both_creates_stand_still_until_one_goes
         second = fleet._start(ROLE_ROBOT, "robot", "r1", "--connect", fleet.endpoint,
                               "--port", other.port_path)
         fleet.wait_for(lambda: fleet.wire.feedback("duplicate_robot"), "duplicate_robot")
-        assert "2 agents run as robot r1" in fleet.wire.feedback("duplicate_robot")[0]["message"]
+        assert "2 agents run as robot r1" in fleet.wire.feedback("duplicate_robot")[0].message
         fleet.wait_for(lambda: fleet.stopped() and other.wheel_speeds_mm_s() == STOPPED,
                        "both Creates standing still", timeout_s=10.0)
         assert fleet.stays_stopped() and other.wheel_speeds_mm_s() == STOPPED

@@ -41,7 +41,7 @@ def test_reach_then_stay_and_a_patrol_on_the_full_stack(tmp_path):
         assert item["verdict"] == "satisfied" and item["robustness"] > 0.0, (name, item)
     kinds = {record["kind"] for record in report["feedback"]}
     assert not kinds & {"deadline_missed", "spec_violated"}, report["feedback"]
-    truth = np.array([[s["t"], s["x"], s["y"]] for s in read_run(out / "run.mcap").truths["r1"]])
+    truth = np.array([[s.t, s.x, s.y] for s in read_run(out / "run.mcap").truths["r1"]])
     docked = np.hypot(truth[:, 1] - 1.0, truth[:, 2]) < 0.3
     arrived = truth[docked, 0].min()
     assert arrived <= 8.0

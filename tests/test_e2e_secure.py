@@ -105,7 +105,7 @@ class Observer:
 
     def go(self) -> bool | None:
         events = self.latest(self.events)
-        return None if events is None else events["values"]["go"]
+        return None if events is None else events.values["go"]
 
     def mission_replies(self) -> list[dict[str, Any]]:
         return [json.loads(reply.ok.payload.to_bytes())
@@ -139,7 +139,7 @@ class SecureFleet:
             "-m", "eventstl", "robot", "r1", "--connect", self.endpoint,
             "--port", self.fake.port_path, "--secure", str(self.pki)])
         self.observer = Observer(self._connect_or_fail("watcher", STARTUP_TIMEOUT_S))
-        self.wait_for(lambda: any(state["mode"] in CONTROLLING
+        self.wait_for(lambda: any(state.mode in CONTROLLING
                                   for state in self.observer.states), "r1 controlling")
 
     def security(self, name: str) -> Security:
@@ -262,10 +262,10 @@ def test_robot_r2_cannot_set_events_forge_plans_or_states_or_serve_the_mission(f
         time.sleep(0.05)
     assert fleet.stays_stopped(), f"r1 drove off on r2's word\n{fleet.logs()}"
     assert fleet.observer.go() is False
-    assert all(heard["seq"] != FORGED_SEQ for heard in fleet.observer.plans)
-    assert all(heard["x"] != FORGED_X_M for heard in fleet.observer.states)
+    assert all(heard.seq != FORGED_SEQ for heard in fleet.observer.plans)
+    assert all(heard.x != FORGED_X_M for heard in fleet.observer.states)
     replies = fleet.observer.mission_replies()
-    assert [reply["name"] for reply in replies] == ["e2e-secure"], replies
+    assert [reply.name for reply in replies] == ["e2e-secure"], replies
     assert {token.rsplit("/", 1)[1] for token in fleet.observer.base_tokens()} == {"base"}
     queryable.undeclare()
     token.undeclare()
@@ -276,7 +276,7 @@ def test_robot_r2_cannot_release_an_operators_estop(fleet):
     estop = fleet.cli("estop")
     assert estop.returncode == 0 and "confirmed by the base station" in estop.stdout, estop
     fleet.wait_for(lambda: not fleet.moving(), "wheels stopped by the operator's estop", 10.0)
-    assert fleet.observer.latest(fleet.observer.estops)["by"] == "operator"
+    assert fleet.observer.latest(fleet.observer.estops).by == "operator"
     attacker = fleet.attacker()
     for _ in range(10):
         put_json(attacker, KEYS.estop, "estop", estop_payload(False))
@@ -284,8 +284,8 @@ def test_robot_r2_cannot_release_an_operators_estop(fleet):
                  estop_state_payload(False, 99, None, "r2"))
         time.sleep(0.05)
     assert fleet.stays_stopped(), f"r2 released the estop\n{fleet.logs()}"
-    assert all(heard["by"] != "r2" for heard in fleet.observer.estops)
-    assert fleet.observer.latest(fleet.observer.estops)["stop"] is True
+    assert all(heard.by != "r2" for heard in fleet.observer.estops)
+    assert fleet.observer.latest(fleet.observer.estops).stop is True
     assert fleet.cli("resume").returncode == 0
     fleet.wait_for(fleet.moving, "wheels turning after the operator's resume", 10.0)
 
@@ -301,18 +301,18 @@ def test_robot_r2_cannot_broadcast_an_estop_nor_speak_for_r1_or_the_base(fleet):
                      feedback_payload(0.0, FeedbackKind.HAZARD, [], "forged"))
         time.sleep(0.05)
     assert fleet.keeps_moving(), f"r2's estop broadcast stopped r1\n{fleet.logs()}"
-    assert all(heard["by"] != "r2" for heard in fleet.observer.estops)
-    assert all(record["message"] != "forged" for record in fleet.observer.feedback)
+    assert all(heard.by != "r2" for heard in fleet.observer.estops)
+    assert all(record.message != "forged" for record in fleet.observer.feedback)
 
 
 def test_an_operator_tells_r1_its_pose_and_r1_confirms_on_its_own_feedback_key(fleet):
     told = fleet.cli("pose", "r1", "0.5", "0", "0")
     assert told.returncode == 0, (told.stdout, told.stderr, fleet.logs())
-    assert any(record["kind"] == "pose_set" and record["robots"] == ["r1"]
+    assert any(record.kind == "pose_set" and record.robots == ["r1"]
                for record in fleet.observer.feedback)
     refused = fleet.cli("pose", "r1", "9", "9", "0", identity="watcher")
     assert refused.returncode == 1  # an observer may not, so r1 never confirms
-    assert not any("9.000 m" in record["message"] for record in fleet.observer.feedback)
+    assert not any("9.000 m" in record.message for record in fleet.observer.feedback)
 
 
 def test_an_observer_watches_status_but_cannot_command(fleet):
@@ -340,7 +340,7 @@ def test_an_identity_with_no_rights_is_reported_once_by_the_base(fleet):
         stranger.close()
     time.sleep(2 * SETTLE_S)
     assert fleet.base_log().count("'r7' connected but has no rights") == 1, fleet.base_log()
-    assert fleet.observer.latest(fleet.observer.states)["mode"] != "estop"  # r7's was refused
+    assert fleet.observer.latest(fleet.observer.states).mode != "estop"  # r7's was refused
 
 
 def test_the_physical_demo_is_satisfied_on_the_secure_simulated_stack(tmp_path):

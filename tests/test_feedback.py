@@ -18,9 +18,9 @@ def test_a_kind_prints_and_serialises_as_its_plain_string():
 def test_a_kind_decoded_from_the_wire_is_the_member_and_is_found_in_sets_of_members():
     payload = decode("feedback", encode("feedback", feedback_payload(
         1.0, FeedbackKind.SPEC_VIOLATED, ["psi1"], "violated")))
-    assert payload["kind"] == FeedbackKind.SPEC_VIOLATED
-    assert payload["kind"] in VIOLATION_KINDS
-    assert FeedbackKind(payload["kind"]) is FeedbackKind.SPEC_VIOLATED
+    assert payload.kind == FeedbackKind.SPEC_VIOLATED
+    assert payload.kind in VIOLATION_KINDS
+    assert FeedbackKind(payload.kind) is FeedbackKind.SPEC_VIOLATED
     assert "robot_rejoined" not in VIOLATION_KINDS
 
 
@@ -34,7 +34,8 @@ def test_a_run_time_record_becomes_a_valid_wire_payload_naming_events_only_when_
     record = FeedbackRecord(2.5, FeedbackKind.EVENT_RISK, ("goal",), "if alarm ...",
                             events=("alarm",))
     payload = decode("feedback", encode("feedback", feedback_from_record(record)))
-    assert payload == {"v": 1, "t": 2.5, "kind": "event_risk", "items": ["goal"], "robots": [],
-                       "events": ["alarm"], "message": "if alarm ..."}
+    assert json.loads(encode("feedback", payload)) == {
+        "v": 1, "t": 2.5, "kind": "event_risk", "items": ["goal"], "events": ["alarm"],
+        "message": "if alarm ..."}
     plain = FeedbackRecord(1.0, FeedbackKind.DEADLOCK, ("go",), "stuck", robots=("r1", "r2"))
     assert set(plain.to_dict()) == {"t", "kind", "items", "robots", "message"}

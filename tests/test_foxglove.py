@@ -124,8 +124,8 @@ def test_a_fast_run_records_the_foxglove_channels_beside_the_wire_ones(tmp_path)
     assert len(transforms) == sum(len(states) for states in run.states.values())
     last_r1 = [transform for transform in transforms if transform.child_frame_id == "r1"][-1]
     assert last_r1.parent_frame_id == "world"
-    assert last_r1.translation.x == pytest.approx(run.states["r1"][-1]["x"])
-    assert last_r1.translation.y == pytest.approx(run.states["r1"][-1]["y"])
+    assert last_r1.translation.x == pytest.approx(run.states["r1"][-1].x)
+    assert last_r1.translation.y == pytest.approx(run.states["r1"][-1].y)
     # the robots' bodies ride on their frames; the goal disks sit in the world
     _, last_scene = messages["/scene"][-1]
     body = entity(last_scene, "robot/r1")

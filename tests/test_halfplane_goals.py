@@ -45,7 +45,7 @@ def test_half_plane_goals_are_reached_in_time(tmp_path, capsys) -> None:
     report = json.loads((out / "report.json").read_text())
     assert all(item["verdict"] == "satisfied" for item in report["items"].values()), report
     states = read_run(out / "run.mcap").states
-    r3 = np.array([[s["t"], s["y"]] for s in states["r3"]])
-    r1 = np.array([[s["t"], s["x"]] for s in states["r1"]])
+    r3 = np.array([[s.t, s.y] for s in states["r3"]])
+    r1 = np.array([[s.t, s.x] for s in states["r1"]])
     assert np.any((r3[:, 0] <= 10.0) & (r3[:, 1] > 2.0)), "r3 never crossed y = 2 in time"
     assert np.any((r1[:, 0] <= 10.0) & (r1[:, 1] > 1.5)), "r1 never crossed x = 1.5 in time"

@@ -32,7 +32,7 @@ from eventstl.sim.scenarios import crossing_mission
 from eventstl.spec.abstraction import HOLD, REACH, Activation, Proposition, abstract
 from eventstl.spec.ast import EventRef
 from eventstl.spec.mission import load_mission, parse_mission_text
-from eventstl.wire.messages import feedback_from_record, validate
+from eventstl.wire.messages import decode, encode, feedback_from_record
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 GAIN = TemplateSettings().class_k_gain_per_s
@@ -559,7 +559,7 @@ def test_a_deadlock_that_cannot_be_resolved_is_reported_before_the_deadline():
     assert len(records) == 1
     assert records[0].robots == ("r1", "r2") and records[0].items == ("go1",)
     assert records[0].t < 12.0
-    validate("feedback", feedback_from_record(records[0]))
+    decode("feedback", encode("feedback", feedback_from_record(records[0])))
     assert run["min_distance"] >= 0.5
     assert run["safety_slack"] <= ControllerSettings().slack_tolerance
     assert run["trajectory"][-1][3:5] == pytest.approx([2.0, 0.0], abs=0.05)

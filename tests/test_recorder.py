@@ -33,6 +33,7 @@ from eventstl.wire.messages import (
     SCHEMAS,
     BadPayload,
     encode,
+    event_payload,
     events_payload,
     feedback_payload,
     mission_payload,
@@ -134,13 +135,13 @@ def test_read_run_reconstructs_the_run(run_path, mission):
     run = read_run(run_path)
     assert run.mission == mission
     assert run.t0_ns == T0_NS
-    assert run.mission_payload["source"] == EXAMPLE.read_text()
+    assert run.mission_payload.source == EXAMPLE.read_text()
     assert set(run.states) == {"r1", "r2"}
-    assert [state["t"] for state in run.states["r1"]] == pytest.approx(
+    assert [state.t for state in run.states["r1"]] == pytest.approx(
         [step / STATE_RATE_HZ for step in range(101)])
-    assert run.states["r2"][0]["battery"] is None
-    assert [event["values"]["alarm"] for event in run.events] == [False, True]
-    assert run.plans[0]["active"][0]["item"] == "psi1"
+    assert run.states["r2"][0].battery is None
+    assert [event.values["alarm"] for event in run.events] == [False, True]
+    assert run.plans[0].active[0].item == "psi1"
     assert run.feedback == [feedback_payload(1.0, FeedbackKind.EVENT_RISK, ["psi3"], "waiting")]
 
 
@@ -215,15 +216,17 @@ def test_concurrent_writers_lose_nothing(tmp_path, mission):
     run = read_run(path)
     assert {robot: len(states) for robot, states in run.states.items()} == {
         "r1": per_thread, "r2": per_thread, "r3": per_thread, "r4": per_thread}
-    assert [state["x"] for state in run.states["r3"]] == list(range(per_thread))
+    assert [state.x for state in run.states["r3"]] == list(range(per_thread))
 
 
 def test_write_refuses_bad_payloads_unknown_topics_and_a_closed_log(tmp_path):
     recorder = RunRecorder(tmp_path / "x.mcap")
-    with pytest.raises(BadPayload):
-        recorder.write(EVENTS_TOPIC, {"v": 1, "t": 0.0}, T0_NS)
+    with pytest.raises(BadPayload, match="field 't' must be float, got null"):
+        recorder.write(EVENTS_TOPIC, events_payload(math.nan, {}), T0_NS)
+    with pytest.raises(TypeError, match="a events payload is a EventsPayload"):
+        recorder.write(EVENTS_TOPIC, event_payload(True), T0_NS)
     with pytest.raises(ValueError, match="not a run-log topic"):
-        recorder.write("/odometry", {"v": 1}, T0_NS)
+        recorder.write("/odometry", event_payload(True), T0_NS)
     with pytest.raises(MissionError):
         robot_state_topic("r/1")
     recorder.close()
@@ -414,7 +417,7 @@ def test_bad_payload_inside_a_log_names_topic_and_reason(tmp_path):
     path = tmp_path / "bad.mcap"
     _foreign_mcap(path, "/events", b'{"v": 1, "t": "soon", "values": {}}')
     _assert_refused(path, r"/events message logged at \d+ ns is not a valid events payload: "
-                          r"field 't' must be number")
+                          r"field 't' must be float, got str")
 
 
 def test_extra_foxglove_channels_are_ignored(tmp_path, mission):
@@ -426,7 +429,7 @@ def test_extra_foxglove_channels_are_ignored(tmp_path, mission):
         mission_channel = writer.register_channel("/mission", "json", 0)
         writer.add_message(extra, T0_NS, b"not even json", T0_NS)
         writer.add_message(mission_channel, T0_NS,
-                           json.dumps(mission_payload(mission, (), T0_NS, 10.0)).encode(), T0_NS)
+                           encode("mission", mission_payload(mission, (), T0_NS, 10.0)), T0_NS)
         writer.finish()
     run = read_run(path)
     assert run.mission == mission and run.states == {} and run.events == []
@@ -441,7 +444,7 @@ def test_flush_if_due_saves_what_was_written_without_a_further_write(tmp_path, m
         "robot_state", robot_state_payload(0, 0, 0, 0, "quiet-marker", 1.0)), T0_NS)
     recorder.flush_if_due()
     assert path.stat().st_size > size_after_write
-    assert any(state["mode"] == "quiet-marker" for state in read_run(path).states["r1"])
+    assert any(state.mode == "quiet-marker" for state in read_run(path).states["r1"])
     recorder.close()
     recorder.flush_if_due()  # after close: nothing, no error
 
@@ -471,7 +474,7 @@ def test_segments_of_one_run_are_read_as_one_and_stale_ones_are_ignored(tmp_path
     _write_segment(second, mission, T0_NS, [0.9, 1.0], "second")
     run = read_run(path)
     assert run.segments == (str(path), str(second))
-    assert [state["mode"] for state in run.states["r1"]] == ["first"] * 3 + ["second"] * 2
+    assert [state.mode for state in run.states["r1"]] == ["first"] * 3 + ["second"] * 2
     assert run.t0_ns == T0_NS and not run.truncated
     assert run.trace().times_s[-1] == pytest.approx(1.0)
 
@@ -484,7 +487,7 @@ def test_a_continued_run_is_truncated_only_if_its_last_segment_was_cut(killed_ru
     _write_segment(segment_path(path, 1), mission, T0_NS, [6.0], "after")  # ...and went on
     run = read_run(path)
     assert len(run.segments) == 2 and not run.truncated
-    assert run.states["r1"][-1]["mode"] == "after"
+    assert run.states["r1"][-1].mode == "after"
 
 
 def test_gaps_in_a_robots_states_are_found_and_left_unknown_in_the_trace(tmp_path, mission):
@@ -504,3 +507,38 @@ def test_gaps_in_a_robots_states_are_found_and_left_unknown_in_the_trace(tmp_pat
     assert set(trace.unknown) == {"r1"}
     unknown_times = trace.times_s[trace.unknown["r1"]]
     assert unknown_times.tolist() == pytest.approx([1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 1.9])
+
+
+# Messages exactly as the untyped wire (before the msgspec structs) wrote them: optional
+# fields absent, feedback on a state carrying its own "v", every record's "robots".
+_OLD_STYLE = {
+    "/events": b'{"v":1,"t":0.5,"values":{"alarm":false}}',
+    "/plan": b'{"v":1,"t":0.5,"seq":3,"state":[0,2],"next":[1,2],"active":[{"prop":"psi1",'
+             b'"item":"psi1","robot":"r1","t_int":0.0,"a":0.0,"b":null,"h0":-1.0}]}',
+    "/robots/r1/state": b'{"v":1,"t":0.5,"x":0.25,"y":0.0,"theta":0.0,"mode":"ok","battery":null,'
+                        b'"feedback":[{"v":1,"t":0.5,"kind":"hazard","items":["psi1"],'
+                        b'"message":"r1 bumped","robots":["r1"]}]}',
+    "/feedback": b'{"v":1,"t":0.5,"kind":"deadline_missed","items":["psi1"],"robots":[],'
+                 b'"message":"late"}',
+}
+
+
+def test_a_log_written_before_the_typed_wire_reads_back(tmp_path, mission):
+    path = tmp_path / "old.mcap"
+    old_mission = json.loads(encode("mission", mission_payload(mission, (), T0_NS, 10.0)))
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        schema = writer.register_schema("eventstl.any", "jsonschema", b'{"type":"object"}')
+        for topic, data in [("/mission", json.dumps(old_mission).encode()), *_OLD_STYLE.items()]:
+            channel = writer.register_channel(topic, "json", schema)
+            writer.add_message(channel, T0_NS + 500_000_000, data, T0_NS + 500_000_000)
+        writer.finish()
+    run = read_run(path)
+    assert run.mission == mission and run.t0_ns == T0_NS
+    assert run.plans[0].active[0].b is None and run.plans[0].seq == 3
+    state = run.states["r1"][0]
+    assert (state.x, state.battery, state.session) == (0.25, None, None)
+    assert [record.message for record in state.feedback] == ["r1 bumped"]
+    assert [(record.kind, record.robots) for record in run.feedback] == [("deadline_missed", [])]
+    assert run.events[0].values == {"alarm": False}

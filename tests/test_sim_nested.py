@@ -24,7 +24,7 @@ def simulate(tmp_path: Path, mission: Path) -> tuple[int, dict, dict[str, np.nda
     code = main(["sim", str(mission), "--fast", "--out", str(out)])
     report = json.loads((out / "report.json").read_text())
     run = read_run(out / "run.mcap")
-    poses = {robot: np.array([[s["t"], s["x"], s["y"]] for s in states])
+    poses = {robot: np.array([[s.t, s.x, s.y] for s in states])
              for robot, states in run.states.items()}
     return code, report, poses
 

@@ -143,8 +143,8 @@ def test_the_shorthand_is_planned_driven_and_judged_like_the_pairs(tmp_path, cap
     assert short_report["items"] == written_report["items"]
     short_run, written_run = read_run(short_log), read_run(written_log)
     assert np.array_equal(short_run.trace().states, written_run.trace().states)
-    assert [plan["active"] for plan in short_run.plans] == [
-        plan["active"] for plan in written_run.plans
+    assert [plan.active for plan in short_run.plans] == [
+        plan.active for plan in written_run.plans
     ]
     # verify judges each log the same under either spelling of the mission
     for log in (short_log, written_log):

@@ -423,22 +423,22 @@ def test_full_stack_log_covers_the_mission_and_shows_the_alarm(physical_runs):
     out = physical_runs["out"] / "full"
     run = read_run(out / "run.mcap")
     for robot in ("r1", "r2"):
-        times = [state["t"] for state in run.states[robot]]
+        times = [state.t for state in run.states[robot]]
         assert min(times) <= 0.1 and max(times) >= 40.0, (robot, min(times), max(times))
         # From just after the first plan (the base plans from t = 0) to the end, the robots
         # are controlled: no safety stop (base_lost, no_pose, ...), no "waiting", no "stopped".
-        running = [state for state in run.states[robot] if 0.2 <= state["t"] <= 40.0]
-        odd = [(state["t"], state["mode"]) for state in running
-               if state["mode"] not in ("ok", "idle", "relaxed")]
+        running = [state for state in run.states[robot] if 0.2 <= state.t <= 40.0]
+        odd = [(state.t, state.mode) for state in running
+               if state.mode not in ("ok", "idle", "relaxed")]
         assert not odd, (robot, odd[:5])
-    alarm_on = [message["t"] for message in run.events if message["values"]["alarm"]]
+    alarm_on = [message.t for message in run.events if message.values["alarm"]]
     assert 17.0 <= min(alarm_on) <= 17.5, min(alarm_on)
-    assert all(not message["values"]["alarm"] for message in run.events
-               if message["t"] < 17.0)
+    assert all(not message.values["alarm"] for message in run.events
+               if message.t < 17.0)
     assert {path.name for path in (out / "logs").iterdir()} >= {
         "base.log", "world.log", "robot-r1.log", "robot-r2.log"}
     assert (out / "trajectory.png").stat().st_size > 10_000
-    assert not [record for record in run.feedback if record["kind"] == "robot_lost"]
+    assert not [record for record in run.feedback if record.kind == "robot_lost"]
     # The world's true poses are in the log, the run is judged on them, and the robots'
     # mocap estimates were within a few cm of them.
     assert run.has_truth
@@ -486,32 +486,32 @@ def test_an_event_set_from_the_cli_during_a_run_reaches_the_robot(tmp_path, wait
         plans = _Plans()
         with session:
             session.declare_subscriber(FleetKeys().plan, plans)
-            assert wait_until(lambda: any(plan["t"] >= 1.0 for plan in plans.copy()),
+            assert wait_until(lambda: any(plan.t >= 1.0 for plan in plans.copy()),
                               timeout_s=60), sim.stderr
             event = _eventstl("event", "set", "go", "--connect", endpoint)
             assert event.returncode == 0, event.stderr
             confirmed_t = float(re.search(r"mission time ([0-9.]+) s", event.stdout)[1])
-            assert wait_until(lambda: any(active["item"] == "answer"
+            assert wait_until(lambda: any(active.item == "answer"
                                           for plan in plans.copy()
-                                          for active in plan["active"]), timeout_s=10)
+                                          for active in plan.active), timeout_s=10)
         stdout, stderr = sim.communicate(timeout=RUN_TIMEOUT_S)
     finally:
         if sim.poll() is None:
             sim.send_signal(signal.SIGINT)
             sim.communicate(timeout=60)
     assert sim.returncode == 0, stderr
-    answering = [active for plan in plans.copy() for active in plan["active"]
-                 if active["item"] == "answer"]
-    assert all(active["robot"] == "r1" for active in answering)
-    assert min(active["t_int"] for active in answering) == pytest.approx(confirmed_t, abs=0.3)
-    before = [plan for plan in plans.copy() if plan["t"] < confirmed_t - 0.2]
-    assert before and all(plan["active"] == [] for plan in before)
+    answering = [active for plan in plans.copy() for active in plan.active
+                 if active.item == "answer"]
+    assert all(active.robot == "r1" for active in answering)
+    assert min(active.t_int for active in answering) == pytest.approx(confirmed_t, abs=0.3)
+    before = [plan for plan in plans.copy() if plan.t < confirmed_t - 0.2]
+    assert before and all(plan.active == [] for plan in before)
     report = json.loads((out / "report.json").read_text())
     assert report["satisfied"] and report["items"]["answer"]["vacuous"] is False
     run = read_run(out / "run.mcap")
-    still = [state for state in run.states["r1"] if state["t"] < confirmed_t - 0.2]
-    assert still and all(math.hypot(state["x"], state["y"]) < 0.01 for state in still)
-    assert min(math.hypot(state["x"] - 1.0, state["y"]) for state in run.states["r1"]) < 0.3
+    still = [state for state in run.states["r1"] if state.t < confirmed_t - 0.2]
+    assert still and all(math.hypot(state.x, state.y) < 0.01 for state in still)
+    assert min(math.hypot(state.x - 1.0, state.y) for state in run.states["r1"]) < 0.3
 
 
 def _children_of(pid: int) -> set[int]:

@@ -78,7 +78,7 @@ class Collected:
             return list(self._payloads)
 
     def kinds(self) -> list[str]:
-        return [payload["kind"] for payload in self.all()]
+        return [payload.kind for payload in self.all()]
 
 
 class RobotVoice:
@@ -140,7 +140,7 @@ def test_the_core_keeps_each_robots_latest_pose_and_refuses_strangers(compiled):
 
 
 def _active_items(plan: dict, robot: str) -> set[str]:
-    return {entry["item"] for entry in plan["active"] if entry["robot"] == robot}
+    return {entry.item for entry in plan.active if entry.robot == robot}
 
 
 def test_robot_items_are_those_whose_propositions_involve_the_robot(compiled):
@@ -151,9 +151,9 @@ def test_robot_items_are_those_whose_propositions_involve_the_robot(compiled):
 def test_base_serves_the_mission_with_its_t0(start_station, zenoh_client):
     station = start_station()
     payload = fetch_mission(zenoh_client(), KEYS)
-    assert payload["t0"] == station.t0_ns
-    assert payload["name"] == "station-test"
-    assert [robot["id"] for robot in payload["robots"]] == ["r1", "r2"]
+    assert payload.t0 == station.t0_ns
+    assert payload.name == "station-test"
+    assert [robot.id for robot in payload.robots] == ["r1", "r2"]
     assert robot_mission(payload, "r2").robot("r2").start == (1.0, -1.0, 1.57)
 
 
@@ -165,13 +165,13 @@ def test_an_event_changes_the_plan_and_the_events_broadcast(start_station, zenoh
     start_station()
     assert wait_until(lambda: len(plans.all()) >= 3)
     assert all("answer" not in _active_items(plan, "r1") for plan in plans.all())
-    before = plans.all()[-1]["seq"]
+    before = plans.all()[-1].seq
     put_json(client, KEYS.event("alarm"), "event", event_payload(True))
     assert wait_until(lambda: any("answer" in _active_items(plan, "r1")
                                   for plan in plans.all()))
     changed = next(plan for plan in plans.all() if "answer" in _active_items(plan, "r1"))
-    assert changed["seq"] > before
-    assert wait_until(lambda: any(payload["values"] == {"alarm": True}
+    assert changed.seq > before
+    assert wait_until(lambda: any(payload.values == {"alarm": True}
                                   for payload in events.all()))
 
 
@@ -179,7 +179,7 @@ def test_the_plan_is_repeated_as_a_heartbeat(start_station, zenoh_client, wait_u
     plans = Collected(zenoh_client(), KEYS.plan, "plan")
     start_station()
     assert wait_until(lambda: len(plans.all()) >= 4)
-    seqs = [plan["seq"] for plan in plans.all()]
+    seqs = [plan.seq for plan in plans.all()]
     assert len(seqs) > len(set(seqs)), "an unchanged plan must be sent again"
 
 
@@ -192,9 +192,9 @@ def test_a_lost_robot_is_named_with_its_items_and_its_return_noted(start_station
     assert wait_until(lambda: "r2" in station.alive_robots)
     token.undeclare()
     assert wait_until(lambda: "robot_lost" in feedback.kinds())
-    lost = next(record for record in feedback.all() if record["kind"] == "robot_lost")
-    assert lost["items"] == ["goal2", "apart"]
-    assert "r2" in lost["message"] and "goal2" in lost["message"]
+    lost = next(record for record in feedback.all() if record.kind == "robot_lost")
+    assert lost.items == ["goal2", "apart"]
+    assert "r2" in lost.message and "goal2" in lost.message
     assert "r2" not in station.alive_robots
     robot_session.liveliness().declare_token(KEYS.alive("robot", "r2"))
     assert wait_until(lambda: "robot_rejoined" in feedback.kinds())
@@ -212,10 +212,10 @@ def test_two_live_sessions_as_one_robot_are_refused_until_one_goes(start_station
     assert wait_until(lambda: plans.all() and "answer" in _active_items(plans.all()[-1], "r1"))
     token = second.liveliness().declare_token(KEYS.alive("robot", "r1", str(second.info.zid())))
     assert wait_until(lambda: "duplicate_robot" in feedback.kinds())
-    duplicate = next(record for record in feedback.all() if record["kind"] == "duplicate_robot")
-    assert str(first.info.zid()) in duplicate["message"]
-    assert str(second.info.zid()) in duplicate["message"]
-    assert duplicate["items"] == ["goal1", "answer", "apart"]
+    duplicate = next(record for record in feedback.all() if record.kind == "duplicate_robot")
+    assert str(first.info.zid()) in duplicate.message
+    assert str(second.info.zid()) in duplicate.message
+    assert duplicate.items == ["goal1", "answer", "apart"]
     heard = len(plans.all())
     assert wait_until(lambda: len(plans.all()) >= heard + 2)
     assert all(not _active_items(plan, "r1") for plan in plans.all()[heard:])  # held still
@@ -245,10 +245,10 @@ def test_a_gap_in_a_robots_states_is_reported_and_logged(zenoh_client, compiled,
         station.stop()
         thread.join(timeout=10)
         station.close()
-    gap = next(record for record in feedback.all() if record["kind"] == "state_gap")
-    assert "from t = 0.20 to 1.50 s" in gap["message"] and gap["items"][0] == "goal1"
-    assert [record["kind"] for record in read_run(tmp_path / "run.mcap").feedback
-            if record["kind"] == "state_gap"] == ["state_gap"]
+    gap = next(record for record in feedback.all() if record.kind == "state_gap")
+    assert "from t = 0.20 to 1.50 s" in gap.message and gap.items[0] == "goal1"
+    assert [record.kind for record in read_run(tmp_path / "run.mcap").feedback
+            if record.kind == "state_gap"] == ["state_gap"]
 
 
 def test_a_robot_counting_from_another_t0_is_held_until_back_in_step(start_station,
@@ -292,9 +292,9 @@ def test_a_robot_that_never_reports_is_missing(start_station, zenoh_client, wait
     finally:
         keep_going.set()
         reporter.join(timeout=5)
-    missing = [record for record in feedback.all() if record["kind"] == "robot_missing"]
-    assert [record["items"] for record in missing] == [["goal2", "apart"]]  # r2, once
-    assert "robot r2 is missing" in missing[0]["message"]
+    missing = [record for record in feedback.all() if record.kind == "robot_missing"]
+    assert [record.items for record in missing] == [["goal2", "apart"]]  # r2, once
+    assert "robot r2 is missing" in missing[0].message
     r2.state(station.mission_time(), 1, -1, 1.57)
     assert wait_until(lambda: "robot_rejoined" in feedback.kinds())
 
@@ -311,9 +311,9 @@ def test_a_robot_with_a_skewed_clock_is_reported_once(start_station, zenoh_clien
     assert wait_until(lambda: "clock_skew" in feedback.kinds())
     plans = Collected(client, KEYS.plan, "plan")
     assert wait_until(lambda: len(plans.all()) >= 2)  # time for a second report to show up
-    skews = [record for record in feedback.all() if record["kind"] == "clock_skew"]
+    skews = [record for record in feedback.all() if record.kind == "clock_skew"]
     assert len(skews) == 1
-    assert "r1" in skews[0]["message"] and "behind" in skews[0]["message"]
+    assert "r1" in skews[0].message and "behind" in skews[0].message
 
 
 def test_malformed_payloads_on_every_key_are_dropped_counted_and_reported(
@@ -340,8 +340,8 @@ def test_malformed_payloads_on_every_key_are_dropped_counted_and_reported(
     assert counts[KEYS.event("alarm")].count == 3
     assert "no event 'flood'" in counts[KEYS.event("flood")].last_reason
     assert "'r9' is not in mission" in counts[KEYS.robot_state("r9")].last_reason
-    assert wait_until(lambda: {key for record in feedback.all() if record["kind"] == "bad_payload"
-                               for key in heard if key in record["message"]} == set(heard),
+    assert wait_until(lambda: {key for record in feedback.all() if record.kind == "bad_payload"
+                               for key in heard if key in record.message} == set(heard),
                       timeout_s=30.0)
     put_json(client, KEYS.event("alarm"), "event", event_payload(True))
     assert wait_until(lambda: any("answer" in _active_items(plan, "r1") for plan in plans.all()))
@@ -373,9 +373,9 @@ def test_a_flood_on_distinct_keys_keeps_the_bookkeeping_bounded_and_the_plan_goi
     assert len(station.drops.snapshot()) <= DROP_KEYS_KEPT + 1
     assert OTHER_KEYS in station.drops.snapshot()
     assert len(station._pending) <= PENDING_NOTES
-    reports = [record for record in feedback.all() if record["kind"] == "bad_payload"]
+    reports = [record for record in feedback.all() if record.kind == "bad_payload"]
     assert 1 <= len(reports) <= 2, reports  # one per report period, naming a few keys
-    assert "more key(s)" in reports[0]["message"]
+    assert "more key(s)" in reports[0].message
 
 
 def test_the_estop_is_persisted_and_a_new_base_station_comes_back_latched(
@@ -392,7 +392,7 @@ def test_the_estop_is_persisted_and_a_new_base_station_comes_back_latched(
     before = len(estops.all())
     start_station(fleet_state=fleet_state)
     assert wait_until(lambda: len(estops.all()) > before)
-    assert estops.all()[-1]["stop"] is True  # broadcast by the new base station, unasked
+    assert estops.all()[-1].stop is True  # broadcast by the new base station, unasked
     put_json(client, KEYS.estop, "estop", estop_payload(False))
     assert wait_until(lambda: fleet_state.estop_latched() == (False, None))
 
@@ -406,9 +406,9 @@ def test_the_estop_latch_is_broadcast_on_change_and_every_second_with_who_and_wh
     assert broadcasts.all()[0] == {"v": 1, "stop": False, "seq": 0, "since": None, "by": None}
     sent_ns = time.time_ns()
     put_json(client, KEYS.estop, "estop", estop_payload(True, by="alice"))
-    assert wait_until(lambda: broadcasts.all()[-1]["stop"])
+    assert wait_until(lambda: broadcasts.all()[-1].stop)
     latched = broadcasts.all()[-1]
-    assert latched["seq"] == 1 and latched["by"] == "alice" and latched["since"] >= sent_ns
+    assert latched.seq == 1 and latched.by == "alice" and latched.since >= sent_ns
     put_json(client, KEYS.estop, "estop", estop_payload(True, by="bob"))  # changes nothing
     heard = len(broadcasts.all())
     assert wait_until(lambda: len(broadcasts.all()) >= heard + 2)  # the 1 Hz heartbeat
@@ -418,10 +418,10 @@ def test_the_estop_latch_is_broadcast_on_change_and_every_second_with_who_and_wh
     joined_broadcasts = Collected(robot, KEYS.estop_state, "estop_state")
     robot.liveliness().declare_token(KEYS.alive("robot", "r1", str(robot.info.zid())))
     assert wait_until(lambda: joined_broadcasts.all())
-    assert joined_broadcasts.all()[0]["stop"] is True
+    assert joined_broadcasts.all()[0].stop is True
     put_json(client, KEYS.estop, "estop", estop_payload(False, by="bob"))
-    assert wait_until(lambda: not broadcasts.all()[-1]["stop"])
-    assert broadcasts.all()[-1]["seq"] == 2 and broadcasts.all()[-1]["by"] == "bob"
+    assert wait_until(lambda: not broadcasts.all()[-1].stop)
+    assert broadcasts.all()[-1].seq == 2 and broadcasts.all()[-1].by == "bob"
 
 
 def test_states_and_feedback_from_a_session_not_the_robots_live_one_are_dropped(
@@ -449,9 +449,9 @@ def test_states_and_feedback_from_a_session_not_the_robots_live_one_are_dropped(
         r1.state(station.mission_time(), 0.5, 0.0)
         r1.feedback(station.mission_time(), FeedbackKind.HAZARD, ["goal1"], "r1 bumped")
         assert wait_until(lambda: station.drops.total >= 9)
-        assert wait_until(lambda: any(KEYS.robot_state("r1") in record["message"]
+        assert wait_until(lambda: any(KEYS.robot_state("r1") in record.message
                                       for record in feedback.all()
-                                      if record["kind"] == "bad_payload"), timeout_s=30.0)
+                                      if record.kind == "bad_payload"), timeout_s=30.0)
         drops = station.drops.snapshot()
         assert drops[KEYS.robot_state("r1")].count == 6
         assert drops[KEYS.robot_feedback("r1")].count == 3
@@ -461,8 +461,8 @@ def test_states_and_feedback_from_a_session_not_the_robots_live_one_are_dropped(
         thread.join(timeout=10)
         station.close()
     run = read_run(tmp_path / "run.mcap")
-    assert [state["x"] for state in run.states["r1"]] == [0.5]
-    assert [record["message"] for record in run.feedback if record["kind"] == "hazard"] == [
+    assert [state.x for state in run.states["r1"]] == [0.5]
+    assert [record.message for record in run.feedback if record.kind == "hazard"] == [
         "r1 bumped"]
 
 
@@ -484,7 +484,7 @@ def test_a_base_station_continues_a_run_from_its_journal(start_station, zenoh_cl
     plans = Collected(client, KEYS.plan, "plan")
     second = start_station(fleet_state=fleet_state, core=core)
     assert second.continued and second.t0_ns == first.t0_ns
-    assert fetch_mission(client, KEYS)["t0"] == first.t0_ns
+    assert fetch_mission(client, KEYS).t0 == first.t0_ns
     assert wait_until(lambda: any("answer" in _active_items(plan, "r1") for plan in plans.all()))
     second.end_run()
     assert fleet_state.open_run(digest) == (None, None)
@@ -497,10 +497,10 @@ def test_mission_time_starts_after_the_start_delay(start_station, zenoh_client, 
     # a second later, on a loaded machine.
     station = start_station(start_delay_s=2.5)
     payload = fetch_mission(client, KEYS)
-    assert payload["t0"] == station.t0_ns
+    assert payload.t0 == station.t0_ns
     assert station.mission_time() < 0.0 and plans.all() == []
     assert wait_until(lambda: plans.all())
-    assert all(plan["t"] >= 0.0 for plan in plans.all())
+    assert all(plan.t >= 0.0 for plan in plans.all())
 
 
 def test_the_run_ends_after_its_duration(zenoh_client, compiled):
@@ -536,11 +536,11 @@ def test_record_writes_a_run_log_that_read_run_reads(zenoh_client, compiled, tmp
         station.close()
     run = read_run(path)
     assert run.mission.name == "station-test" and run.t0_ns == station.t0_ns
-    assert run.plans and run.events[-1]["values"] == {"alarm": True}
+    assert run.plans and run.events[-1].values == {"alarm": True}
     assert len(run.states["r1"]) == 5 and len(run.states["r2"]) == 5
-    assert [record["message"] for record in run.feedback] == ["r1 bumped"]
+    assert [record.message for record in run.feedback] == ["r1 bumped"]
     assert run.trace().states.shape[1] == 6
-    assert {state["session"] for state in run.states["r1"]} == {r1.session_id}
+    assert {state.session for state in run.states["r1"]} == {r1.session_id}
 
 
 # --- the command ----------------------------------------------------------------------------------
@@ -588,7 +588,7 @@ def test_base_command_with_a_zenoh_config_records_and_exits_0_on_sigterm(tmp_pat
             payload = fetch_mission(client, KEYS)
             events = Collected(client, KEYS.events, "events")
             put_json(client, KEYS.event("alarm"), "event", event_payload(True))
-            assert wait_until(lambda: any(message["values"]["alarm"] for message in events.all()))
+            assert wait_until(lambda: any(message.values["alarm"] for message in events.all()))
         base.send_signal(signal.SIGTERM)
         _, stderr = base.communicate(timeout=30)
     finally:
@@ -598,6 +598,6 @@ def test_base_command_with_a_zenoh_config_records_and_exits_0_on_sigterm(tmp_pat
     assert base.returncode == 0, stderr
     assert "automata:" in stderr and "a-priori feedback" in stderr
     run = read_run(record)
-    assert run.t0_ns == payload["t0"]
-    assert run.events[-1]["values"] == {"alarm": True}
-    assert run.plans[-1]["seq"] >= 1
+    assert run.t0_ns == payload.t0
+    assert run.events[-1].values == {"alarm": True}
+    assert run.plans[-1].seq >= 1

@@ -18,12 +18,12 @@ def record_believed_run(path) -> None:
         for topic, payload, log_time_ns in run_messages():
             recorder.write(topic, payload, log_time_ns)
             if topic == robot_state_topic("r2"):
-                x, y = _along(R2_STAYS, payload["t"])
-                recorder.write(truth_topic("r2"), truth_payload(payload["t"], x, y, 0.0),
+                x, y = _along(R2_STAYS, payload.t)
+                recorder.write(truth_topic("r2"), truth_payload(payload.t, x, y, 0.0),
                                log_time_ns)
             elif topic == robot_state_topic("r1"):
                 recorder.write(truth_topic("r1"), truth_payload(
-                    payload["t"], payload["x"], payload["y"], payload["theta"]), log_time_ns)
+                    payload.t, payload.x, payload.y, payload.theta), log_time_ns)
 
 
 def test_verify_judges_the_truth_and_reports_the_estimation_error(tmp_path, monkeypatch,

@@ -176,7 +176,7 @@ def test_query_mission_returns_the_served_payload_with_its_t0(zenoh_router, zeno
     _serve(zenoh_router.session, encode("mission", mission_payload(MISSION, (), t0_ns, 20.0)))
     payload = query_mission(zenoh_client(), MISSION_KEYS)
     assert payload is not None
-    assert payload["t0"] == t0_ns and payload["source"] == MISSION.source_text
+    assert payload.t0 == t0_ns and payload.source == MISSION.source_text
 
 
 def test_query_mission_without_a_base_station_is_none(zenoh_client):
@@ -237,4 +237,4 @@ def test_fetch_mission_gets_a_mission_served_after_it_started_asking(zenoh_route
     time.sleep(0.3)
     _serve(zenoh_router.session, encode("mission", mission_payload(MISSION, (), 7, 20.0)))
     fetcher.join(timeout=30)
-    assert [answer["t0"] for answer in answers] == [7]
+    assert [answer.t0 for answer in answers] == [7]

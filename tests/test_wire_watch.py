@@ -46,9 +46,9 @@ def test_the_fleet_watch_names_the_robot_of_a_state_and_counts_bad_payloads(
         tool, KEYS, drops,
         robot_token=lambda node, alive: seen["robot"].append((node, alive)),
         base_token=lambda node, alive: seen["base"].append((node, alive)),
-        state=lambda robot, payload: seen["state"].append((robot, payload["x"])),
+        state=lambda robot, payload: seen["state"].append((robot, payload.x)),
         plan=lambda payload: None,
-        events=lambda payload: seen["events"].append(payload["values"]),
+        events=lambda payload: seen["events"].append(payload.values),
     )
     token = fleet.liveliness().declare_token(KEYS.alive(ROLE_BASE, "b1"))
     assert wait_until(lambda: ("b1", True) in seen["base"])

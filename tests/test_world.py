@@ -109,28 +109,28 @@ def test_world_serves_each_robot_at_its_start_pose_with_mission_time(world):
     assert sorted(ports) == ["r1", "r2"]
     assert all(Path(port).exists() for port in ports.values())
     r1, r2 = poses.get("r1"), poses.get("r2")
-    assert (r1["x"], r1["y"], r1["theta"]) == pytest.approx((0.5, -0.25, 0.0))
-    assert (r2["x"], r2["y"], r2["theta"]) == pytest.approx((2.0, 1.0, 1.5))
-    assert r1["v"] == 1 and 0.0 < r1["t"] < 60.0
+    assert (r1.x, r1.y, r1.theta) == pytest.approx((0.5, -0.25, 0.0))
+    assert (r2.x, r2.y, r2.theta) == pytest.approx((2.0, 1.0, 1.5))
+    assert r1.v == 1 and 0.0 < r1.t < 60.0
 
 
 def test_driving_a_pty_moves_that_robots_mocap_pose(world, wait_until):
     _, ports, poses = world
     with Create2Driver(ports["r1"]) as robot:
         robot.drive_wheels(200, 200)  # straight ahead along +x at 0.2 m/s
-        assert wait_until(lambda: poses.get("r1")["x"] > 0.6, timeout_s=10)
+        assert wait_until(lambda: poses.get("r1").x > 0.6, timeout_s=10)
         robot.drive_wheels(100, -100)  # right wheel forward: turn counter-clockwise on the spot
-        assert wait_until(lambda: poses.get("r1")["theta"] > 0.3, timeout_s=10)
+        assert wait_until(lambda: poses.get("r1").theta > 0.3, timeout_s=10)
         robot.stop()
         time.sleep(0.2)
         stopped = poses.get("r1")
         time.sleep(0.3)
-        assert poses.get("r1")["x"] == pytest.approx(stopped["x"], abs=1e-9)
+        assert poses.get("r1").x == pytest.approx(stopped.x, abs=1e-9)
     r1 = poses.get("r1")
-    assert r1["y"] == pytest.approx(-0.25, abs=0.05)  # the turn was on the spot
-    assert r1["x"] == pytest.approx(stopped["x"], abs=1e-9)
+    assert r1.y == pytest.approx(-0.25, abs=0.05)  # the turn was on the spot
+    assert r1.x == pytest.approx(stopped.x, abs=1e-9)
     r2 = poses.get("r2")
-    assert (r2["x"], r2["y"], r2["theta"]) == pytest.approx((2.0, 1.0, 1.5))
+    assert (r2.x, r2.y, r2.theta) == pytest.approx((2.0, 1.0, 1.5))
 
 
 def test_sigterm_ends_the_world_cleanly(world, zenoh_router, wait_until):
@@ -171,12 +171,12 @@ def test_drive_moves_the_robot_by_the_commanded_arc(world, wait_until):
     start = poses.get("r1")
     with Create2Driver(ports["r1"]) as robot:
         robot.drive_wheels(300, 200)
-        assert wait_until(lambda: math.hypot(poses.get("r1")["x"] - start["x"],
-                                             poses.get("r1")["y"] - start["y"]) > 0.3,
+        assert wait_until(lambda: math.hypot(poses.get("r1").x - start.x,
+                                             poses.get("r1").y - start.y) > 0.3,
                           timeout_s=10)
         robot.stop()
     end = poses.get("r1")
-    assert end["y"] > start["y"] and end["theta"] > start["theta"]
+    assert end.y > start.y and end.theta > start.theta
 
 
 def test_a_world_profile_slows_the_wheels_and_delays_the_mocap(zenoh_router, tmp_path,
@@ -196,15 +196,15 @@ def test_a_world_profile_slows_the_wheels_and_delays_the_mocap(zenoh_router, tmp
                           timeout_s=30)
         assert process.poll() is None, process.communicate()[1]
         received_t = (time.time_ns() - t0_ns) / 1e9
-        assert poses.get("r1")["t"] <= received_t - 0.4
+        assert poses.get("r1").t <= received_t - 0.4
         with Create2Driver(read_ports_file(ports_file)["r1"]) as robot:
             robot.drive_wheels(200, 200)
-            assert wait_until(lambda: poses.get("r1")["x"] > 0.55, timeout_s=10)
+            assert wait_until(lambda: poses.get("r1").x > 0.55, timeout_s=10)
             first = poses.get("r1")
-            assert wait_until(lambda: poses.get("r1")["t"] > first["t"] + 1.0, timeout_s=10)
+            assert wait_until(lambda: poses.get("r1").t > first.t + 1.0, timeout_s=10)
             second = poses.get("r1")
             robot.stop()
-        speed = (second["x"] - first["x"]) / (second["t"] - first["t"])
+        speed = (second.x - first.x) / (second.t - first.t)
         assert speed == pytest.approx(0.1, abs=0.01)  # 0.2 m/s commanded, half on the ground
     finally:
         if process.poll() is None:
