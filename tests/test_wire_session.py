@@ -6,6 +6,7 @@ import json
 import threading
 import time
 
+import msgspec
 import pytest
 
 from eventstl.spec.errors import MissionError
@@ -160,7 +161,8 @@ def test_peer_sessions_talk_through_the_router(zenoh_router, wait_until):
 
 def test_put_json_refuses_a_malformed_payload(zenoh_client):
     with pytest.raises(BadPayload):
-        put_json(zenoh_client(), FleetKeys().estop, "estop", {"v": 1, "stop": "yes"})
+        put_json(zenoh_client(), FleetKeys().estop, "estop",
+                 msgspec.structs.replace(estop_payload(True), stop="yes"))
 
 
 # --- asking the base station for its mission -------------------------------------------------

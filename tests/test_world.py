@@ -7,7 +7,6 @@ Create 2 adapter (pycreate2 underneath), and their poses are read back from `moc
 
 from __future__ import annotations
 
-import json
 import math
 import signal
 import subprocess
@@ -24,7 +23,7 @@ from eventstl.sim.world import ROLE_WORLD, WORLD_ID, read_ports_file
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
-from eventstl.wire.messages import encode, mission_payload
+from eventstl.wire.messages import MocapPayload, decode, encode, mission_payload
 
 FLEET = "worldtest"
 KEYS = FleetKeys(FLEET)
@@ -51,16 +50,16 @@ class _Poses:
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self.latest: dict[str, dict] = {}
+        self.latest: dict[str, MocapPayload] = {}
         self.count = 0
 
     def __call__(self, sample) -> None:
         robot = KEYS.chunk_after(str(sample.key_expr), "mocap")
         with self.lock:
-            self.latest[robot] = json.loads(sample.payload.to_bytes())
+            self.latest[robot] = decode("mocap", sample.payload.to_bytes())
             self.count += 1
 
-    def get(self, robot: str) -> dict | None:
+    def get(self, robot: str) -> MocapPayload | None:
         with self.lock:
             return self.latest.get(robot)
 

@@ -145,13 +145,13 @@ def test_a_long_mocap_outage_holds_the_robot_with_feedback(tmp_path) -> None:
         rate_hz=50.0, dropout_probability=0.5, dropout_burst_frames=100.0))
     report, truth = run(tmp_path, blind, "blind")
     records = report["feedback"]
-    stops = [record for record in records if record.kind == "no_pose"]
-    backs = [record.t for record in records if record.kind == "pose_back"]
+    stops = [record for record in records if record["kind"] == "no_pose"]
+    backs = [record["t"] for record in records if record["kind"] == "pose_back"]
     assert stops and backs
     # The robot that reported the stop stands still until its poses are back.
-    start_s = stops[0].t
+    start_s = stops[0]["t"]
     end_s = min(t for t in backs if t > start_s)
-    robot = 0 if stops[0].message.startswith("r1 ") else 1
+    robot = 0 if stops[0]["message"].startswith("r1 ") else 1
     held = truth[int(round(start_s * 10)) + 1:int(round(end_s * 10)), 3 * robot:3 * robot + 3]
     assert len(held) > 0 and np.ptp(held, axis=0).max() < 1e-9
 
