@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 import zenoh
@@ -595,7 +596,8 @@ def test_robot_command_drives_and_on_sigterm_stops_leaves_passive_and_goes(
 
 def test_robot_mission_refuses_a_malformed_source():
     with pytest.raises(MissionError):
-        robot_mission({"source": "name: [", "source_path": "x.yaml"}, "r1")
+        robot_mission(msgspec.structs.replace(mission_payload(MISSION, (), 0, 10.0),
+                                              source="name: ["), "r1")
 
 
 def test_robot_command_waits_for_a_router_then_a_base_and_exits_0_on_sigint(free_port,

@@ -186,7 +186,7 @@ def test_an_estop_no_base_station_confirms_is_sent_and_exits_1(zenoh_router, cap
     zenoh_router.session.declare_subscriber(KEYS.estop, received)
     assert _run("estop", "--connect", zenoh_router.endpoint, "--fleet", FLEET,
                 "--timeout", "0.5") == 1
-    assert [payload.stop for _, payload in received.copy()] == [True]
+    assert [payload["stop"] for _, payload in received.copy()] == [True]
     assert "no base station confirmed it within 0.5 s" in capsys.readouterr().err
 
 

@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from eventstl.base_station.core import BaseStationCore, compile_mission
@@ -37,6 +38,7 @@ from eventstl.wire.messages import (
     OTHER_KEYS,
     DropCounter,
     estop_payload,
+    estop_state_payload,
     event_payload,
     feedback_payload,
     robot_state_payload,
@@ -98,7 +100,8 @@ class RobotVoice:
 
     def feedback(self, t_s: float, kind: FeedbackKind, items: list[str], message: str) -> None:
         put_json(self.session, KEYS.robot_feedback(self.robot), "feedback",
-                 {**feedback_payload(t_s, kind, items, message), "session": self.session_id})
+                 msgspec.structs.replace(feedback_payload(t_s, kind, items, message),
+                                         session=self.session_id))
 
 
 def joined(station: BaseStation, wait_until, *voices: RobotVoice) -> None:
@@ -403,7 +406,7 @@ def test_the_estop_latch_is_broadcast_on_change_and_every_second_with_who_and_wh
     broadcasts = Collected(client, KEYS.estop_state, "estop_state")
     start_station()
     assert wait_until(lambda: broadcasts.all())
-    assert broadcasts.all()[0] == {"v": 1, "stop": False, "seq": 0, "since": None, "by": None}
+    assert broadcasts.all()[0] == estop_state_payload(False, 0, None, None)
     sent_ns = time.time_ns()
     put_json(client, KEYS.estop, "estop", estop_payload(True, by="alice"))
     assert wait_until(lambda: broadcasts.all()[-1].stop)
