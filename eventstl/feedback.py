@@ -91,16 +91,6 @@ class FeedbackRecord:
     robots: tuple[str, ...] = ()
     events: tuple[str, ...] = ()
 
-    def to_dict(self) -> dict[str, object]:
-        """The record as JSON data (the wire payload without its version; `events` only when
-        some are named)."""
-        record: dict[str, object] = {"t": float(self.t), "kind": self.kind.value,
-                                     "items": list(self.items), "robots": list(self.robots),
-                                     "message": self.message}
-        if self.events:
-            record["events"] = list(self.events)
-        return record
-
 
 class Severity(str, Enum):
     """How much an a-priori finding matters: a warning fails `check --strict`."""

@@ -38,4 +38,5 @@ def test_a_run_time_record_becomes_a_valid_wire_payload_naming_events_only_when_
         "v": 1, "t": 2.5, "kind": "event_risk", "items": ["goal"], "events": ["alarm"],
         "message": "if alarm ..."}
     plain = FeedbackRecord(1.0, FeedbackKind.DEADLOCK, ("go",), "stuck", robots=("r1", "r2"))
-    assert set(plain.to_dict()) == {"t", "kind", "items", "robots", "message"}
+    assert set(json.loads(encode("feedback", feedback_from_record(plain)))) == {
+        "v", "t", "kind", "items", "robots", "message"}

@@ -268,7 +268,7 @@ def test_conflicting_goals_give_the_least_violating_command_and_feedback():
     unreachable = [r for r in result.feedback if r.kind == FeedbackKind.DEADLINE_UNREACHABLE]
     assert sorted(r.items[0] for r in unreachable) == ["east", "west"]
     for record in result.feedback:
-        assert set(record.to_dict()) == {"t", "kind", "items", "robots", "message"}
+        assert record.events == ()
         assert record.robots == ("r1",) and record.t == 0.5
     # Reported once, not every tick, while nothing changes.
     assert controller.step(0.6, x, plan).feedback == []

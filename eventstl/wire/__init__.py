@@ -19,6 +19,7 @@ from eventstl.wire.keys import (
 from eventstl.wire.messages import (
     KINDS,
     SCHEMAS,
+    TYPES,
     WIRE_VERSION,
     BadPayload,
     DropCounter,
@@ -54,6 +55,7 @@ __all__ = [
     "ROLE_BASE",
     "ROLE_ROBOT",
     "SCHEMAS",
+    "TYPES",
     "WIRE_VERSION",
     "BadPayload",
     "DropCounter",
