@@ -41,7 +41,7 @@ MAX_COMPONENTS = 10_000
 TimeS = Annotated[float, msgspec.Meta(description="mission time, s since t0")]
 EndS = Annotated[float | None,
                  msgspec.Meta(description="s after t_int; null means no end (inf)")]
-MetreS = Annotated[float, msgspec.Meta(description="m")]
+Metres = Annotated[float, msgspec.Meta(description="m")]
 Rad = Annotated[float, msgspec.Meta(description="rad")]
 Session = Annotated[str | None, msgspec.Meta(
     description="the sending agent's Zenoh session id (zid), as its liveliness token "
@@ -121,8 +121,8 @@ class RobotStatePayload(_Payload):
     """One robot's pose and health at its control rate."""
 
     t: TimeS
-    x: MetreS
-    y: MetreS
+    x: Metres
+    y: Metres
     theta: Rad
     mode: str
     battery: Annotated[float, msgspec.Meta(
@@ -133,8 +133,8 @@ class RobotStatePayload(_Payload):
 
 class _TimedPose(_Payload):
     t: TimeS
-    x: MetreS
-    y: MetreS
+    x: Metres
+    y: Metres
     theta: Rad
 
 
@@ -150,8 +150,8 @@ class SetPosePayload(_Payload):
     """An operator's measured pose of one robot (key robot/{id}/pose); an agent on odometry
     continues from it, and one whose pose was unknown may drive again."""
 
-    x: MetreS
-    y: MetreS
+    x: Metres
+    y: Metres
     theta: Rad
 
 
@@ -236,8 +236,8 @@ KINDS: tuple[str, ...] = tuple(TYPES)
 def _schema(kind: str, payload_type: type[msgspec.Struct]) -> dict[str, Any]:
     """The kind's JSON Schema as msgspec writes it, with the struct at the root (MCAP and
     Foxglove read a root object schema) and the nested structs under $defs."""
-    (root,), components = msgspec.json.schema_components([payload_type],
-                                                         ref_template="#/$defs/{name}")
+    _, components = msgspec.json.schema_components([payload_type],
+                                                   ref_template="#/$defs/{name}")
     schema = {"$schema": JSON_SCHEMA_DIALECT,
               **components.pop(payload_type.__name__), "title": f"eventstl.{kind}"}
     if components:
@@ -266,10 +266,14 @@ _MISSING = re.compile(r"^Object missing required field `(?P<name>[^`]*)`$")
 
 
 _PATH_PART = re.compile(r"\.(\w+)|\[(\d+)\]")
+_NOT_FOUND = object()
 
 
 def _value_at(data: bytes | str, path: str) -> Any:
-    """The JSON value at `path` (`active[1].t_int`) of `data`; _NOT_FOUND if there is none."""
+    """The JSON value at `path` (`active[1].t_int`) of `data`; _NOT_FOUND if there is none
+    (or msgspec did not name the key: `values[...]`)."""
+    if "[...]" in path:
+        return _NOT_FOUND
     try:
         value = msgspec.json.decode(data)
         for name, index in _PATH_PART.findall(f".{path}"):
@@ -277,9 +281,6 @@ def _value_at(data: bytes | str, path: str) -> Any:
     except (msgspec.DecodeError, RecursionError, KeyError, IndexError, TypeError):
         return _NOT_FOUND
     return value
-
-
-_NOT_FOUND = object()
 
 
 def _reason(error: msgspec.ValidationError, data: bytes | str) -> str:
