@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import pytest
 import zenoh
 from conftest import free_tcp_port
@@ -30,6 +31,7 @@ from eventstl.sim.stack import Stack
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
     DropCounter,
+    decode,
     estop_payload,
     estop_state_payload,
     event_payload,
@@ -108,7 +110,7 @@ class Observer:
         return None if events is None else events.values["go"]
 
     def mission_replies(self) -> list[dict[str, Any]]:
-        return [json.loads(reply.ok.payload.to_bytes())
+        return [decode("mission", reply.ok.payload.to_bytes())
                 for reply in self.session.get(KEYS.mission, timeout=2.0) if reply.ok is not None]
 
     def base_tokens(self) -> set[str]:
@@ -250,8 +252,8 @@ def test_no_certificate_a_foreign_ca_and_plain_tcp_cannot_connect(fleet, tmp_pat
 def test_robot_r2_cannot_set_events_forge_plans_or_states_or_serve_the_mission(fleet):
     attacker = fleet.attacker()
     fleet.wait_for(lambda: fleet.observer.latest(fleet.observer.plans), "a plan heard")
-    plan = dict(fleet.observer.latest(fleet.observer.plans), seq=FORGED_SEQ)
-    state = dict(fleet.observer.latest(fleet.observer.states), x=FORGED_X_M)
+    plan = msgspec.structs.replace(fleet.observer.latest(fleet.observer.plans), seq=FORGED_SEQ)
+    state = msgspec.structs.replace(fleet.observer.latest(fleet.observer.states), x=FORGED_X_M)
     queryable = attacker.declare_queryable(
         KEYS.mission, lambda query: query.reply(KEYS.mission, json.dumps({"name": "evil"})))
     token = attacker.liveliness().declare_token(KEYS.alive(ROLE_BASE, "evil"))
