@@ -42,6 +42,7 @@ from eventstl.spec.ast import ScheduledEvent
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.wire.keys import FleetKeys
+from eventstl.wire.messages import PlanPayload, decode
 from eventstl.wire.session import ZenohUnavailable, open_session, session_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -452,13 +453,13 @@ class _Plans:
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self.plans: list[dict] = []
+        self.plans: list[PlanPayload] = []
 
     def __call__(self, sample: zenoh.Sample) -> None:
         with self.lock:
-            self.plans.append(json.loads(sample.payload.to_bytes()))
+            self.plans.append(decode("plan", sample.payload.to_bytes()))
 
-    def copy(self) -> list[dict]:
+    def copy(self) -> list[PlanPayload]:
         with self.lock:
             return list(self.plans)
 
