@@ -450,14 +450,17 @@ def test_full_stack_log_covers_the_mission_and_shows_the_alarm(physical_runs):
     out = physical_runs["out"] / "full"
     run = read_run(out / "run.mcap")
     # The robots report from t = 0, or, on a machine too loaded to start three processes in
-    # the 8 s before t = 0, from when the launcher saw them up (it warns and reports when).
-    first_t_s = max(physical_runs["full_report"]["robots_ready_t_s"], 0.0) + 0.1
+    # the 8 s before t = 0, from when the launcher saw them up (it warns and reports when);
+    # then they wait for their first plan (the base plans at 10 Hz) before they are controlled.
+    ready_t_s = physical_runs["full_report"]["robots_ready_t_s"]
+    first_t_s = max(ready_t_s, 0.0) + 0.1
+    controlled_t_s = 0.2 if ready_t_s <= 0.0 else ready_t_s + 0.5
     for robot in ("r1", "r2"):
         times = [state.t for state in run.states[robot]]
         assert min(times) <= first_t_s and max(times) >= 40.0, (robot, min(times), max(times))
         # From just after the first plan (the base plans from t = 0) to the end, the robots
         # are controlled: no safety stop (base_lost, no_pose, ...), no "waiting", no "stopped".
-        running = [state for state in run.states[robot] if 0.2 <= state.t <= 40.0]
+        running = [state for state in run.states[robot] if controlled_t_s <= state.t <= 40.0]
         odd = [(state.t, state.mode) for state in running
                if state.mode not in ("ok", "idle", "relaxed")]
         assert not odd, (robot, odd[:5])
