@@ -16,7 +16,10 @@ import time
 import pytest
 
 from eventstl.cli import main
+from eventstl.drivers import oi
 from eventstl.drivers.create2 import (
+    STREAM_FRAME_BYTES,
+    STREAM_PACKETS,
     BrcLine,
     BrcUnavailable,
     Create2Driver,
@@ -26,7 +29,7 @@ from eventstl.drivers.create2 import (
     RobotTripped,
 )
 from eventstl.drivers.fake_create import FakeCreate2
-from eventstl.drivers.oi import OIMode, Opcode
+from eventstl.drivers.oi import OIMode, Opcode, Packet
 from eventstl.drivers.sim_create2 import RESET_BANNER
 from eventstl.geometry import CREATE2_WHEELBASE_M, wheel_speeds_mm_s, wrap_angle
 
@@ -305,6 +308,58 @@ def test_a_disconnect_is_reported_and_reconnect_keeps_the_pose(tmp_path):
         again = drive_for(create, fake, 0.4, 0.2, 0.0)
         assert again.x_m > moved.x_m + 0.05
         assert_odometry_matches(again, fake)
+
+
+def test_frames_lost_in_a_row_at_full_speed_lose_no_motion(fake, driver):
+    """A loop that reads late (a loaded computer) finds frames before and after a run of lost
+    ones in one read: the step across the gap is real encoder motion, as long as the wheels
+    could roll it since the last accepted frame; forward and backward (the encoders wrap
+    below 0)."""
+    driver.read_state()
+    for right_mm_s, left_mm_s in ((500, 500), (-500, -500), (500, -500), (-500, 480)):
+        driver.drive_wheels(right_mm_s, left_mm_s)
+        for _ in range(3):
+            driver.read_state()
+            fake.drop_output_bytes(8 * STREAM_FRAME_BYTES, after=3 * STREAM_FRAME_BYTES)
+            time.sleep(0.4)  # the loop is late: 3 frames, 8 lost, then more, in one read
+            driver.read_state()
+    driver.stop()
+    state = settle(driver, fake)
+    assert driver.stats.odometry_rejects == 0
+    assert_odometry_matches(state, fake)
+
+
+def forged_frame(state, left_counts: int, right_counts: int) -> bytes:
+    """A stream frame with a valid checksum that claims these encoder counts (a damaged frame
+    whose checksum still adds up), everything else as in `state`."""
+    values = dict.fromkeys(STREAM_PACKETS, 0)
+    values[Packet.OI_MODE] = int(state.oi_mode)
+    values[Packet.BATTERY_CHARGE_MAH] = state.charge_mah
+    values[Packet.BATTERY_CAPACITY_MAH] = state.capacity_mah
+    values[Packet.LEFT_ENCODER_COUNTS] = left_counts % 65536
+    values[Packet.RIGHT_ENCODER_COUNTS] = right_counts % 65536
+    return oi.encode_stream_frame(STREAM_PACKETS, values)
+
+
+def test_a_damaged_frame_that_passes_the_checksum_is_still_rejected(fake, driver):
+    driver.drive_wheels(500, 500)
+    forged = 0
+    # 0.45 to 1.3 m: more than the wheels roll while the loop sleeps (a jump they could roll
+    # in that time cannot be told from motion by any bound)
+    for jump in (1000, -1000, 2000, -3000):
+        for late in (False, True):
+            state = driver.read_state()
+            if late:  # after frames lost in a row, where the bound is widest
+                fake.drop_output_bytes(8 * STREAM_FRAME_BYTES, after=STREAM_FRAME_BYTES)
+                time.sleep(0.2)
+            left, right = fake.encoder_counts()
+            fake.inject_text(forged_frame(state, left + jump, right))
+            forged += 1
+            driver.read_state()
+    driver.stop()
+    state = settle(driver, fake)
+    assert driver.stats.odometry_rejects == forged
+    assert_odometry_matches(state, fake)
 
 
 # ---- shutdown and signals ------------------------------------------------------------------

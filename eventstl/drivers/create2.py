@@ -47,11 +47,7 @@ from eventstl.drivers import oi
 from eventstl.drivers.calibration import WheelCalibration
 from eventstl.drivers.odometry import EncoderOdometry, Pose
 from eventstl.drivers.oi import OIMode, Opcode, Packet
-from eventstl.geometry import (
-    CREATE2_MAX_WHEEL_SPEED_M_S,
-    CREATE2_MAX_WHEEL_SPEED_MM_S,
-    wheel_speeds_mm_s,
-)
+from eventstl.geometry import CREATE2_MAX_WHEEL_SPEED_MM_S, wheel_speeds_mm_s
 
 log = logging.getLogger(__name__)
 
@@ -63,9 +59,15 @@ STREAM_PACKETS: tuple[Packet, ...] = (
     Packet.BATTERY_CHARGE_MAH, Packet.BATTERY_CAPACITY_MAH, Packet.OI_MODE,
     Packet.LEFT_ENCODER_COUNTS, Packet.RIGHT_ENCODER_COUNTS,
 )
+STREAM_FRAME_BYTES = oi.stream_frame_body_size(STREAM_PACKETS) + 3
+"""A stream frame of STREAM_PACKETS: header, length, body, checksum."""
 MODES = {"safe": OIMode.SAFE, "full": OIMode.FULL}
 _MODE_OPCODES = {OIMode.SAFE: Opcode.SAFE, OIMode.FULL: Opcode.FULL}
-_ODOMETRY_SLACK_S = 0.05  # wheel travel allowed beyond the time between frames
+SAMPLE_LATENCY_S = 0.05
+"""How long before it became readable a frame's encoders may have been sampled (s): the
+Create's own 15 ms cadence, the 3 ms the frame takes on the wire, a USB adapter's 16 ms latency
+timer, and margin. Every byte that arrived before a read is drained by it, so a frame first
+seen by a read was sampled after the read before it, less this."""
 _RESEND_PERIOD_S = 0.25  # while connecting or recovering, resend the mode this often
 BRC_PULSE_S = 0.5
 """How long a BRC pulse holds the pin low (the OI: a low pulse wakes the robot and restarts
@@ -240,6 +242,7 @@ class Create2Driver:
         self._decoder = oi.StreamDecoder(STREAM_PACKETS)
         self._values: dict[int, int] = {}
         self._last_frame_time = -math.inf
+        self._read_s = -math.inf  # when the port was last read (drained)
         self._last_request_time = -math.inf
         self._stream_requests = 0
         self._frames_seen = 0  # frames since connect, to tell fresh ones from stale
@@ -386,6 +389,7 @@ class Create2Driver:
         self._serial = self._create.SCI.ser
         self._serial.timeout = 0  # reads never block; waiting is done with select()
         self._odometry.rebaseline()
+        self._read_s = self._clock()
         self._values = {}
         self._frames_seen = 0
         self._last_frame_time = self._clock()
@@ -452,23 +456,22 @@ class Create2Driver:
         port = self._serial
         if port is None:
             raise RobotDisconnected(f"Create 2 on {self.port} is not connected")
+        previous_read_s = self._read_s
         try:
             if wait_s > 0.0:
                 readable, _, _ = select.select([port.fileno()], [], [], wait_s)
-                if not readable:
-                    return 0
-                data = port.read(max(1, port.in_waiting))
+                data = port.read(max(1, port.in_waiting)) if readable else b""
             else:
                 waiting = port.in_waiting
-                if not waiting:
-                    return 0
-                data = port.read(waiting)
+                data = port.read(waiting) if waiting else b""
         except (serial.SerialException, OSError) as error:
             raise RobotDisconnected(f"reading {self.port} failed: {error}") from error
-        now = self._clock()
+        now = self._read_s = self._clock()
+        if not data:
+            return 0
         frames = self._decoder.feed(data)
         for values in frames:
-            self._apply(values, now)
+            self._apply(values, previous_read_s - SAMPLE_LATENCY_S, now)
         return len(frames)
 
     def _service_brc(self, due: bool) -> None:
@@ -514,13 +517,10 @@ class Create2Driver:
                 "" if self._brc is BrcLine.NONE else
                 f" (pulsed {self.brc_pulses} time(s) through it: is BRC wired?)"), silent_s)
 
-    def _apply(self, values: dict[int, int], now: float) -> None:
-        max_step_m = CREATE2_MAX_WHEEL_SPEED_M_S * (
-            now - self._last_frame_time + _ODOMETRY_SLACK_S
-        )
-        self._odometry.update(
-            values[Packet.LEFT_ENCODER_COUNTS], values[Packet.RIGHT_ENCODER_COUNTS], max_step_m
-        )
+    def _apply(self, values: dict[int, int], sampled_after_s: float, now: float) -> None:
+        """One decoded frame, sampled within [sampled_after_s, now] (monotonic s)."""
+        self._odometry.update(values[Packet.LEFT_ENCODER_COUNTS],
+                              values[Packet.RIGHT_ENCODER_COUNTS], sampled_after_s, now)
         self._values.update(values)
         self._last_frame_time = now
         self._frames_seen += 1
