@@ -31,6 +31,8 @@ class FeedbackKind(str, Enum):
     QP_INFEASIBLE = "qp_infeasible"
     CONTROLLER_STOPPED = "controller_stopped"
     # a robot's agent: its holds beginning and ending, and what it was told
+    ROBOT_ASLEEP = "robot_asleep"
+    ROBOT_AWAKE = "robot_awake"
     ROBOT_NOT_ANSWERING = "robot_not_answering"
     ROBOT_ANSWERING = "robot_answering"
     ROBOT_TRIPPED = "robot_tripped"

@@ -415,6 +415,47 @@ def test_an_idle_or_estopped_agent_keeps_its_create_awake_past_the_passive_sleep
     _driving(stack, wait_until)
 
 
+def test_a_robot_tripped_at_a_cliff_re_enters_safe_and_stays_awake_while_it_stands_there(
+        start_stack, wait_until):
+    sleep_s = 2.5  # the OI's five minutes, shortened (beyond the agent's 1 s repair period)
+    stack = start_stack(sleep_after_s=sleep_s)
+    _driving(stack, wait_until)
+    stack.fake.set_cliff(front_left=True)
+    stack.feedback.first("robot_tripped")
+    assert wait_until(lambda: stack.fake.mode == OIMode.SAFE)  # at the cliff, back in Safe
+    until = time.monotonic() + 3 * sleep_s
+    while time.monotonic() < until:
+        assert stack.stopped() and not stack.fake.asleep
+        time.sleep(0.05)
+    assert stack.fake.mode == OIMode.SAFE and stack.agent.mode == Hold.HAZARD.value
+    stack.fake.set_cliff()
+    assert wait_until(stack.moving)
+
+
+def test_a_wheel_drop_past_the_sleep_time_is_reported_asleep_and_the_woken_robot_picked_up(
+        start_stack, wait_until):
+    stack = start_stack(sleep_after_s=2.5)  # the OI's five minutes, shortened
+    _driving(stack, wait_until)
+    stack.fake.set_wheel_drop(left=True)  # lifted, and left so: Safe mode is refused
+    assert "refuses Safe mode while a wheel hangs" in (
+        stack.feedback.first("robot_tripped")["message"])
+    asleep = stack.feedback.first("robot_asleep")
+    assert stack.fake.asleep and "it is asleep (in Passive mode for" in asleep["message"]
+    assert "press its Clean button" in asleep["message"]
+    assert wait_until(lambda: stack.agent.mode == Hold.ASLEEP.value)
+    time.sleep(1.0)
+    assert stack.stopped() and len(stack.feedback.of("robot_asleep")) == 1
+    assert not stack.feedback.of("robot_recovered") and not stack.feedback.of("hazard_cleared")
+    stack.fake.set_wheel_drop()  # put down, and its Clean button pressed
+    stack.fake.pulse_brc()
+    stack.feedback.first("robot_awake")
+    assert wait_until(lambda: stack.fake.mode == OIMode.SAFE)
+    assert wait_until(lambda: stack.agent.mode == Hold.POSE_UNKNOWN.value)  # moved meanwhile?
+    assert stack.stopped()
+    stack.put(KEYS.robot_pose("r1"), "set_pose", set_pose_payload(*stack.fake.pose()))
+    assert wait_until(stack.moving)
+
+
 def test_a_flood_of_states_is_dropped_unread_bounded_and_counted(start_stack, wait_until):
     stack = start_stack()
     assert wait_until(lambda: stack.agent.activations)

@@ -387,6 +387,29 @@ def test_a_safe_mode_trip_starts_the_count():
     assert robot.asleep
 
 
+def test_safe_is_refused_while_a_wheel_hangs_and_the_count_runs_on():
+    robot = in_mode(OIMode.SAFE, sleep_after_s=10.0)
+    robot.advance(100.0)
+    robot.set_wheel_drop(right=True)
+    for t in (102.0, 105.0, 109.0):
+        robot.receive(command(Opcode.SAFE), t)
+        assert robot.mode == OIMode.PASSIVE and not robot.asleep
+    robot.advance(110.0)
+    assert robot.asleep  # ten seconds after the trip, the refused Safe commands no matter
+
+
+def test_a_robot_standing_at_a_cliff_re_enters_safe_and_stays_awake():
+    robot = in_mode(OIMode.SAFE, sleep_after_s=10.0)
+    robot.receive(drive_direct(200, 200), 100.0)
+    robot.set_cliff(front_left=True)
+    assert robot.mode == OIMode.PASSIVE and robot.last_trip == "cliff"
+    robot.receive(command(Opcode.SAFE), 101.0)
+    robot.advance(200.0)
+    assert robot.mode == OIMode.SAFE and not robot.asleep
+    robot.receive(drive_direct(200, 200), 200.0)  # toward the cliff again: tripped again
+    assert robot.mode == OIMode.PASSIVE and robot.wheel_speeds_mm_s() == (0.0, 0.0)
+
+
 def test_motor_lag_spins_the_wheels_up_gradually():
     robot = in_mode(OIMode.SAFE, motor_lag_s=0.2)
     robot.receive(drive_direct(200, 200), 0.0)

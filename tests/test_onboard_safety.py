@@ -27,6 +27,7 @@ STALE_MOCAP_S = NOW_S - MOCAP_TIMEOUT_S - 0.1
 
 FAULTS = {
     # fault -> (SafetyInputs fields, the hold it must cause when the robot is not waiting)
+    "asleep": ({"asleep": "r1: asleep in Passive"}, Hold.ASLEEP),
     "not_answering": ({"not_answering": "r1: no frame"}, Hold.NOT_ANSWERING),
     "tripped": ({"tripped": "r1 dropped to PASSIVE"}, Hold.TRIPPED),
     "hazard": ({"hazards": ("bump left",)}, Hold.HAZARD),

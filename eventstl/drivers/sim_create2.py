@@ -90,7 +90,10 @@ class SimulatedCreate2:
 
     Sleep: in Passive mode for sleep_after_s (the OI's five minutes) without a BRC pulse
     (pulse_brc()), the robot falls asleep: no stream, every byte ignored, until pulse_brc().
-    Entering Passive starts the count; Safe and Full never sleep.
+    Entering Passive (a Safe-mode trip too) starts the count; Safe and Full never sleep. Safe
+    mode is refused while a wheel drop is sensed (the OI trips on one at once), and that
+    refusal does not restart the count; a cliff trips Safe mode only while driving toward it,
+    so a robot standing at one re-enters Safe (and stays awake).
 
     Kinematics: the wheels turn at the commanded speeds (optionally quantised to
     speed_step_mm_s, e.g. 28.5 to mimic the firmware's speed controller); the ground moves by
@@ -327,6 +330,8 @@ class SimulatedCreate2:
         return self._asleep
 
     def _enter(self, mode: OIMode) -> bytes:
+        if mode == OIMode.SAFE and self._mode == OIMode.PASSIVE and any(self._wheel_drops):
+            return b""  # refused while a wheel hangs; the sleep count runs on (BRC restarts it)
         if mode != OIMode.PASSIVE:
             self._passive_since = None
         elif self._mode != OIMode.PASSIVE:  # only BRC restarts the count of a Passive robot

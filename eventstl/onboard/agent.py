@@ -15,10 +15,16 @@ Safety: the wheels are stopped (and feedback says why, once when it starts and o
 ends) while any reason of `safety.Hold` holds; the published `mode` is the first of them in
 this order (the rules themselves are in `safety.RobotSafety`, tested without Zenoh or ptys):
 
+- `asleep`: the Create 2 went silent after the OI's five minutes in Passive mode (a Safe-mode
+  trip by a wheel drop that lasted that long, with no BRC wired): it ignores the port until
+  its Clean button is pressed or BRC is pulsed; reconnect attempts every REPAIR_PERIOD_S.
 - `not_answering`: no sensor frame from the Create 2 (or the port failed); reconnect attempts
   every REPAIR_PERIOD_S.
-- `tripped`: the robot left the commanded OI mode (a Safe-mode trip to Passive); once its
-  sensors show no cliff and no wheel drop, re-entering the mode is tried every REPAIR_PERIOD_S.
+- `tripped`: the robot left the commanded OI mode (a Safe-mode trip to Passive); re-entering
+  the mode is tried every REPAIR_PERIOD_S unless a wheel drop is sensed (which the OI refuses
+  Safe mode for), also while a cliff is sensed: the OI trips on a cliff only while driving
+  toward it, the `hazard` hold keeps the wheels stopped, and Safe mode never sleeps, where
+  Passive sleeps after five minutes.
 - `hazard`: a bump, cliff or wheel drop is sensed; it lasts until the sensor clears.
 - `estop`: an operator's `estop` with stop=true latched it (the callback also stops the wheels
   at once, without waiting for the tick); a `resume` (stop=false) releases it. The base
@@ -70,6 +76,7 @@ from eventstl.drivers.create2 import (
     Create2Driver,
     Create2Error,
     Create2State,
+    RobotAsleep,
     RobotNotAnswering,
     RobotTripped,
 )
@@ -265,6 +272,7 @@ class RobotAgent:
         self._x = self._others.copy()
         self._pose = tuple(mission.robot(robot_id).start)
         self._battery: float | None = None
+        self._sensed: tuple[str, ...] = ()  # hazards of the last state the robot sent
         self._next_repair_s = -math.inf
         self._next_deadman_start_s = -math.inf
         self._deadman_lost = False  # its process died and is not restarted yet
@@ -457,12 +465,16 @@ class RobotAgent:
             pose_lost, self._pose_lost = self._pose_lost, None
             if state is not None:
                 self._battery = state.battery_fraction if state.capacity_mah else None
+                self._sensed = tuple(hazards(state))
+            elif Hold.TRIPPED in self.safety.holds:  # silent: not seen back in its mode yet
+                faults.setdefault(Hold.TRIPPED, self.safety.holds[Hold.TRIPPED])
             with self._lock:
                 inputs = SafetyInputs(
                     now_s=now_s, t=t,
+                    asleep=faults.get(Hold.ASLEEP),
                     not_answering=faults.get(Hold.NOT_ANSWERING),
                     tripped=faults.get(Hold.TRIPPED),
-                    hazards=tuple(hazards(state)) if state is not None else (),
+                    hazards=self._sensed,  # a silent robot's last ones: not cleared yet
                     estopped=self._estop.latched, base_present=bool(self._bases),
                     run_ended=self._run_ended,
                     base_problem=self._base_problem(checking_run),
@@ -660,10 +672,10 @@ class RobotAgent:
         except RobotTripped as trip:
             state, fault = trip.state, {Hold.TRIPPED: self._trip_message(trip)}
             repair = self.driver.recover
-            if hazards(state):
+            if state.any_wheel_drop:  # the OI refuses Safe mode while a wheel hangs
                 return state, fault
         except RobotNotAnswering as error:
-            state, fault = None, {Hold.NOT_ANSWERING: f"{self.robot_id}: {error}"}
+            state, fault = None, self._silent_fault(error)
             repair = self.driver.reconnect
         if not any(hold in self.safety.holds for hold in fault):
             self._next_repair_s = now_s + REPAIR_PERIOD_S
@@ -678,11 +690,22 @@ class RobotAgent:
         except RobotTripped as trip:
             return trip.state, {Hold.TRIPPED: self._trip_message(trip)}
         except RobotNotAnswering as error:
-            return None, {Hold.NOT_ANSWERING: f"{self.robot_id}: {error}"}
+            return None, self._silent_fault(error)
+
+    def _silent_fault(self, error: RobotNotAnswering) -> dict[Hold, str]:
+        """The hold for a silent robot, with the message it began with (so its feedback is
+        sent once, not at every tick's new count of silent seconds)."""
+        hold = Hold.ASLEEP if isinstance(error, RobotAsleep) else Hold.NOT_ANSWERING
+        return {hold: self.safety.holds.get(hold, f"{self.robot_id}: {error}")}
 
     def _trip_message(self, trip: RobotTripped) -> str:
+        if trip.state.any_wheel_drop:
+            return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
+                    "re-entering its mode once it stands on its wheels (a Create 2 refuses "
+                    "Safe mode while a wheel hangs, and in Passive mode it falls asleep after "
+                    "five minutes unless its BRC pin is pulsed)")
         return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
-                "re-entering its mode once the cause clears")
+                "re-entering its mode (the wheels stay stopped while a hazard is sensed)")
 
     def _feedback(self, t: float, kind: FeedbackKind, message: str) -> dict[str, Any]:
         return {**feedback_payload(t, kind, self._items, message), "robots": [self.robot_id]}

@@ -37,6 +37,7 @@ network delay only ever adds to one plan's apparent lag."""
 class Hold(Enum):
     """Why the wheels are held, in order of precedence; the value is the published mode."""
 
+    ASLEEP = "asleep"
     NOT_ANSWERING = "not_answering"
     TRIPPED = "tripped"
     HAZARD = "hazard"
@@ -63,6 +64,8 @@ class HoldFeedback:
 
 
 HOLD_FEEDBACK: dict[Hold, HoldFeedback] = {
+    Hold.ASLEEP: HoldFeedback(FeedbackKind.ROBOT_ASLEEP, FeedbackKind.ROBOT_AWAKE,
+                              "the Create 2 is awake and answers again"),
     Hold.NOT_ANSWERING: HoldFeedback(FeedbackKind.ROBOT_NOT_ANSWERING,
                                      FeedbackKind.ROBOT_ANSWERING, "the Create 2 answers again"),
     Hold.TRIPPED: HoldFeedback(FeedbackKind.ROBOT_TRIPPED, FeedbackKind.ROBOT_RECOVERED,
@@ -94,6 +97,9 @@ class SafetyInputs:
 
     now_s: float
     t: float
+    asleep: str | None = None
+    """Why the Create 2 is taken to be asleep (silent after the OI's sleep time in Passive
+    mode), None if it is not."""
     not_answering: str | None = None
     """Why the Create 2 gives no sensor frame (or the port failed), None if it answers."""
     tripped: str | None = None
@@ -202,6 +208,8 @@ class RobotSafety:
     def decide(self, inputs: SafetyInputs) -> SafetyDecision:
         holds: dict[Hold, str] = {}
         me = self.robot_id
+        if inputs.asleep is not None:
+            holds[Hold.ASLEEP] = inputs.asleep
         if inputs.not_answering is not None:
             holds[Hold.NOT_ANSWERING] = inputs.not_answering
         if inputs.tripped is not None:
