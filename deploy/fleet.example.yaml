@@ -10,6 +10,8 @@ robots:
   r1:                           # run `install.sh robot r1` on the computer riding on robot r1
     port: /dev/create2           # its Create 2 cable (deploy/99-create2.rules makes this name)
     pose: mocap                  # mocap (poses from the motion-capture bridge) or odometry
+    brc: none                    # none, or rts/dtr: the cable's modem line wired to BRC, which
+                                 # wakes a sleeping Create and keeps one in Passive awake
     # calibration: {right_scale: 1.0, left_scale: 1.0, wheelbase_m: 0.235}
     #                            # written by `eventstl calibrate r1 --fleet-file FILE`
   r2:

@@ -3,8 +3,9 @@
     python fleet_env.py FLEET_FILE ROBOT_ID > /etc/eventstl/robot-ROBOT_ID.env
 
 install.sh runs it; eventstl-robot@ROBOT_ID.service reads the result (EVENTSTL_FLEET,
-EVENTSTL_CONNECT, EVENTSTL_PORT, EVENTSTL_POSE). A robot missing from the file, a bad pose
-source or a missing base endpoint is an error (exit 2), not a silent default.
+EVENTSTL_CONNECT, EVENTSTL_PORT, EVENTSTL_POSE, EVENTSTL_WHEEL_CALIBRATION, EVENTSTL_BRC). A
+robot missing from the file, a bad pose source or BRC line, or a missing base endpoint is an
+error (exit 2), not a silent default.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import sys
 import yaml
 
 POSE_SOURCES = ("odometry", "mocap")
+BRC_LINES = ("none", "rts", "dtr")
+"""`eventstl robot --brc`: which modem line of the cable drives the Create's BRC pin."""
 
 
 def robot_env(fleet: dict, robot_id: str, path: str) -> str:
@@ -26,6 +29,10 @@ def robot_env(fleet: dict, robot_id: str, path: str) -> str:
     if pose not in POSE_SOURCES:
         raise ValueError(f"{path}: error: robot {robot_id}: pose must be one of "
                          f"{', '.join(POSE_SOURCES)}, got {pose!r}")
+    brc = robot.get("brc", "none")
+    if brc not in BRC_LINES:
+        raise ValueError(f"{path}: error: robot {robot_id}: brc must be one of "
+                         f"{', '.join(BRC_LINES)}, got {brc!r}")
     endpoint = (fleet.get("base") or {}).get("endpoint")
     if not endpoint:
         raise ValueError(f"{path}: error: no base.endpoint (the base station's address the "
@@ -44,6 +51,7 @@ def robot_env(fleet: dict, robot_id: str, path: str) -> str:
         f"EVENTSTL_PORT={robot.get('port', '/dev/create2')}",
         f"EVENTSTL_POSE={pose}",
         f"EVENTSTL_WHEEL_CALIBRATION={wheels}",
+        f"EVENTSTL_BRC={brc}",
     ]) + "\n"
 
 

@@ -352,23 +352,38 @@ def test_fleet_file_entries_become_robot_settings(tmp_path):
                     if not line.startswith("#"))
     assert settings == {"EVENTSTL_FLEET": "default", "EVENTSTL_CONNECT": "tls/192.168.50.1:7447",
                         "EVENTSTL_PORT": "/dev/create2", "EVENTSTL_POSE": "mocap",
-                        "EVENTSTL_WHEEL_CALIBRATION": "1 1 0.235"}
+                        "EVENTSTL_WHEEL_CALIBRATION": "1 1 0.235", "EVENTSTL_BRC": "none"}
     (tmp_path / "calibrated.yaml").write_text(
         "base: {endpoint: tls/192.168.50.1:7447}\n"
         "robots:\n  r1:\n    calibration: {right_scale: 1.02, left_scale: 0.97, "
-        "wheelbase_m: 0.251}\n")
+        "wheelbase_m: 0.251}\n    brc: rts\n")
     calibrated = subprocess.run([sys.executable, str(DEPLOY / "fleet_env.py"),
                                  str(tmp_path / "calibrated.yaml"), "r1"],
                                 capture_output=True, text=True)
     assert "EVENTSTL_WHEEL_CALIBRATION=1.02 0.97 0.251\n" in calibrated.stdout
-    (tmp_path / "fleet.yaml").write_text("robots:\n  r1: {pose: gps}\n")
-    for robot, complaint in (("r7", "no robot 'r7' (robots: r1)"),
-                             ("r1", "pose must be one of odometry, mocap, got 'gps'")):
+    assert "EVENTSTL_BRC=rts\n" in calibrated.stdout
+    (tmp_path / "fleet.yaml").write_text("robots:\n  r1: {pose: gps}\n  r2: {brc: cts}\n")
+    for robot, complaint in (("r7", "no robot 'r7' (robots: r1, r2)"),
+                             ("r1", "pose must be one of odometry, mocap, got 'gps'"),
+                             ("r2", "brc must be one of none, rts, dtr, got 'cts'")):
         refused = subprocess.run([sys.executable, str(DEPLOY / "fleet_env.py"),
                                   str(tmp_path / "fleet.yaml"), robot],
                                  capture_output=True, text=True)
         assert refused.returncode == 2 and complaint in refused.stderr
         assert refused.stdout == ""
+
+
+def test_every_setting_the_robot_unit_uses_comes_from_the_fleet_file():
+    """A variable the unit reads that the env file lacks would expand to nothing (an argument
+    the agent refuses, or a silent default)."""
+    made = subprocess.run([sys.executable, str(DEPLOY / "fleet_env.py"),
+                           str(DEPLOY / "fleet.example.yaml"), "r1"],
+                          capture_output=True, text=True, check=True)
+    written = {line.split("=", 1)[0] for line in made.stdout.splitlines()
+               if not line.startswith("#")}
+    for unit in ("eventstl-robot@.service", "open-network-robot.conf"):
+        used = set(re.findall(r"\$\{?(EVENTSTL_[A-Z_]+)", (DEPLOY / unit).read_text()))
+        assert used and used <= written, (unit, used - written)
 
 
 def test_install_sh_is_valid_bash_and_refuses_32_bit_arm():
