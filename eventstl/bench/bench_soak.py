@@ -35,7 +35,7 @@ from collections import Counter
 from dataclasses import asdict
 
 from eventstl.drivers import oi
-from eventstl.drivers.create2 import STREAM_PACKETS, Create2Driver, Create2Error
+from eventstl.drivers.create2 import STREAM_FRAME_BYTES, Create2Driver, Create2Error
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.drivers.oi import Opcode
 from eventstl.onboard.limits import DEFAULT_RATE_HZ
@@ -47,7 +47,6 @@ WHEELS_MM_S = (150, 100)
 """(right, left): a circle of 0.59 m radius, so the robot stays near its start."""
 DRIVE_DATA = struct.pack(">hh", *WHEELS_MM_S)
 """A tick's Drive Direct as the robot receives it (the final stop is not a tick)."""
-FRAME_BYTES = len(oi.encode_stream_frame(STREAM_PACKETS, dict.fromkeys(oi.PACKETS, 0)))
 STALE_AFTER_S = 3 * oi.STREAM_PERIOD_S
 """A tick whose newest state is older than this missed at least two frames."""
 PROGRESS_PERIOD_S = 60.0
@@ -158,15 +157,16 @@ def _inject(fake: FakeCreate2, kind: str, rng: random.Random) -> None:
     if kind == "garbage":
         fake.inject_text(noise)
     elif kind == "false_header":
-        fake.inject_text(bytes((oi.STREAM_HEADER, FRAME_BYTES - 3)) + noise)
+        fake.inject_text(bytes((oi.STREAM_HEADER, STREAM_FRAME_BYTES - 3)) + noise)
     elif kind == "garbage_in_frame":
         fake.inject_text(noise, inside_next_frame=True)
     elif kind == "dropped_frame":
-        fake.drop_output_bytes(FRAME_BYTES, after=rng.randrange(FRAME_BYTES))
+        fake.drop_output_bytes(STREAM_FRAME_BYTES, after=rng.randrange(STREAM_FRAME_BYTES))
     elif kind == "short_frame":
-        fake.drop_output_bytes(rng.randint(1, FRAME_BYTES - 1), after=rng.randrange(FRAME_BYTES))
+        fake.drop_output_bytes(rng.randint(1, STREAM_FRAME_BYTES - 1),
+                               after=rng.randrange(STREAM_FRAME_BYTES))
     else:
-        fake.corrupt_output_bytes(rng.randint(1, 4), after=rng.randrange(FRAME_BYTES))
+        fake.corrupt_output_bytes(rng.randint(1, 4), after=rng.randrange(STREAM_FRAME_BYTES))
 
 
 class _RobotSide(threading.Thread):
