@@ -127,4 +127,5 @@ def test_an_agent_restarted_while_the_base_is_down_stops_a_moving_robot_and_keep
     assert stop_s is not None, f"a restarted agent let the robot drive on\n{fleet.logs()}"
     assert fleet.stays_stopped(STAYS_STOPPED_S)
     assert fleet.robot.poll() is None  # still waiting for a router
-    assert "waiting for a Zenoh router" in fleet.log_text(fleet.robot)
+    fleet.wait_for(lambda: "waiting for a Zenoh router" in fleet.log_text(fleet.robot),
+                   "the agent saying it waits for a router", timeout_s=30.0)
