@@ -439,10 +439,10 @@ def test_a_wheel_drop_past_the_sleep_time_is_reported_asleep_and_the_woken_robot
     _driving(stack, wait_until)
     stack.fake.set_wheel_drop(left=True)  # lifted, and left so: Safe mode is refused
     assert "refuses Safe mode while a wheel hangs" in (
-        stack.feedback.first("robot_tripped")["message"])
+        stack.feedback.first("robot_tripped").message)
     asleep = stack.feedback.first("robot_asleep")
-    assert stack.fake.asleep and "it is asleep (in Passive mode for" in asleep["message"]
-    assert "press its Clean button" in asleep["message"]
+    assert stack.fake.asleep and "it is asleep (in Passive mode for" in asleep.message
+    assert "press its Clean button" in asleep.message
     assert wait_until(lambda: stack.agent.mode == Hold.ASLEEP.value)
     time.sleep(1.0)
     assert stack.stopped() and len(stack.feedback.of("robot_asleep")) == 1
