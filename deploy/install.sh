@@ -171,8 +171,10 @@ EOF
 else
     keep_or_install "$deploy_dir/zenoh-robot.json5" /etc/eventstl/zenoh-robot.json5
     env_file="/etc/eventstl/robot-$robot_id.env"
-    if [ -e "$env_file" ]; then
-        echo "   kept $env_file"
+    # An explicit --fleet-file rewrites the settings (e.g. after `eventstl calibrate`);
+    # without one, settings the lab edited by hand are kept.
+    if [ -e "$env_file" ] && [ -z "$fleet_file" ]; then
+        echo "   kept $env_file (pass --fleet-file to rewrite it)"
     else
         [ -n "$fleet_file" ] || fleet_file="$deploy_dir/fleet.example.yaml"
         "$prefix/venv/bin/python" "$deploy_dir/fleet_env.py" "$fleet_file" "$robot_id" \
