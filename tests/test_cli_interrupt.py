@@ -63,6 +63,27 @@ def test_ctrl_c_ends_check_during_a_long_automaton_build(tmp_path):
     assert not Path(f"/proc/{worker}").exists()
 
 
+def test_ctrl_c_ends_base_during_a_long_automaton_build(tmp_path, free_port):
+    # One item of 15 timed stops joined by `&`: one automaton that Spot does not finish.
+    stops = " & ".join(f"F[{4 * k},{4 * k + 8}] dist(r1, [{k / 10:g}, 0]) < 0.2"
+                       for k in range(1, 16))
+    mission = tmp_path / "one-tour.yaml"
+    mission.write_text("name: one-tour\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
+                       f"spec: |\n  tour: {stops}\nsim: {{duration: 70, rate_hz: 10}}\n")
+    state_dir, record = tmp_path / "state", tmp_path / "run.mcap"
+    base = start("base", str(mission), "--listen", f"tcp/127.0.0.1:{free_port}",
+                 "--state-dir", str(state_dir), "--record", str(record),
+                 env={"EVENTSTL_CACHE_DIR": str(tmp_path / "cache")})
+    wait_for(lambda: children(base))
+    worker = children(base)[0]
+    time.sleep(2.0)  # well inside Spot's translation, which holds the GIL
+    interrupt(base)
+    assert not Path(f"/proc/{worker}").exists()
+    # Nothing was started, so nothing is half-written: no journal, no log, no cache entry.
+    assert not state_dir.exists() and not record.exists()
+    assert not list((tmp_path / "cache").glob("automaton-*"))
+
+
 LONG_MISSION = """\
 name: long
 robots:

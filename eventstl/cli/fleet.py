@@ -27,6 +27,7 @@ from rich.text import Text
 
 from eventstl.cli.console_state import estop_origin
 from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
+from eventstl.cli.interruptible import run_in_child
 from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, TIMEOUT_S
 from eventstl.cli.ports import check_serial_device
 from eventstl.cli.security import (
@@ -192,34 +193,40 @@ def _add_base(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run_base)
 
 
-def _mission_summary(compiled: Any, build_s: float) -> list[str]:
-    """A few lines on what the base station is about to run, with the a-priori warnings."""
+def _build_automata(mission: Any, abstraction: Any) -> tuple[Any, list[str]]:
+    """The mission's automata and a few lines on what the base station is about to run, with
+    the a-priori warnings. Run in a child process (`run_in_child`): Spot holds the GIL while
+    it works, deaf to Ctrl-C."""
     from eventstl.base_station.apriori import apriori_feedback
+    from eventstl.base_station.automaton import build_product
 
-    mission = compiled.mission
+    started_s = time.perf_counter()
+    automaton = build_product(abstraction)
+    build_s = time.perf_counter() - started_s
     robots = ", ".join(f"{robot.name} ({robot.model})" for robot in mission.robots)
     lines = [
         f"mission {mission.name}: robots {robots}; events {', '.join(mission.events) or 'none'}; "
-        f"{len(mission.spec.items)} items, {len(compiled.abstraction.propositions)} propositions",
-        f"automata: {len(compiled.automaton.components)} components, "
-        f"{compiled.automaton.num_states} states, {compiled.automaton.num_edges} edges "
+        f"{len(mission.spec.items)} items, {len(abstraction.propositions)} propositions",
+        f"automata: {len(automaton.components)} components, "
+        f"{automaton.num_states} states, {automaton.num_edges} edges "
         f"(built in {build_s:.2f} s)",
     ]
-    feedback = apriori_feedback(mission, compiled.abstraction, compiled.automaton)
+    feedback = apriori_feedback(mission, abstraction, automaton)
     warnings = [entry for entry in feedback if entry.severity == Severity.WARNING]
     lines.append(f"a-priori feedback: {len(warnings)} warning(s), "
                  f"{len(feedback) - len(warnings)} note(s) (details: eventstl check)")
     lines.extend(f"  warning [{entry.kind}]: {entry.message}" for entry in warnings)
-    return lines
+    return automaton, lines
 
 
 def run_base(args: argparse.Namespace) -> int:
-    from eventstl.base_station.core import compile_mission
+    from eventstl.base_station.core import CompiledMission
     from eventstl.base_station.foxglove_out import FoxgloveLive, FoxgloveTee, parse_address
     from eventstl.base_station.journal import FleetState, default_state_dir
     from eventstl.base_station.recorder import RunRecorder, next_segment_path
     from eventstl.base_station.scene import SceneFeed
     from eventstl.base_station.station import BaseStation
+    from eventstl.spec.abstraction import abstract
     from eventstl.spec.mission import load_mission
 
     _positive_rate(args.rate, "--rate")
@@ -233,13 +240,14 @@ def run_base(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     if security is not None:
         security = router_security(security, args.secure, keys, mission)
+    abstraction = abstract(mission)
+    # In a child process, so Ctrl-C ends a long build at once (nothing is written before it).
+    automaton, summary = run_in_child(_build_automata, mission, abstraction)
+    compiled = CompiledMission(mission, abstraction, automaton)
+    for line in summary:
+        sys.stderr.write(line + "\n")
     _log_to_stderr("base")
     zenoh.try_init_log_from_env()  # Zenoh's own log on stdout, only if RUST_LOG asks for it
-    started_s = time.perf_counter()
-    compiled = compile_mission(mission)
-    build_s = time.perf_counter() - started_s
-    for line in _mission_summary(compiled, build_s):
-        sys.stderr.write(line + "\n")
     fleet_state = FleetState(args.state_dir or default_state_dir(args.fleet))
     try:
         fleet_state.prepare()

@@ -4,13 +4,17 @@ Spot's C++ holds the GIL while it translates a formula or solves a game, and nev
 to Python meanwhile: a signal handler (KeyboardInterrupt) waits until it is done, for minutes
 on a large automaton, and a thread does not help. The parent process waits for the child's
 result on a pipe, which a signal interrupts; on Ctrl-C (or any exception) it kills the child
-and waits for it, so nothing is left running.
+and waits for it, so nothing is left running. On Linux the child also dies with the parent
+(SIGTERM or SIGKILL of `eventstl base` during a build leaves no Spot behind).
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import os
 import signal
+import sys
 import traceback
 from collections.abc import Callable
 from multiprocessing.connection import Connection
@@ -20,16 +24,22 @@ from eventstl.spec.errors import MissionError
 
 T = TypeVar("T")
 _RETURNED, _BAD_INPUT, _FAILED = "returned", "bad input", "failed"
+_PR_SET_PDEATHSIG = 1
 
 
 class ChildFailed(RuntimeError):
     """The child raised an unexpected exception (its traceback is the message) or died."""
 
 
-def _child_main(sender: Connection, function: Callable[..., Any], args: tuple) -> None:
+def _child_main(parent_pid: int, sender: Connection, function: Callable[..., Any],
+                args: tuple) -> None:
     # The terminal's Ctrl-C reaches the child too: the parent alone answers it (and kills
     # the child), so the child prints no traceback of its own.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent_pid:  # the parent died before the line above
+            os._exit(1)
     try:
         outcome: tuple[str, Any] = (_RETURNED, function(*args))
     except MissionError as error:
@@ -49,7 +59,8 @@ def run_in_child(function: Callable[..., T], *args: Any) -> T:
     """
     context = multiprocessing.get_context("fork")
     receiver, sender = context.Pipe(duplex=False)
-    child = context.Process(target=_child_main, args=(sender, function, args), daemon=True)
+    child = context.Process(target=_child_main, args=(os.getpid(), sender, function, args),
+                            daemon=True)
     child.start()
     sender.close()
     try:
