@@ -30,6 +30,10 @@ def eventstl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess
     (["robot", "r1", "--connect", "tcp/127.0.0.1:0"], "a number in 1-65535, got '0'"),
     (["doctor", "--no-base", "--connect", "tcp/bad_host:7447"],
      "'bad_host' is not a host name or IP address"),
+    (["world", "--ports", "ports.json", "--connect", "tcp/127.0.0.1:99999"],
+     "the port must be a number in 1-65535, got '99999'"),
+    (["calibrate", "r1", "--connect", "garbage"], "expected PROTOCOL/HOST:PORT"),
+    (["console", "--connect", "ws/host:"], "the port must be a number"),
 ])
 def test_a_malformed_endpoint_is_bad_input_saying_what_is_wrong(argv, expected):
     result = eventstl(*argv)

@@ -75,7 +75,7 @@ def _serve_mission(session, text: str, t0_ns: int):
 
 def _start_world(endpoint: str, ports: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "eventstl.sim.world", "--connect", endpoint, "--fleet", FLEET,
+        [sys.executable, "-m", "eventstl", "world", "--connect", endpoint, "--fleet", FLEET,
          "--ports", str(ports), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )

@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "eventstl.cli.sweep",
     "eventstl.cli.calibrate",
     "eventstl.cli.fake_create",
+    "eventstl.cli.world",
     "eventstl.cli.console",
     "eventstl.cli.doctor",
     "eventstl.cli.bench",

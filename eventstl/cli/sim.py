@@ -15,7 +15,7 @@ from rich.table import Table
 from eventstl.cli.endpoints import LISTEN_ENDPOINT
 from eventstl.cli.interruptible import run_in_child
 from eventstl.signals import EXIT_INTERRUPTED, Termination
-from eventstl.sim.profiles import IDEAL, resolve_profile
+from eventstl.sim.profiles import IDEAL, WorldProfile, resolve_profile
 from eventstl.sim.progress import RunProgress
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.ast import Mission, ScheduledEvent
@@ -82,6 +82,13 @@ def add_world_arguments(parser: argparse.ArgumentParser) -> None:
                         "see docs/world-profiles.md)")
     parser.add_argument("--seed", metavar="N", type=int, default=None,
                         help="seed of the world's random draws (default: the profile's)")
+
+
+def world_profile(args: argparse.Namespace) -> WorldProfile:
+    """The profile of --world and --seed (MissionError for a bad seed or profile)."""
+    if args.seed is not None and not 0 <= args.seed < 2**32:
+        raise MissionError(f"--seed must be in [0, 2^32), got {args.seed}")
+    return resolve_profile(args.world, args.seed)
 
 
 def parse_schedule(args: argparse.Namespace, mission: Mission) -> tuple[ScheduledEvent, ...] | None:
@@ -163,9 +170,7 @@ def run(args: argparse.Namespace) -> int:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise MissionError(f"--out {out_dir}: cannot create the folder: {error.strerror}") from None
-    if args.seed is not None and not 0 <= args.seed < 2**32:
-        raise MissionError(f"--seed must be in [0, 2^32), got {args.seed}")
-    world = resolve_profile(args.world, args.seed)
+    world = world_profile(args)
     console = Console(stderr=True)
     if args.fast:
         from eventstl.base_station.core import compile_mission

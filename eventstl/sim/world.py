@@ -1,6 +1,6 @@
 """The world of a full-stack simulation: one simulated Create 2 per robot, and motion capture.
 
-Run as `python -m eventstl.sim.world --connect EP --ports FILE`. It fetches the running mission
+Run as `eventstl world --connect EP --ports FILE` (cli/world.py). It fetches the running mission
 (and its t0) from the base station, serves one simulated Create 2 per robot on a pty at the
 robot's start pose, writes `{"robots": {id: pty path}}` to FILE so the launcher can hand each
 onboard agent its `--port`, and then publishes every robot's true pose on `mocap/{id}` at
@@ -16,7 +16,6 @@ network and clocks); `sim --fast` applies them.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -30,11 +29,11 @@ import zenoh
 from eventstl.drivers.fake_create import FakeCreate2, FakeCreateFleet
 from eventstl.signals import Termination
 from eventstl.sim.disturbances import MocapFrame, MocapStream
-from eventstl.sim.profiles import IDEAL, WorldProfile, resolve_profile
+from eventstl.sim.profiles import IDEAL, WorldProfile
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.ticker import Ticker
-from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_FLEET, ROLE_WORLD, FleetKeys
+from eventstl.wire.keys import ROLE_WORLD, FleetKeys
 from eventstl.wire.messages import mission_from_payload, mocap_payload, truth_payload
 from eventstl.wire.session import (
     Security,
@@ -176,53 +175,3 @@ def run_world(connect: str, fleet: str, ports_file: Path, rate_hz: float | None,
                 simulated.publish_poses(session, keys, t0_ns)
             token.undeclare()
     return 0
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m eventstl.sim.world",
-        description="The world of `eventstl sim`: simulated Create 2s on ptys for the robots "
-        "of the base station's mission, and their true poses on mocap/{id}.",
-    )
-    parser.add_argument("--connect", metavar="EP", default=DEFAULT_ENDPOINT,
-                        help=f"Zenoh endpoint of the base station (default {DEFAULT_ENDPOINT})")
-    parser.add_argument("--fleet", metavar="NAME", default=DEFAULT_FLEET,
-                        help=f"fleet name (default {DEFAULT_FLEET!r})")
-    parser.add_argument("--ports", metavar="FILE", required=True, type=Path,
-                        help='where to write {"robots": {id: pty path}} once the robots exist')
-    parser.add_argument("--rate", metavar="HZ", type=float, default=None,
-                        help="how often the world looks at the robots (default: the world "
-                        f"profile's mocap rate, {DEFAULT_MOCAP_RATE_HZ:g} Hz in the ideal world)")
-    parser.add_argument("--world", metavar="PROFILE", default="ideal",
-                        help="world profile: ideal (default), realistic, harsh or FILE.yaml")
-    parser.add_argument("--seed", metavar="N", type=int, default=None,
-                        help="seed of the world's random draws (default: the profile's)")
-    parser.add_argument("--timeout", metavar="S", type=float, default=DEFAULT_TIMEOUT_S,
-                        help="seconds to wait for the router and the base station's mission "
-                        f"(default {DEFAULT_TIMEOUT_S:g})")
-    parser.add_argument("--secure", metavar="DIR", default=None,
-                        help="connect with TLS and a certificate of the lab PKI in DIR")
-    parser.add_argument("--identity", metavar="NAME", default=MOCAP_IDENTITY,
-                        help=f"with --secure: whose certificate to use (default {MOCAP_IDENTITY})")
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        if args.rate is not None and not 0.0 < args.rate <= 1000.0:
-            raise MissionError(f"--rate must be in (0, 1000] Hz, got {args.rate:g}")
-        security = None if args.secure is None else Security.from_directory(args.secure,
-                                                                             args.identity)
-        world = resolve_profile(args.world, args.seed)
-        return run_world(args.connect, args.fleet, args.ports, args.rate, args.timeout, world,
-                         security)
-    except MissionError as error:
-        sys.stderr.write(f"{error}\n")
-        return 2
-    except KeyboardInterrupt:
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())
