@@ -105,8 +105,18 @@ def test_calibrate_without_motion_capture_says_so(zenoh_router, capsys) -> None:
     with FakeCreate2() as fake:
         code = main(["calibrate", "r1", "--port", fake.port_path, "--connect",
                      zenoh_router.endpoint, "--fleet", "nomocap"])
-    assert code == 2
+    assert code == 1
     assert "no motion capture on eventstl/nomocap/mocap/r1" in capsys.readouterr().err
+    assert fake.wheel_speeds_mm_s() == (0.0, 0.0)
+
+
+def test_calibrate_without_a_router_names_the_endpoint_it_tried(free_port, capsys) -> None:
+    with FakeCreate2() as fake:
+        assert main(["calibrate", "r1", "--port", fake.port_path,
+                     "--connect", f"tcp/127.0.0.1:{free_port}"]) == 1
+    err = capsys.readouterr().err
+    assert f"no Zenoh router answered at tcp/127.0.0.1:{free_port} within 3 s" in err
+    assert "None" not in err and "Timeout!" not in err  # not Zenoh's own text
     assert fake.wheel_speeds_mm_s() == (0.0, 0.0)
 
 

@@ -161,7 +161,7 @@ def test_event_of_another_fleet_is_not_confirmed(zenoh_router, stand_in_base, ca
 def test_no_router_means_nothing_sent_and_exit_1(free_port, capsys):
     endpoint = f"tcp/127.0.0.1:{free_port}"
     assert _run("event", "set", "alarm", "--connect", endpoint, "--timeout", "0.3") == 1
-    assert f"no base station answered at {endpoint} (no Zenoh router there)" in \
+    assert f"no Zenoh router answered at {endpoint} within 0.3 s: alarm=true not sent" in \
         capsys.readouterr().err
 
 

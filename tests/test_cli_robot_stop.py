@@ -3,12 +3,19 @@ runs it), `eventstl pose` without a robot to confirm, and the robot's start-up r
 
 from __future__ import annotations
 
+import json
+import threading
+import time
+
 import pytest
 
 from eventstl.cli import main
 from eventstl.drivers.create2 import Create2Driver
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.drivers.oi import OIMode
+from eventstl.feedback import FeedbackKind
+from eventstl.wire.keys import FleetKeys
+from eventstl.wire.messages import encode, feedback_payload
 
 
 def test_robot_stop_stops_a_driving_create_and_leaves_it_passive(wait_until, capsys):
@@ -41,7 +48,41 @@ def test_pose_without_a_robot_to_confirm_exits_1(zenoh_router, capsys):
     code = main(["pose", "r1", "1.0", "2.0", "0.5", "--connect", zenoh_router.endpoint,
                  "--timeout", "1"])
     assert code == 1
-    assert "robot r1 did not confirm its pose within 1 s" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "robot r1 did not confirm its pose within 1 s" in err
+    assert "pose not sent: nothing subscribes to eventstl/default/robot/r1/pose" in err
+
+
+def test_pose_waits_for_the_agent_to_listen_then_puts_once(zenoh_router, wait_until, capsys):
+    """An agent whose pose subscription is not known yet when `pose` starts (a loaded machine,
+    or an agent still starting): the pose is put once it listens, and confirmed."""
+    keys, session = FleetKeys(), zenoh_router.session
+    told: list[dict] = []
+
+    def on_pose(sample) -> None:  # answers as an agent on odometry does
+        told.append(json.loads(sample.payload.to_bytes()))
+        record = {**feedback_payload(1.0, FeedbackKind.POSE_SET, [], "told"), "robots": ["r1"]}
+        session.put(keys.robot_feedback("r1"), encode("feedback", record))
+
+    agent: list = []
+    listener = session.declare_publisher(keys.robot_feedback("r1"))
+
+    def agent_starts_late() -> None:
+        # once `pose` is connected and listens for the confirmation, and a while after that
+        assert wait_until(lambda: listener.matching_status.matching, timeout_s=30)
+        time.sleep(1.0)
+        agent.append(session.declare_subscriber(keys.robot_pose("r1"), on_pose))
+
+    late = threading.Thread(target=agent_starts_late)
+    late.start()
+    try:
+        code = main(["pose", "r1", "1.0", "2.0", "0.5", "--connect", zenoh_router.endpoint,
+                     "--timeout", "20"])
+    finally:
+        late.join()
+    assert code == 0, capsys.readouterr().err
+    assert "robot r1 continues from (1 m, 2 m, 0.5 rad)" in capsys.readouterr().out
+    assert told == [{"v": 1, "x": 1.0, "y": 2.0, "theta": 0.5}]
 
 
 def test_pose_refuses_bad_input(capsys):

@@ -14,12 +14,14 @@ import yaml
 from yaml.nodes import MappingNode, ScalarNode
 
 from eventstl.cli.fleet import DEFAULT_PORT, add_connect_option, add_fleet_option
+from eventstl.cli.ports import check_serial_device
 from eventstl.cli.security import add_security_options, security_from_args
 from eventstl.drivers.calibration import WheelCalibration
 from eventstl.drivers.odometry import Pose
 from eventstl.spec.errors import MissionError
 from eventstl.wire.keys import FleetKeys, check_chunk
 
+CONNECT_TIMEOUT_S = 3.0
 FIRST_FIX_TIMEOUT_S = 5.0
 MAX_FIX_AGE_S = 0.5
 
@@ -80,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     from eventstl.drivers.calibration import fit_calibration, run_calibration
     from eventstl.drivers.create2 import Create2Driver, Create2Error
     from eventstl.wire.messages import DropCounter
-    from eventstl.wire.session import ZenohUnavailable, declare_json_subscriber, open_session
+    from eventstl.wire.session import declare_json_subscriber, open_client
 
     robot_id = check_chunk(args.id, "robot id")
     if not 0.2 <= args.side <= 2.0:
@@ -90,13 +92,15 @@ def run(args: argparse.Namespace) -> int:
     if args.fleet_file is not None:
         fleet_text = read_fleet_file(args.fleet_file)
         calibration_span(fleet_text, args.fleet_file, robot_id)  # refuse before driving
+    check_serial_device(args.port)
     keys = FleetKeys(args.fleet)
-    security = security_from_args(args, robot_id)
-    try:
-        session = open_session("client", connect=args.connect, connect_timeout_s=3.0,
-                               security=security)
-    except ZenohUnavailable as error:
-        raise MissionError(f"no Zenoh router answered at {args.connect}: {error}") from None
+    security = security_from_args(args, robot_id)  # fills in the default --connect
+    session = open_client(args.connect, CONNECT_TIMEOUT_S, security=security)
+    if session is None:
+        sys.stderr.write(f"eventstl calibrate: no Zenoh router answered at {args.connect} "
+                         f"within {CONNECT_TIMEOUT_S:g} s: no motion capture to calibrate "
+                         "against (give the lab router with --connect EP)\n")
+        return 1
     fix = _LatestFix()
     with session:
         subscriber = declare_json_subscriber(session, keys.mocap(robot_id), "mocap", fix,
@@ -108,8 +112,11 @@ def run(args: argparse.Namespace) -> int:
                 break
             except MocapLost:
                 if time.monotonic() > deadline:
-                    raise MissionError(f"no motion capture on {keys.mocap(robot_id)} within "
-                                       f"{FIRST_FIX_TIMEOUT_S:g} s") from None
+                    subscriber.undeclare()
+                    sys.stderr.write(f"eventstl calibrate: no motion capture on "
+                                     f"{keys.mocap(robot_id)} within {FIRST_FIX_TIMEOUT_S:g} s"
+                                     "\n")
+                    return 1
                 time.sleep(0.05)
         try:
             with Create2Driver(args.port, "safe") as driver:

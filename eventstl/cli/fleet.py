@@ -25,6 +25,7 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from eventstl.cli.confirm import Watch, send_and_confirm
 from eventstl.cli.console_state import estop_origin
 from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
 from eventstl.cli.interruptible import run_in_child
@@ -67,7 +68,6 @@ from eventstl.wire.session import (
     fetch_mission,
     open_client,
     open_session,
-    put_json,
 )
 from eventstl.wire.watch import declare_fleet_watch
 
@@ -640,22 +640,13 @@ class _EventConfirmation:
 
 def run_event(args: argparse.Namespace) -> int:
     keys = FleetKeys(args.fleet)
-    key = keys.event(args.name)
     value = bool(args.event_value)
     shown = f"{args.name}={str(value).lower()}"
-    security = security_from_args(args, OPERATOR_IDENTITY)
-    session = open_client(args.connect, args.timeout, security=security)
-    if session is None:
-        sys.stderr.write(f"no base station answered at {args.connect} "
-                         f"(no Zenoh router there): {shown} not sent\n")
+    watch = _EventConfirmation(args.name, value)
+    sent = send_and_confirm(args, shown, keys.event(args.name), "event", event_payload(value),
+                            [Watch(keys.events, "events", watch.on_events)], watch.done)
+    if sent is None:
         return 1
-    with session:
-        watch = _EventConfirmation(args.name, value)
-        subscriber = declare_json_subscriber(session, keys.events, "events", watch.on_events,
-                                             DropCounter())
-        put_json(session, key, "event", event_payload(value))
-        watch.done.wait(args.timeout)
-        subscriber.undeclare()
     if watch.confirmed_at_s is not None:
         sys.stdout.write(f"{shown} (confirmed by the base station at mission time "
                          f"{watch.confirmed_at_s:.2f} s)\n")
@@ -664,12 +655,13 @@ def run_event(args: argparse.Namespace) -> int:
         known = ", ".join(watch.base_events) or "none"
         raise MissionError(f"the base station at {args.connect} has no event {args.name!r} "
                            f"(its events: {known})")
+    how = "was sent" if sent else f"not sent: nothing subscribes to {keys.event(args.name)}"
     if watch.heard_base:
         sys.stderr.write(f"the base station at {args.connect} did not confirm {shown} "
-                         f"within {args.timeout:g} s\n")
+                         f"within {args.timeout:g} s ({how})\n")
     else:
         sys.stderr.write(f"no base station answered at {args.connect} within "
-                         f"{args.timeout:g} s ({shown} was sent)\n")
+                         f"{args.timeout:g} s ({shown} {how})\n")
     return 1
 
 
@@ -696,30 +688,27 @@ def _add_stop(subparsers: argparse._SubParsersAction, name: str, stop: bool,
 def run_stop(args: argparse.Namespace) -> int:
     keys = FleetKeys(args.fleet)
     what = "estop" if args.stop else "resume"
-    security = security_from_args(args, OPERATOR_IDENTITY)
-    session = open_client(args.connect, args.timeout, security=security)
-    if session is None:
-        sys.stderr.write(f"no Zenoh router answered at {args.connect}: {what} not sent\n")
-        return 1
     confirmed = threading.Event()
 
     def on_estop_state(_key: str, payload: dict[str, Any]) -> None:
         if payload["stop"] == args.stop:
             confirmed.set()
 
-    with session:
-        subscriber = declare_json_subscriber(session, keys.estop_state, "estop_state",
-                                             on_estop_state, DropCounter())
-        put_json(session, keys.estop, "estop",
-                 estop_payload(args.stop, operator_name(args, OPERATOR_IDENTITY)))
-        confirmed.wait(args.timeout)
-        subscriber.undeclare()
-    sent = f"{what} sent to fleet {args.fleet!r} at {args.connect}"
-    if not confirmed.is_set():
-        sys.stderr.write(f"{sent}, but no base station confirmed it within {args.timeout:g} s "
-                         "(is the base station running?)\n")
+    sent = send_and_confirm(args, what, keys.estop, "estop",
+                            estop_payload(args.stop, operator_name(args, OPERATOR_IDENTITY)),
+                            [Watch(keys.estop_state, "estop_state", on_estop_state)], confirmed)
+    if sent is None:
         return 1
-    sys.stdout.write(f"{sent}, confirmed by the base station\n")
+    if not sent:
+        sys.stderr.write(f"nothing subscribes to {keys.estop} at {args.connect} (no base station "
+                         f"or robot of fleet {args.fleet!r}?): {what} not sent\n")
+        return 1
+    sent_text = f"{what} sent to fleet {args.fleet!r} at {args.connect}"
+    if not confirmed.is_set():
+        sys.stderr.write(f"{sent_text}, but no base station confirmed it within "
+                         f"{args.timeout:g} s (is the base station running?)\n")
+        return 1
+    sys.stdout.write(f"{sent_text}, confirmed by the base station\n")
     return 0
 
 
@@ -748,28 +737,24 @@ def _add_pose(subparsers: argparse._SubParsersAction) -> None:
 
 def run_pose(args: argparse.Namespace) -> int:
     robot_id = check_chunk(args.id, "robot id")
-    pose = (args.x, args.y, args.theta)  # finite, in range: checked by argparse
     keys = FleetKeys(args.fleet)
-    security = security_from_args(args, OPERATOR_IDENTITY)
-    session = open_client(args.connect, args.timeout, security=security)
-    if session is None:
-        sys.stderr.write(f"no Zenoh router answered at {args.connect}: pose not sent\n")
-        return 1
     confirmed = threading.Event()
 
     def on_feedback(_key: str, payload: dict[str, Any]) -> None:
         if payload["kind"] == FeedbackKind.POSE_SET and payload.get("robots") == [robot_id]:
             confirmed.set()
 
-    with session:
-        subscriber = declare_json_subscriber(session, keys.robot_feedback(robot_id), "feedback",
-                                             on_feedback, DropCounter())
-        put_json(session, keys.robot_pose(robot_id), "set_pose", set_pose_payload(*pose))
-        confirmed.wait(args.timeout)
-        subscriber.undeclare()
+    # x, y, theta are finite and in range: checked by argparse
+    sent = send_and_confirm(args, "pose", keys.robot_pose(robot_id), "set_pose",
+                            set_pose_payload(args.x, args.y, args.theta),
+                            [Watch(keys.robot_feedback(robot_id), "feedback", on_feedback)],
+                            confirmed)
+    if sent is None:
+        return 1
     if not confirmed.is_set():
+        how = "" if sent else f"; pose not sent: nothing subscribes to {keys.robot_pose(robot_id)}"
         sys.stderr.write(f"robot {robot_id} did not confirm its pose within {args.timeout:g} s "
-                         "(is its agent running, with --pose odometry?)\n")
+                         f"(is its agent running, with --pose odometry?{how})\n")
         return 1
     sys.stdout.write(f"robot {robot_id} continues from ({args.x:g} m, {args.y:g} m, "
                      f"{args.theta:g} rad)\n")
