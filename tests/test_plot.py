@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from eventstl.sim.plot import VERDICT_COLOURS, plot_run
+from eventstl.sim.plot import VERDICT_COLOURS, plot_run, run_figure
 from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.spec.monitor import VIOLATED, Trace, evaluate
 
@@ -161,3 +161,40 @@ def test_half_planes_are_drawn_and_the_halves_of_an_or_are_told_apart(tmp_path):
     png = tmp_path / "shapes.png"
     plot_run(mission, Trace(times, states, {}), png)
     assert pixels_of(read_png(png), VERDICT_COLOURS[VIOLATED]) == 0  # both items met
+
+
+BATTERY_TITLE = "battery charge of each robot"
+
+
+def _panel_titles(figure) -> list[str]:
+    return [axes.get_title() for axes in figure.get_axes()]
+
+
+def _battery_lines(figure) -> dict[str, list[float]]:
+    """The battery panel's lines: label -> y data (%)."""
+    panel = next(axes for axes in figure.get_axes() if axes.get_title() == BATTERY_TITLE)
+    return {line.get_label(): list(line.get_ydata()) for line in panel.get_lines()}
+
+
+def test_a_battery_the_spec_reads_gets_a_panel_with_its_threshold(tmp_path):
+    mission = load_mission(EXAMPLES / "battery_home.yaml")
+    times, states = straight_lines([(0.0, 0.0, 0.0)], [(2.0, 0.0)], 60.0, arrive_s=10.0)
+    charge = np.linspace(0.21, 0.19, times.size)
+    charge[:20] = np.nan  # no charge reported in the first 2 s
+    trace = Trace(times, states, {}, battery={"r1": charge})
+    lines = _battery_lines(run_figure(mission, trace))
+    assert lines["r1.battery < 0.2"] == [20.0, 20.0]  # the threshold of the `home` condition
+    assert np.allclose(lines["r1"], 100.0 * charge, equal_nan=True)
+    out = tmp_path / "battery.png"
+    plot_run(mission, trace, out)
+    assert read_png(out).std() > 20
+
+
+def test_charges_in_the_log_get_a_panel_and_no_charge_no_panel():
+    mission = load_mission(EXAMPLES / "paper_single.yaml")
+    times, states = straight_lines([(0.0, 0.0, 0.0)], [(5.0, 4.5)], 30.0, arrive_s=12.0)
+    events = {"alarm": times >= 5.0}
+    logged = Trace(times, states, events, battery={"r1": np.full(times.size, 0.8)})
+    assert list(_battery_lines(run_figure(mission, logged))) == ["r1"]  # no threshold
+    silent = Trace(times, states, events)
+    assert BATTERY_TITLE not in _panel_titles(run_figure(mission, silent))

@@ -29,6 +29,7 @@ from eventstl.spec.ast import (
     Always,
     AlwaysEventually,
     And,
+    Battery,
     Conj,
     EventExpr,
     Eventually,
@@ -36,6 +37,7 @@ from eventstl.spec.ast import (
     Implies,
     Item,
     Mission,
+    Num,
     Or,
     Spec,
     Temporal,
@@ -59,6 +61,7 @@ UNDECIDED_COLOUR = "#8c8c8c"
 EVENT_COLOURS = ("#f39c34", "#5b9bd5", "#a569bd", "#d4ac0d", "#48c9b0")
 FEEDBACK_COLOUR = "#e67e22"
 SEPARATION_COLOUR = "#a04000"
+BATTERY_THRESHOLD_COLOUR = "#7d3c98"
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")  # the figure formats eventstl offers
 FIGURE_HEIGHT_IN = 8.5
 ROWS_IN_BASE_HEIGHT = 14
@@ -130,6 +133,19 @@ def plot_run(
     table); `snapshot_times` (s) default to the start, every event onset and the end.
     `report` is `evaluate(mission, trace)` when the caller has it already (it is not re-run).
     """
+    figure = run_figure(mission, trace, plans, feedback, snapshot_times, report)
+    figure.savefig(out_path, dpi=110)
+
+
+def run_figure(
+    mission: Mission,
+    trace: Trace,
+    plans: Sequence[dict] | None = None,
+    feedback: Sequence[dict] | None = None,
+    snapshot_times: Sequence[float] | None = None,
+    report: MonitorReport | None = None,
+) -> Figure:
+    """The figure `plot_run` saves (same arguments, without the path)."""
     if report is None:
         report = evaluate(mission, trace)
     times = trace.times_s
@@ -153,9 +169,12 @@ def plot_run(
     panel_names = ["timeline", "goals"]
     if len(mission.robots) > 1:
         panel_names.append("separation")
+    charged = _charged_robots(mission, trace)
+    if charged:
+        panel_names.append("battery")
     panel_names.append("robustness")
     row_share = extra_in / (FIGURE_HEIGHT_IN / 4.2)  # panel height units per extra inch
-    heights = {"timeline": 1.4 + row_share, "goals": 1.0, "separation": 0.8,
+    heights = {"timeline": 1.4 + row_share, "goals": 1.0, "separation": 0.8, "battery": 0.8,
                "robustness": 1.0 + row_share}
     panels = right.subplots(len(panel_names), 1, height_ratios=[heights[n] for n in panel_names])
     axes = dict(zip(panel_names, panels, strict=True))
@@ -168,6 +187,8 @@ def plot_run(
     _draw_goal_distances(axes["goals"], mission, trace, regions, planes, several, colours)
     if "separation" in axes:
         _draw_separation(axes["separation"], mission, trace)
+    if "battery" in axes:
+        _draw_battery(axes["battery"], mission, trace, charged, colours)
     _draw_robustness(axes["robustness"], report)
     axes["timeline"].set_xlim(times[0], times[-1])
     for name in time_panels[:-1]:
@@ -182,7 +203,7 @@ def plot_run(
         fontweight="bold",
         color=VERDICT_COLOURS.get(verdict, UNDECIDED_COLOUR),
     )
-    figure.savefig(out_path, dpi=110)
+    return figure
 
 
 def _default_snapshot_times(trace: Trace) -> list[float]:
@@ -644,6 +665,58 @@ def _draw_separation(axes: Axes, mission: Mission, trace: Trace) -> None:
     axes.set_ylim(bottom=0.0)
     axes.set_ylabel("separation (m)", fontsize=9)
     axes.set_title("closest pair of robots", fontsize=10)
+    axes.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False)
+    axes.grid(True, color="#eeeeee")
+
+
+def _battery_thresholds(mission: Mission) -> list[tuple[str, float, str]]:
+    """(robot, charge 0-1, predicate text) of each condition comparing a charge with a number."""
+    thresholds = []
+    for predicate in spec_predicates(mission.spec):
+        for charge, other in ((predicate.lhs, predicate.rhs), (predicate.rhs, predicate.lhs)):
+            if isinstance(charge, Battery) and isinstance(other, Num):
+                thresholds.append((charge.robot, other.value, predicate.text))
+    return thresholds
+
+
+def _charged_robots(mission: Mission, trace: Trace) -> list[str]:
+    """The robots whose charge the spec reads or the log holds, in mission order."""
+    read: set[str] = set()
+    for predicate in spec_predicates(mission.spec):
+        compiled = compile_predicate(predicate, mission.robot_names)
+        if compiled.reads_battery:
+            read.update(compiled.robots)
+    return [name for name in mission.robot_names
+            if name in read or np.isfinite(trace.battery.get(name, np.array([]))).any()]
+
+
+def _draw_battery(axes: Axes, mission: Mission, trace: Trace, robots: list[str],
+                  colours: dict) -> None:
+    """Each robot's charge (%; gaps where it reported none) and the spec's thresholds."""
+    for robot in robots[:MAX_LEGEND_ENTRIES]:
+        charge = trace.battery.get(robot)
+        if charge is None:
+            continue
+        axes.plot(trace.times_s, 100.0 * charge, color=colours[robot], linewidth=1.6,
+                  label=robot)
+    shown = [100.0 * value for value in np.concatenate(
+        [trace.battery[robot] for robot in robots if robot in trace.battery] or [[]])
+        if math.isfinite(value)]
+    for robot, value, text in _battery_thresholds(mission):
+        if robot in robots:
+            axes.axhline(100.0 * value, color=BATTERY_THRESHOLD_COLOUR, linestyle="--",
+                         linewidth=1.0, label=text)
+            shown.append(100.0 * value)
+    unknown = [robot for robot in robots if not np.isfinite(trace.battery.get(
+        robot, np.array([]))).any()]
+    if unknown:
+        axes.text(0.01, 0.05, f"no charge reported: {', '.join(unknown)}",
+                  transform=axes.transAxes, fontsize=8, color="#666666")
+    # Zoomed to the charges and thresholds (a crossing of 20 % is a sliver on 0-100 %)
+    low, high = (min(shown), max(shown)) if shown else (0.0, 100.0)
+    axes.set_ylim(max(0.0, low - 5.0), min(100.0, high + 5.0))
+    axes.set_ylabel("charge (%)", fontsize=9)
+    axes.set_title("battery charge of each robot", fontsize=10)
     axes.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8, frameon=False)
     axes.grid(True, color="#eeeeee")
 
