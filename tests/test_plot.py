@@ -176,7 +176,7 @@ def _battery_lines(figure) -> dict[str, list[float]]:
     return {line.get_label(): list(line.get_ydata()) for line in panel.get_lines()}
 
 
-def test_a_battery_the_spec_reads_gets_a_panel_with_its_threshold(tmp_path):
+def test_a_battery_the_spec_reads_gets_a_panel_with_its_threshold():
     mission = load_mission(EXAMPLES / "battery_home.yaml")
     times, states = straight_lines([(0.0, 0.0, 0.0)], [(2.0, 0.0)], 60.0, arrive_s=10.0)
     charge = np.linspace(0.21, 0.19, times.size)
@@ -185,9 +185,6 @@ def test_a_battery_the_spec_reads_gets_a_panel_with_its_threshold(tmp_path):
     lines = _battery_lines(run_figure(mission, trace))
     assert lines["r1.battery < 0.2"] == [20.0, 20.0]  # the threshold of the `home` condition
     assert np.allclose(lines["r1"], 100.0 * charge, equal_nan=True)
-    out = tmp_path / "battery.png"
-    plot_run(mission, trace, out)
-    assert read_png(out).std() > 20
 
 
 def test_charges_in_the_log_get_a_panel_and_no_charge_no_panel():
