@@ -407,5 +407,7 @@ def test_numeric_flags_out_of_range_are_bad_input_before_anything_is_sent(argv, 
 
 
 def test_a_base_rate_beyond_the_missions_limit_is_bad_input(capsys):
-    assert main(["base", str(PHYSICAL_MISSION), "--rate", "100000"]) == 2
-    assert "--rate must be a number of Hz in (0, 1000]" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stopped:
+        main(["base", str(PHYSICAL_MISSION), "--rate", "100000"])
+    assert stopped.value.code == 2
+    assert "argument --rate: must be a finite number in (0, 1000] Hz" in capsys.readouterr().err

@@ -117,3 +117,51 @@ def test_the_readme_command_table_lists_every_flag_of_every_command():
                     not set(names) & set(FLEET_OPTIONS):
                 missing.append(f"{name} {'/'.join(names)}")
     assert not missing, f"flags missing from the README command table: {missing}"
+
+
+def _main_exit(argv: list[str]) -> int:
+    """`eventstl ARGV` in this process: its exit code, whether argparse or the command said it."""
+    from eventstl.cli import main
+
+    try:
+        return main(argv)
+    except SystemExit as stopped:
+        return int(stopped.code)
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["base", PHYSICAL, "--start-delay", "1e308"],
+     "argument --start-delay: must be a finite number in [0, 3600] s, got 1e308"),
+    (["base", PHYSICAL, "--rate", "100000"], "argument --rate: must be a finite number in (0,"),
+    (["base", PHYSICAL, "--duration", "inf"], "argument --duration: must be a finite number"),
+    (["robot", "r1", "--sim-world", "ideal", "--sim-seed", "-5"],
+     "argument --sim-seed: must be in [0, 4294967295], got -5"),
+    (["world", "--ports", "p.json", "--seed", "x"], "argument --seed: invalid int value"),
+    (["pki", "init", "lab", "--robots", ""], "a lab needs at least one robot id"),
+    (["pki", "init", "lab", "--robots", "r1,r 2"], "'r 2' is not a robot id a mission can have"),
+    (["pki", "issue", "lab", "r-1", "--role", "robot"], "'r-1' is not a robot id"),
+])
+def test_out_of_range_numbers_and_bad_names_are_bad_input(argv, expected, tmp_path, capsys,
+                                                         monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert _main_exit(argv) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+    assert not (tmp_path / "lab").exists()  # nothing made
+
+
+def test_a_fleet_file_that_is_not_yaml_is_reported_at_its_line(tmp_path, capsys):
+    fleet_file = tmp_path / "fleet.yaml"
+    fleet_file.write_text("robots:\n  r1: [\n")
+    assert _main_exit(["calibrate", "r1", "--fleet-file", str(fleet_file)]) == 2
+    assert f"{fleet_file}:3:1: error: the fleet file is not valid YAML: expected the node " \
+        "content" in capsys.readouterr().err
+
+
+def test_the_world_without_a_router_says_where_it_looked(tmp_path, free_port, capsys):
+    endpoint = f"tcp/127.0.0.1:{free_port}"
+    assert _main_exit(["world", "--ports", str(tmp_path / "p.json"), "--connect", endpoint,
+                       "--timeout", "0.5"]) == 2
+    assert capsys.readouterr().err.strip() == \
+        f"error: no Zenoh router answered at {endpoint} within 0.5 s"
+    assert not (tmp_path / "p.json").exists()

@@ -29,7 +29,6 @@ from eventstl.base_station.station import (
 from eventstl.cli import fleet
 from eventstl.feedback import FeedbackKind
 from eventstl.onboard.agent import robot_mission
-from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import (
@@ -559,14 +558,15 @@ def _base_args(*argv: str):
 
 
 @pytest.mark.parametrize("options, message", [
-    (["--rate", "0"], r"--rate must be a number of Hz in \(0, 1000\]"),
-    (["--duration", "-1"], "--duration must be >= 0"),
-    (["--start-delay", "nan"], "--start-delay must be >= 0"),
+    (["--rate", "0"], "argument --rate: must be a finite number in (0, 1000] Hz, got 0"),
+    (["--duration", "-1"], "argument --duration: must be a finite number in [0, "),
+    (["--start-delay", "nan"], "argument --start-delay: must be a finite number in [0, 3600]"),
 ])
-def test_base_refuses_bad_options(tmp_path, options, message):
-    args = _base_args(str(_write_mission(tmp_path)), *options)
-    with pytest.raises(MissionError, match=message):
-        args.run(args)
+def test_base_refuses_bad_options(tmp_path, options, message, capsys):
+    with pytest.raises(SystemExit) as stopped:
+        _base_args(str(_write_mission(tmp_path)), *options)
+    assert stopped.value.code == 2
+    assert message in capsys.readouterr().err
 
 
 def test_base_command_with_a_zenoh_config_records_and_exits_0_on_sigterm(tmp_path, free_port,

@@ -155,6 +155,11 @@ def calibration_span(text: str, path: str, robot_id: str) -> tuple[int, int, str
     is new). The rest of the file, comments too, is kept as it is."""
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark
+        raise MissionError(f"the fleet file is not valid YAML: {error.problem}", path,
+                           None if mark is None else mark.line + 1,
+                           None if mark is None else mark.column + 1) from None
     except yaml.YAMLError as error:
         raise MissionError(f"the fleet file is not valid YAML: {error}", path) from None
     robot = _child(_child(root, "robots"), robot_id)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
 import sys
 import threading
@@ -29,7 +28,7 @@ from eventstl.cli.confirm import Watch, send_and_confirm
 from eventstl.cli.console_state import estop_origin
 from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
 from eventstl.cli.interruptible import run_in_child
-from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, TIMEOUT_S
+from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, SEED, TIMEOUT_S, number_in
 from eventstl.cli.ports import check_serial_device
 from eventstl.cli.security import (
     add_security_options,
@@ -80,6 +79,9 @@ LEASE_MS = 1000
 about 1 s, not Zenoh's 10 s. The end-to-end fleet tests (tests/test_e2e_fleet.py) ran the
 commands with this lease, so deploy/zenoh-*.json5 set the same 1000 ms: the lab then behaves
 as tested. Shorter would report Wi-Fi hiccups as lost robots."""
+MAX_DURATION_S = 1e7
+"""The longest `base --duration`: about 4 months of mission time."""
+MAX_START_DELAY_S = 3600.0
 ROUTER_RETRY_S = 1.0
 """How long a robot waits for its router per attempt, between checks for Ctrl-C."""
 
@@ -136,12 +138,6 @@ def _log_to_stderr(name: str) -> None:
         logger.setLevel(logging.INFO)
 
 
-def _positive_rate(value: float | None, what: str) -> None:
-    if value is not None and not (0 < value <= MAX_SIM_RATE_HZ):
-        raise MissionError(f"{what} must be a number of Hz in (0, {MAX_SIM_RATE_HZ:g}], "
-                           f"got {value:g}")
-
-
 # --- base ----------------------------------------------------------------------------------------
 
 
@@ -181,12 +177,14 @@ def _add_base(subparsers: argparse._SubParsersAction) -> None:
                         help="simulations only: also log the world's true poses (sim/*/truth)")
     add_fleet_option(parser)
     add_security_options(parser, BASE_IDENTITY)
-    parser.add_argument("--rate", metavar="HZ", type=float, default=None,
+    parser.add_argument("--rate", metavar="HZ", default=None,
+                        type=number_in(0.0, MAX_SIM_RATE_HZ, "Hz", above_low=True),
                         help="planner rate (default: the mission's sim.rate_hz)")
-    parser.add_argument("--duration", metavar="S", type=float, default=None,
+    parser.add_argument("--duration", metavar="S", type=number_in(0.0, MAX_DURATION_S, "s"),
+                        default=None,
                         help="stop after S s of mission time (default: run until stopped)")
     parser.add_argument(
-        "--start-delay", metavar="S", type=float, default=0.0,
+        "--start-delay", metavar="S", type=number_in(0.0, MAX_START_DELAY_S, "s"), default=0.0,
         help="mission time 0 is S s after start: the mission is served at once, the plan "
         "only from t=0, so robots that come up meanwhile start together (default 0)",
     )
@@ -229,11 +227,6 @@ def run_base(args: argparse.Namespace) -> int:
     from eventstl.spec.abstraction import abstract
     from eventstl.spec.mission import load_mission
 
-    _positive_rate(args.rate, "--rate")
-    if args.duration is not None and not args.duration >= 0:
-        raise MissionError(f"--duration must be >= 0 s, got {args.duration:g}")
-    if not (args.start_delay >= 0 and math.isfinite(args.start_delay)):
-        raise MissionError(f"--start-delay must be >= 0 s, got {args.start_delay:g}")
     keys = FleetKeys(args.fleet)
     security = security_from_args(args, BASE_IDENTITY, endpoint_attr="listen")
     foxglove_address = None if args.foxglove is None else parse_address(args.foxglove)
@@ -420,7 +413,7 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--sim-world", metavar="PROFILE", default=None,
                         help="simulation only (`eventstl sim` passes it): plans and states "
                         "cross the profile's network, the clock is off by its offset")
-    parser.add_argument("--sim-seed", metavar="N", type=int, default=None,
+    parser.add_argument("--sim-seed", metavar="N", type=SEED, default=None,
                         help="simulation only: the seed of --sim-world's draws")
     parser.set_defaults(run=run_robot)
 

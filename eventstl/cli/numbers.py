@@ -31,7 +31,24 @@ def number_in(low: float, high: float, unit: str, *, above_low: bool = False
     return parse
 
 
+def integer_in(low: int, high: int) -> Callable[[str], int]:
+    """An argparse `type` for a whole number in [low, high]."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in [{low}, {high}], got {text}")
+        return value
+
+    return parse
+
+
 TIMEOUT_S = number_in(0.0, 3600.0, "s", above_low=True)
 """How long a command waits for the network: more than 0, at most an hour."""
 POSITION_M = number_in(-1e4, 1e4, "m")
 ANGLE_RAD = number_in(-1e3, 1e3, "rad")
+SEED = integer_in(0, 2**32 - 1)
+"""A seed of the world's random draws (numpy takes any unsigned 32-bit number)."""

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from eventstl.spec.errors import MissionError
+from eventstl.spec.parser import is_identifier
 from eventstl.wire.pki import (
     BASE_IDENTITY,
     DEFAULT_BASE_HOSTS,
@@ -20,10 +21,22 @@ _ISSUABLE = [role.value for role in Role if role is not Role.BASE]
 
 
 def _names(text: str, option: str) -> list[str]:
+    """NAME,NAME,... of --robots or another role; robot ids must be names a mission can have."""
     names = [name.strip() for name in text.split(",")] if text else []
     if any(not name for name in names):
         raise MissionError(f"{option} {text!r}: expected NAME,NAME,... with no empty names")
+    if option == "--robots":
+        if not names:
+            raise MissionError("--robots: a lab needs at least one robot id, e.g. --robots r1,r2")
+        for name in names:
+            _check_robot_id(name, option)
     return names
+
+
+def _check_robot_id(name: str, option: str) -> None:
+    if not is_identifier(name):
+        raise MissionError(f"{option}: {name!r} is not a robot id a mission can have (ASCII "
+                           "letters, digits and _, not starting with a digit)")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -93,6 +106,8 @@ def run_issue(args: argparse.Namespace) -> int:
     if args.name == BASE_IDENTITY:
         raise MissionError("the base station's certificate comes from `eventstl pki init` "
                            "(it carries the base's host names)")
+    if args.role == Role.ROBOT.value:
+        _check_robot_id(args.name, "NAME")
     try:
         _report([issue(args.directory, args.name, Role(args.role))])
     except OSError as error:

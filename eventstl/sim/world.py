@@ -35,13 +35,7 @@ from eventstl.spec.errors import MissionError
 from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_WORLD, FleetKeys
 from eventstl.wire.messages import mission_from_payload, mocap_payload, truth_payload
-from eventstl.wire.session import (
-    Security,
-    ZenohUnavailable,
-    fetch_mission,
-    open_session,
-    put_json,
-)
+from eventstl.wire.session import Security, fetch_mission, open_client, put_json
 
 WORLD_ID = "sim"
 MOCAP_IDENTITY = "mocap"
@@ -153,11 +147,9 @@ def run_world(connect: str, fleet: str, ports_file: Path, rate_hz: float | None,
     from then on it ends the loop, so the ptys close and the liveliness token goes cleanly.
     """
     keys = FleetKeys(fleet)
-    try:
-        session = open_session("client", connect=connect, connect_timeout_s=timeout_s,
-                               security=security)
-    except ZenohUnavailable as error:
-        raise MissionError(f"no Zenoh router answered at {connect}: {error}") from None
+    session = open_client(connect, timeout_s, security=security)
+    if session is None:
+        raise MissionError(f"no Zenoh router answered at {connect} within {timeout_s:g} s")
     with session:
         payload = fetch_mission(session, keys, timeout_s=timeout_s)
         if payload is None:
