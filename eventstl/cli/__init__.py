@@ -66,6 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    return run_command(args)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run the parsed command `args.run(args)`: its exit code, 2 for bad input (printed as
+    FILE:LINE:COL: error: ...), 130 for Ctrl-C."""
     try:
         return int(args.run(args))
     except MissionError as error:

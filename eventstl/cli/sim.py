@@ -14,8 +14,9 @@ from rich.table import Table
 
 from eventstl.cli.endpoints import LISTEN_ENDPOINT
 from eventstl.cli.interruptible import run_in_child
+from eventstl.cli.world import add_world_arguments, world_profile
 from eventstl.signals import EXIT_INTERRUPTED, Termination
-from eventstl.sim.profiles import IDEAL, WorldProfile, resolve_profile
+from eventstl.sim.profiles import IDEAL
 from eventstl.sim.progress import RunProgress
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.ast import Mission, ScheduledEvent
@@ -72,23 +73,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "Foxglove (WebSocket) on HOST:PORT (HOST default 127.0.0.1)")
     add_world_arguments(parser)
     parser.set_defaults(run=run)
-
-
-def add_world_arguments(parser: argparse.ArgumentParser) -> None:
-    """--world and --seed, shared by `sim` and `sweep`."""
-    parser.add_argument("--world", metavar="PROFILE", default="ideal",
-                        help="world profile: ideal (default), realistic, harsh or FILE.yaml "
-                        "(wheel lag and slip, mocap latency and dropouts, network, clocks; "
-                        "see docs/world-profiles.md)")
-    parser.add_argument("--seed", metavar="N", type=int, default=None,
-                        help="seed of the world's random draws (default: the profile's)")
-
-
-def world_profile(args: argparse.Namespace) -> WorldProfile:
-    """The profile of --world and --seed (MissionError for a bad seed or profile)."""
-    if args.seed is not None and not 0 <= args.seed < 2**32:
-        raise MissionError(f"--seed must be in [0, 2^32), got {args.seed}")
-    return resolve_profile(args.world, args.seed)
 
 
 def parse_schedule(args: argparse.Namespace, mission: Mission) -> tuple[ScheduledEvent, ...] | None:

@@ -4,7 +4,7 @@ Process layout (each a `sys.executable -m ...` child, so the same environment ru
 
     base station   eventstl base MISSION --listen EP --record OUT/run.mcap --start-delay S
                    --state-dir OUT/logs/base-state
-    world          eventstl world --connect EP --ports OUT/logs/ports.json
+    world          python -m eventstl.cli.world --connect EP --ports OUT/logs/ports.json
     one per robot  eventstl robot ID --connect EP --port PTY --pose mocap
 
 The base station is the Zenoh router; mission time 0 is START_DELAY_S after it starts, so the
@@ -354,7 +354,7 @@ class StackRun:
                                      self.deadline)
         t0_ns = int(served["t0"])
         self.stack.start("world", ROLE_WORLD, [
-            "-m", "eventstl", "world", "--connect", self.endpoint, "--fleet", self.keys.fleet,
+            "-m", "eventstl.cli.world", "--connect", self.endpoint, "--fleet", self.keys.fleet,
             "--ports", str(self.ports_path), *self.secure_args(MOCAP_IDENTITY), *self.world_args,
         ])
         ports = self.stack.wait_for(lambda: read_ports_file(self.ports_path),
