@@ -61,7 +61,7 @@ def test_pose_waits_for_the_agent_to_listen_then_puts_once(zenoh_router, wait_un
 
     def on_pose(sample) -> None:  # answers as an agent on odometry does
         told.append(json.loads(sample.payload.to_bytes()))
-        record = {**feedback_payload(1.0, FeedbackKind.POSE_SET, [], "told"), "robots": ["r1"]}
+        record = feedback_payload(1.0, FeedbackKind.POSE_SET, [], "told", robots=["r1"])
         session.put(keys.robot_feedback("r1"), encode("feedback", record))
 
     agent: list = []

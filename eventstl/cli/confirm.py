@@ -22,6 +22,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import msgspec
+
 from eventstl.cli.security import security_from_args
 from eventstl.wire.messages import DropCounter
 from eventstl.wire.pki import OPERATOR_IDENTITY
@@ -34,15 +36,16 @@ MATCH_POLL_S = 0.01
 @dataclass(frozen=True)
 class Watch:
     """Where a confirmation may come: `on_payload(key, payload)` gets each valid `kind`
-    payload on `key` (on a Zenoh thread) and sets the command's `done` when it decides."""
+    payload on `key`, decoded into its struct (on a Zenoh thread), and sets the command's
+    `done` when it decides."""
 
     key: str
     kind: str
-    on_payload: Callable[[str, dict[str, Any]], None]
+    on_payload: Callable[[str, Any], None]
 
 
 def send_and_confirm(args: argparse.Namespace, what: str, key: str, kind: str,
-                     payload: dict[str, Any], watches: Sequence[Watch],
+                     payload: msgspec.Struct, watches: Sequence[Watch],
                      done: threading.Event) -> bool | None:
     """Put `payload` (`kind`) on `key` once someone subscribes to it, and wait until `done`
     is set or `args.timeout` (s) has passed since the router answered. Returns whether it
