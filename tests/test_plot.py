@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
+from eventstl.feedback import FeedbackKind
 from eventstl.sim.plot import VERDICT_COLOURS, plot_run, run_figure
+from eventstl.spec.abstraction import Activation
 from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.spec.monitor import VIOLATED, Trace, evaluate
+from eventstl.wire.messages import feedback_payload, plan_payload
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PERIOD_S = 0.1
@@ -79,20 +83,14 @@ def test_four_robots_with_plans_feedback_and_chosen_snapshots(tmp_path):
     starts = [robot.start for robot in mission.robots]
     times, states = straight_lines(starts, [(3, 1), (3, 2.2), (3, 0), (3.2, 2)], 30.0, 8.0)
     events = {"approach": times >= 12.0, "align": times >= 14.0}
-    plans = [
-        {
-            "t": 0.0,
-            "active": [
-                {"item": "reach1", "robot": "r1", "t_int": 0.0, "a": 0.0, "b": 10.0},
-                {"item": "apart", "robot": "r1", "t_int": 0.0, "a": 0.0, "b": 30.0},
-            ],
-        },
-        {
-            "t": 12.0,
-            "active": [{"item": "approach1", "robot": "r1", "t_int": 12.0, "a": 0.0, "b": None}],
-        },
+    plans = [  # as logged: the plan payloads (b = inf: no deadline)
+        plan_payload(0.0, 1, (0,), (0,), [
+            Activation("reach1", "reach1", "r1", 0.0, 0.0, 10.0, -1.0),
+            Activation("apart", "apart", "r1", 0.0, 0.0, 30.0, 1.0)]),
+        plan_payload(12.0, 2, (1,), (1,), [
+            Activation("approach1", "approach1", "r1", 12.0, 0.0, math.inf, -1.0)]),
     ]
-    feedback = [{"t": 12.5, "kind": "infeasible", "items": ["approach1"], "message": "far"}]
+    feedback = [feedback_payload(12.5, FeedbackKind.QP_INFEASIBLE, ["approach1"], "far")]
     out = tmp_path / "multi.png"
     plot_run(
         mission,

@@ -141,8 +141,8 @@ def plot_run(
 def run_figure(
     mission: Mission,
     trace: Trace,
-    plans: Sequence[dict] | None = None,
-    feedback: Sequence[dict] | None = None,
+    plans: Sequence[PlanPayload] | None = None,
+    feedback: Sequence[FeedbackPayload] | None = None,
     snapshot_times: Sequence[float] | None = None,
     report: MonitorReport | None = None,
 ) -> Figure:
