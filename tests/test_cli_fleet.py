@@ -161,7 +161,7 @@ def test_event_of_another_fleet_is_not_confirmed(zenoh_router, stand_in_base, ca
 def test_no_router_means_nothing_sent_and_exit_1(free_port, capsys):
     endpoint = f"tcp/127.0.0.1:{free_port}"
     assert _run("event", "set", "alarm", "--connect", endpoint, "--timeout", "0.3") == 1
-    assert f"no base station answered at {endpoint} (no Zenoh router there)" in \
+    assert f"no Zenoh router answered at {endpoint} within 0.3 s: alarm=true not sent" in \
         capsys.readouterr().err
 
 
@@ -407,5 +407,7 @@ def test_numeric_flags_out_of_range_are_bad_input_before_anything_is_sent(argv, 
 
 
 def test_a_base_rate_beyond_the_missions_limit_is_bad_input(capsys):
-    assert main(["base", str(PHYSICAL_MISSION), "--rate", "100000"]) == 2
-    assert "--rate must be a number of Hz in (0, 1000]" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stopped:
+        main(["base", str(PHYSICAL_MISSION), "--rate", "100000"])
+    assert stopped.value.code == 2
+    assert "argument --rate: must be a finite number in (0, 1000] Hz" in capsys.readouterr().err

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
 import sys
 import threading
@@ -25,9 +24,11 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
+from eventstl.cli.confirm import Watch, send_and_confirm
 from eventstl.cli.console_state import estop_origin
 from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
-from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, TIMEOUT_S
+from eventstl.cli.interruptible import run_in_child
+from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, SEED, TIMEOUT_S, number_in
 from eventstl.cli.ports import check_serial_device
 from eventstl.cli.security import (
     add_security_options,
@@ -76,7 +77,6 @@ from eventstl.wire.session import (
     fetch_mission,
     open_client,
     open_session,
-    put_json,
 )
 from eventstl.wire.watch import declare_fleet_watch
 
@@ -89,6 +89,9 @@ LEASE_MS = 1000
 about 1 s, not Zenoh's 10 s. The end-to-end fleet tests (tests/test_e2e_fleet.py) ran the
 commands with this lease, so deploy/zenoh-*.json5 set the same 1000 ms: the lab then behaves
 as tested. Shorter would report Wi-Fi hiccups as lost robots."""
+MAX_DURATION_S = 1e7
+"""The longest `base --duration`: about 4 months of mission time."""
+MAX_START_DELAY_S = 3600.0
 ROUTER_RETRY_S = 1.0
 """How long a robot waits for its router per attempt, between checks for Ctrl-C."""
 
@@ -145,12 +148,6 @@ def _log_to_stderr(name: str) -> None:
         logger.setLevel(logging.INFO)
 
 
-def _positive_rate(value: float | None, what: str) -> None:
-    if value is not None and not (0 < value <= MAX_SIM_RATE_HZ):
-        raise MissionError(f"{what} must be a number of Hz in (0, {MAX_SIM_RATE_HZ:g}], "
-                           f"got {value:g}")
-
-
 # --- base ----------------------------------------------------------------------------------------
 
 
@@ -190,66 +187,70 @@ def _add_base(subparsers: argparse._SubParsersAction) -> None:
                         help="simulations only: also log the world's true poses (sim/*/truth)")
     add_fleet_option(parser)
     add_security_options(parser, BASE_IDENTITY)
-    parser.add_argument("--rate", metavar="HZ", type=float, default=None,
+    parser.add_argument("--rate", metavar="HZ", default=None,
+                        type=number_in(0.0, MAX_SIM_RATE_HZ, "Hz", above_low=True),
                         help="planner rate (default: the mission's sim.rate_hz)")
-    parser.add_argument("--duration", metavar="S", type=float, default=None,
+    parser.add_argument("--duration", metavar="S", type=number_in(0.0, MAX_DURATION_S, "s"),
+                        default=None,
                         help="stop after S s of mission time (default: run until stopped)")
     parser.add_argument(
-        "--start-delay", metavar="S", type=float, default=0.0,
+        "--start-delay", metavar="S", type=number_in(0.0, MAX_START_DELAY_S, "s"), default=0.0,
         help="mission time 0 is S s after start: the mission is served at once, the plan "
         "only from t=0, so robots that come up meanwhile start together (default 0)",
     )
     parser.set_defaults(run=run_base)
 
 
-def _mission_summary(compiled: Any, build_s: float) -> list[str]:
-    """A few lines on what the base station is about to run, with the a-priori warnings."""
+def _build_automata(mission: Any, abstraction: Any) -> tuple[Any, list[str]]:
+    """The mission's automata and a few lines on what the base station is about to run, with
+    the a-priori warnings. Run in a child process (`run_in_child`): Spot holds the GIL while
+    it works, deaf to Ctrl-C."""
     from eventstl.base_station.apriori import apriori_feedback
+    from eventstl.base_station.automaton import build_product
 
-    mission = compiled.mission
+    started_s = time.perf_counter()
+    automaton = build_product(abstraction)
+    build_s = time.perf_counter() - started_s
     robots = ", ".join(f"{robot.name} ({robot.model})" for robot in mission.robots)
     lines = [
         f"mission {mission.name}: robots {robots}; events {', '.join(mission.events) or 'none'}; "
-        f"{len(mission.spec.items)} items, {len(compiled.abstraction.propositions)} propositions",
-        f"automata: {len(compiled.automaton.components)} components, "
-        f"{compiled.automaton.num_states} states, {compiled.automaton.num_edges} edges "
+        f"{len(mission.spec.items)} items, {len(abstraction.propositions)} propositions",
+        f"automata: {len(automaton.components)} components, "
+        f"{automaton.num_states} states, {automaton.num_edges} edges "
         f"(built in {build_s:.2f} s)",
     ]
-    feedback = apriori_feedback(mission, compiled.abstraction, compiled.automaton)
+    feedback = apriori_feedback(mission, abstraction, automaton)
     warnings = [entry for entry in feedback if entry.severity == Severity.WARNING]
     lines.append(f"a-priori feedback: {len(warnings)} warning(s), "
                  f"{len(feedback) - len(warnings)} note(s) (details: eventstl check)")
     lines.extend(f"  warning [{entry.kind}]: {entry.message}" for entry in warnings)
-    return lines
+    return automaton, lines
 
 
 def run_base(args: argparse.Namespace) -> int:
-    from eventstl.base_station.core import compile_mission
+    from eventstl.base_station.core import CompiledMission
     from eventstl.base_station.foxglove_out import FoxgloveLive, FoxgloveTee, parse_address
     from eventstl.base_station.journal import FleetState, default_state_dir
     from eventstl.base_station.recorder import RunRecorder, next_segment_path
     from eventstl.base_station.scene import SceneFeed
     from eventstl.base_station.station import BaseStation
+    from eventstl.spec.abstraction import abstract
     from eventstl.spec.mission import load_mission
 
-    _positive_rate(args.rate, "--rate")
-    if args.duration is not None and not args.duration >= 0:
-        raise MissionError(f"--duration must be >= 0 s, got {args.duration:g}")
-    if not (args.start_delay >= 0 and math.isfinite(args.start_delay)):
-        raise MissionError(f"--start-delay must be >= 0 s, got {args.start_delay:g}")
     keys = FleetKeys(args.fleet)
     security = security_from_args(args, BASE_IDENTITY, endpoint_attr="listen")
     foxglove_address = None if args.foxglove is None else parse_address(args.foxglove)
     mission = load_mission(args.mission)
     if security is not None:
         security = router_security(security, args.secure, keys, mission)
+    abstraction = abstract(mission)
+    # In a child process, so Ctrl-C ends a long build at once (nothing is written before it).
+    automaton, summary = run_in_child(_build_automata, mission, abstraction)
+    compiled = CompiledMission(mission, abstraction, automaton)
+    for line in summary:
+        sys.stderr.write(line + "\n")
     _log_to_stderr("base")
     zenoh.try_init_log_from_env()  # Zenoh's own log on stdout, only if RUST_LOG asks for it
-    started_s = time.perf_counter()
-    compiled = compile_mission(mission)
-    build_s = time.perf_counter() - started_s
-    for line in _mission_summary(compiled, build_s):
-        sys.stderr.write(line + "\n")
     fleet_state = FleetState(args.state_dir or default_state_dir(args.fleet))
     try:
         fleet_state.prepare()
@@ -422,7 +423,7 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--sim-world", metavar="PROFILE", default=None,
                         help="simulation only (`eventstl sim` passes it): plans and states "
                         "cross the profile's network, the clock is off by its offset")
-    parser.add_argument("--sim-seed", metavar="N", type=int, default=None,
+    parser.add_argument("--sim-seed", metavar="N", type=SEED, default=None,
                         help="simulation only: the seed of --sim-world's draws")
     parser.set_defaults(run=run_robot)
 
@@ -642,22 +643,13 @@ class _EventConfirmation:
 
 def run_event(args: argparse.Namespace) -> int:
     keys = FleetKeys(args.fleet)
-    key = keys.event(args.name)
     value = bool(args.event_value)
     shown = f"{args.name}={str(value).lower()}"
-    security = security_from_args(args, OPERATOR_IDENTITY)
-    session = open_client(args.connect, args.timeout, security=security)
-    if session is None:
-        sys.stderr.write(f"no base station answered at {args.connect} "
-                         f"(no Zenoh router there): {shown} not sent\n")
+    watch = _EventConfirmation(args.name, value)
+    sent = send_and_confirm(args, shown, keys.event(args.name), "event", event_payload(value),
+                            [Watch(keys.events, "events", watch.on_events)], watch.done)
+    if sent is None:
         return 1
-    with session:
-        watch = _EventConfirmation(args.name, value)
-        subscriber = declare_json_subscriber(session, keys.events, "events", watch.on_events,
-                                             DropCounter())
-        put_json(session, key, "event", event_payload(value))
-        watch.done.wait(args.timeout)
-        subscriber.undeclare()
     if watch.confirmed_at_s is not None:
         sys.stdout.write(f"{shown} (confirmed by the base station at mission time "
                          f"{watch.confirmed_at_s:.2f} s)\n")
@@ -666,12 +658,13 @@ def run_event(args: argparse.Namespace) -> int:
         known = ", ".join(watch.base_events) or "none"
         raise MissionError(f"the base station at {args.connect} has no event {args.name!r} "
                            f"(its events: {known})")
+    how = "was sent" if sent else f"not sent: nothing subscribes to {keys.event(args.name)}"
     if watch.heard_base:
         sys.stderr.write(f"the base station at {args.connect} did not confirm {shown} "
-                         f"within {args.timeout:g} s\n")
+                         f"within {args.timeout:g} s ({how})\n")
     else:
         sys.stderr.write(f"no base station answered at {args.connect} within "
-                         f"{args.timeout:g} s ({shown} was sent)\n")
+                         f"{args.timeout:g} s ({shown} {how})\n")
     return 1
 
 
@@ -698,30 +691,27 @@ def _add_stop(subparsers: argparse._SubParsersAction, name: str, stop: bool,
 def run_stop(args: argparse.Namespace) -> int:
     keys = FleetKeys(args.fleet)
     what = "estop" if args.stop else "resume"
-    security = security_from_args(args, OPERATOR_IDENTITY)
-    session = open_client(args.connect, args.timeout, security=security)
-    if session is None:
-        sys.stderr.write(f"no Zenoh router answered at {args.connect}: {what} not sent\n")
-        return 1
     confirmed = threading.Event()
 
     def on_estop_state(_key: str, payload: EstopStatePayload) -> None:
         if payload.stop == args.stop:
             confirmed.set()
 
-    with session:
-        subscriber = declare_json_subscriber(session, keys.estop_state, "estop_state",
-                                             on_estop_state, DropCounter())
-        put_json(session, keys.estop, "estop",
-                 estop_payload(args.stop, operator_name(args, OPERATOR_IDENTITY)))
-        confirmed.wait(args.timeout)
-        subscriber.undeclare()
-    sent = f"{what} sent to fleet {args.fleet!r} at {args.connect}"
-    if not confirmed.is_set():
-        sys.stderr.write(f"{sent}, but no base station confirmed it within {args.timeout:g} s "
-                         "(is the base station running?)\n")
+    sent = send_and_confirm(args, what, keys.estop, "estop",
+                            estop_payload(args.stop, operator_name(args, OPERATOR_IDENTITY)),
+                            [Watch(keys.estop_state, "estop_state", on_estop_state)], confirmed)
+    if sent is None:
         return 1
-    sys.stdout.write(f"{sent}, confirmed by the base station\n")
+    if not sent:
+        sys.stderr.write(f"nothing subscribes to {keys.estop} at {args.connect} (no base station "
+                         f"or robot of fleet {args.fleet!r}?): {what} not sent\n")
+        return 1
+    sent_text = f"{what} sent to fleet {args.fleet!r} at {args.connect}"
+    if not confirmed.is_set():
+        sys.stderr.write(f"{sent_text}, but no base station confirmed it within "
+                         f"{args.timeout:g} s (is the base station running?)\n")
+        return 1
+    sys.stdout.write(f"{sent_text}, confirmed by the base station\n")
     return 0
 
 
@@ -750,28 +740,24 @@ def _add_pose(subparsers: argparse._SubParsersAction) -> None:
 
 def run_pose(args: argparse.Namespace) -> int:
     robot_id = check_chunk(args.id, "robot id")
-    pose = (args.x, args.y, args.theta)  # finite, in range: checked by argparse
     keys = FleetKeys(args.fleet)
-    security = security_from_args(args, OPERATOR_IDENTITY)
-    session = open_client(args.connect, args.timeout, security=security)
-    if session is None:
-        sys.stderr.write(f"no Zenoh router answered at {args.connect}: pose not sent\n")
-        return 1
     confirmed = threading.Event()
 
     def on_feedback(_key: str, payload: FeedbackPayload) -> None:
         if payload.kind == FeedbackKind.POSE_SET and payload.robots == [robot_id]:
             confirmed.set()
 
-    with session:
-        subscriber = declare_json_subscriber(session, keys.robot_feedback(robot_id), "feedback",
-                                             on_feedback, DropCounter())
-        put_json(session, keys.robot_pose(robot_id), "set_pose", set_pose_payload(*pose))
-        confirmed.wait(args.timeout)
-        subscriber.undeclare()
+    # x, y, theta are finite and in range: checked by argparse
+    sent = send_and_confirm(args, "pose", keys.robot_pose(robot_id), "set_pose",
+                            set_pose_payload(args.x, args.y, args.theta),
+                            [Watch(keys.robot_feedback(robot_id), "feedback", on_feedback)],
+                            confirmed)
+    if sent is None:
+        return 1
     if not confirmed.is_set():
+        how = "" if sent else f"; pose not sent: nothing subscribes to {keys.robot_pose(robot_id)}"
         sys.stderr.write(f"robot {robot_id} did not confirm its pose within {args.timeout:g} s "
-                         "(is its agent running, with --pose odometry?)\n")
+                         f"(is its agent running, with --pose odometry?{how})\n")
         return 1
     sys.stdout.write(f"robot {robot_id} continues from ({args.x:g} m, {args.y:g} m, "
                      f"{args.theta:g} rad)\n")
