@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -185,11 +186,12 @@ def test_a_battery_the_spec_reads_gets_a_panel_with_its_threshold():
     assert np.allclose(lines["r1"], 100.0 * charge, equal_nan=True)
 
 
-def test_charges_in_the_log_get_a_panel_and_no_charge_no_panel():
+def test_charges_only_in_the_log_get_no_panel_a_simulated_battery_does():
     mission = load_mission(EXAMPLES / "paper_single.yaml")
     times, states = straight_lines([(0.0, 0.0, 0.0)], [(5.0, 4.5)], 30.0, arrive_s=12.0)
     events = {"alarm": times >= 5.0}
     logged = Trace(times, states, events, battery={"r1": np.full(times.size, 0.8)})
-    assert list(_battery_lines(run_figure(mission, logged))) == ["r1"]  # no threshold
-    silent = Trace(times, states, events)
-    assert BATTERY_TITLE not in _panel_titles(run_figure(mission, silent))
+    assert BATTERY_TITLE not in _panel_titles(run_figure(mission, logged))
+    simulated = dataclasses.replace(
+        mission, sim=dataclasses.replace(mission.sim, battery=(("r1", 0.8),)))
+    assert list(_battery_lines(run_figure(simulated, logged))) == ["r1"]  # no threshold

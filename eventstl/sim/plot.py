@@ -681,14 +681,14 @@ def _battery_thresholds(mission: Mission) -> list[tuple[str, float, str]]:
 
 
 def _charged_robots(mission: Mission, trace: Trace) -> list[str]:
-    """The robots whose charge the spec reads or the log holds, in mission order."""
-    read: set[str] = set()
+    """The robots whose charge the spec reads or the mission's `sim: battery:` sets, in mission
+    order: every run logs charges, and a flat 100 % line in every figure is noise."""
+    read: set[str] = {robot for robot, _ in mission.sim.battery}
     for predicate in spec_predicates(mission.spec):
         compiled = compile_predicate(predicate, mission.robot_names)
         if compiled.reads_battery:
             read.update(compiled.robots)
-    return [name for name in mission.robot_names
-            if name in read or np.isfinite(trace.battery.get(name, np.array([]))).any()]
+    return [name for name in mission.robot_names if name in read]
 
 
 def _draw_battery(axes: Axes, mission: Mission, trace: Trace, robots: list[str],
