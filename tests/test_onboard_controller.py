@@ -545,15 +545,34 @@ def test_a_symmetric_deadlock_is_detected_and_resolved_by_turning_right():
     assert freed["safety_slack"] <= ControllerSettings().slack_tolerance
 
 
+ON_R1S_GOAL = (
+    "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.5, 0.5, 1]}\n"
+    "  r2: {model: holonomic, start: [2, 0, 0], max_speed: [0.5, 0.5, 1]}"
+)
+"""r2 stands on r1's goal [2, 0] (go1 below), r1 2 m away."""
+
+
+def test_a_robot_with_no_goal_gives_way_to_one_whose_goal_it_stands_on():
+    mission = parse_mission_text(mission_text(
+        ON_R1S_GOAL, "go1: F[0,12] dist(r1, [2, 0]) < 0.2\napart: G[0,15] dist(r1, r2) > 0.5"))
+    run = run_closed_loop(mission, duration=15.0)
+    assert run["reached"]["go1"] < 12.0
+    assert not [record for record in run["feedback"] if record.kind == FeedbackKind.DEADLOCK]
+    assert run["min_distance"] >= 0.5
+    assert run["safety_slack"] <= ControllerSettings().slack_tolerance
+    assert np.hypot(*(run["trajectory"][-1][3:5] - [2.0, 0.0])) > 0.5  # r2 made room
+    held = run_closed_loop(mission, duration=15.0, settings=ControllerSettings(
+        nominal=NominalSettings(give_way_m=0.0)))
+    assert "go1" not in held["reached"]  # without giving way r2 walls the goal off
+
+
 def test_a_deadlock_that_cannot_be_resolved_is_reported_before_the_deadline():
-    """r2 stands on r1's goal: r1 cannot get there without breaking the separation."""
-    mission = parse_mission_text(
-        mission_text(
-            "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.5, 0.5, 1]}\n"
-            "  r2: {model: holonomic, start: [2, 0, 0], max_speed: [0.5, 0.5, 1]}",
-            "go1: F[0,12] dist(r1, [2, 0]) < 0.2\napart: G[0,15] dist(r1, r2) > 0.5",
-        )
-    )
+    """r2 must stay on r1's goal: r1 cannot get there without breaking the separation."""
+    mission = parse_mission_text(mission_text(
+        ON_R1S_GOAL,
+        "go1: F[0,12] dist(r1, [2, 0]) < 0.2\napart: G[0,15] dist(r1, r2) > 0.5\n"
+        "stay: G[0,15] dist(r2, [2, 0]) < 0.1",
+    ))
     run = run_closed_loop(mission, duration=15.0)
     records = [record for record in run["feedback"] if record.kind == FeedbackKind.DEADLOCK]
     assert len(records) == 1
@@ -562,7 +581,7 @@ def test_a_deadlock_that_cannot_be_resolved_is_reported_before_the_deadline():
     validate("feedback", feedback_from_record(records[0]))
     assert run["min_distance"] >= 0.5
     assert run["safety_slack"] <= ControllerSettings().slack_tolerance
-    assert run["trajectory"][-1][3:5] == pytest.approx([2.0, 0.0], abs=0.05)
+    assert run["trajectory"][-1][3:5] == pytest.approx([2.0, 0.0], abs=0.1)
 
 
 def test_deadlock_monitor_detours_a_still_robot_and_reports_once():

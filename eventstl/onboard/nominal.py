@@ -15,6 +15,12 @@ part of the command that points at the other robot and nothing is left to go aro
 near a shared HOLD barrier (a separation) the nominal command also steers to the robot's
 right, in proportion to how hard it pushes into the barrier. Every robot follows the same rule,
 so two robots on a collision course pass each other left shoulder to left shoulder.
+
+A robot with no reach open (parked, or settling) gives way: a neighbour that comes within
+`give_way_m` of their separation's barrier makes it back away, and it stops settling. Robots
+with a goal to reach go first; the parked one has nothing to lose (its safety rows still hold).
+Without it a robot parked on a goal that another robot must reach later walls the goal off
+(r4 on r2's goal in the paper's four-robot example, on Create 2s).
 """
 
 from __future__ import annotations
@@ -39,6 +45,9 @@ class NominalSettings:
     """Within this barrier value of a shared HOLD the robot starts steering to its right."""
     settle_radius_m: float = 0.05
     """A robot settling into the goal point it met stops settling this close to it."""
+    give_way_m: float = 0.15
+    """A robot with no reach open backs away from a neighbour whose shared HOLD barrier is
+    below this (m), at full speed as the barrier reaches 0; 0: never."""
 
 
 def disk_goal_point(
@@ -75,7 +84,9 @@ class NominalController:
         self._velocity = [0.0, 0.0, 0.0]
         self._centers: list[tuple[float, float]] = []
         self._radii: list[float] = []
-        self._neighbours: list[tuple[float, float, float]] = []
+        self._neighbours: list[tuple[float, float, float, float]] = []
+        """(closeness, away x, away y, barrier m) of each shared HOLD barrier near enough to
+        steer by (`add_neighbour`)."""
         self._settle_point: tuple[float, float] | None = None
         """The goal point of the last open disk goals, until settled there."""
 
@@ -115,9 +126,10 @@ class NominalController:
         """A shared HOLD barrier of value `barrier` and this robot's gradient of it."""
         closeness = 1.0 - barrier / self.settings.pass_distance_m
         norm = math.hypot(gradient[0], gradient[1])
-        if closeness <= 0.0 or norm < 1e-9:
+        if (closeness <= 0.0 and barrier >= self.settings.give_way_m) or norm < 1e-9:
             return
-        self._neighbours.append((min(closeness, 1.0), gradient[0] / norm, gradient[1] / norm))
+        self._neighbours.append((min(max(closeness, 0.0), 1.0), gradient[0] / norm,
+                                 gradient[1] / norm, barrier))
 
     def command(
         self, state: np.ndarray, detour_rad: float = 0.0, settle: bool = False
@@ -130,6 +142,9 @@ class NominalController:
         forgotten.
         """
         velocity = self._velocity
+        if not self._centers and not any(velocity) and self._give_way(velocity):
+            self._settle_point = None
+            return self.model.command_from_velocity(state, velocity)
         goal = None
         if self._centers:
             goal = self._settle_point = disk_goal_point(
@@ -150,7 +165,7 @@ class NominalController:
                 speed = self.model.max_speed_m_s * min(1.0, distance / self.settings.slow_radius_m)
                 velocity[0] += speed * dx / distance
                 velocity[1] += speed * dy / distance
-        for closeness, away_x, away_y in self._neighbours:
+        for closeness, away_x, away_y, _ in self._neighbours:
             push = -(velocity[0] * away_x + velocity[1] * away_y)
             if push > 0.0:
                 # The right-hand side of the direction (-away_x, -away_y) into the barrier.
@@ -163,3 +178,16 @@ class NominalController:
                 -sin_d * velocity[0] + cos_d * velocity[1],
             )
         return self.model.command_from_velocity(state, velocity)
+
+    def _give_way(self, velocity: list[float]) -> bool:
+        """Add to `velocity` (no goal of its own) a push away from every neighbour closer than
+        `give_way_m` of their barrier; whether there was one."""
+        give_way_m = self.settings.give_way_m
+        pushed = False
+        for _, away_x, away_y, barrier in self._neighbours:
+            if barrier < give_way_m:
+                speed = self.model.max_speed_m_s * min(1.0, 1.0 - barrier / give_way_m)
+                velocity[0] += speed * away_x
+                velocity[1] += speed * away_y
+                pushed = True
+        return pushed
