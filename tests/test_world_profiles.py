@@ -252,6 +252,8 @@ def test_an_agent_link_draws_its_clock_offset_within_the_profile_and_by_seed():
 def test_a_bad_wheel_acceleration_or_simulated_world_is_bad_input(capsys, tmp_path):
     assert main(["robot", "r1", "--wheel-accel", "0"]) == 2
     assert "--wheel-accel must be in (0, 100] m/s^2" in capsys.readouterr().err
+    assert main(["robot", "r1", "--wheel-lag", "nan"]) == 2
+    assert "--wheel-lag must be in [0, 5] s" in capsys.readouterr().err
     bad = tmp_path / "bad.yaml"
     bad.write_text("network: {latency_s: -1}\n")
     assert main(["robot", "r1", "--sim-world", str(bad)]) == 2

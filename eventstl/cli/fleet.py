@@ -43,6 +43,7 @@ from eventstl.onboard.limits import (
     DEFAULT_SKEW_LIMIT_S,
     MAX_RATE_HZ,
     MAX_WHEEL_ACCEL_M_S2,
+    MAX_WHEEL_LAG_S,
     MIN_RATE_HZ,
     POSE_SOURCES,
 )
@@ -409,6 +410,9 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
                         help="largest wheel acceleration, m/s^2: each command stays within "
                         "what the wheels reach from the last one (measure your robots; "
                         "default: no limit)")
+    parser.add_argument("--wheel-lag", metavar="S", type=float, default=0.0,
+                        help="the wheels' first-order motor time constant, s: a motion-capture "
+                        "fix is predicted forward with the lagged wheel speeds (default 0)")
     parser.add_argument("--sim-world", metavar="PROFILE", default=None,
                         help="simulation only (`eventstl sim` passes it): plans and states "
                         "cross the profile's network, the clock is off by its offset")
@@ -472,6 +476,9 @@ def run_robot(args: argparse.Namespace) -> int:
     if args.wheel_accel is not None and not 0.0 < args.wheel_accel <= MAX_WHEEL_ACCEL_M_S2:
         raise MissionError(f"--wheel-accel must be in (0, {MAX_WHEEL_ACCEL_M_S2:g}] m/s^2, "
                            f"got {args.wheel_accel:g}")
+    if not 0.0 <= args.wheel_lag <= MAX_WHEEL_LAG_S:
+        raise MissionError(f"--wheel-lag must be in [0, {MAX_WHEEL_LAG_S:g}] s, "
+                           f"got {args.wheel_lag:g}")
     stage, clock_offset_s = None, 0.0
     if args.sim_world is not None:
         from eventstl.sim.disturbances import simulated_agent_link
@@ -531,6 +538,7 @@ def run_robot(args: argparse.Namespace) -> int:
                                    rate_hz=args.rate, pose_source=args.pose, deadman=deadman,
                                    journal=journal, skew_limit_s=args.skew_limit,
                                    pose_error=pose_error, wheel_accel_m_s2=args.wheel_accel,
+                                   motor_lag_s=args.wheel_lag,
                                    network=None if stage is None else stage.delayed)
                 termination.on_request(agent.stop)
                 sys.stderr.write(

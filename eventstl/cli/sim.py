@@ -195,6 +195,8 @@ def run(args: argparse.Namespace) -> int:
             robot_args += ("--sim-world", world_args[1], "--sim-seed", str(world.seed))
         if world.wheels.accel_limit_m_s2:
             robot_args += ("--wheel-accel", f"{world.wheels.accel_limit_m_s2:g}")
+        if world.wheels.motor_lag_s:
+            robot_args += ("--wheel-lag", f"{world.wheels.motor_lag_s:g}")
         outputs = run_stack(args.mission, mission, out_dir, schedule, speed=args.speed,
                             listen=args.listen, console=console, secure=args.secure,
                             foxglove=args.foxglove, world_args=world_args,

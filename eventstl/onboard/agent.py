@@ -190,6 +190,7 @@ class RobotAgent:
         on_feedback: Callable[[dict[str, Any]], None] | None = None,
         pose_error: PoseErrorBounds | None = None,
         wheel_accel_m_s2: float | None = None,
+        motor_lag_s: float = 0.0,
         network: Callable[[Callable[..., None]], Callable[..., None]] | None = None,
     ) -> None:
         if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
@@ -261,7 +262,7 @@ class RobotAgent:
         self._mocap_t = 0.0  # the fix's capture time, mission s
         self._told_pose: tuple[float, float, float] | None = None
         # Owned by the loop:
-        self._commands = CommandHistory()  # for predicting a fix forward to now
+        self._commands = CommandHistory(motor_lag_s)  # for predicting a fix forward to now
         self._x = self._others.copy()
         self._pose = tuple(mission.robot(robot_id).start)
         self._battery: float | None = None

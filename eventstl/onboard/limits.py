@@ -18,3 +18,5 @@ DEFAULT_SKEW_LIMIT_S = 0.1
 """Mission-clock skew (s) above which a robot holds its wheels: its deadlines would be off."""
 MAX_WHEEL_ACCEL_M_S2 = 100.0
 """Largest `--wheel-accel` taken (m/s^2), as the world profiles' knob: beyond it, a typo."""
+MAX_WHEEL_LAG_S = 5.0
+"""Largest `--wheel-lag` taken (s), as the world profiles' knob."""

@@ -3,11 +3,11 @@
 `FastWorld` holds the true poses and, per robot, a `WheelPlant`, a `MocapStream`, the links
 that carry its state to the base station and the other robots and the plan back, and its clock
 offset. Each robot acts as an onboard agent does with `--pose mocap`: it takes the newest mocap
-fix, predicts it forward to now with the commands it sent since the fix was captured (latency
-compensation), knows the others only by the states they published, and holds still (with
-feedback) when its fix is older than the agent's MOCAP_TIMEOUT_S (onboard/safety.py). In the
-ideal world every link is instant and every estimate is the truth, so a run is exactly the
-undisturbed one.
+fix, predicts it forward to now with the commands it sent since the fix was captured, lagged by
+the profile's motor lag (latency compensation), knows the others only by the states they
+published, and holds still (with feedback) when its fix is older than the agent's
+MOCAP_TIMEOUT_S (onboard/safety.py). In the ideal world every link is instant and every
+estimate is the truth, so a run is exactly the undisturbed one.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ class FastWorld:
         self._states = [[Latest(Link(world.network, next(rngs)), self.truth[j].copy())
                          for j in range(count)] for _ in range(count + 1)]
         self._plans = [Latest(Link(world.network, next(rngs)), ()) for _ in range(count)]
-        self._commands = [CommandHistory() for _ in range(count)]
+        self._commands = [CommandHistory(world.wheels.motor_lag_s) for _ in range(count)]
         self._holding: list[str | None] = [None] * count
         self._fix_t = [-math.inf] * count
         for stream, pose in zip(self.mocap, self.truth, strict=True):
