@@ -4,7 +4,9 @@ In a dense crossing the separation rows can cancel every robot's nominal command
 (each robot's safe command is zero) and a CBF-QP stays there. No safety row is ever relaxed to
 get out: instead the nominal command is turned to the robot's right (`NominalController`'s
 detour) while the robot is stalled. Every robot applies the same rule, so in a symmetric jam
-they all circulate the same way, like traffic on a roundabout, and slip past each other.
+they all circulate the same way, like traffic on a roundabout, and slip past each other. The
+robots holding a stalled one back may have nowhere to be: a robot with no reach open gives way
+to a neighbour pressing on their separation (`NominalController`, `give_way_m`).
 
 Progress is the sum of h over the robot's open REACH predicates (m for distances): it must
 rise by `progress` within `stall_time_s`, else the robot is stalled. A stalled robot whose
