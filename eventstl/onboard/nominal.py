@@ -16,11 +16,11 @@ near a shared HOLD barrier (a separation) the nominal command also steers to the
 right, in proportion to how hard it pushes into the barrier. Every robot follows the same rule,
 so two robots on a collision course pass each other left shoulder to left shoulder.
 
-A robot with no reach open (parked, or settling) gives way: a neighbour that comes within
-`give_way_m` of their separation's barrier makes it back away, and it stops settling. Robots
-with a goal to reach go first; the parked one has nothing to lose (its safety rows still hold).
-Without it a robot parked on a goal that another robot must reach later walls the goal off
-(r4 on r2's goal in the paper's four-robot example, on Create 2s).
+A parked robot (no reach open, and settled) gives way: a neighbour that comes within
+`give_way_m` of their separation's barrier makes it back away. Robots with a goal to reach, or
+still settling into the one they met, go first; the parked one has nothing to lose (its safety
+rows still hold). Without it a robot parked on a goal that another robot must reach later
+walls the goal off (r4 on r2's goal in the paper's four-robot example, on Create 2s).
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ class NominalSettings:
     settle_radius_m: float = 0.05
     """A robot settling into the goal point it met stops settling this close to it."""
     give_way_m: float = 0.15
-    """A robot with no reach open backs away from a neighbour whose shared HOLD barrier is
-    below this (m), at full speed as the barrier reaches 0; 0: never."""
+    """A parked robot (no reach open, settled) backs away from a neighbour whose shared HOLD
+    barrier is below this (m), at full speed as the barrier reaches 0; 0: never."""
 
 
 def disk_goal_point(
@@ -142,8 +142,8 @@ class NominalController:
         forgotten.
         """
         velocity = self._velocity
-        if not self._centers and not any(velocity) and self._give_way(velocity):
-            self._settle_point = None
+        parked = not self._centers and not any(velocity) and not (settle and self.settling)
+        if parked and self._give_way(velocity):
             return self.model.command_from_velocity(state, velocity)
         goal = None
         if self._centers:
