@@ -144,6 +144,8 @@ class _Separations:
 
     others: np.ndarray
     """Robot index (mission order) of the other robot of each predicate."""
+    other_indices: tuple[int, ...]
+    """The same as plain ints."""
     clearance_m: np.ndarray
     """d + hold_margin + lead_i + lead_j, so b = |c_i - c_j| - clearance_m (the leads because
     |p_i - p_j| >= |c_i - c_j| - lead_i - lead_j)."""
@@ -157,6 +159,7 @@ def _join_separations(parts: Sequence[_Separations]) -> _Separations:
     """The separations of several HOLD propositions as one set of arrays."""
     return _Separations(
         others=np.concatenate([part.others for part in parts]),
+        other_indices=tuple(index for part in parts for index in part.other_indices),
         clearance_m=np.concatenate([part.clearance_m for part in parts]),
         terms=tuple(term for part in parts for term in part.terms),
         items=tuple(item for part in parts for item in part.items),
@@ -366,6 +369,7 @@ class RobotController:
             margins.append(hold_margin + sum(term.leads_m))
         return _Separations(
             others=np.array(others, dtype=np.intp),
+            other_indices=tuple(others),
             clearance_m=np.array(distances) + np.array(margins),
             terms=tuple(terms),
             items=(item,) * len(terms),
@@ -476,10 +480,12 @@ class RobotController:
         detour_rad = self.settings.deadlock.detour_rad if verdict.detour else 0.0
         u_nominal = nominal.command(own, detour_rad, settle=settle)
         rows, lower, penalties = self._compose(count)
-        if not (np.isfinite(rows).all() and np.isfinite(lower).all()):
+        # One sum per array instead of an isfinite pass each: NaN and inf propagate into it
+        # (a sum past 1.8e308 also counts, rows no solver could use either).
+        if not math.isfinite(rows.sum() + lower.sum()):
             return self._stop(t, "a CBF row is not finite", feedback, items)
         solution = self.qp.solve(u_nominal, rows, lower, penalties, self._wheel_bounds(t))
-        if solution.status != SOLVED or not np.isfinite(solution.u).all():
+        if solution.status != SOLVED or not all(map(math.isfinite, solution.u.tolist())):
             return self._stop(t, f"QP solver: {solution.status}", feedback, items)
         self._stopped_reason = None
         u = solution.u.copy()
@@ -495,7 +501,7 @@ class RobotController:
         else:
             self._violated_items = ()
         self._last_command = (t, u)
-        velocity = control_matrix @ u
+        velocity = (control_matrix @ u).tolist()
         self._speed_m_s = math.hypot(velocity[0], velocity[1])
         return ControlResult(
             u=u,
@@ -684,34 +690,34 @@ class RobotController:
     def _add_separations(
         self, points: ControlPoints, separations: _Separations, control_matrix: np.ndarray
     ) -> None:
-        """The separation rows that can bind (see `_Separations`): one array pass over every
-        neighbour finds the near ones."""
-        others = separations.others
-        xs, ys, i = points.xs, points.ys, self._index
-        dx = xs[i] - xs[others]
-        dy = ys[i] - ys[others]
-        distance = np.hypot(dx, dy)
-        values = distance - separations.clearance_m
+        """The separation rows that can bind (see `_Separations`): one array pass over the
+        team's distances (worked out once per state for every controller) finds the near
+        neighbours; the few near ones are handled as plain floats."""
+        i = self._index
+        values = points.gaps_m[i][separations.others]
+        values -= separations.clearance_m
         near = (values < self._separation_reach).nonzero()[0]
         if not near.size:
             return
-        # Few neighbours are near: plain floats from here on are cheaper than numpy calls.
+        gaps = points.gap_rows_m[i]
+        xs, ys = points.coordinates_m
+        own_x, own_y = xs[i], ys[i]
+        others = separations.other_indices
         row_reach = self._separation_row_reach
         add_neighbour = self._nominal.add_neighbour
-        binding: list[int] = []
+        binding: list[tuple[int, float]] = []
         directions: list[tuple[float, float]] = []
-        for k, gap, value, delta_x, delta_y in zip(
-            near.tolist(), distance[near].tolist(), values[near].tolist(), dx[near].tolist(),
-            dy[near].tolist(), strict=True,
-        ):
+        for k, value in zip(near.tolist(), values[near].tolist(), strict=True):
+            other = others[k]
+            gap = gaps[other]
             if gap < 1e-9:
                 # The direction is undefined: the predicate's own (probed) subgradient.
                 self._add_hold_term(separations.terms[k], separations.items[k], control_matrix)
                 continue
-            direction = (delta_x / gap, delta_y / gap)
+            direction = ((own_x - xs[other]) / gap, (own_y - ys[other]) / gap)
             add_neighbour(value, (*direction, 0.0))
             if value < row_reach:
-                binding.append(k)
+                binding.append((k, value))
                 directions.append(direction)
         if not binding:
             return
@@ -719,14 +725,15 @@ class RobotController:
         end = start + len(binding)
         while end > self._capacity:
             self._grow(2 * self._capacity)
-        self._values[start:end] = values[binding]
-        self._rates[start:end] = 0.0
-        self._shares[start:end] = SEPARATION_SHARE
-        self._penalties[start:end] = HOLD_SLACK_PENALTY
         self._input_gradients[start:end] = np.array(directions) @ control_matrix[:2]
         row_items = separations.items
-        self._row_items[start:end] = [row_items[k] for k in binding]
-        self._blockers.update(others[binding].tolist())
+        for row, (k, value) in enumerate(binding, start):
+            self._values[row] = value
+            self._rates[row] = 0.0
+            self._shares[row] = SEPARATION_SHARE
+            self._penalties[row] = HOLD_SLACK_PENALTY
+            self._row_items[row] = row_items[k]
+            self._blockers.add(others[k])
         self._count = end
 
     def _probe_gradient(self, predicate: CompiledPredicate, state: np.ndarray) -> np.ndarray:

@@ -114,6 +114,13 @@ class CbfQp:
         self.model = model
         self.max_iterations = max_iterations
         self._problems: dict[int, _Problem] = {}
+        # The admissibility test runs every tick on two or three numbers: plain floats are
+        # several times cheaper there than numpy calls on tiny arrays.
+        self._input_box = tuple(zip(model.input_lower.tolist(), model.input_upper.tolist(),
+                                    strict=True))
+        self._row_box = tuple(zip(model.input_rows_lower.tolist(),
+                                  model.input_rows_upper.tolist(), strict=True))
+        self._no_slack: dict[int, np.ndarray] = {}
 
     def solve(
         self,
@@ -131,12 +138,16 @@ class CbfQp:
         whatever the solver left and must not be used.
         """
         m = cbf_rows.shape[0]
+        if self._admissible(u_nominal, cbf_rows, cbf_lower, row_bounds):
+            # The unconstrained minimiser is feasible with zero slack, so it is the optimum.
+            slack = self._no_slack.get(m)
+            if slack is None:
+                slack = self._no_slack[m] = np.zeros(m)
+                slack.flags.writeable = False
+            return QpSolution(u=u_nominal, slack=slack, status=SOLVED)
         model = self.model
         if row_bounds is None:
             row_bounds = (model.input_rows_lower, model.input_rows_upper)
-        if self._admissible(u_nominal, cbf_rows, cbf_lower, row_bounds):
-            # The unconstrained minimiser is feasible with zero slack, so it is the optimum.
-            return QpSolution(u=u_nominal, slack=np.zeros(m), status=SOLVED)
         problem = self._problems.get(m)
         if problem is None:
             problem = _Problem(self.model, m, self.max_iterations)
@@ -149,12 +160,16 @@ class CbfQp:
                           largest_slack=float(slack.max()) if m else 0.0)
 
     def _admissible(self, u: np.ndarray, cbf_rows: np.ndarray, cbf_lower: np.ndarray,
-                    row_bounds: tuple[np.ndarray, np.ndarray]) -> bool:
-        """Whether u meets every CBF row and the input bounds (never for NaN)."""
-        model = self.model
-        if not ((u >= model.input_lower).all() and (u <= model.input_upper).all()):
-            return False
-        if not (cbf_rows @ u >= cbf_lower).all():
-            return False
-        wheel = model.input_rows @ u
-        return bool((wheel >= row_bounds[0]).all() and (wheel <= row_bounds[1]).all())
+                    row_bounds: tuple[np.ndarray, np.ndarray] | None) -> bool:
+        """Whether u meets every CBF row and the input bounds (never for NaN: every
+        comparison with NaN is false). The products are numpy's, as PIQP's rows see them."""
+        for value, (low, high) in zip(u.tolist(), self._input_box, strict=True):
+            if not low <= value <= high:
+                return False
+        for value, low in zip((cbf_rows @ u).tolist(), cbf_lower.tolist(), strict=True):
+            if not value >= low:
+                return False
+        box = self._row_box if row_bounds is None else zip(
+            row_bounds[0].tolist(), row_bounds[1].tolist(), strict=True)
+        return all(low <= value <= high for value, (low, high) in
+                   zip((self.model.input_rows @ u).tolist(), box, strict=True))

@@ -9,6 +9,7 @@ once per distinct state. On a robot computer its one controller has its own.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -19,12 +20,32 @@ class ControlPoints:
 
     state: (3N,) the points (x m, y m, theta rad) stacked like the state, for predicates;
     xs, ys: (N,) their coordinates (m), for separations; finite: the state had no NaN or inf.
+    The pairwise offsets and distances are worked out on first use, once for every
+    controller that shares the points.
     """
 
     state: np.ndarray
     xs: np.ndarray
     ys: np.ndarray
     finite: bool
+
+    @cached_property
+    def gaps_m(self) -> np.ndarray:
+        """(N, N) distance between robot i's point and robot j's (m), read-only."""
+        xs, ys = self.xs, self.ys
+        gaps = np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :])
+        gaps.flags.writeable = False
+        return gaps
+
+    @cached_property
+    def gap_rows_m(self) -> list[list[float]]:
+        """`gaps_m` as plain floats: a controller reads its few near neighbours' from here."""
+        return self.gaps_m.tolist()
+
+    @cached_property
+    def coordinates_m(self) -> tuple[list[float], list[float]]:
+        """`xs` and `ys` as plain floats (m)."""
+        return self.xs.tolist(), self.ys.tolist()
 
 
 class TeamPoints:
