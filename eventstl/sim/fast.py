@@ -162,18 +162,22 @@ def run_fast(
             for record in tick.feedback:
                 recorder.write(FEEDBACK_TOPIC, record, log_time(t))
             sim.send_plan(t, tick.decision.active)
-            control_s = control_cpu_s = 0.0  # the controllers' own time, not the logging
+            holds = [sim.hold_reason(index, t) for index in range(len(controllers))]
+            inputs = [(sim.robot_time(index, t), sim.view(index, t, estimates[index]),
+                       sim.plan_at(index, t)) if hold is None else None
+                      for index, hold in enumerate(holds)]
+            # The controllers' own time, timed as one block: the logging comes after, and a
+            # CPU-clock read (a system call) per robot would be counted 32 times over.
+            started, cpu_started = time.perf_counter(), time.thread_time()
+            results = [None if step_input is None else controller.step(*step_input)
+                       for controller, step_input in zip(controllers, inputs, strict=True)]
+            control_s = time.perf_counter() - started
+            control_cpu_s = time.thread_time() - cpu_started
             commands = []
-            for index, (robot, controller) in enumerate(
-                    zip(mission.robots, controllers, strict=True)):
+            for index, (robot, controller, hold, result) in enumerate(
+                    zip(mission.robots, controllers, holds, results, strict=True)):
                 pose = estimates[index]
-                hold = sim.hold_reason(index, t)
-                if hold is None:
-                    view, plan = sim.view(index, t, pose), sim.plan_at(index, t)
-                    started, cpu_started = time.perf_counter(), time.thread_time()
-                    result = controller.step(sim.robot_time(index, t), view, plan)
-                    control_s += time.perf_counter() - started
-                    control_cpu_s += time.thread_time() - cpu_started
+                if result is not None:
                     mode, feedback, u = result.status, result.feedback, result.u
                     relaxed_steps += result.status not in (STATUS_OK, STATUS_IDLE)
                     relaxed_safety_steps += (result.safety_slack

@@ -7,7 +7,9 @@ fix, predicts it forward to now with the commands it sent since the fix was capt
 compensation), knows the others only by the states they published, and holds still (with
 feedback) when its fix is older than the agent's MOCAP_TIMEOUT_S (onboard/safety.py). In the
 ideal world every link is instant and every estimate is the truth, so a run is exactly the
-undisturbed one.
+undisturbed one: there the poses and plans skip the links (an instant link hands on what it
+was given, and N x N sends per tick cost more than the control step) and every robot sees
+the one joint state of this tick.
 """
 
 from __future__ import annotations
@@ -58,6 +60,14 @@ class FastWorld:
                          for j in range(count)] for _ in range(count + 1)]
         self._plans = [Latest(Link(world.network, next(rngs)), ()) for _ in range(count)]
         self._commands = [CommandHistory() for _ in range(count)]
+        self._joint: np.ndarray | None = None
+        """Ideal world: this tick's estimates stacked, the state every robot sees."""
+        self._estimates: list[np.ndarray] = [pose.copy() for pose in self.truth]
+        self._sent_s = -math.inf
+        self._active: Sequence[Activation] | None = None
+        self._own_plans: dict[str, tuple[Activation, ...]] = {}
+        """Ideal world: the last plan split by robot, kept while the planner hands the same
+        activations (the controllers then skip re-reading an unchanged plan)."""
         self._holding: list[str | None] = [None] * count
         self._fix_t = [-math.inf] * count
         for stream, pose in zip(self.mocap, self.truth, strict=True):
@@ -78,6 +88,9 @@ class FastWorld:
                 self._fix_t[index] = frame.t_s
                 estimates[index] = self._commands[index].predict(self.models[index], frame.pose,
                                                                  frame.t_s, t)
+        if self.ideal:
+            self._estimates, self._joint, self._sent_s = estimates, None, t
+            return estimates
         for index, pose in enumerate(estimates):
             for receiver in self._states:
                 receiver[index].link.send(t, pose.copy())
@@ -85,22 +98,39 @@ class FastWorld:
 
     def states_at_base(self, t: float) -> dict[str, tuple[np.ndarray, float]]:
         """Each robot's newest state the base station has heard by t: (pose, sent at s)."""
+        if self.ideal:
+            return {name: (pose, self._sent_s)
+                    for name, pose in zip(self.names, self._estimates, strict=True)}
         return {name: (latest.update(t), latest.sent_s)
                 for name, latest in zip(self.names, self._states[-1], strict=True)}
 
     def view(self, index: int, t: float, own: np.ndarray) -> np.ndarray:
-        """The joint state robot `index` controls with: its estimate, the others' last states."""
+        """The joint state robot `index` controls with: its estimate, the others' last states
+        (ideal world: the same read-only array for every robot, `own` among the estimates)."""
+        if self.ideal:
+            if self._joint is None:
+                self._joint = np.concatenate(self._estimates)
+                self._joint.flags.writeable = False
+            return self._joint
         poses = [latest.update(t) for latest in self._states[index]]
         poses[index] = own
         return np.concatenate(poses)
 
     def send_plan(self, t: float, active: Sequence[Activation]) -> None:
         """Send each robot its own CBFs of the plan (what its controller acts on)."""
+        if self.ideal:
+            if active is not self._active:
+                self._active = active
+                self._own_plans = {name: tuple(plan)
+                                   for name, plan in activations_by_robot(active).items()}
+            return
         own = activations_by_robot(active)
         for name, latest in zip(self.names, self._plans, strict=True):
             latest.link.send(t, own.get(name, ()))
 
     def plan_at(self, index: int, t: float) -> tuple[Activation, ...]:
+        if self.ideal:
+            return self._own_plans.get(self.names[index], ())
         return self._plans[index].update(t)
 
     def robot_time(self, index: int, t: float) -> float:
