@@ -7,7 +7,8 @@ log and the live WebSocket server (`foxglove_out.FoxgloveTee`):
 - `/scene` (`foxglove.SceneUpdate`, on every plan): each robot's body disk with its heading,
   in the robot's own frame; each goal disk and half-plane of the mission's propositions, and
   the separation of each active HOLD item between its two robots, coloured by state (grey
-  inactive, blue active, green met, red violated);
+  inactive, blue active, green met, red violated), drawn while its robots are closer
+  than its bound plus SEPARATION_SHOWN_M;
 - `/tf` (`foxglove.FrameTransforms`, on every robot state): `world` -> robot id;
 - `/log` (`foxglove.Log`, on every feedback record);
 - `/status` (JSON, on every plan and events broadcast): the automaton's joint state, each
@@ -69,6 +70,9 @@ ROBOT_HEIGHT_M = 0.09
 REGION_HEIGHT_M = 0.01
 HALF_PLANE_MARGIN_M = 2.0
 """How far past the mission's starts and goals a half-plane is drawn."""
+SEPARATION_SHOWN_M = 1.0
+"""A separation's line is drawn while its robots are closer than its bound plus this (m):
+the pairs that matter now, not the 496 lines of a 32-robot team across the field."""
 LINE_WIDTH_M = 0.03
 LABEL_SIZE_M = 0.15
 
@@ -208,6 +212,11 @@ class SceneFeed:
         self._outcome: dict[str, tuple[float, RegionState]] = {}
         self._extent = self._scene_extent()
         self.t0_ns = 0
+        self._drawn: set[str] = set()
+        """Separation entities whose line Foxglove shows now."""
+        self._h: dict[str, float] = {}
+        """Each proposition's h at the current poses, worked out once per plan however
+        often the scene and the status ask (a 32-robot separation item is 496 predicates)."""
 
     def _scene_extent(self) -> tuple[float, float, float, float]:
         """(x min, x max, y min, y max), m: the starts and goal disks, plus a margin."""
@@ -260,6 +269,7 @@ class SceneFeed:
         if index is None:
             return []
         self.poses[3 * index:3 * index + 3] = (payload["x"], payload["y"], payload["theta"])
+        self._h.clear()
         transform = FrameTransform(
             timestamp=_stamp(log_time_ns), parent_frame_id=WORLD_FRAME, child_frame_id=robot,
             translation=Vector3(x=payload["x"], y=payload["y"], z=0.0),
@@ -289,8 +299,11 @@ class SceneFeed:
 
     def h(self, prop: Proposition) -> float:
         """The proposition's h at the current poses: its predicates' minimum (m or rad)."""
-        return min(self.abstraction.predicates[index].value(self.poses)
-                   for index in prop.predicates)
+        h = self._h.get(prop.name)
+        if h is None:
+            h = self._h[prop.name] = min(self.abstraction.predicates[index].value(self.poses)
+                                         for index in prop.predicates)
+        return h
 
     def state(self, prop: Proposition, t: float) -> RegionState:
         """The proposition's state at mission time t (s); latches outcomes (module doc)."""
@@ -352,7 +365,7 @@ class SceneFeed:
             entity_id = f"prop/{prop.name}/{number}"
             text = f"{prop.item}: {state.value}"
             cylinders, cubes, lines, texts = [], [], [], []
-            shape, plane = predicate.shape, half_plane(predicate.predicate)
+            shape = predicate.shape
             if isinstance(shape, Disk):
                 (cx, cy), r = shape.center, shape.radius
                 cylinders.append(CylinderPrimitive(
@@ -361,10 +374,16 @@ class SceneFeed:
                     bottom_scale=1.0, top_scale=1.0, color=colour))
                 texts.append(_label(text, cx, cy + r))
             elif isinstance(shape, Separation):
-                # Inactive: the entity stays, empty, so the last line drawn goes away.
-                if prop.kind == HOLD and state is not RegionState.INACTIVE:
+                if (prop.kind == HOLD and state is not RegionState.INACTIVE
+                        and self._gap_m(shape) < shape.distance + SEPARATION_SHOWN_M):
                     lines, texts = self._separation(shape, prop, rgba)
-            elif plane is not None:
+                    self._drawn.add(entity_id)
+                elif entity_id in self._drawn:
+                    # Sent once empty, so the last line drawn goes away.
+                    self._drawn.discard(entity_id)
+                else:
+                    continue
+            elif (plane := half_plane(predicate.predicate)) is not None:
                 cubes.append(self._half_plane_cube(plane, colour))
                 texts.append(_label(f"{text} ({predicate.predicate.text})",
                                     *self._half_plane_anchor(plane)))
@@ -374,6 +393,12 @@ class SceneFeed:
                                         cylinders=cylinders, cubes=cubes, lines=lines,
                                         texts=texts))
         return entities
+
+    def _gap_m(self, shape: Separation) -> float:
+        """The distance (m) between the separation's two robots at the current poses."""
+        (ax, ay), (bx, by) = (self.poses[3 * self._index[name]:3 * self._index[name] + 2]
+                              for name in shape.robots)
+        return math.hypot(bx - ax, by - ay)
 
     def _separation(self, shape: Separation, prop: Proposition,
                     rgba: tuple[float, float, float, float]
@@ -412,8 +437,8 @@ class SceneFeed:
 
     def _status(self, payload: dict[str, Any], log_time_ns: int) -> FoxgloveMessage:
         t = float(payload["t"])
-        items = [item.name for item in self.mission.spec.items
-                 if item.name in {entry["item"] for entry in payload["active"]}]
+        active_items = {entry["item"] for entry in payload["active"]}
+        items = [item.name for item in self.mission.spec.items if item.name in active_items]
         h = _robustness({prop.name: self.h(prop) for prop in self._props})
         active_h = [h[name] for name in self._activation_of if name in h]
         status = {
