@@ -38,7 +38,12 @@ from eventstl.base_station.recorder import (
     read_run,
     robot_state_topic,
 )
-from eventstl.base_station.scene import STATUS_SCHEMA, RegionState, SceneFeed
+from eventstl.base_station.scene import (
+    SEPARATION_SHOWN_M,
+    STATUS_SCHEMA,
+    RegionState,
+    SceneFeed,
+)
 from eventstl.cli import main
 from eventstl.feedback import FeedbackKind
 from eventstl.geometry import CREATE2_BODY_RADIUS_M
@@ -204,6 +209,35 @@ def test_goal_half_plane_and_separation_are_coloured_by_state(tmp_path, compiled
     assert log_message.level == 4  # ERROR
     assert "apart" in log_message.message and "too close" in log_message.message
     assert (log_message.timestamp.seconds, log_message.timestamp.nanos) == (3, 300_000_000)
+
+
+def test_a_separation_line_is_drawn_only_while_its_robots_are_near_its_bound(
+        tmp_path, compiled) -> None:
+    """A 32-robot team has 496 pairs: only those within SEPARATION_SHOWN_M of the bound get a
+    line, and a line whose robots part is sent empty once, so Foxglove drops it."""
+    path = tmp_path / "run.mcap"
+    active = [activation("apart", "apart", "r1", 10.0), activation("apart", "apart", "r2", 10.0)]
+    bound_m = 0.5
+    r2_xs = [bound_m + SEPARATION_SHOWN_M + 0.5, bound_m + SEPARATION_SHOWN_M - 0.1, 3.0, 3.0]
+    with FoxgloveTee(SceneFeed(compiled), RunRecorder(path)) as log:
+        log.write(MISSION_TOPIC, mission_payload_of(compiled), 1_000_000_000)
+        for step, r2_x in enumerate(r2_xs, start=1):
+            log_ns = (1 + step) * 1_000_000_000
+            log.write(robot_state_topic("r2"),
+                      robot_state_payload(step, r2_x, 0.0, 0.0, "ok", 0.9), log_ns)
+            log.write(PLAN_TOPIC, plan_payload(step, 1, [0, 0, 0], [0, 0, 0], active), log_ns)
+    messages = decoded_messages(path)
+    far, near, parted, gone = (
+        [found for found in scene.entities if found.id == "prop/apart/0"]
+        for _, scene in messages["/scene"][1:])
+    assert far == [] and gone == []  # never drawn, or already cleared: not sent
+    assert len(near[0].lines) == 1
+    assert near[0].lines[0].points[1].x == pytest.approx(r2_xs[1])
+    assert not parted[0].lines and not parted[0].texts  # clears the line drawn before
+    # the status still judges the pair, near or far
+    statuses = [status for _, status in messages["/status"]]
+    assert [status["h"]["apart"] for status in statuses] == pytest.approx(
+        [r2_x - bound_m for r2_x in r2_xs])
 
 
 def test_without_an_activation_a_proposition_is_inactive(compiled) -> None:

@@ -517,6 +517,24 @@ def test_controllers_sharing_the_team_points_command_what_each_alone_would(model
         RobotController(mission, abstraction, "r1", team=TeamPoints(np.full(8, 0.05)))
 
 
+def test_team_points_give_every_pair_distance_once_per_state():
+    """The separations of all controllers read one (N, N) distance matrix of the control
+    points (a Create 2's lies ahead of its axle), worked out once per state."""
+    team = TeamPoints(np.array([0.1, 0.0, 0.1]))
+    x = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 2.0, 0.0, 2.0, -np.pi / 2])
+    points = team.at(x)
+    assert team.at(x.copy()) is points  # the same state: the same points, matrix and all
+    expected = [[0.0, 0.9, math.hypot(0.1, 1.9)], [0.9, 0.0, math.hypot(1.0, 1.9)],
+                [math.hypot(0.1, 1.9), math.hypot(1.0, 1.9), 0.0]]
+    assert points.gaps_m == pytest.approx(np.array(expected))
+    assert points.gap_rows_m == points.gaps_m.tolist()
+    xs, ys = points.coordinates_m
+    assert xs == pytest.approx([0.1, 1.0, 0.0]) and ys == pytest.approx([0.0, 0.0, 1.9])
+    with pytest.raises(ValueError, match="read-only"):
+        points.gaps_m[0, 1] = 5.0
+    assert team.at(x + 1.0) is not points
+
+
 def test_sixteen_create2s_cross_a_4_m_circle_with_no_relaxed_safety_row():
     mission = crossing_mission(16, "create2")
     run = run_closed_loop(mission)

@@ -9,10 +9,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
 from eventstl.cli import main
+from eventstl.sim.fast_world import FastWorld
+from eventstl.sim.profiles import IDEAL
+from eventstl.sim.scenarios import team_mission_text
+from eventstl.spec.abstraction import Activation
+from eventstl.spec.mission import parse_mission_text
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -185,3 +191,31 @@ def test_the_mission_name_becomes_a_safe_output_folder(name, folder):
     from eventstl.cli.sim import safe_file_name
 
     assert safe_file_name(name) == folder
+
+
+def test_an_ideal_world_hands_every_robot_the_joint_state_and_plan_of_the_tick() -> None:
+    """With instant links the fast world skips them: every robot and the base station see
+    this tick's estimates, and an unchanged plan keeps its objects."""
+    mission = parse_mission_text(team_mission_text(3))
+    start = np.array([value for robot in mission.robots for value in robot.start])
+    world = FastWorld(mission, start, IDEAL)
+    for t in (0.0, 1.0):
+        estimates = world.sense(t)
+        joint = np.concatenate(estimates)
+        for index in range(3):
+            view = world.view(index, t, estimates[index])
+            assert np.array_equal(view, joint) and not view.flags.writeable
+        for (pose, sent_s), estimate in zip(world.states_at_base(t).values(), estimates,
+                                            strict=True):
+            assert np.array_equal(pose, estimate) and sent_s == t
+        world.advance(t, [np.array([0.1, 0.0, 0.0])] * 3, 1.0)
+    assert joint[0::3] == pytest.approx([0.1] * 3)  # the robots moved 1 s at 0.1 m/s
+    active = (Activation("p1", "reach1", "r1", 0.0, 0.0, 15.0, -3.0),
+              Activation("p2", "reach2", "r2", 0.0, 0.0, 15.0, -3.0))
+    world.send_plan(0.0, active)
+    plan = world.plan_at(0, 0.0)
+    assert plan == active[:1] and world.plan_at(2, 0.0) == ()
+    world.send_plan(0.1, active)
+    assert world.plan_at(0, 0.1) is plan  # the planner's same objects: the same plan
+    world.send_plan(0.2, active[1:])
+    assert world.plan_at(0, 0.2) == () and world.plan_at(1, 0.2) == active[1:]
