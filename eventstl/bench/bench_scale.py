@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -60,17 +61,21 @@ class ScaleRow:
 
 def _timed(command: list[str], env: dict[str, str], budget_s: float
            ) -> tuple[float, float, int, str] | None:
-    """(wall s, peak RSS MB, exit code, stdout) of a command, None if over its budget."""
+    """(wall s, peak RSS MB, exit code, stdout) of a command, None if over its budget.
+
+    The command runs in its own process group, killed whole at the budget: `check` runs Spot
+    in a forked child (cli/interruptible.py), which would otherwise go on hogging a core."""
     start = time.perf_counter()
     with tempfile.TemporaryFile() as out:
-        process = subprocess.Popen(command, stdout=out, stderr=subprocess.DEVNULL, env=env)
+        process = subprocess.Popen(command, stdout=out, stderr=subprocess.DEVNULL, env=env,
+                                   start_new_session=True)
         deadline = start + budget_s
         while True:
             pid, status, usage = os.wait4(process.pid, os.WNOHANG)
             if pid:
                 break
             if time.perf_counter() > deadline:
-                process.kill()
+                os.killpg(process.pid, signal.SIGKILL)
                 os.wait4(process.pid, 0)
                 return None
             time.sleep(0.02)
