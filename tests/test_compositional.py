@@ -18,6 +18,7 @@ from eventstl.base_station.core import compile_mission
 from eventstl.base_station.recorder import read_run
 from eventstl.sim.fast import run_fast
 from eventstl.sim.scenarios import crossing_mission, team_mission, tour_mission
+from eventstl.spec.abstraction import abstract
 from eventstl.spec.ast import ScheduledEvent
 from eventstl.spec.mission import load_mission, parse_mission_text
 
@@ -39,10 +40,27 @@ def goals_and_verdicts(mission, tmp_path: Path, monolithic: bool, schedule=None)
     return plans, verdicts, len(compiled.automaton.components)
 
 
-def assert_planners_agree(mission, tmp_path: Path, schedule=None) -> None:
+def first_violation_s(mission, tmp_path: Path, schedule=None) -> float | None:
+    """When the one automaton first has no edge for the valuation (`spec_violated`), if ever."""
+    compiled = compile_mission(mission, cache_dir=str(tmp_path / "cache"), monolithic=True)
+    report = run_fast(compiled, tmp_path / "violation", schedule).report
+    return min((record["t"] for record in report["feedback"]
+                if record["kind"] == "spec_violated"), default=None)
+
+
+def assert_planners_agree(mission, tmp_path: Path, schedule=None,
+                          until_violation: bool = False) -> None:
+    """The same goals at every plan and the same verdicts; with `until_violation`, a run in
+    which an item is violated is compared up to the violation only: from then on the one
+    automaton has no edge and stops for every item, while the other components go on."""
     components = goals_and_verdicts(mission, tmp_path, False, schedule)
     one = goals_and_verdicts(mission, tmp_path, True, schedule)
-    assert one[2] == 1 and components[2] == len(mission.spec.items)
+    assert one[2] == 1 and components[2] == len(abstract(mission).parts)
+    violated_s = first_violation_s(mission, tmp_path, schedule) if until_violation else None
+    if violated_s is not None:
+        before = [plan for plan in one[0] if plan[0] < violated_s]
+        assert before and components[0][:len(before)] == before, "the same goals until then"
+        return
     assert components[0] == one[0], "the same goals chosen at every plan"
     assert components[1] == one[1], "the same verdicts and robustness"
 
@@ -105,6 +123,37 @@ def test_random_small_specs_plan_alike(seed: int, tmp_path: Path) -> None:
     text = (f"name: random-{seed}\nevents: [alarm]\nrobots:\n{ROBOTS}spec: |\n{''.join(items)}"
             f"sim:\n  duration: 20\n  rate_hz: 10\n  events:\n    - {{t: {alarm}, alarm: true}}\n")
     assert_planners_agree(parse_mission_text(text, f"random-{seed}.yaml"), tmp_path)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_items_joined_by_and_plan_alike(seed: int, tmp_path: Path) -> None:
+    """Items whose top-level conjuncts are their own components (patrols aside: there the one
+    automaton plans late, below) choose as the one automaton does."""
+    rng = random.Random(100 + seed)
+    items = []
+    for k in range(2):
+        robot = rng.choice(["r1", "r2"])
+        items.append(f"  i{k}: ({random_item(rng, robot)}) & ({random_item(rng, robot)})\n")
+    items.append("  apart: G[0,20] dist(r1, r2) > 0.3\n")
+    text = (f"name: and-{seed}\nevents: [alarm]\nrobots:\n{ROBOTS}spec: |\n{''.join(items)}"
+            "sim:\n  duration: 20\n  rate_hz: 10\n  events:\n    - {t: 4.0, alarm: true}\n")
+    mission = parse_mission_text(text, f"and-{seed}.yaml")
+    assert len(abstract(mission).parts) > len(mission.spec.items)
+    assert_planners_agree(mission, tmp_path, until_violation=True)
+
+
+def test_a_patrol_joined_by_and_to_a_later_goal_is_pursued_from_the_start(tmp_path: Path) -> None:
+    """One item, one robot: the one automaton of `G F p & F q` asks for p only once q is met
+    (at 20 s, after the patrol's first deadline); the item's conjuncts as components do not."""
+    mission = parse_mission_text(
+        "name: patrol-and\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\nspec: |\n"
+        "  p: G[0,40] F[0,12] dist(r1, [1.5, 0]) < 0.3 & F[20,30] dist(r1, [0, 1]) < 0.3\n"
+        "sim: {duration: 55, rate_hz: 10}\n")
+    _, components, count = goals_and_verdicts(mission, tmp_path, monolithic=False)
+    _, one, _ = goals_and_verdicts(mission, tmp_path, monolithic=True)
+    assert count == 2
+    assert components["p"][0] and components["p"][1] > 0.0, components
+    assert not one["p"][0], "the one automaton lets the patrol lapse"
 
 
 @pytest.mark.parametrize("robots", [8, 16])

@@ -278,8 +278,7 @@ class _ConflictSearch:
         return sorted(groups)
 
     def _group(self, items: tuple[str, ...], conflicts: list[Conflict]) -> ConflictGroup:
-        numbers = [number for number, component in enumerate(self.product.components)
-                   if set(component.items) & set(items)]
+        numbers = _components_of(self.product, conflicts)
         masks = [self.product.mask(conflict.propositions) for conflict in conflicts]
         within = len(numbers) == 1
         transitions = of = 0
@@ -295,6 +294,14 @@ class _ConflictSearch:
                         asks = any(cube & mask for cube in cubes for mask in masks)
                     transitions += asks
         return ConflictGroup(items, tuple(conflicts), transitions, of, within)
+
+
+def _components_of(product: ProductAutomaton, conflicts: list[Conflict]) -> list[int]:
+    """The components whose propositions take part in the conflicts (an item split into parts
+    has several components; a conflict may lie inside one of them or span them)."""
+    names = {name for conflict in conflicts for name in conflict.propositions}
+    return [number for number, component in enumerate(product.components)
+            if component.propositions & names]
 
 
 def _crowds(first: Disk, second: Disk, separation: dict[frozenset[str], float]) -> bool:
@@ -315,8 +322,10 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
     ]
     reasons = "; ".join(dict.fromkeys(conflict.reason for conflict in group.conflicts))
     exact = all(conflict.exact for conflict in group.conflicts)
-    if len(group.items) == 1:
+    if len(group.items) == 1 and group.within_item:
         head = f"{group.items[0]} {'can never hold' if exact else 'may never hold'}: {reasons}"
+    elif len(group.items) == 1:
+        head = f"the parts of {group.items[0]} joined by '&' may conflict: {reasons}"
     else:
         head = f"{join_words(list(group.items), 'and')} may conflict: {reasons}"
     if group.within_item:
@@ -397,15 +406,14 @@ def inadmissible_feedback(
     """Input combinations some reachable state cannot follow (module docstring, check 2): per
     component, and on the product of each pair of components that conflict."""
     parts = [(component.items, component.automaton) for component in product.components]
-    numbers = {item: number for number, component in enumerate(product.components)
-               for item in component.items}
     pairs = set()
     for group in conflicts:
-        involved = sorted({numbers[item] for item in group.items})
+        involved = _components_of(product, list(group.conflicts))
         pairs.update(itertools.combinations(involved, 2))
     for first, second in sorted(pairs):
         automata = [product.components[first].automaton, product.components[second].automaton]
-        items = product.components[first].items + product.components[second].items
+        items = tuple(dict.fromkeys(product.components[first].items
+                                    + product.components[second].items))
         parts.append((items, explicit_product(automata)))
     feedback: list[Feedback] = []
     seen: set[tuple[object, ...]] = set()
@@ -554,11 +562,11 @@ def realizability_feedback(
     start = time.perf_counter()
     groups = _game_groups(product, conflicts)
     formulas, skipped, defeated = [], [], []
-    for items, ltl in groups:
+    for items, ltl, names in groups:
         forbidden = [
             "G !(" + " & ".join(spot_ap(name) for name in conflict.propositions) + ")"
             for conflict in conflicts
-            if conflict.propositions and set(conflict.items) <= set(items)
+            if conflict.propositions and set(conflict.propositions) <= names
         ]
         if len(items) > MAX_GAME_ITEMS:
             skipped.append(items)
@@ -566,7 +574,7 @@ def realizability_feedback(
         formula = " & ".join([*(f"({part})" for part in ltl), *forbidden])
         formulas.append(formula)
         outputs = [prop.name for prop in abstraction.propositions
-                   if prop.item in items and prop.kind != COND]
+                   if prop.name in names and prop.kind != COND]
         game = spot.ltl_to_game(spot.formula(formula), outputs, spot.synthesis_info())
         if not spot.solve_game(game):
             defeated.append(items)
@@ -615,10 +623,9 @@ def realizability_feedback(
 
 def _game_groups(
     product: ProductAutomaton, conflicts: list[Conflict]
-) -> list[tuple[tuple[str, ...], list[str]]]:
-    """Components joined when a conflict spans them: (items, their LTL formulas) per group."""
-    number_of = {item: number for number, component in enumerate(product.components)
-                 for item in component.items}
+) -> list[tuple[tuple[str, ...], list[str], frozenset[str]]]:
+    """Components joined when a conflict spans them: (items, their LTL formulas, their
+    propositions) per group."""
     parent = list(range(len(product.components)))
 
     def root(number: int) -> int:
@@ -628,15 +635,16 @@ def _game_groups(
         return number
 
     for conflict in conflicts:
-        numbers = [number_of[item] for item in conflict.items]
+        numbers = _components_of(product, [conflict])
         for other in numbers[1:]:
             parent[root(other)] = root(numbers[0])
     groups: dict[int, list[int]] = {}
     for number in range(len(product.components)):
         groups.setdefault(root(number), []).append(number)
     return [
-        (tuple(item for n in members for item in product.components[n].items),
-         [product.components[n].ltl for n in members])
+        (tuple(dict.fromkeys(item for n in members for item in product.components[n].items)),
+         [product.components[n].ltl for n in members],
+         frozenset().union(*(product.components[n].propositions for n in members)))
         for members in groups.values()
     ]
 

@@ -10,11 +10,12 @@ from Python). Checking one state's out-edges is then a few integer operations pe
 
 The planner never builds the one automaton of the whole conjunction: its size is exponential
 in the number of independent items (4,120 states and 1.7 million edges at 8 robots). Items share
-no proposition, only events, so `build_product` translates each item on its own into a
-`Component` and the planner runs the components side by side: the joint state is the tuple of
-component states, explored on the fly, and acceptance is per component (generalised Büchi over
-the product, which is never enumerated). `build_automaton` still builds the one-product
-automaton, for `--monolithic` comparisons and for small specs in tests.
+no proposition, only events, so `build_product` translates each top-level conjunct of each item
+(`Abstraction.parts`) on its own into a `Component` and the planner runs the components side by
+side: the joint state is the tuple of component states, explored on the fly, and acceptance is
+per component (generalised Büchi over the product, which is never enumerated).
+`build_automaton` still builds the one-product automaton, for `--monolithic` comparisons and
+for small specs in tests.
 
 Each compiled automaton is cached on disk as JSON under its LTL text, the Spot version and the
 translation options, so only the first `eventstl check` of an item pays for Spot. A cache entry
@@ -325,11 +326,13 @@ def default_cache_dir() -> Path:
 
 @dataclass(frozen=True)
 class Component:
-    """One item's automaton (or, with `monolithic`, the whole spec's), run beside the others."""
+    """One part's automaton (a top-level conjunct of an item; with `monolithic`, the whole
+    spec's), run beside the others; `propositions` are those its LTL mentions."""
 
     items: tuple[str, ...]
     ltl: str
     automaton: Automaton
+    propositions: frozenset[str]
 
 
 @dataclass(frozen=True)
@@ -401,16 +404,19 @@ def build_product(
     use_cache: bool = True,
     monolithic: bool = False,
 ) -> ProductAutomaton:
-    """One component per item (each translated by Spot on its own), or with `monolithic` one
-    component for the whole spec: the paper's single automaton, exponential in the items."""
+    """One component per part, a top-level conjunct of an item (each translated by Spot on its
+    own), or with `monolithic` one component for the whole spec: the paper's single automaton,
+    exponential in the items."""
     start = time.perf_counter()
     if monolithic:
-        parts = [(tuple(name for name, _ in abstraction.item_ltl), abstraction.ltl)]
+        parts = [(tuple(dict.fromkeys(part.item for part in abstraction.parts)), abstraction.ltl,
+                  frozenset(prop.name for prop in abstraction.propositions))]
     else:
-        parts = [((name,), ltl) for name, ltl in abstraction.item_ltl]
+        parts = [((part.item,), part.ltl, frozenset(part.propositions))
+                 for part in abstraction.parts]
     components = tuple(
-        Component(items, ltl, _automaton_of(abstraction, ltl, cache_dir, use_cache))
-        for items, ltl in parts
+        Component(items, ltl, _automaton_of(abstraction, ltl, cache_dir, use_cache), names)
+        for items, ltl, names in parts
     )
     return ProductAutomaton(
         components=components,

@@ -15,6 +15,10 @@ The rules, item by item (`p`, `q` are propositions, `e` an event expression):
     G(phi -> psi)       -> G(c -> psi')    c: COND for phi (see below)
     psi1 & psi2, psi1 | psi2 -> & and |
 
+The top-level conjuncts of an item (`psi1 & psi2` not under `|` or `->`) are its `parts`: each
+is translated on its own (one planner component), since they share no proposition; the
+operands of a `|`, and what is under `G(cond -> ...)`, stay one part (docs/planner.md).
+
 A proposition is named after its item when the item makes exactly one (`reach1`, `psi3`), and
 `ITEM_1`, `ITEM_2`, ... in order of appearance otherwise (`apart_1` .. `apart_6`). Propositions
 inside `G(cond -> ...)` carry `trigger=cond` (the innermost one when nested: it is that
@@ -117,13 +121,23 @@ class Activation:
 
 
 @dataclass(frozen=True)
+class Part:
+    """A top-level conjunct of an item: its LTL and the propositions it mentions, translated by
+    Spot on its own (one planner component)."""
+
+    item: str
+    ltl: str
+    propositions: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class Abstraction:
     """The abstract LTL spec of a mission and what its propositions stand for.
 
     `ltl` is in Spot syntax over the proposition names and the mission's events: the
-    conjunction of `item_ltl`, each item's own formula (`(item name, LTL)` in spec order). Items
-    share no proposition, only events, so each can be translated on its own (the planner's
-    components).
+    conjunction of the items' formulas. `parts` are the items' top-level conjuncts in spec
+    order; they share no proposition, only events, so each can be translated on its own (the
+    planner's components).
     `controllable` are the REACH/HOLD propositions (CBF targets); `uncontrollable` the inputs
     the planner reads but cannot steer: the events, then the COND propositions.
     `spec_hash` (hex sha256 of the LTL, the propositions with their predicates, windows and
@@ -132,7 +146,7 @@ class Abstraction:
     """
 
     ltl: str
-    item_ltl: tuple[tuple[str, str], ...]
+    parts: tuple[Part, ...]
     propositions: tuple[Proposition, ...]
     predicates: tuple[CompiledPredicate, ...]
     events: tuple[str, ...]
@@ -178,8 +192,7 @@ def abstract(mission: Mission) -> Abstraction:
     uncontrollable = mission.events + tuple(p.name for p in propositions if p.kind == COND)
     return Abstraction(
         ltl=ltl,
-        item_ltl=tuple(zip((item.name for item in mission.spec.items), item_formulas,
-                           strict=True)),
+        parts=tuple(builder.parts),
         propositions=propositions,
         predicates=tuple(builder.compiled),
         events=mission.events,
@@ -261,6 +274,7 @@ class _Builder:
         self._taken = set(mission.events)
         self._item_name = ""
         self._names: list[str] = []
+        self.parts: list[Part] = []
 
     def item(self, item: Item) -> str:
         count = _count_propositions(item.formula)
@@ -280,7 +294,17 @@ class _Builder:
             self._taken.add(name)
         self._names.reverse()  # popped in order of appearance
         self._item_name = item.name
-        return self._formula(item.formula, trigger=None)
+        return self._conjuncts(item.formula)
+
+    def _conjuncts(self, formula: Temporal) -> str:
+        """The LTL of an item's top-level conjunction, each conjunct also kept as a `Part`."""
+        if isinstance(formula, And):
+            return f"({self._conjuncts(formula.left)} & {self._conjuncts(formula.right)})"
+        first = len(self.propositions)
+        ltl = self._formula(formula, trigger=None)
+        names = tuple(prop.name for prop in self.propositions[first:])
+        self.parts.append(Part(self._item_name, ltl, names))
+        return ltl
 
     def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None) -> str:
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
