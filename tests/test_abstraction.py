@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -194,6 +195,39 @@ def test_reach_then_stay_is_a_reach_and_one_hold_per_predicate_started_by_it() -
     assert abstraction.ltl == "(F dock_1 & G dock_2 & G dock_3)"
     assert abstraction.span(abstraction.propositions[1]) == (1.0, 25.0)
     assert spot.formula(abstraction.ltl).is_ltl_formula()
+
+
+def test_nested_forms_under_a_condition_are_opened_by_it() -> None:
+    abstraction = abstract(mission(
+        "exit: G(alarm -> F[0,10] G[0,5] dist(r1, [0, -1]) < 0.5)\n"
+        "watch: G(alarm -> G[0,20] F[1,5] r2.x > 1)\n"
+        "near: G(r1.x > 2 -> G F[0,5] r2.x > 1)"))
+    exit_reach, exit_hold, watch, _, near = abstraction.propositions
+    assert (exit_reach.kind, exit_reach.trigger, exit_reach.a, exit_reach.b) == (
+        REACH, EventRef("alarm"), 0.0, 10.0)
+    assert exit_hold.trigger == AfterReach("exit_1") and exit_hold.b == 5.0
+    assert watch.trigger == EveryInstant(0.0, 20.0, EventRef("alarm"))
+    assert (watch.a, watch.b) == (1.0, 5.0)
+    assert near.trigger.after.preds[0].text == "r1.x > 2" and near.trigger.b == math.inf
+    # The patrols' conditions live in their propositions: Spot's automaton of G(c -> G F p)
+    # would guess that c never comes.
+    assert abstraction.ltl == "G(alarm -> (F exit_1 & G exit_2)) & G F watch & G F near_2"
+    assert [abstraction.span(prop) for prop in (exit_hold, watch)] == [None, None]
+    assert [abstraction.antecedent(prop) for prop in (exit_hold, watch)] == [EventRef("alarm")] * 2
+
+
+def test_the_top_level_conjuncts_of_an_item_are_its_parts() -> None:
+    abstraction = abstract(mission(
+        "p: G[0,40] F[0,12] r1.x > 1 & F[20,30] r1.y > 1 & (F[0,5] r2.x > 1 | F[0,5] r2.y > 1)\n"
+        "q: G(alarm -> F[0,5] r1.x > 0 & F[0,5] r2.x > 0)"))
+    assert [(part.item, part.ltl, part.propositions) for part in abstraction.parts] == [
+        ("p", "G F p_1", ("p_1",)),
+        ("p", "F p_2", ("p_2",)),
+        ("p", "(F p_3 | F p_4)", ("p_3", "p_4")),
+        ("q", "G(alarm -> (F q_1 & F q_2))", ("q_1", "q_2")),
+    ]
+    assert abstraction.ltl == ("((G F p_1 & F p_2) & (F p_3 | F p_4)) & "
+                                "G(alarm -> (F q_1 & F q_2))")
 
 
 def test_eventually_of_alternatives_is_a_disjunction_of_reaches() -> None:

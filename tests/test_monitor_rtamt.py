@@ -236,3 +236,27 @@ def test_monitor_agrees_with_rtamt_on_nested_windows():
             formula = (And if rng.random() < 0.5 else Or)(formula, random_item(rng))
         verdicts[compare(formula, values, events)] += 1
     assert verdicts[SATISFIED] >= 15 and verdicts[VIOLATED] >= 15, verdicts
+
+
+def test_monitor_agrees_with_rtamt_on_nested_windows_under_a_condition():
+    """G(cond -> G[a,b] F[c,d] phi) and G(cond -> F[a,b] G[c,d] phi), one or two levels of
+    implication deep, with conditions early in the trace (obligations that close in it) and
+    anywhere (windows past its end)."""
+    rng = np.random.default_rng(29)
+    times = PERIOD_S * np.arange(LENGTH)
+    verdicts = collections.Counter()
+    for round_number in range(90):
+        values, events = random_signals(rng)
+        if round_number % 2 == 0:
+            early = times < 6.0
+            events = {name: held & early for name, held in events.items()}
+            events["door"] |= ~early
+            values["cond"] = np.where(early, values["cond"], -1.0)
+        if round_number % 3 == 1:  # goals that mostly hold: patrols and stays met too
+            for name in ("mu", "nu"):
+                values[name] = values[name] + rng.uniform(1.0, 3.0)
+        formula = Implies(random_condition(rng), random_nested(rng), HERE)
+        if round_number % 5 == 0:
+            formula = Implies(random_condition(rng), formula, HERE)
+        verdicts[compare(formula, values, events)] += 1
+    assert verdicts[SATISFIED] >= 10 and verdicts[VIOLATED] >= 10, verdicts

@@ -125,3 +125,54 @@ def test_a_patrol_too_fast_for_the_robot_is_judged_violated(tmp_path) -> None:
     assert unserved, "the poses agree: some 4 s window saw no visit"
     missed = [record for record in report["feedback"] if record["kind"] == "deadline_missed"]
     assert missed and len(missed) <= 12, "reported per run of missed instants, not per tick"
+
+
+AFTER_THE_ALARM = """\
+name: after-the-alarm
+events: [alarm]
+robots:
+  r1: {model: create2, start: [0, 0, 0]}
+  r2: {model: create2, start: [1, 1, 0]}
+spec: |
+  goal: F[0,8] dist(r2, [1.5, 1.5]) < 0.3
+  exit: G(alarm -> F[0,10] G[0,5] dist(r1, [0, -1]) < 0.5)
+  watch: G(alarm -> G[0,12] F[0,8] dist(r2, [-1, 1]) < 0.3)
+  back: F[20,32] dist(r1, [1, 0.5]) < 0.3
+  later: F[32,42] dist(r2, [1.5, -0.5]) < 0.3
+  apart: G dist(r1, r2) > 0.4
+sim:
+  duration: 45
+  rate_hz: 10
+  events:
+    - {t: 8.0, alarm: true}
+    - {t: 12.0, alarm: false}
+    - {t: 20.0, alarm: true}
+    - {t: 21.0, alarm: false}
+"""
+
+
+def stayed_after(poses: np.ndarray, center, radius, instant: float, within: float,
+                 stay: float) -> bool:
+    """Whether the robot is in the disk all through [t', t' + stay] for some t' in
+    [instant, instant + within] (s)."""
+    hits = inside(poses, center, radius)
+    return any(np.all(hits[when(poses, start, start + stay)])
+               for start in np.arange(instant, instant + within + 1e-9, STEP_S))
+
+
+def test_nested_forms_after_an_alarm_are_met_each_time_it_comes(tmp_path) -> None:
+    """After each alarm r1 reaches the exit and stays 5 s; r2 then patrols its station in
+    every 8 s window for 12 s after every instant of the alarm. At the second alarm r1 is
+    still in the exit: its stay starts then, so it must wait there before leaving for back."""
+    mission = tmp_path / "after.yaml"
+    mission.write_text(AFTER_THE_ALARM)
+    code, report, poses = simulate(tmp_path, mission)
+    assert code == 0
+    assert_satisfied(report)
+    r1, r2 = poses["r1"], poses["r2"]
+    alarm_instants = np.concatenate([np.arange(8.0, 12.0, STEP_S), np.arange(20.0, 21.0, STEP_S)])
+    assert all(stayed_after(r1, (0.0, -1.0), 0.5, s, 10.0, 5.0) for s in alarm_instants)
+    assert inside(r1, (0.0, -1.0), 0.5)[when(r1, 20.0, 20.0)].all(), "in the exit at 20 s"
+    for first, last in ((8.0, 23.9), (20.0, 32.9)):
+        assert patrolled(r2, (-1.0, 1.0), 0.3, first, last, 8.0) == []
+    assert np.any(inside(r2, (1.5, 1.5), 0.3) & when(r2, 0.0, 8.0))

@@ -146,6 +146,14 @@ def test_patrol_and_reach_then_stay_keep_both_intervals():
     assert isinstance(both.left, AlwaysEventually) and isinstance(both.right, EventuallyAlways)
 
 
+def test_nested_forms_parse_inside_a_condition():
+    stay = formula("G(alarm -> F[0,10] G[0,5] dist(r1, [0, -1]) < 0.5)")
+    assert isinstance(stay, Implies) and isinstance(stay.body, EventuallyAlways)
+    assert (stay.body.a, stay.body.b, stay.body.c, stay.body.d) == (0, 10, 0, 5)
+    patrol = formula("G(r1.x > 1 -> G(alarm -> G[0,20] F[0,5] r1.y < 1))")
+    assert isinstance(patrol.body.body, AlwaysEventually) and patrol.body.body.d == 5
+
+
 def test_eventually_distributes_over_disjunction_in_order():
     either = formula("F[0,15] (r1.x < 1 | r1.y < 2)")
     assert isinstance(either, Or)
@@ -350,8 +358,8 @@ ERRORS = [
     ("G[0,1] G[0,1] r1.x < 1", 1, 8, "the nestings supported are G[a,b] F[c,d] phi and"),
     ("G[0,9] F[0,1] G[0,1] r1.x < 1", 1, 15, "temporal operators nest at most two deep"),
     ("F[0,9] G[0,1] (F[0,1] r1.x < 1)", 1, 15, "nest at most two deep"),
-    ("G(alarm -> G[0,9] F[0,1] r1.x < 1)", 1, 12, "supported at the top of an item only"),
-    ("G(alarm -> F[0,9] G r1.x < 1)", 1, 12, "'F[0,9]' over another temporal operator"),
+    ("G(alarm -> G[0,9] F[0,1] G[0,1] r1.x < 1)", 1, 26, "nest at most two deep"),
+    ("G(alarm -> F[0,9] G (F[0,1] r1.x < 1))", 1, 21, "nest at most two deep"),
     ("G[0,9] F[0,1] (r1.x < 1 | r1.y < 1)", 1, 16, "'|' cannot join comparisons after 'G[0,9]"),
     ("G[0,9] F[0,1] r1.x < 1 & r1.y < 1", 1, 26, "F, G and U bind tighter than '&'"),
     ("G[0,9] F[3,1] r1.x < 1", 1, 9, "interval [3,1] is empty"),

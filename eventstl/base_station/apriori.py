@@ -68,8 +68,6 @@ from eventstl.spec.abstraction import (
     HOLD,
     REACH,
     Abstraction,
-    AfterReach,
-    EveryInstant,
     Proposition,
     condition_text,
     spot_ap,
@@ -334,29 +332,30 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
     else:
         share = (f"{group.transitions} of the {group.of} transitions of their automata ask for "
                  "a part of it")
-    message = f"{head}; {_when_it_arises(props, group.items)} ({share})"
+    message = f"{head}; {_when_it_arises(abstraction, props, group.items)} ({share})"
     return Feedback(
         kind=FeedbackKind.CONFLICT,
         severity=Severity.WARNING,
         items=group.items,
         robots=tuple(dict.fromkeys(r for c in group.conflicts for r in c.robots)),
         propositions=tuple(prop.name for prop in props),
-        events=_trigger_events(props),
+        events=_trigger_events(abstraction, props),
         message=message,
         data={"exact": exact, "transitions": group.transitions, "of": group.of},
     )
 
 
-def _when_it_arises(props: list[Proposition], items: tuple[str, ...]) -> str:
+def _when_it_arises(abstraction: Abstraction, props: list[Proposition],
+                    items: tuple[str, ...]) -> str:
     """When the automaton can ask for these propositions together, from their items' shapes."""
-    timed = (type(None), EveryInstant, AfterReach)  # opened by the clock, not by the inputs
-    triggered = [prop for prop in props if not isinstance(prop.trigger, timed)]
-    reach = list(dict.fromkeys(p.item for p in props
-                               if isinstance(p.trigger, timed) and p.kind == REACH))
-    hold = list(dict.fromkeys(p.item for p in props
-                              if isinstance(p.trigger, timed) and p.kind != REACH))
+    antecedents = [abstraction.antecedent(prop) for prop in props]  # None: opened by the clock
+    triggered = [cond for cond in antecedents if cond is not None]
+    reach = list(dict.fromkeys(p.item for p, cond in zip(props, antecedents, strict=True)
+                               if cond is None and p.kind == REACH))
+    hold = list(dict.fromkeys(p.item for p, cond in zip(props, antecedents, strict=True)
+                              if cond is None and p.kind != REACH))
     if triggered:
-        triggers = list(dict.fromkeys(_trigger_phrase(prop.trigger) for prop in triggered))
+        triggers = list(dict.fromkeys(_trigger_phrase(cond) for cond in triggered))
         text = f"this arises if {join_words(triggers, 'and')}"
         if reach:
             text += f" before {join_words(reach, 'or')} is met"
@@ -386,11 +385,12 @@ def _trigger_phrase(trigger: EventExpr | Conj | None) -> str:
     return f"{condition_text(trigger)} is sensed" if trigger is not None else ""
 
 
-def _trigger_events(props: list[Proposition]) -> tuple[str, ...]:
+def _trigger_events(abstraction: Abstraction, props: list[Proposition]) -> tuple[str, ...]:
     names: list[str] = []
     for prop in props:
-        if isinstance(prop.trigger, EventExpr):
-            names += event_names(prop.trigger)
+        antecedent = abstraction.antecedent(prop)
+        if isinstance(antecedent, EventExpr):
+            names += event_names(antecedent)
     return tuple(dict.fromkeys(names))
 
 
@@ -673,7 +673,7 @@ def timing_feedback(mission: Mission, abstraction: Abstraction) -> list[Feedback
                         items=(prop.item,),
                         robots=(robot,),
                         propositions=(prop.name,),
-                        events=_trigger_events([prop]),
+                        events=_trigger_events(abstraction, [prop]),
                         message=f"{prop.item} cannot be met in time: {explanation}",
                         data={"needed_s": needed_s, "deadline_s": prop.b},
                     )

@@ -9,6 +9,7 @@ one obligation at t = 0.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -39,13 +40,16 @@ class Obligations:
 
     def __init__(self, prop: Proposition) -> None:
         self.prop = prop
+        self.met_now = False
         self._open: deque[float] = deque()
         if prop.trigger is None:
             self._open.append(0.0)
 
     def update(self, t: float, trigger_holds: bool, prop_holds: bool) -> list[float]:
-        """Advance to mission time t (s); return the instants whose deadline passed unmet."""
+        """Advance to mission time t (s); return the instants whose deadline passed unmet.
+        `met_now` is then whether mu met an open instant (one opened now included)."""
         a, b = self.prop.a, self.prop.b
+        self.met_now = False
         if self.prop.kind == HOLD:
             # Only the first and last open instants shape the union window, so keep just
             # those (a trigger held under an unbounded G would otherwise grow without end).
@@ -65,6 +69,7 @@ class Obligations:
         if prop_holds:
             while self._open and self._open[0] + a <= t:
                 self._open.popleft()
+                self.met_now = True
         return missed
 
     def window(self) -> Window | None:
@@ -78,3 +83,29 @@ class Obligations:
     @property
     def is_open(self) -> bool:
         return bool(self._open)
+
+
+class ArmedAfter:
+    """Whether a patrol under `G(cond -> G[a,b] F[c,d] phi)` is armed at t: iff cond held at
+    some sampled instant s with s + a <= t <= s + b (s).
+
+    Kept as the runs [first, last] of instants at which cond held; a run that ended more than
+    b ago can arm nothing again and is dropped, and with b = inf only the first run matters, so
+    it is bounded by the onsets of cond within b seconds.
+    """
+
+    def __init__(self, a: float, b: float, tolerance_s: float) -> None:
+        self.a, self.b, self.tolerance_s = a, b, tolerance_s
+        self._runs: deque[list[float]] = deque()
+        self._holding = False
+
+    def update(self, t: float, cond_holds: bool) -> bool:
+        """Advance to mission time t (s) with cond's value now; whether the patrol is armed."""
+        if cond_holds and self._holding:
+            self._runs[-1][1] = t
+        elif cond_holds and not (self._runs and math.isinf(self.b)):
+            self._runs.append([t, t])
+        self._holding = cond_holds and bool(self._runs)
+        while self._runs and self._runs[0][1] + self.b < t - self.tolerance_s:
+            self._runs.popleft()
+        return bool(self._runs) and self._runs[0][0] + self.a <= t + self.tolerance_s

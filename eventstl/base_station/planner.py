@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eventstl.base_station.automaton import Automaton, Edge, ProductAutomaton, set_bits
-from eventstl.base_station.obligations import Obligations, Window
+from eventstl.base_station.obligations import ArmedAfter, Obligations, Window
 from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.geometry import REACH_MARGIN_M, Disk, arrival_margin_m, disk_travel_m
 from eventstl.spec.abstraction import (
@@ -287,7 +287,11 @@ class Planner:
         self._ended_masks = list(itertools.accumulate((1 << bit for _, bit in ends),
                                                       lambda mask, bit: mask | bit, initial=0))
         self._nested = [index for index, prop in enumerate(self._props)
-                        if isinstance(prop.trigger, (EveryInstant, AfterReach))]
+                        if isinstance(prop.trigger, AfterReach)
+                        or abstraction.span(prop) is not None
+                        and isinstance(prop.trigger, EveryInstant)]
+        """Nested forms that can be over for good (a patrol under G(cond -> ...) can always
+        be armed again)."""
         self._ended = 0
         self._violated: set[int] = set()
         self._missing: set[int] = set()
@@ -306,17 +310,26 @@ class Planner:
         trigger = prop.trigger
         if trigger is None:
             return lambda events, h, t: False
-        if isinstance(trigger, Conj):
-            indices = [self._predicate_index(pred) for pred in trigger.preds]
-            return lambda events, h, t: all(h[i] >= 0.0 for i in indices)
+        if isinstance(trigger, EveryInstant) and trigger.after is not None:
+            armed = ArmedAfter(trigger.a, trigger.b, TIME_TOLERANCE_S)
+            after = self._condition(trigger.after)
+            return lambda events, h, t: armed.update(t, after(events, h))
         if isinstance(trigger, EveryInstant):
             first, last = trigger.a - TIME_TOLERANCE_S, trigger.b + TIME_TOLERANCE_S
             return lambda events, h, t: first <= t <= last
         if isinstance(trigger, AfterReach):
             reach = self._trigger_source[self._props.index(prop)]
             return lambda events, h, t: reach in self._reached_now
-        condition = _event_condition(trigger)
-        return lambda events, h, t: condition(events)
+        condition = self._condition(trigger)
+        return lambda events, h, t: condition(events, h)
+
+    def _condition(self, cond: EventExpr | Conj) -> Callable[[Mapping[str, bool], list], bool]:
+        """Whether an antecedent holds, given the events and the predicates' h."""
+        if isinstance(cond, Conj):
+            indices = [self._predicate_index(pred) for pred in cond.preds]
+            return lambda events, h: all(h[i] >= 0.0 for i in indices)
+        condition = _event_condition(cond)
+        return lambda events, h: condition(events)
 
     def _predicate_index(self, predicate: Predicate) -> int:
         """The abstraction's index of `predicate`: the same h(x) written anywhere else counts
@@ -418,10 +431,9 @@ class Planner:
             prop = self._props[index]
             trigger = self._triggers[index](events, h, t)
             self._rearms[index] = prop.trigger is not None and trigger
-            was_open = self._obligations[index].is_open
             arrived = self._met(index, h)
-            passed = self._obligations[index].update(t, trigger, arrived)
-            if was_open and arrived and not passed and not self._obligations[index].is_open:
+            self._obligations[index].update(t, trigger, arrived)
+            if self._obligations[index].met_now:  # (re-)arms a reach-then-stay's hold
                 self._reached_now.add(index)
             judged_t = t
             if pose_t is not None:

@@ -9,7 +9,10 @@ The rules, item by item (`p`, `q` are propositions, `e` an event expression):
     G[a,b] (m1 & m2)    -> (G p1 & G p2)   one HOLD per predicate, so each separation is its own
     phi1 U[a,b] phi2    -> (p1 U p2)       p1: HOLD for phi1, p2: REACH for phi2
     G[a,b] F[c,d] phi   -> G F p           p: REACH on [c,d] armed at every instant of [a,b]
-    F[a,b] G[c,d] phi   -> (F p & G q)     p: REACH on [a+c, b+c]; q: HOLD on [0, d-c] from the
+                                           (of [s+a, s+b] for every instant s the antecedent
+                                           holds, under G(cond -> ...))
+    F[a,b] G[c,d] phi   -> (F p & G q)     p: REACH on [a+c, b+c] (triggered like any REACH
+                                           under G(cond -> ...)); q: HOLD on [0, d-c] from each
                                            instant p is met (one q per predicate, as for G)
     G(e -> psi)         -> G(e -> psi')    events stay events
     G(phi -> psi)       -> G(c -> psi')    c: COND for phi (see below)
@@ -26,8 +29,11 @@ antecedent's onset which starts their window).
 
 The nested forms are planned with per-instant obligations (`base_station/obligations.py`):
 the patrol's REACH is armed at every instant s of [a,b] and due by s+d, like a trigger held on
-(`EveryInstant`); the reach-then-stay's HOLD starts when its REACH is first met, at the instant
-r = t+c of the t in [a,b] the run picked (`AfterReach`), and lasts until r-c+d.
+(`EveryInstant`); the reach-then-stay's HOLD starts when its REACH is met, at the instant
+r = t+c of the t in [a,b] the run picked (`AfterReach`), and lasts until r-c+d. Under
+`G(cond -> ...)` the patrol is armed on [s+a, s+b] after every instant s at which cond holds
+(`EveryInstant.after`), and the reach-then-stay's REACH re-arms with cond as any REACH does;
+each time it is met, its HOLD is armed again (the union of the holds is kept: never less).
 
 COND propositions are predicate antecedents. They are read, not steered: the planner evaluates
 them like events (true iff every predicate holds now, no window) and no CBF ever targets them,
@@ -68,10 +74,13 @@ COND = "cond"  # the predicate antecedent of G(phi -> psi): observed, never a CB
 
 @dataclass(frozen=True)
 class EveryInstant:
-    """The trigger of a patrol's REACH (`G[a,b] F[c,d] phi`): every instant of [a, b] (s)."""
+    """The trigger of a patrol's REACH (`G[a,b] F[c,d] phi`): every instant of [a, b] (s) at
+    the top of an item; under `G(after -> ...)`, every instant of [s+a, s+b] for each instant s
+    at which `after` holds."""
 
     a: float
     b: float
+    after: EventExpr | Conj | None = None
 
 
 @dataclass(frozen=True)
@@ -168,11 +177,23 @@ class Abstraction:
         if trigger is None:
             return prop.a, prop.b
         if isinstance(trigger, EveryInstant):
+            if trigger.after is not None:
+                return None
             return trigger.a + prop.a, trigger.b + prop.b
         if isinstance(trigger, AfterReach):
-            reach = self.proposition(trigger.reach)
-            return reach.a + prop.a, reach.b + prop.b
+            reach = self.span(self.proposition(trigger.reach))
+            return None if reach is None else (reach[0] + prop.a, reach[1] + prop.b)
         return None
+
+    def antecedent(self, prop: Proposition) -> EventExpr | Conj | None:
+        """The condition whose instants open `prop`'s obligations (through a nested form's
+        trigger), None when the clock alone opens them."""
+        trigger = prop.trigger
+        if isinstance(trigger, EveryInstant):
+            return trigger.after
+        if isinstance(trigger, AfterReach):
+            return self.antecedent(self.proposition(trigger.reach))
+        return trigger
 
     def item_propositions(self, item: str) -> tuple[Proposition, ...]:
         return tuple(prop for prop in self.propositions if prop.item == item)
@@ -223,7 +244,8 @@ def condition_text(condition: Trigger) -> str:
     if isinstance(condition, Conj):
         return " & ".join(pred.text for pred in condition.preds)
     if isinstance(condition, EveryInstant):
-        return f"each instant of [{condition.a:g}, {condition.b:g}] s"
+        after = "" if condition.after is None else f" after {condition_text(condition.after)}"
+        return f"each instant of [{condition.a:g}, {condition.b:g}] s{after}"
     if isinstance(condition, AfterReach):
         return f"{condition.reach} is met"
     return _event_ltl(condition, quote=False)
@@ -308,9 +330,7 @@ class _Builder:
 
     def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None) -> str:
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
-            if trigger is not None:
-                raise TypeError(f"nested windows under a condition are not planned: {formula!r}")
-            return self._nested(formula)
+            return self._nested(formula, trigger)
         if isinstance(formula, Eventually):
             name = self._add(REACH, formula.phi.preds, formula.a, formula.b, trigger)
             return f"F {name}"
@@ -330,7 +350,14 @@ class _Builder:
                 condition = self._add(COND, formula.cond.preds, 0.0, 0.0, trigger)
             else:
                 condition = _event_ltl(formula.cond)
-            return f"G({condition} -> {self._formula(formula.body, formula.cond)})"
+            body = self._formula(formula.body, formula.cond)
+            if isinstance(formula.body, AlwaysEventually):
+                # The patrol's REACH carries the condition (`EveryInstant.after`) and holds
+                # whenever nothing is due, so on the planner's valuations G(c -> G F p) is
+                # G F p; Spot's automaton of the former guesses `G !c` and strands the run
+                # if c then comes.
+                return body
+            return f"G({condition} -> {body})"
         if isinstance(formula, (And, Or)):
             left = self._formula(formula.left, trigger)
             right = self._formula(formula.right, trigger)
@@ -338,12 +365,13 @@ class _Builder:
             return f"({left} {operator} {right})"
         raise TypeError(f"not a temporal formula: {formula!r}")
 
-    def _nested(self, formula: AlwaysEventually | EventuallyAlways) -> str:
+    def _nested(self, formula: AlwaysEventually | EventuallyAlways,
+                trigger: EventExpr | Conj | None) -> str:
         if isinstance(formula, AlwaysEventually):
-            every = EveryInstant(formula.a, formula.b)
+            every = EveryInstant(formula.a, formula.b, trigger)
             return f"G F {self._add(REACH, formula.phi.preds, formula.c, formula.d, every)}"
         reach = self._add(REACH, formula.phi.preds, formula.a + formula.c,
-                          formula.b + formula.c, None)
+                          formula.b + formula.c, trigger)
         after = AfterReach(self.propositions[-1].name)
         holds = [self._add(HOLD, (pred,), 0.0, formula.d - formula.c, after)
                  for pred in formula.phi.preds]
@@ -383,7 +411,9 @@ def _spec_hash(
     def trigger_data(trigger: Trigger | None) -> object:
         if isinstance(trigger, Conj):
             return [repr(predicate_key(pred)) for pred in trigger.preds]
-        if isinstance(trigger, (EveryInstant, AfterReach)):
+        if isinstance(trigger, EveryInstant):
+            return [repr(trigger.a), repr(trigger.b), trigger_data(trigger.after)]
+        if isinstance(trigger, AfterReach):
             return repr(trigger)
         return None if trigger is None else _event_ltl(trigger)
 

@@ -28,7 +28,7 @@ One item per line; `#` starts a comment; blank lines are skipped. `name: formula
 item; the k-th item (counting every item, named or not) is called `psik` when it has no
 name, so in `reach: ...` / `G(alarm -> ...)` the second item is `psi2`. At most two
 implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused
-but for the two nested forms, at the top of an item only.
+but for the two nested forms (at the top of an item or inside `G(cond -> ...)`).
 Interval bounds are non-negative number literals (seconds) with a <= b; `G phi` without an
 interval means [0, inf). `ROBOT.battery` (charge 0-1) may appear only in the condition of
 `G(cond -> ...)`: it is observed, never steered.
@@ -456,7 +456,7 @@ class _Builder:
             a, b = self.interval(interval)
             operator = f"{self.src(keyword)}{self.src(interval)}"
             if _unwrap(body).data in ("always", "always_forever"):
-                c, d, phi = self.inner(node, _unwrap(body), operator, implication_depth)
+                c, d, phi = self.inner(_unwrap(body), operator)
                 return EventuallyAlways(phi, a, b, c, d, self.line.pos(keyword))
             # F distributes over |: F[a,b] (p | q) is F[a,b] p | F[a,b] q, robustness and all.
             pos = self.line.pos(keyword)
@@ -471,15 +471,13 @@ class _Builder:
                     "G(cond -> ...) and put the interval on the inner formula",
                 )
             a, b = self.interval(interval)
-            return self.always(keyword, body, a, b, f"{self.src(keyword)}{self.src(interval)}",
-                               implication_depth)
+            return self.always(keyword, body, a, b, f"{self.src(keyword)}{self.src(interval)}")
         if kind == "always_forever":
             keyword, body = node.children
             inner = _unwrap(body)
             if inner.data == "implies":
                 return self.implication(keyword, inner, implication_depth)
-            return self.always(keyword, body, 0.0, math.inf, self.src(keyword),
-                               implication_depth)
+            return self.always(keyword, body, 0.0, math.inf, self.src(keyword))
         if kind == "until":
             hold, keyword, interval, goal = node.children
             a, b = self.interval(interval)
@@ -529,27 +527,18 @@ class _Builder:
         a: float,
         b: float,
         operator: str,
-        implication_depth: int,
     ) -> Always | AlwaysEventually:
         """`G[a,b] phi`, or the patrol `G[a,b] F[c,d] phi` when F is under the G."""
         inner = _unwrap(body)
         if inner.data == "eventually":
-            c, d, phi = self.inner(keyword, inner, operator, implication_depth)
+            c, d, phi = self.inner(inner, operator)
             return AlwaysEventually(phi, a, b, c, d, self.line.pos(keyword))
         return Always(self.conj(body, f"after '{operator}'"), a, b, self.line.pos(keyword))
 
-    def inner(
-        self, outer: Tree | Token, node: Tree, operator: str, implication_depth: int
-    ) -> tuple[float, float, Conj]:
+    def inner(self, node: Tree, operator: str) -> tuple[float, float, Conj]:
         """The interval (s) and phi of the F or G nested under `operator`: G[a,b] F[c,d] phi
-        and F[a,b] G[c,d] phi are planned and monitored; deeper nesting, G G, F F and nesting
-        inside G(cond -> ...) are refused here."""
-        if implication_depth > 0:
-            raise self.fail(
-                outer,
-                f"'{operator}' over another temporal operator is supported at the top of an "
-                "item only, not inside G(cond -> ...)",
-            )
+        and F[a,b] G[c,d] phi are planned and monitored, at the top of an item and inside
+        G(cond -> ...); deeper nesting, G G and F F are refused here."""
         if node.data == "always_forever":
             keyword, body = node.children
             c, d = 0.0, math.inf
@@ -715,7 +704,7 @@ class _Builder:
                 node,
                 f"temporal operators cannot be nested {context}: F, G and U apply to "
                 "comparisons joined by '&' (the nestings supported are G[a,b] F[c,d] phi and "
-                "F[a,b] G[c,d] phi, at the top of an item)",
+                "F[a,b] G[c,d] phi, at the top of an item or inside G(cond -> ...))",
             )
         if kind == "name":
             name = str(node.children[0])
