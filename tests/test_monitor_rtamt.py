@@ -16,6 +16,7 @@ import rtamt
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEither,
     AlwaysEventually,
     And,
     Conj,
@@ -102,6 +103,9 @@ def to_rtamt(node) -> str:
         return f"eventually[{node.a:g}:{node.b:g}]({to_rtamt(node.phi)})"
     if isinstance(node, Always):
         return f"always[{node.a:g}:{node.b:g}]({to_rtamt(node.phi)})"
+    if isinstance(node, AlwaysEither):
+        either = " or ".join(f"({to_rtamt(phi)})" for phi in node.alternatives)
+        return f"always[{node.a:g}:{node.b:g}]({either})"
     if isinstance(node, Until):
         hold, goal = to_rtamt(node.hold), to_rtamt(node.goal)
         span = round(node.b - node.a, 1)
@@ -257,6 +261,22 @@ def test_monitor_agrees_with_rtamt_on_nested_windows_under_a_condition():
                 values[name] = values[name] + rng.uniform(1.0, 3.0)
         formula = Implies(random_condition(rng), random_nested(rng), HERE)
         if round_number % 5 == 0:
+            formula = Implies(random_condition(rng), formula, HERE)
+        verdicts[compare(formula, values, events)] += 1
+    assert verdicts[SATISFIED] >= 10 and verdicts[VIOLATED] >= 10, verdicts
+
+
+def test_monitor_agrees_with_rtamt_on_alternatives_under_g():
+    """G[a,b] (phi1 | phi2) is judged on the disjunction at each instant, not on one
+    alternative kept all through (that is only how it is planned), alone and under a
+    condition."""
+    rng = np.random.default_rng(31)
+    verdicts = collections.Counter()
+    for round_number in range(60):
+        values, events = random_signals(rng)
+        a, b = window(rng, 8.0)
+        formula = AlwaysEither((random_conj(rng), Conj((PREDICATES["goal"],))), a, b, HERE)
+        if round_number % 3 == 0:
             formula = Implies(random_condition(rng), formula, HERE)
         verdicts[compare(formula, values, events)] += 1
     assert verdicts[SATISFIED] >= 10 and verdicts[VIOLATED] >= 10, verdicts

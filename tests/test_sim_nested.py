@@ -176,3 +176,35 @@ def test_nested_forms_after_an_alarm_are_met_each_time_it_comes(tmp_path) -> Non
     for first, last in ((8.0, 23.9), (20.0, 32.9)):
         assert patrolled(r2, (-1.0, 1.0), 0.3, first, last, 8.0) == []
     assert np.any(inside(r2, (1.5, 1.5), 0.3) & when(r2, 0.0, 8.0))
+
+
+EITHER_ZONE = """\
+name: either-zone
+robots:
+  r1: {model: create2, start: [1, 1, 0]}
+  r2: {model: create2, start: [1.5, 0, 0]}
+spec: |
+  zone: G[0,30] (dist(r1, [-1, 0]) < 0.5 | dist(r1, [1, 1]) < 0.5)
+  visit: F[0,20] dist(r2, [1, 1.6]) < 0.3
+  apart: G dist(r1, r2) > 0.4
+sim: {duration: 35, rate_hz: 10}
+"""
+
+
+def test_alternatives_under_g_keep_the_robot_in_one_of_them(tmp_path, capsys) -> None:
+    """r1 starts in the second zone and the planner keeps it there while r2 passes close by;
+    `check` says the two zones cannot hold together but that the planner avoids asking."""
+    mission = tmp_path / "either.yaml"
+    mission.write_text(EITHER_ZONE)
+    code, report, poses = simulate(tmp_path, mission)
+    assert code == 0
+    assert_satisfied(report)
+    r1 = poses["r1"]
+    in_window = when(r1, 0.0, 30.0)
+    assert np.all(inside(r1, (1.0, 1.0), 0.5)[in_window])
+    assert np.any(inside(poses["r2"], (1.0, 1.6), 0.3))
+    capsys.readouterr()
+    assert main(["check", str(mission), "--json"]) == 0
+    checked = json.loads(capsys.readouterr().out)
+    zone = [entry for entry in checked["feedback"] if "zone" in entry["items"]]
+    assert zone and all(entry["severity"] == "info" for entry in zone), zone

@@ -9,6 +9,7 @@ import pytest
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEither,
     AlwaysEventually,
     And,
     BinOp,
@@ -152,6 +153,20 @@ def test_nested_forms_parse_inside_a_condition():
     assert (stay.body.a, stay.body.b, stay.body.c, stay.body.d) == (0, 10, 0, 5)
     patrol = formula("G(r1.x > 1 -> G(alarm -> G[0,20] F[0,5] r1.y < 1))")
     assert isinstance(patrol.body.body, AlwaysEventually) and patrol.body.body.d == 5
+
+
+def test_alternatives_under_g_are_kept_and_under_u_distribute_over_its_goal():
+    zone = formula("G[0,30] (r1.x < 1 | r1.y < 2 & r2.x > 0)")
+    assert isinstance(zone, AlwaysEither) and (zone.a, zone.b) == (0, 30)
+    assert [conj_shape(phi) for phi in zone.alternatives] == [
+        [(X1, "<", Num(1.0), False)], [(Y1, "<", Num(2.0), False), (X2, ">", Num(0.0), False)]]
+    assert isinstance(formula("G (r1.x < 1 | r1.y < 2)"), AlwaysEither)
+    assert isinstance(formula("G[0,3] (r1.x < 1 & r1.y < 2)"), Always), "no | : one G"
+    until = formula("r1.x < 1 U[0,5] (r1.y < 2 | r2.x > 0)")
+    assert isinstance(until, Or) and isinstance(until.left, Until)
+    assert [conj_shape(side.goal) for side in (until.left, until.right)] == [
+        [(Y1, "<", Num(2.0), False)], [(X2, ">", Num(0.0), False)]]
+    assert until.left.hold == until.right.hold
 
 
 def test_eventually_distributes_over_disjunction_in_order():
@@ -360,14 +375,14 @@ ERRORS = [
     ("F[0,9] G[0,1] (F[0,1] r1.x < 1)", 1, 15, "nest at most two deep"),
     ("G(alarm -> G[0,9] F[0,1] G[0,1] r1.x < 1)", 1, 26, "nest at most two deep"),
     ("G(alarm -> F[0,9] G (F[0,1] r1.x < 1))", 1, 21, "nest at most two deep"),
-    ("G[0,9] F[0,1] (r1.x < 1 | r1.y < 1)", 1, 16, "'|' cannot join comparisons after 'G[0,9]"),
+    ("G[0,9] F[0,1] (r1.x < 1 | r1.y < 1)", 1, 16, "'|' under 'G[0,9] F[0,1]' is not planned"),
     ("G[0,9] F[0,1] r1.x < 1 & r1.y < 1", 1, 26, "F, G and U bind tighter than '&'"),
     ("G[0,9] F[3,1] r1.x < 1", 1, 9, "interval [3,1] is empty"),
-    ("(r1.x < 1 | r1.y < 1) U[0,1] r2.x < 1", 1, 2, "'|' cannot join comparisons before"),
+    ("(r1.x < 1 | r1.y < 1) U[0,1] r2.x < 1", 1, 2, "write one U per alternative, as in"),
     ("F[0,1] r1.x < 1 U[0,1] r1.y < 1", 1, 1, "temporal operators cannot be nested before"),
     ("G(F[0,1] r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "temporal operators cannot be nested"),
     ("G(alarm & r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "either events (alarm & !door) or"),
-    ("G(r1.x < 1 | r1.y < 1)", 1, 3, "'|' cannot join comparisons"),
+    ("F[0,5] G (r1.x < 1 | r1.y < 1)", 1, 11, "write one formula per alternative"),
     ("F[0,1] !(r1.x < 1 & r1.y < 1)", 1, 8, "'!' applies to a single comparison"),
     ("!F[0,1] r1.x < 1", 1, 1, "'!' applies to one comparison or event, not to a formula"),
     ("F[0,1] r1.x = 1", 1, 13, "unexpected character '='; compare with <, <=, > or >="),
@@ -545,7 +560,7 @@ SEPARATED_ERRORS = [
     ("F[0,1] a.x < 1 & separated(0.3)", 1, 18, "F, G and U bind tighter than '&'"),
     ("F[0,1] separated(0.3) < 1", 1, 8, "separated(...) is a formula (every pair apart)"),
     ("G[0,1] !separated(0.3)", 1, 8, "'!' applies to a single comparison"),
-    ("G[0,1] (separated(a, b, 0.3) | a.x < 1)", 1, 9, "'|' cannot join comparisons"),
+    ("(separated(a, b, 0.3) | a.x < 1) U[0,1] a.x > 2", 1, 2, "one U per alternative"),
     ("F[0,1] dist(front, a) < 1", 1, 13, "group 'front' used where a robot is expected"),
     ("front: F[0,1] a.x < 1", 1, 1, "item name 'front' is also a robot group"),
 ]

@@ -50,6 +50,7 @@ from spot import buddy
 
 from eventstl.base_station.automaton import (
     Automaton,
+    Edge,
     ProductAutomaton,
     explicit_product,
     set_bits,
@@ -110,7 +111,9 @@ class ConflictGroup:
 
     `transitions` counts the edges of the items' automata that ask for the conflict (all of it
     within one item; a part of it when it spans items), out of `of` edges of those automata;
-    `within_item` is whether a single component automaton asks for it all on one edge.
+    `within_item` is whether a single component automaton asks for it all on one edge;
+    `avoidable` whether that component still reaches its accepting cycles over transitions that
+    ask for no conflict (the planner keeps to those: the alternatives of `G[a,b] (A | B)`).
     """
 
     items: tuple[str, ...]
@@ -118,6 +121,7 @@ class ConflictGroup:
     transitions: int
     of: int
     within_item: bool
+    avoidable: bool = False
 
 
 def find_conflicts(
@@ -291,7 +295,16 @@ class _ConflictSearch:
                     else:
                         asks = any(cube & mask for cube in cubes for mask in masks)
                     transitions += asks
-        return ConflictGroup(items, tuple(conflicts), transitions, of, within)
+        avoidable = within and self._accepts_without_conflicts(self.components[numbers[0]])
+        return ConflictGroup(items, tuple(conflicts), transitions, of, within, avoidable)
+
+    def _accepts_without_conflicts(self, automaton: Automaton) -> bool:
+        """Whether an accepting cycle is reachable over edges with a cube that can hold."""
+        def usable(edge: Edge) -> bool:
+            return any(self.checker(automaton.names(positive & automaton.controllable_mask))
+                       for positive, _ in edge.cubes)
+
+        return automaton.distance_to_accepting_cycle(usable)[automaton.initial] is not None
 
 
 def _components_of(product: ProductAutomaton, conflicts: list[Conflict]) -> list[int]:
@@ -320,7 +333,12 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
     ]
     reasons = "; ".join(dict.fromkeys(conflict.reason for conflict in group.conflicts))
     exact = all(conflict.exact for conflict in group.conflicts)
-    if len(group.items) == 1 and group.within_item:
+    severity = Severity.WARNING
+    if len(group.items) == 1 and group.avoidable:
+        severity = Severity.INFO
+        head = (f"{group.items[0]} asks on some transitions for what cannot hold together "
+                f"({reasons}); its other transitions avoid it and the planner keeps to them")
+    elif len(group.items) == 1 and group.within_item:
         head = f"{group.items[0]} {'can never hold' if exact else 'may never hold'}: {reasons}"
     elif len(group.items) == 1:
         head = f"the parts of {group.items[0]} joined by '&' may conflict: {reasons}"
@@ -335,7 +353,7 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
     message = f"{head}; {_when_it_arises(abstraction, props, group.items)} ({share})"
     return Feedback(
         kind=FeedbackKind.CONFLICT,
-        severity=Severity.WARNING,
+        severity=severity,
         items=group.items,
         robots=tuple(dict.fromkeys(r for c in group.conflicts for r in c.robots)),
         propositions=tuple(prop.name for prop in props),

@@ -43,6 +43,7 @@ from eventstl.spec.abstraction import (
     predicate_key,
 )
 from eventstl.spec.ast import (
+    AlwaysEither,
     And,
     Conj,
     EventExpr,
@@ -92,8 +93,9 @@ class Plan:
 
 
 def _has_disjunction(formula: Temporal) -> bool:
-    """Whether an item has a `|` of temporal formulas: then no single branch is required."""
-    if isinstance(formula, Or):
+    """Whether an item has a `|` of temporal formulas (or of the holds of `G (A | B)`): then
+    no single branch is required."""
+    if isinstance(formula, (Or, AlwaysEither)):
         return True
     if isinstance(formula, And):
         return _has_disjunction(formula.left) or _has_disjunction(formula.right)

@@ -27,6 +27,7 @@ from eventstl.base_station.scene import HalfPlane, half_plane
 from eventstl.geometry import CREATE2_BODY_RADIUS_M, Disk
 from eventstl.spec.ast import (
     Always,
+    AlwaysEither,
     AlwaysEventually,
     And,
     Conj,
@@ -436,7 +437,7 @@ def _spec_windows(
 ) -> list[tuple[float, float]]:
     """Windows of `formula` evaluated at every instant of `span` (s)."""
     end = float(trace.times_s[-1])
-    if isinstance(formula, (Eventually, Always, Until)):
+    if isinstance(formula, (Eventually, Always, AlwaysEither, Until)):
         return [(span[0] + formula.a, min(span[1] + formula.b, end))]
     if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
         return [(span[0] + formula.a + formula.c, min(span[1] + formula.b + formula.d, end))]

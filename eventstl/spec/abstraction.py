@@ -7,6 +7,8 @@ The rules, item by item (`p`, `q` are propositions, `e` an event expression):
 
     F[a,b] phi          -> F p             p: REACH, the conjunction phi
     G[a,b] (m1 & m2)    -> (G p1 & G p2)   one HOLD per predicate, so each separation is its own
+    G[a,b] (phi1 | phi2) -> (G.. | G..)    the holds of each alternative: one is kept all through
+                                           the window (stronger than the formula, so sound)
     phi1 U[a,b] phi2    -> (p1 U p2)       p1: HOLD for phi1, p2: REACH for phi2
     G[a,b] F[c,d] phi   -> G F p           p: REACH on [c,d] armed at every instant of [a,b]
                                            (of [s+a, s+b] for every instant s the antecedent
@@ -49,6 +51,7 @@ from dataclasses import dataclass
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEither,
     AlwaysEventually,
     And,
     Conj,
@@ -271,6 +274,8 @@ def _count_propositions(formula: Temporal) -> int:
         return 1
     if isinstance(formula, Always):
         return len(formula.phi.preds)
+    if isinstance(formula, AlwaysEither):
+        return sum(len(phi.preds) for phi in formula.alternatives)
     if isinstance(formula, Until):
         return 2
     if isinstance(formula, AlwaysEventually):
@@ -335,12 +340,11 @@ class _Builder:
             name = self._add(REACH, formula.phi.preds, formula.a, formula.b, trigger)
             return f"F {name}"
         if isinstance(formula, Always):
-            names = [
-                self._add(HOLD, (pred,), formula.a, formula.b, trigger)
-                for pred in formula.phi.preds
-            ]
-            conjuncts = " & ".join(f"G {name}" for name in names)
-            return conjuncts if len(names) == 1 else f"({conjuncts})"
+            return self._holds(formula.phi, formula.a, formula.b, trigger)
+        if isinstance(formula, AlwaysEither):
+            alternatives = [self._holds(phi, formula.a, formula.b, trigger)
+                            for phi in formula.alternatives]
+            return "(" + " | ".join(alternatives) + ")"
         if isinstance(formula, Until):
             hold = self._add(HOLD, formula.hold.preds, formula.a, formula.b, trigger)
             goal = self._add(REACH, formula.goal.preds, formula.a, formula.b, trigger)
@@ -364,6 +368,12 @@ class _Builder:
             operator = "&" if isinstance(formula, And) else "|"
             return f"({left} {operator} {right})"
         raise TypeError(f"not a temporal formula: {formula!r}")
+
+    def _holds(self, phi: Conj, a: float, b: float, trigger: EventExpr | Conj | None) -> str:
+        """`G[a,b] phi` as one HOLD per predicate."""
+        names = [self._add(HOLD, (pred,), a, b, trigger) for pred in phi.preds]
+        conjuncts = " & ".join(f"G {name}" for name in names)
+        return conjuncts if len(names) == 1 else f"({conjuncts})"
 
     def _nested(self, formula: AlwaysEventually | EventuallyAlways,
                 trigger: EventExpr | Conj | None) -> str:

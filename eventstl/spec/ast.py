@@ -208,6 +208,19 @@ class Always:
 
 
 @dataclass(frozen=True)
+class AlwaysEither:
+    """`G[a,b] (phi1 | phi2 | ...)`: at every instant of [a,b] one of the `alternatives` holds.
+
+    Monitored exactly; planned as `G[a,b] phi1 | G[a,b] phi2 | ...` (one alternative kept all
+    through the window: a stronger formula, so a plan that meets it meets this one)."""
+
+    alternatives: tuple[Conj, ...]
+    a: float
+    b: float
+    pos: Pos
+
+
+@dataclass(frozen=True)
 class Until:
     """`hold U[a,b] goal`."""
 
@@ -265,7 +278,8 @@ class Or:
     right: Temporal
 
 
-Temporal = Eventually | Always | Until | AlwaysEventually | EventuallyAlways | Implies | And | Or
+Temporal = (Eventually | Always | AlwaysEither | Until | AlwaysEventually | EventuallyAlways
+            | Implies | And | Or)
 
 
 @dataclass(frozen=True)

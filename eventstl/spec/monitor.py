@@ -4,7 +4,7 @@ The semantics are the paper's table (Sec. III-C), per instant, in discrete time 
 samples (sample 0 is mission time 0):
 
 - a predicate has robustness h, `!pred` has -h (the compiled predicate carries the sign), a
-  conjunction the minimum;
+  conjunction the minimum, alternatives under G (`G[a,b] (phi1 | phi2)`) the maximum;
 - `F[a,b] phi` at t is the maximum of phi over the samples in [t+a, t+b], `G[a,b] phi` the
   minimum, `phi1 U[a,b] phi2` the maximum over t2 in [t+a, t+b] of
   min(phi2(t2), min of phi1 over [t+a, t2]); `G[a,b] F[c,d] phi` and `F[a,b] G[c,d] phi` are
@@ -41,6 +41,7 @@ import numpy as np
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEither,
     AlwaysEventually,
     And,
     Conj,
@@ -447,6 +448,10 @@ class _Evaluator:
         if isinstance(formula, Always):
             first, last = self._offsets(formula)
             return self._window(self.conj(formula.phi), first, last, maximising=False)
+        if isinstance(formula, AlwaysEither):
+            first, last = self._offsets(formula)
+            either = np.maximum.reduce([self.conj(phi) for phi in formula.alternatives])
+            return self._window(either, first, last, maximising=False)
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
             outer_max = isinstance(formula, EventuallyAlways)
             inner = self._window(self.conj(formula.phi), *self._offsets(formula, inner=True),
@@ -467,7 +472,7 @@ class _Evaluator:
     def deadlines(self, formula: Temporal) -> np.ndarray:
         """The latest time (s) each instant's value needs a sample of (-inf: none)."""
         times = self.signals.times_s[: self.length]
-        if isinstance(formula, (Eventually, Always, Until)):
+        if isinstance(formula, (Eventually, Always, AlwaysEither, Until)):
             if math.isinf(formula.b):
                 return np.full(self.length, -np.inf)
             _, last = self._offsets(formula)
@@ -514,7 +519,7 @@ class _Evaluator:
 
     def _offsets(
         self,
-        formula: Eventually | Always | Until | AlwaysEventually | EventuallyAlways,
+        formula: Eventually | Always | AlwaysEither | Until | AlwaysEventually | EventuallyAlways,
         inner: bool = False,
     ) -> tuple[int, int | None]:
         """First and last sample offsets of [a, b], or of a nested form's inner [c, d] (last
@@ -606,6 +611,8 @@ def _tidy(seconds: float) -> float:
 def _conjunctions(formula: Temporal) -> Iterator[Conj]:
     if isinstance(formula, (Eventually, Always, AlwaysEventually, EventuallyAlways)):
         yield formula.phi
+    elif isinstance(formula, AlwaysEither):
+        yield from formula.alternatives
     elif isinstance(formula, Until):
         yield formula.hold
         yield formula.goal

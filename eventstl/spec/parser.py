@@ -55,6 +55,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedTok
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEither,
     AlwaysEventually,
     And,
     Battery,
@@ -397,6 +398,11 @@ def _is_separated(node: Tree) -> bool:
     return node.data == "call" and str(node.children[0]) == SEPARATED
 
 
+def _first_disjunction(node: Tree) -> Tree | None:
+    """The outermost `|` in a formula's tree, if any."""
+    return next((sub for sub in node.iter_subtrees_topdown() if sub.data == "or_"), None)
+
+
 def _is_bare(node: Tree) -> bool:
     """A formula without a temporal operator: what a user may have meant to put under one."""
     if node.data == "and_":
@@ -482,13 +488,20 @@ class _Builder:
             hold, keyword, interval, goal = node.children
             a, b = self.interval(interval)
             operator = f"{self.src(keyword)}{self.src(interval)}"
-            return Until(
-                self.conj(hold, f"before '{operator}'"),
-                self.conj(goal, f"after '{operator}'"),
-                a,
-                b,
-                self.line.pos(keyword),
-            )
+            choice = _first_disjunction(hold)
+            if choice is not None:
+                raise self.fail(
+                    choice,
+                    f"'|' in what must hold until the goal is not planned: the robots would "
+                    f"have to switch alternatives while holding; write one U per alternative, "
+                    f"as in (A {operator} goal) | (B {operator} goal), which keeps one of them "
+                    "until the goal",
+                )
+            kept = self.conj(hold, f"before '{operator}'")
+            # hold U (g1 | g2) is (hold U g1) | (hold U g2), robustness and all.
+            pos = self.line.pos(keyword)
+            terms = self.alternatives(goal, f"after '{operator}'")
+            return _balanced([Until(kept, phi, a, b, pos) for phi in terms], Or)
         if kind == "implies":
             raise self.fail(
                 node.children[1],
@@ -527,13 +540,18 @@ class _Builder:
         a: float,
         b: float,
         operator: str,
-    ) -> Always | AlwaysEventually:
-        """`G[a,b] phi`, or the patrol `G[a,b] F[c,d] phi` when F is under the G."""
+    ) -> Always | AlwaysEither | AlwaysEventually:
+        """`G[a,b] phi`, `G[a,b] (phi1 | phi2)`, or the patrol `G[a,b] F[c,d] phi` when F is
+        under the G."""
         inner = _unwrap(body)
+        pos = self.line.pos(keyword)
         if inner.data == "eventually":
             c, d, phi = self.inner(inner, operator)
-            return AlwaysEventually(phi, a, b, c, d, self.line.pos(keyword))
-        return Always(self.conj(body, f"after '{operator}'"), a, b, self.line.pos(keyword))
+            return AlwaysEventually(phi, a, b, c, d, pos)
+        terms = self.alternatives(body, f"after '{operator}'")
+        if len(terms) > 1:
+            return AlwaysEither(tuple(terms), a, b, pos)
+        return Always(terms[0], a, b, pos)
 
     def inner(self, node: Tree, operator: str) -> tuple[float, float, Conj]:
         """The interval (s) and phi of the F or G nested under `operator`: G[a,b] F[c,d] phi
@@ -554,7 +572,16 @@ class _Builder:
                 f"F[a,b] G[c,d] phi (reach, then stay); put comparisons after "
                 f"'{operator} {inner_operator}'",
             )
-        phi = self.conj(body, f"after '{operator} {inner_operator}'")
+        both = f"{operator} {inner_operator}"
+        choice = _first_disjunction(body)
+        if choice is not None:
+            raise self.fail(
+                choice,
+                f"'|' under '{both}' is not planned (the alternative that holds could change "
+                f"over time); write one formula per alternative, as in {both} A | {both} B, "
+                "which keeps to one of them",
+            )
+        phi = self.conj(body, f"after '{both}'")
         return c, d, phi
 
     def implication(self, keyword: Token, node: Tree, implication_depth: int) -> Temporal:
@@ -696,8 +723,8 @@ class _Builder:
             raise self.fail(
                 node,
                 f"'|' cannot join comparisons {context}: only '&' can here ('|' works under "
-                "F[a,b] and in the condition of G(cond -> ...)); write the alternatives as "
-                "whole formulas joined by '|'",
+                "F[a,b] and G[a,b], after U[a,b] and in the condition of G(cond -> ...)); "
+                "write the alternatives as whole formulas joined by '|'",
             )
         if kind in _TEMPORAL_NODES:
             raise self.fail(
