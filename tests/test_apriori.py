@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from eventstl.base_station.apriori import apriori_feedback, timing_feedback
 from eventstl.base_station.automaton import build_product
 from eventstl.base_station.compatibility import CompatibilityChecker, compatibility_oracle
-from eventstl.feedback import Feedback
+from eventstl.feedback import Feedback, Severity
 from eventstl.geometry import REACH_MARGIN_M, Disk, disk_region_point
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.mission import load_mission, parse_mission_text
@@ -363,3 +363,23 @@ def test_a_stay_that_ends_before_a_later_goal_does_not_conflict_with_it(tmp_path
     """, tmp_path)
     (conflict,) = of_kind(overlapping, "conflict")
     assert conflict.items == ("dock", "later")
+
+
+def test_parts_of_one_item_that_conflict_are_to_be_met_in_turn(tmp_path: Path) -> None:
+    """Two goals of r1 joined by '&' in one item are two components: their conflict is one
+    of pursuing them at once, not an item that can never hold."""
+    spec = "both: F[0,20] dist(r1, [1, 0]) < 0.3 & F[0,20] dist(r1, [-1, 0]) < 0.3"
+    (conflict,) = of_kind(feedback_for(spec, tmp_path / "parts"), "conflict")
+    assert conflict.severity == Severity.WARNING and conflict.items == ("both",)
+    assert "the parts of both joined by '&' may conflict" in conflict.message
+    assert "meeting them one after the other avoids it" in conflict.message
+    (one,) = of_kind(feedback_for(spec, tmp_path / "one", monolithic=True), "conflict")
+    assert one.severity == Severity.INFO and "never hold" not in one.message
+
+
+def test_alternatives_of_a_hold_that_exclude_each_other_are_no_warning(tmp_path: Path) -> None:
+    feedback = feedback_for("zone: G[0,30] (dist(r1, [-1, 0]) < 0.5 | dist(r1, [1, 1]) < 0.5)",
+                            tmp_path)
+    (conflict,) = of_kind(feedback, "conflict")
+    assert conflict.severity == Severity.INFO and "the planner keeps to them" in conflict.message
+    assert not [entry for entry in feedback if entry.severity == Severity.WARNING]

@@ -127,28 +127,6 @@ def test_a_patrol_too_fast_for_the_robot_is_judged_violated(tmp_path) -> None:
     assert missed and len(missed) <= 12, "reported per run of missed instants, not per tick"
 
 
-AFTER_THE_ALARM = """\
-name: after-the-alarm
-events: [alarm]
-robots:
-  r1: {model: create2, start: [0, 0, 0]}
-  r2: {model: create2, start: [1, 1, 0]}
-spec: |
-  goal: F[0,8] dist(r2, [1.5, 1.5]) < 0.3
-  exit: G(alarm -> F[0,10] G[0,5] dist(r1, [0, -1]) < 0.5)
-  watch: G(alarm -> G[0,12] F[0,8] dist(r2, [-1, 1]) < 0.3)
-  back: F[20,32] dist(r1, [1, 0.5]) < 0.3
-  later: F[32,42] dist(r2, [1.5, -0.5]) < 0.3
-  apart: G dist(r1, r2) > 0.4
-sim:
-  duration: 45
-  rate_hz: 10
-  events:
-    - {t: 8.0, alarm: true}
-    - {t: 12.0, alarm: false}
-    - {t: 20.0, alarm: true}
-    - {t: 21.0, alarm: false}
-"""
 
 
 def stayed_after(poses: np.ndarray, center, radius, instant: float, within: float,
@@ -164,9 +142,7 @@ def test_nested_forms_after_an_alarm_are_met_each_time_it_comes(tmp_path) -> Non
     """After each alarm r1 reaches the exit and stays 5 s; r2 then patrols its station in
     every 8 s window for 12 s after every instant of the alarm. At the second alarm r1 is
     still in the exit: its stay starts then, so it must wait there before leaving for back."""
-    mission = tmp_path / "after.yaml"
-    mission.write_text(AFTER_THE_ALARM)
-    code, report, poses = simulate(tmp_path, mission)
+    code, report, poses = simulate(tmp_path, EXAMPLES / "after_alarm.yaml")
     assert code == 0
     assert_satisfied(report)
     r1, r2 = poses["r1"], poses["r2"]

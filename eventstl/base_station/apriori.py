@@ -350,7 +350,8 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
     else:
         share = (f"{group.transitions} of the {group.of} transitions of their automata ask for "
                  "a part of it")
-    message = f"{head}; {_when_it_arises(abstraction, props, group.items)} ({share})"
+    arises = _when_it_arises(abstraction, props, group.items, group.within_item)
+    message = f"{head}; {arises} ({share})"
     return Feedback(
         kind=FeedbackKind.CONFLICT,
         severity=severity,
@@ -364,8 +365,9 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
 
 
 def _when_it_arises(abstraction: Abstraction, props: list[Proposition],
-                    items: tuple[str, ...]) -> str:
-    """When the automaton can ask for these propositions together, from their items' shapes."""
+                    items: tuple[str, ...], one_automaton: bool) -> str:
+    """When the automata can ask for these propositions together, from their items' shapes
+    (`one_automaton`: one component asks for them all on one edge)."""
     antecedents = [abstraction.antecedent(prop) for prop in props]  # None: opened by the clock
     triggered = [cond for cond in antecedents if cond is not None]
     reach = list(dict.fromkeys(p.item for p, cond in zip(props, antecedents, strict=True)
@@ -380,7 +382,7 @@ def _when_it_arises(abstraction: Abstraction, props: list[Proposition],
         if hold:
             text += f" while {join_words(hold, 'and')} must hold"
         return text
-    if len(items) == 1:
+    if len(items) == 1 and one_automaton:
         return "it is asked for from the start"
     if reach and hold:
         return (

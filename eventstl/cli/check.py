@@ -115,6 +115,7 @@ def check_report(
         },
         "ltl": abstraction.ltl,
         "items": len(mission.spec.items),
+        "parts": len(abstraction.parts),
         "spec_hash": abstraction.spec_hash,
         "propositions": [_proposition_data(abstraction, prop) for prop in abstraction.propositions],
         "predicates": len(abstraction.predicates),
@@ -178,7 +179,7 @@ def _headline(report: dict[str, Any]) -> list[str]:
         f"{_count(report['predicates'], 'predicate')}, "
         f"{_count(report['cbfs'], 'CBF')} (proposition, robot)",
         f"automata: {_count(automaton['components'], 'component')} "
-        f"({'one per item' if automaton['components'] == report['items'] else 'whole spec'}), "
+        f"({_per(automaton['components'], report['items'], report['parts'])}), "
         f"{_count(automaton['states'], 'state')}, {_count(automaton['edges'], 'edge')}, "
         f"{automaton['accepting']} accepting, never multiplied out "
         f"(one automaton could need up to {_bound(automaton['product_states_bound'])} states); "
@@ -188,6 +189,13 @@ def _headline(report: dict[str, Any]) -> list[str]:
 
 def _bound(states: int) -> str:
     return f"{states:,}" if states < 10**9 else f"{float(states):.1e}"
+
+
+def _per(components: int, items: int, parts: int) -> str:
+    """What each automaton stands for: an item, a part (top-level conjunct) of one, or all."""
+    if components == items == parts:
+        return "one per item"
+    return "one per top-level conjunct of an item" if components == parts else "whole spec"
 
 
 def _count(number: int, noun: str) -> str:

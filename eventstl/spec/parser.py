@@ -2,20 +2,22 @@
 
 The spec language (README.md, "The spec language"):
 
-    psi   := F[a,b] phi | G[a,b] body | body U[a,b] body | G body
+    psi   := F[a,b] phi | G[a,b] phi | body U[a,b] phi | G phi
            | G[a,b] F[c,d] body | F[a,b] G[c,d] body
            | G(cond -> psi) | psi & psi | psi | psi | (psi)
-    body  := pred | !pred | separated(MEMBERS, d) | separated(d) | (conj)
+    body  := pred | !pred | separated(d) | separated(MEMBER, ..., d) | (conj)
     conj  := body | conj & conj
     phi   := body | (alts)
     alts  := conj | alts | alts | alts & alts | (alts)
     cond  := alpha | alts
     alpha := EVENT | !alpha | alpha & alpha | alpha | alpha | (alpha)
-    pred  := expr (< | <= | > | >=) expr
+    pred  := expr < expr | expr <= expr | expr > expr | expr >= expr
 
-F, G and U bind tighter than & and |. `F[a,b] (p | q)` becomes `F[a,b] p | F[a,b] q` and
-`G(p | q -> psi)` becomes `G(p -> psi) & G(q -> psi)` (both exact, robustness included), so
-every later stage sees conjunctions only.
+F, G and U bind tighter than & and |. `F[a,b] (p | q)` becomes `F[a,b] p | F[a,b] q`,
+`h U[a,b] (p | q)` becomes `h U[a,b] p | h U[a,b] q` and `G(p | q -> psi)` becomes
+`G(p -> psi) & G(q -> psi)` (all exact, robustness included); `G[a,b] (p | q)` is its own node,
+`AlwaysEither`, since G does not distribute over |. Later stages see conjunctions and those
+alternatives only.
 
 `separated(r1, r2, team_a, 0.3)` stands for `dist(a, b) > 0.3` for every pair a < b of the
 listed robots and groups' robots (in that order; every robot of the mission when only the
