@@ -101,7 +101,8 @@ def test_until_condition_nesting_disjunction_and_event_expressions() -> None:
         )
     )
     assert abstraction.ltl == (
-        "(u_1 U u_2) & G(c_1 -> F c_2) & G(alarm -> G(door -> (F n_1 & G n_2))) & "
+        "(u_1 U u_2) & G(c_1 -> F c_2) & "
+        "(G(alarm -> G(door -> F n_1)) & G(alarm -> G(door -> G n_2))) & "
         "(F o_1 | F o_2) & G((alarm & !door) -> F e)"
     )
     assert summary(abstraction) == [
@@ -224,10 +225,14 @@ def test_the_top_level_conjuncts_of_an_item_are_its_parts() -> None:
         ("p", "G F p_1", ("p_1",)),
         ("p", "F p_2", ("p_2",)),
         ("p", "(F p_3 | F p_4)", ("p_3", "p_4")),
-        ("q", "G(alarm -> (F q_1 & F q_2))", ("q_1", "q_2")),
+        ("q", "G(alarm -> F q_1)", ("q_1",)),
+        ("q", "G(alarm -> F q_2)", ("q_2",)),
     ]
     assert abstraction.ltl == ("((G F p_1 & F p_2) & (F p_3 | F p_4)) & "
-                                "G(alarm -> (F q_1 & F q_2))")
+                                "(G(alarm -> F q_1) & G(alarm -> F q_2))")
+    shared = abstract(mission("s: G(r1.x > 1 -> G[0,5] F[0,2] r2.x > 1 & F[0,9] r2.y > 1)"))
+    assert [(part.ltl, part.propositions) for part in shared.parts] == [
+        ("G F s_2", ("s_2",)), ("G(s_1 -> F s_3)", ("s_3",))], "the condition s_1 made once"
 
 
 def test_eventually_of_alternatives_is_a_disjunction_of_reaches() -> None:

@@ -151,8 +151,10 @@ def test_nested_forms_parse_inside_a_condition():
     stay = formula("G(alarm -> F[0,10] G[0,5] dist(r1, [0, -1]) < 0.5)")
     assert isinstance(stay, Implies) and isinstance(stay.body, EventuallyAlways)
     assert (stay.body.a, stay.body.b, stay.body.c, stay.body.d) == (0, 10, 0, 5)
-    patrol = formula("G(r1.x > 1 -> G(alarm -> G[0,20] F[0,5] r1.y < 1))")
-    assert isinstance(patrol.body.body, AlwaysEventually) and patrol.body.body.d == 5
+    patrol = formula("G(alarm -> G[0,20] F[0,5] r1.y < 1)")
+    assert isinstance(patrol.body, AlwaysEventually) and patrol.body.d == 5
+    stay = formula("G(r1.x > 1 -> G(alarm -> F[0,10] G[0,5] r1.y < 1))")
+    assert isinstance(stay.body.body, EventuallyAlways)
 
 
 def test_alternatives_under_g_are_kept_and_under_u_distribute_over_its_goal():
@@ -375,6 +377,7 @@ ERRORS = [
     ("F[0,9] G[0,1] (F[0,1] r1.x < 1)", 1, 15, "nest at most two deep"),
     ("G(alarm -> G[0,9] F[0,1] G[0,1] r1.x < 1)", 1, 26, "nest at most two deep"),
     ("G(alarm -> F[0,9] G (F[0,1] r1.x < 1))", 1, 21, "nest at most two deep"),
+    ("G(r1.x > 0 -> G(alarm -> G[0,9] F[0,1] r1.x < 1))", 1, 15, "under one G(cond -> ...)"),
     ("G[0,9] F[0,1] (r1.x < 1 | r1.y < 1)", 1, 16, "'|' under 'G[0,9] F[0,1]' is not planned"),
     ("G[0,9] F[0,1] r1.x < 1 & r1.y < 1", 1, 26, "F, G and U bind tighter than '&'"),
     ("G[0,9] F[3,1] r1.x < 1", 1, 9, "interval [3,1] is empty"),

@@ -20,9 +20,10 @@ The rules, item by item (`p`, `q` are propositions, `e` an event expression):
     G(phi -> psi)       -> G(c -> psi')    c: COND for phi (see below)
     psi1 & psi2, psi1 | psi2 -> & and |
 
-The top-level conjuncts of an item (`psi1 & psi2` not under `|` or `->`) are its `parts`: each
-is translated on its own (one planner component), since they share no proposition; the
-operands of a `|`, and what is under `G(cond -> ...)`, stay one part (docs/planner.md).
+The top-level conjuncts of an item (`psi1 & psi2` not under `|`) are its `parts`: each is
+translated on its own (one planner component), since they share no proposition but COND ones;
+`G(c -> (psi1 & psi2))` is split as `G(c -> psi1) & G(c -> psi2)`; the operands of a `|` stay
+one part (docs/planner.md).
 
 A proposition is named after its item when the item makes exactly one (`reach1`, `psi3`), and
 `ITEM_1`, `ITEM_2`, ... in order of appearance otherwise (`apart_1` .. `apart_6`). Propositions
@@ -264,6 +265,16 @@ def _event_ltl(expr: EventExpr, quote: bool = True) -> str:
     )
 
 
+def _implication(condition: str, body: Temporal, body_ltl: str) -> str:
+    """`G(condition -> body)` in LTL, but a patrol's `G F p` alone: its REACH carries the
+    condition (`EveryInstant.after`) and holds whenever nothing is due, so on the planner's
+    valuations the two are the same, and Spot's automaton of the implication guesses `G !c`
+    and strands the run if c then comes."""
+    if isinstance(body, AlwaysEventually):
+        return body_ltl
+    return f"G({condition} -> {body_ltl})"
+
+
 def predicate_key(pred: Predicate) -> tuple[object, ...]:
     """What makes two predicates the same h(x): not where they were written."""
     return (pred.lhs, pred.op, pred.rhs, pred.negated)
@@ -323,15 +334,32 @@ class _Builder:
         self._item_name = item.name
         return self._conjuncts(item.formula)
 
-    def _conjuncts(self, formula: Temporal) -> str:
-        """The LTL of an item's top-level conjunction, each conjunct also kept as a `Part`."""
+    def _conjuncts(self, formula: Temporal, trigger: EventExpr | Conj | None = None,
+                   conditions: tuple[str, ...] = ()) -> str:
+        """The LTL of an item's top-level conjunction, each conjunct kept as a `Part`; a
+        conjunction under G(cond -> ...) is split too, G(c -> (A & B)) being
+        G(c -> A) & G(c -> B) (`conditions`: the LTL of the conditions around it, outermost
+        first; their COND propositions are shared by the parts, like events)."""
         if isinstance(formula, And):
-            return f"({self._conjuncts(formula.left)} & {self._conjuncts(formula.right)})"
+            left = self._conjuncts(formula.left, trigger, conditions)
+            right = self._conjuncts(formula.right, trigger, conditions)
+            return f"({left} & {right})"
+        if isinstance(formula, Implies):
+            condition = self._condition(formula, trigger)
+            return self._conjuncts(formula.body, formula.cond, conditions + (condition,))
         first = len(self.propositions)
-        ltl = self._formula(formula, trigger=None)
+        ltl = self._formula(formula, trigger)
+        for condition in reversed(conditions):
+            ltl = _implication(condition, formula, ltl)
         names = tuple(prop.name for prop in self.propositions[first:])
         self.parts.append(Part(self._item_name, ltl, names))
         return ltl
+
+    def _condition(self, formula: Implies, trigger: EventExpr | Conj | None) -> str:
+        """The LTL of an implication's condition: its COND proposition, or its events."""
+        if isinstance(formula.cond, Conj):
+            return self._add(COND, formula.cond.preds, 0.0, 0.0, trigger)
+        return _event_ltl(formula.cond)
 
     def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None) -> str:
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
@@ -350,18 +378,9 @@ class _Builder:
             goal = self._add(REACH, formula.goal.preds, formula.a, formula.b, trigger)
             return f"({hold} U {goal})"
         if isinstance(formula, Implies):
-            if isinstance(formula.cond, Conj):
-                condition = self._add(COND, formula.cond.preds, 0.0, 0.0, trigger)
-            else:
-                condition = _event_ltl(formula.cond)
-            body = self._formula(formula.body, formula.cond)
-            if isinstance(formula.body, AlwaysEventually):
-                # The patrol's REACH carries the condition (`EveryInstant.after`) and holds
-                # whenever nothing is due, so on the planner's valuations G(c -> G F p) is
-                # G F p; Spot's automaton of the former guesses `G !c` and strands the run
-                # if c then comes.
-                return body
-            return f"G({condition} -> {body})"
+            condition = self._condition(formula, trigger)
+            return _implication(condition, formula.body,
+                                self._formula(formula.body, formula.cond))
         if isinstance(formula, (And, Or)):
             left = self._formula(formula.left, trigger)
             right = self._formula(formula.right, trigger)

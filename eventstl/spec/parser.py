@@ -400,6 +400,14 @@ def _is_separated(node: Tree) -> bool:
     return node.data == "call" and str(node.children[0]) == SEPARATED
 
 
+def _has_patrol(formula: Temporal) -> bool:
+    if isinstance(formula, AlwaysEventually):
+        return True
+    if isinstance(formula, (And, Or)):
+        return _has_patrol(formula.left) or _has_patrol(formula.right)
+    return isinstance(formula, Implies) and _has_patrol(formula.body)
+
+
 def _first_disjunction(node: Tree) -> Tree | None:
     """The outermost `|` in a formula's tree, if any."""
     return next((sub for sub in node.iter_subtrees_topdown() if sub.data == "or_"), None)
@@ -596,6 +604,12 @@ class _Builder:
             )
         condition, _arrow, body = node.children
         psi = self.temporal(body, implication_depth + 1)
+        if implication_depth > 0 and _has_patrol(psi):
+            raise self.fail(
+                keyword,
+                "a patrol G[a,b] F[c,d] phi is planned under one G(cond -> ...) only, not "
+                "two; write it under a single condition",
+            )
         pos = self.line.pos(keyword)
         return _balanced([Implies(cond, psi, pos) for cond in self.condition(condition)], And)
 
