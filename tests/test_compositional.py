@@ -142,34 +142,31 @@ def test_random_items_joined_by_and_plan_alike(seed: int, tmp_path: Path) -> Non
     assert_planners_agree(mission, tmp_path, until_violation=True)
 
 
-def test_a_patrol_joined_by_and_to_a_later_goal_is_pursued_from_the_start(tmp_path: Path) -> None:
-    """One item, one robot: the one automaton of `G F p & F q` asks for p only once q is met
-    (at 20 s, after the patrol's first deadline); the item's conjuncts as components do not."""
-    mission = parse_mission_text(
-        "name: patrol-and\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\nspec: |\n"
-        "  p: G[0,40] F[0,12] dist(r1, [1.5, 0]) < 0.3 & F[20,30] dist(r1, [0, 1]) < 0.3\n"
-        "sim: {duration: 55, rate_hz: 10}\n")
+PATROL_AND_GOAL = (
+    # One robot, one item: the one automaton of `G F p & F q` asks for p only once q is met
+    # (at 20 s, after the patrol's first deadline).
+    "name: patrol-and\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\nspec: |\n"
+    "  p: G[0,40] F[0,12] dist(r1, [1.5, 0]) < 0.3 & F[20,30] dist(r1, [0, 1]) < 0.3\n"
+    "sim: {duration: 55, rate_hz: 10}\n",
+    # G(alarm -> (G F p & F q)) is planned as G F p and G(alarm -> F q): one automaton serves
+    # q (due 8-18 s) before the patrol's first window after the alarm (2-8 s) ends.
+    "name: trig\nevents: [alarm]\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
+    "spec: |\n  p: G(alarm -> G[0,16] F[0,6] dist(r1, [1, 0]) < 0.3 & "
+    "F[8,16] dist(r1, [-0.5, 0.8]) < 0.3)\n"
+    "sim:\n  duration: 40\n  rate_hz: 10\n  events:\n    - {t: 2.0, alarm: true}\n"
+    "    - {t: 2.5, alarm: false}\n",
+)
+
+
+@pytest.mark.parametrize("text", PATROL_AND_GOAL, ids=["top-level", "after-an-alarm"])
+def test_a_patrol_joined_by_and_to_a_goal_is_pursued_at_once(text: str, tmp_path: Path) -> None:
+    """The item's conjuncts as components meet the patrol; the one automaton lets it lapse."""
+    mission = parse_mission_text(text)
     _, components, count = goals_and_verdicts(mission, tmp_path, monolithic=False)
     _, one, _ = goals_and_verdicts(mission, tmp_path, monolithic=True)
     assert count == 2
     assert components["p"][0] and components["p"][1] > 0.0, components
     assert not one["p"][0], "the one automaton lets the patrol lapse"
-
-
-def test_a_triggered_patrol_joined_by_and_to_a_goal_is_pursued_at_once(tmp_path: Path) -> None:
-    """G(alarm -> (G F p & F q)) is planned as G F p and G(alarm -> F q): one automaton would
-    serve q (due 8-18 s) before the patrol's first window after the alarm (2-8 s) ends."""
-    mission = parse_mission_text(
-        "name: trig\nevents: [alarm]\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
-        "spec: |\n  both: G(alarm -> G[0,16] F[0,6] dist(r1, [1, 0]) < 0.3 & "
-        "F[8,16] dist(r1, [-0.5, 0.8]) < 0.3)\n"
-        "sim:\n  duration: 40\n  rate_hz: 10\n  events:\n    - {t: 2.0, alarm: true}\n"
-        "    - {t: 2.5, alarm: false}\n")
-    _, components, count = goals_and_verdicts(mission, tmp_path, monolithic=False)
-    _, one, _ = goals_and_verdicts(mission, tmp_path, monolithic=True)
-    assert count == 2
-    assert components["both"][0] and components["both"][1] > 0.0, components
-    assert not one["both"][0], "the one automaton lets the patrol lapse"
 
 
 @pytest.mark.parametrize("robots", [8, 16])
