@@ -327,7 +327,7 @@ def default_cache_dir() -> Path:
 @dataclass(frozen=True)
 class Component:
     """One part's automaton (a top-level conjunct of an item; with `monolithic`, the whole
-    spec's), run beside the others; `propositions` are those its LTL mentions."""
+    spec's), run beside the others; `propositions` are its own (`Part.propositions`)."""
 
     items: tuple[str, ...]
     ltl: str

@@ -290,8 +290,7 @@ class Planner:
                                                       lambda mask, bit: mask | bit, initial=0))
         self._nested = [index for index, prop in enumerate(self._props)
                         if isinstance(prop.trigger, AfterReach)
-                        or abstraction.span(prop) is not None
-                        and isinstance(prop.trigger, EveryInstant)]
+                        or (isinstance(prop.trigger, EveryInstant) and prop.trigger.after is None)]
         """Nested forms that can be over for good (a patrol under G(cond -> ...) can always
         be armed again)."""
         self._ended = 0

@@ -135,8 +135,9 @@ class Activation:
 
 @dataclass(frozen=True)
 class Part:
-    """A top-level conjunct of an item: its LTL and the propositions it mentions, translated by
-    Spot on its own (one planner component)."""
+    """A top-level conjunct of an item: its LTL and the propositions made for it (not the
+    COND of a condition it shares with other parts), translated by Spot on its own (one planner
+    component)."""
 
     item: str
     ltl: str
@@ -149,8 +150,9 @@ class Abstraction:
 
     `ltl` is in Spot syntax over the proposition names and the mission's events: the
     conjunction of the items' formulas. `parts` are the items' top-level conjuncts in spec
-    order; they share no proposition, only events, so each can be translated on its own (the
-    planner's components).
+    order; they share no proposition but the uncontrollable ones (events, and the COND of a
+    condition split over parts), so each can be translated on its own (the planner's
+    components).
     `controllable` are the REACH/HOLD propositions (CBF targets); `uncontrollable` the inputs
     the planner reads but cannot steer: the events, then the COND propositions.
     `spec_hash` (hex sha256 of the LTL, the propositions with their predicates, windows and
