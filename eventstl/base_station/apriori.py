@@ -50,6 +50,7 @@ from spot import buddy
 
 from eventstl.base_station.automaton import (
     Automaton,
+    Edge,
     ProductAutomaton,
     explicit_product,
     set_bits,
@@ -68,8 +69,6 @@ from eventstl.spec.abstraction import (
     HOLD,
     REACH,
     Abstraction,
-    AfterReach,
-    EveryInstant,
     Proposition,
     condition_text,
     spot_ap,
@@ -112,7 +111,9 @@ class ConflictGroup:
 
     `transitions` counts the edges of the items' automata that ask for the conflict (all of it
     within one item; a part of it when it spans items), out of `of` edges of those automata;
-    `within_item` is whether a single component automaton asks for it all on one edge.
+    `within_item` is whether a single component automaton asks for it all on one edge;
+    `avoidable` whether that component still reaches its accepting cycles over transitions that
+    ask for no conflict (the planner keeps to those: the alternatives of `G[a,b] (A | B)`).
     """
 
     items: tuple[str, ...]
@@ -120,6 +121,7 @@ class ConflictGroup:
     transitions: int
     of: int
     within_item: bool
+    avoidable: bool = False
 
 
 def find_conflicts(
@@ -278,8 +280,7 @@ class _ConflictSearch:
         return sorted(groups)
 
     def _group(self, items: tuple[str, ...], conflicts: list[Conflict]) -> ConflictGroup:
-        numbers = [number for number, component in enumerate(self.product.components)
-                   if set(component.items) & set(items)]
+        numbers = _components_of(self.product, conflicts)
         masks = [self.product.mask(conflict.propositions) for conflict in conflicts]
         within = len(numbers) == 1
         transitions = of = 0
@@ -294,7 +295,24 @@ class _ConflictSearch:
                     else:
                         asks = any(cube & mask for cube in cubes for mask in masks)
                     transitions += asks
-        return ConflictGroup(items, tuple(conflicts), transitions, of, within)
+        avoidable = within and self._accepts_without_conflicts(self.components[numbers[0]])
+        return ConflictGroup(items, tuple(conflicts), transitions, of, within, avoidable)
+
+    def _accepts_without_conflicts(self, automaton: Automaton) -> bool:
+        """Whether an accepting cycle is reachable over edges with a cube that can hold."""
+        def usable(edge: Edge) -> bool:
+            return any(self.checker(automaton.names(positive & automaton.controllable_mask))
+                       for positive, _ in edge.cubes)
+
+        return automaton.distance_to_accepting_cycle(usable)[automaton.initial] is not None
+
+
+def _components_of(product: ProductAutomaton, conflicts: list[Conflict]) -> list[int]:
+    """The components whose propositions take part in the conflicts (an item split into parts
+    has several components; a conflict may lie inside one of them or span them)."""
+    names = {name for conflict in conflicts for name in conflict.propositions}
+    return [number for number, component in enumerate(product.components)
+            if component.propositions & names]
 
 
 def _crowds(first: Disk, second: Disk, separation: dict[frozenset[str], float]) -> bool:
@@ -315,8 +333,15 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
     ]
     reasons = "; ".join(dict.fromkeys(conflict.reason for conflict in group.conflicts))
     exact = all(conflict.exact for conflict in group.conflicts)
-    if len(group.items) == 1:
+    severity = Severity.WARNING
+    if len(group.items) == 1 and group.avoidable:
+        severity = Severity.INFO
+        head = (f"{group.items[0]} asks on some transitions for what cannot hold together "
+                f"({reasons}); its other transitions avoid it and the planner keeps to them")
+    elif len(group.items) == 1 and group.within_item:
         head = f"{group.items[0]} {'can never hold' if exact else 'may never hold'}: {reasons}"
+    elif len(group.items) == 1:
+        head = f"the parts of {group.items[0]} joined by '&' may conflict: {reasons}"
     else:
         head = f"{join_words(list(group.items), 'and')} may conflict: {reasons}"
     if group.within_item:
@@ -325,36 +350,39 @@ def conflict_feedback(abstraction: Abstraction, group: ConflictGroup) -> Feedbac
     else:
         share = (f"{group.transitions} of the {group.of} transitions of their automata ask for "
                  "a part of it")
-    message = f"{head}; {_when_it_arises(props, group.items)} ({share})"
+    arises = _when_it_arises(abstraction, props, group.items, group.within_item)
+    message = f"{head}; {arises} ({share})"
     return Feedback(
         kind=FeedbackKind.CONFLICT,
-        severity=Severity.WARNING,
+        severity=severity,
         items=group.items,
         robots=tuple(dict.fromkeys(r for c in group.conflicts for r in c.robots)),
         propositions=tuple(prop.name for prop in props),
-        events=_trigger_events(props),
+        events=_trigger_events(abstraction, props),
         message=message,
         data={"exact": exact, "transitions": group.transitions, "of": group.of},
     )
 
 
-def _when_it_arises(props: list[Proposition], items: tuple[str, ...]) -> str:
-    """When the automaton can ask for these propositions together, from their items' shapes."""
-    timed = (type(None), EveryInstant, AfterReach)  # opened by the clock, not by the inputs
-    triggered = [prop for prop in props if not isinstance(prop.trigger, timed)]
-    reach = list(dict.fromkeys(p.item for p in props
-                               if isinstance(p.trigger, timed) and p.kind == REACH))
-    hold = list(dict.fromkeys(p.item for p in props
-                              if isinstance(p.trigger, timed) and p.kind != REACH))
+def _when_it_arises(abstraction: Abstraction, props: list[Proposition],
+                    items: tuple[str, ...], one_automaton: bool) -> str:
+    """When the automata can ask for these propositions together, from their items' shapes
+    (`one_automaton`: one component asks for them all on one edge)."""
+    antecedents = [abstraction.antecedent(prop) for prop in props]  # None: opened by the clock
+    triggered = [cond for cond in antecedents if cond is not None]
+    reach = list(dict.fromkeys(p.item for p, cond in zip(props, antecedents, strict=True)
+                               if cond is None and p.kind == REACH))
+    hold = list(dict.fromkeys(p.item for p, cond in zip(props, antecedents, strict=True)
+                              if cond is None and p.kind != REACH))
     if triggered:
-        triggers = list(dict.fromkeys(_trigger_phrase(prop.trigger) for prop in triggered))
+        triggers = list(dict.fromkeys(_trigger_phrase(cond) for cond in triggered))
         text = f"this arises if {join_words(triggers, 'and')}"
         if reach:
             text += f" before {join_words(reach, 'or')} is met"
         if hold:
             text += f" while {join_words(hold, 'and')} must hold"
         return text
-    if len(items) == 1:
+    if len(items) == 1 and one_automaton:
         return "it is asked for from the start"
     if reach and hold:
         return (
@@ -377,11 +405,12 @@ def _trigger_phrase(trigger: EventExpr | Conj | None) -> str:
     return f"{condition_text(trigger)} is sensed" if trigger is not None else ""
 
 
-def _trigger_events(props: list[Proposition]) -> tuple[str, ...]:
+def _trigger_events(abstraction: Abstraction, props: list[Proposition]) -> tuple[str, ...]:
     names: list[str] = []
     for prop in props:
-        if isinstance(prop.trigger, EventExpr):
-            names += event_names(prop.trigger)
+        antecedent = abstraction.antecedent(prop)
+        if isinstance(antecedent, EventExpr):
+            names += event_names(antecedent)
     return tuple(dict.fromkeys(names))
 
 
@@ -397,15 +426,14 @@ def inadmissible_feedback(
     """Input combinations some reachable state cannot follow (module docstring, check 2): per
     component, and on the product of each pair of components that conflict."""
     parts = [(component.items, component.automaton) for component in product.components]
-    numbers = {item: number for number, component in enumerate(product.components)
-               for item in component.items}
     pairs = set()
     for group in conflicts:
-        involved = sorted({numbers[item] for item in group.items})
+        involved = _components_of(product, list(group.conflicts))
         pairs.update(itertools.combinations(involved, 2))
     for first, second in sorted(pairs):
         automata = [product.components[first].automaton, product.components[second].automaton]
-        items = product.components[first].items + product.components[second].items
+        items = tuple(dict.fromkeys(product.components[first].items
+                                    + product.components[second].items))
         parts.append((items, explicit_product(automata)))
     feedback: list[Feedback] = []
     seen: set[tuple[object, ...]] = set()
@@ -554,11 +582,11 @@ def realizability_feedback(
     start = time.perf_counter()
     groups = _game_groups(product, conflicts)
     formulas, skipped, defeated = [], [], []
-    for items, ltl in groups:
+    for items, ltl, names in groups:
         forbidden = [
             "G !(" + " & ".join(spot_ap(name) for name in conflict.propositions) + ")"
             for conflict in conflicts
-            if conflict.propositions and set(conflict.items) <= set(items)
+            if conflict.propositions and set(conflict.propositions) <= names
         ]
         if len(items) > MAX_GAME_ITEMS:
             skipped.append(items)
@@ -566,7 +594,7 @@ def realizability_feedback(
         formula = " & ".join([*(f"({part})" for part in ltl), *forbidden])
         formulas.append(formula)
         outputs = [prop.name for prop in abstraction.propositions
-                   if prop.item in items and prop.kind != COND]
+                   if prop.name in names and prop.kind != COND]
         game = spot.ltl_to_game(spot.formula(formula), outputs, spot.synthesis_info())
         if not spot.solve_game(game):
             defeated.append(items)
@@ -615,10 +643,9 @@ def realizability_feedback(
 
 def _game_groups(
     product: ProductAutomaton, conflicts: list[Conflict]
-) -> list[tuple[tuple[str, ...], list[str]]]:
-    """Components joined when a conflict spans them: (items, their LTL formulas) per group."""
-    number_of = {item: number for number, component in enumerate(product.components)
-                 for item in component.items}
+) -> list[tuple[tuple[str, ...], list[str], frozenset[str]]]:
+    """Components joined when a conflict spans them: (items, their LTL formulas, their
+    propositions) per group."""
     parent = list(range(len(product.components)))
 
     def root(number: int) -> int:
@@ -628,15 +655,16 @@ def _game_groups(
         return number
 
     for conflict in conflicts:
-        numbers = [number_of[item] for item in conflict.items]
+        numbers = _components_of(product, [conflict])
         for other in numbers[1:]:
             parent[root(other)] = root(numbers[0])
     groups: dict[int, list[int]] = {}
     for number in range(len(product.components)):
         groups.setdefault(root(number), []).append(number)
     return [
-        (tuple(item for n in members for item in product.components[n].items),
-         [product.components[n].ltl for n in members])
+        (tuple(dict.fromkeys(item for n in members for item in product.components[n].items)),
+         [product.components[n].ltl for n in members],
+         frozenset().union(*(product.components[n].propositions for n in members)))
         for members in groups.values()
     ]
 
@@ -665,7 +693,7 @@ def timing_feedback(mission: Mission, abstraction: Abstraction) -> list[Feedback
                         items=(prop.item,),
                         robots=(robot,),
                         propositions=(prop.name,),
-                        events=_trigger_events([prop]),
+                        events=_trigger_events(abstraction, [prop]),
                         message=f"{prop.item} cannot be met in time: {explanation}",
                         data={"needed_s": needed_s, "deadline_s": prop.b},
                     )
