@@ -517,6 +517,24 @@ def test_controllers_sharing_the_team_points_command_what_each_alone_would(model
         RobotController(mission, abstraction, "r1", team=TeamPoints(np.full(8, 0.05)))
 
 
+def test_team_points_give_every_pair_distance_once_per_state():
+    """The separations of all controllers read one (N, N) distance matrix of the control
+    points (a Create 2's lies ahead of its axle), worked out once per state."""
+    team = TeamPoints(np.array([0.1, 0.0, 0.1]))
+    x = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 2.0, 0.0, 2.0, -np.pi / 2])
+    points = team.at(x)
+    assert team.at(x.copy()) is points  # the same state: the same points, matrix and all
+    expected = [[0.0, 0.9, math.hypot(0.1, 1.9)], [0.9, 0.0, math.hypot(1.0, 1.9)],
+                [math.hypot(0.1, 1.9), math.hypot(1.0, 1.9), 0.0]]
+    assert points.gaps_m == pytest.approx(np.array(expected))
+    assert points.gap_rows_m == points.gaps_m.tolist()
+    xs, ys = points.coordinates_m
+    assert xs == pytest.approx([0.1, 1.0, 0.0]) and ys == pytest.approx([0.0, 0.0, 1.9])
+    with pytest.raises(ValueError, match="read-only"):
+        points.gaps_m[0, 1] = 5.0
+    assert team.at(x + 1.0) is not points
+
+
 def test_sixteen_create2s_cross_a_4_m_circle_with_no_relaxed_safety_row():
     mission = crossing_mission(16, "create2")
     run = run_closed_loop(mission)
@@ -545,15 +563,34 @@ def test_a_symmetric_deadlock_is_detected_and_resolved_by_turning_right():
     assert freed["safety_slack"] <= ControllerSettings().slack_tolerance
 
 
+ON_R1S_GOAL = (
+    "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.5, 0.5, 1]}\n"
+    "  r2: {model: holonomic, start: [2, 0, 0], max_speed: [0.5, 0.5, 1]}"
+)
+"""r2 stands on r1's goal [2, 0] (go1 below), r1 2 m away."""
+
+
+def test_a_robot_with_no_goal_gives_way_to_one_whose_goal_it_stands_on():
+    mission = parse_mission_text(mission_text(
+        ON_R1S_GOAL, "go1: F[0,12] dist(r1, [2, 0]) < 0.2\napart: G[0,15] dist(r1, r2) > 0.5"))
+    run = run_closed_loop(mission, duration=15.0)
+    assert run["reached"]["go1"] < 12.0
+    assert not [record for record in run["feedback"] if record.kind == FeedbackKind.DEADLOCK]
+    assert run["min_distance"] >= 0.5
+    assert run["safety_slack"] <= ControllerSettings().slack_tolerance
+    assert np.hypot(*(run["trajectory"][-1][3:5] - [2.0, 0.0])) > 0.5  # r2 made room
+    held = run_closed_loop(mission, duration=15.0, settings=ControllerSettings(
+        nominal=NominalSettings(give_way_m=0.0)))
+    assert "go1" not in held["reached"]  # without giving way r2 walls the goal off
+
+
 def test_a_deadlock_that_cannot_be_resolved_is_reported_before_the_deadline():
-    """r2 stands on r1's goal: r1 cannot get there without breaking the separation."""
-    mission = parse_mission_text(
-        mission_text(
-            "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.5, 0.5, 1]}\n"
-            "  r2: {model: holonomic, start: [2, 0, 0], max_speed: [0.5, 0.5, 1]}",
-            "go1: F[0,12] dist(r1, [2, 0]) < 0.2\napart: G[0,15] dist(r1, r2) > 0.5",
-        )
-    )
+    """r2 must stay on r1's goal: r1 cannot get there without breaking the separation."""
+    mission = parse_mission_text(mission_text(
+        ON_R1S_GOAL,
+        "go1: F[0,12] dist(r1, [2, 0]) < 0.2\napart: G[0,15] dist(r1, r2) > 0.5\n"
+        "stay: G[0,15] dist(r2, [2, 0]) < 0.1",
+    ))
     run = run_closed_loop(mission, duration=15.0)
     records = [record for record in run["feedback"] if record.kind == FeedbackKind.DEADLOCK]
     assert len(records) == 1
@@ -562,7 +599,7 @@ def test_a_deadlock_that_cannot_be_resolved_is_reported_before_the_deadline():
     decode("feedback", encode("feedback", feedback_from_record(records[0])))
     assert run["min_distance"] >= 0.5
     assert run["safety_slack"] <= ControllerSettings().slack_tolerance
-    assert run["trajectory"][-1][3:5] == pytest.approx([2.0, 0.0], abs=0.05)
+    assert run["trajectory"][-1][3:5] == pytest.approx([2.0, 0.0], abs=0.1)
 
 
 def test_deadlock_monitor_detours_a_still_robot_and_reports_once():

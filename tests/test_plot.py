@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from eventstl.sim.plot import VERDICT_COLOURS, plot_run
+from eventstl.feedback import FeedbackKind
+from eventstl.sim.plot import VERDICT_COLOURS, plot_run, run_figure
+from eventstl.spec.abstraction import Activation
 from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.spec.monitor import VIOLATED, Trace, evaluate
+from eventstl.wire.messages import feedback_payload, plan_payload
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PERIOD_S = 0.1
@@ -79,20 +84,14 @@ def test_four_robots_with_plans_feedback_and_chosen_snapshots(tmp_path):
     starts = [robot.start for robot in mission.robots]
     times, states = straight_lines(starts, [(3, 1), (3, 2.2), (3, 0), (3.2, 2)], 30.0, 8.0)
     events = {"approach": times >= 12.0, "align": times >= 14.0}
-    plans = [
-        {
-            "t": 0.0,
-            "active": [
-                {"item": "reach1", "robot": "r1", "t_int": 0.0, "a": 0.0, "b": 10.0},
-                {"item": "apart", "robot": "r1", "t_int": 0.0, "a": 0.0, "b": 30.0},
-            ],
-        },
-        {
-            "t": 12.0,
-            "active": [{"item": "approach1", "robot": "r1", "t_int": 12.0, "a": 0.0, "b": None}],
-        },
+    plans = [  # as logged: the plan payloads (b = inf: no deadline)
+        plan_payload(0.0, 1, (0,), (0,), [
+            Activation("reach1", "reach1", "r1", 0.0, 0.0, 10.0, -1.0),
+            Activation("apart", "apart", "r1", 0.0, 0.0, 30.0, 1.0)]),
+        plan_payload(12.0, 2, (1,), (1,), [
+            Activation("approach1", "approach1", "r1", 12.0, 0.0, math.inf, -1.0)]),
     ]
-    feedback = [{"t": 12.5, "kind": "infeasible", "items": ["approach1"], "message": "far"}]
+    feedback = [feedback_payload(12.5, FeedbackKind.QP_INFEASIBLE, ["approach1"], "far")]
     out = tmp_path / "multi.png"
     plot_run(
         mission,
@@ -161,3 +160,38 @@ def test_half_planes_are_drawn_and_the_halves_of_an_or_are_told_apart(tmp_path):
     png = tmp_path / "shapes.png"
     plot_run(mission, Trace(times, states, {}), png)
     assert pixels_of(read_png(png), VERDICT_COLOURS[VIOLATED]) == 0  # both items met
+
+
+BATTERY_TITLE = "battery charge of each robot"
+
+
+def _panel_titles(figure) -> list[str]:
+    return [axes.get_title() for axes in figure.get_axes()]
+
+
+def _battery_lines(figure) -> dict[str, list[float]]:
+    """The battery panel's lines: label -> y data (%)."""
+    panel = next(axes for axes in figure.get_axes() if axes.get_title() == BATTERY_TITLE)
+    return {line.get_label(): list(line.get_ydata()) for line in panel.get_lines()}
+
+
+def test_a_battery_the_spec_reads_gets_a_panel_with_its_threshold():
+    mission = load_mission(EXAMPLES / "battery_home.yaml")
+    times, states = straight_lines([(0.0, 0.0, 0.0)], [(2.0, 0.0)], 60.0, arrive_s=10.0)
+    charge = np.linspace(0.21, 0.19, times.size)
+    charge[:20] = np.nan  # no charge reported in the first 2 s
+    trace = Trace(times, states, {}, battery={"r1": charge})
+    lines = _battery_lines(run_figure(mission, trace))
+    assert lines["r1.battery < 0.2"] == [20.0, 20.0]  # the threshold of the `home` condition
+    assert np.allclose(lines["r1"], 100.0 * charge, equal_nan=True)
+
+
+def test_charges_only_in_the_log_get_no_panel_a_simulated_battery_does():
+    mission = load_mission(EXAMPLES / "paper_single.yaml")
+    times, states = straight_lines([(0.0, 0.0, 0.0)], [(5.0, 4.5)], 30.0, arrive_s=12.0)
+    events = {"alarm": times >= 5.0}
+    logged = Trace(times, states, events, battery={"r1": np.full(times.size, 0.8)})
+    assert BATTERY_TITLE not in _panel_titles(run_figure(mission, logged))
+    simulated = dataclasses.replace(
+        mission, sim=dataclasses.replace(mission.sim, battery=(("r1", 0.8),)))
+    assert list(_battery_lines(run_figure(simulated, logged))) == ["r1"]  # no threshold

@@ -9,6 +9,7 @@ import pytest
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEither,
     AlwaysEventually,
     And,
     BinOp,
@@ -144,6 +145,30 @@ def test_patrol_and_reach_then_stay_keep_both_intervals():
     assert formula("G[0,9] (F[0,3] (r1.x < 1))").d == 3  # parentheses change nothing
     both = formula("G[0,9] F[0,3] r1.x < 1 & F[0,5] G[0,1] r2.x > 0")
     assert isinstance(both.left, AlwaysEventually) and isinstance(both.right, EventuallyAlways)
+
+
+def test_nested_forms_parse_inside_a_condition():
+    stay = formula("G(alarm -> F[0,10] G[0,5] dist(r1, [0, -1]) < 0.5)")
+    assert isinstance(stay, Implies) and isinstance(stay.body, EventuallyAlways)
+    assert (stay.body.a, stay.body.b, stay.body.c, stay.body.d) == (0, 10, 0, 5)
+    patrol = formula("G(alarm -> G[0,20] F[0,5] r1.y < 1)")
+    assert isinstance(patrol.body, AlwaysEventually) and patrol.body.d == 5
+    stay = formula("G(r1.x > 1 -> G(alarm -> F[0,10] G[0,5] r1.y < 1))")
+    assert isinstance(stay.body.body, EventuallyAlways)
+
+
+def test_alternatives_under_g_are_kept_and_under_u_distribute_over_its_goal():
+    zone = formula("G[0,30] (r1.x < 1 | r1.y < 2 & r2.x > 0)")
+    assert isinstance(zone, AlwaysEither) and (zone.a, zone.b) == (0, 30)
+    assert [conj_shape(phi) for phi in zone.alternatives] == [
+        [(X1, "<", Num(1.0), False)], [(Y1, "<", Num(2.0), False), (X2, ">", Num(0.0), False)]]
+    assert isinstance(formula("G (r1.x < 1 | r1.y < 2)"), AlwaysEither)
+    assert isinstance(formula("G[0,3] (r1.x < 1 & r1.y < 2)"), Always), "no | : one G"
+    until = formula("r1.x < 1 U[0,5] (r1.y < 2 | r2.x > 0)")
+    assert isinstance(until, Or) and isinstance(until.left, Until)
+    assert [conj_shape(side.goal) for side in (until.left, until.right)] == [
+        [(Y1, "<", Num(2.0), False)], [(X2, ">", Num(0.0), False)]]
+    assert until.left.hold == until.right.hold
 
 
 def test_eventually_distributes_over_disjunction_in_order():
@@ -350,16 +375,17 @@ ERRORS = [
     ("G[0,1] G[0,1] r1.x < 1", 1, 8, "the nestings supported are G[a,b] F[c,d] phi and"),
     ("G[0,9] F[0,1] G[0,1] r1.x < 1", 1, 15, "temporal operators nest at most two deep"),
     ("F[0,9] G[0,1] (F[0,1] r1.x < 1)", 1, 15, "nest at most two deep"),
-    ("G(alarm -> G[0,9] F[0,1] r1.x < 1)", 1, 12, "supported at the top of an item only"),
-    ("G(alarm -> F[0,9] G r1.x < 1)", 1, 12, "'F[0,9]' over another temporal operator"),
-    ("G[0,9] F[0,1] (r1.x < 1 | r1.y < 1)", 1, 16, "'|' cannot join comparisons after 'G[0,9]"),
+    ("G(alarm -> G[0,9] F[0,1] G[0,1] r1.x < 1)", 1, 26, "nest at most two deep"),
+    ("G(alarm -> F[0,9] G (F[0,1] r1.x < 1))", 1, 21, "nest at most two deep"),
+    ("G(r1.x > 0 -> G(alarm -> G[0,9] F[0,1] r1.x < 1))", 1, 15, "under one G(cond -> ...)"),
+    ("G[0,9] F[0,1] (r1.x < 1 | r1.y < 1)", 1, 16, "'|' under 'G[0,9] F[0,1]' is not planned"),
     ("G[0,9] F[0,1] r1.x < 1 & r1.y < 1", 1, 26, "F, G and U bind tighter than '&'"),
     ("G[0,9] F[3,1] r1.x < 1", 1, 9, "interval [3,1] is empty"),
-    ("(r1.x < 1 | r1.y < 1) U[0,1] r2.x < 1", 1, 2, "'|' cannot join comparisons before"),
+    ("(r1.x < 1 | r1.y < 1) U[0,1] r2.x < 1", 1, 2, "write one U per alternative, as in"),
     ("F[0,1] r1.x < 1 U[0,1] r1.y < 1", 1, 1, "temporal operators cannot be nested before"),
     ("G(F[0,1] r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "temporal operators cannot be nested"),
     ("G(alarm & r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "either events (alarm & !door) or"),
-    ("G(r1.x < 1 | r1.y < 1)", 1, 3, "'|' cannot join comparisons"),
+    ("F[0,5] G (r1.x < 1 | r1.y < 1)", 1, 11, "write one formula per alternative"),
     ("F[0,1] !(r1.x < 1 & r1.y < 1)", 1, 8, "'!' applies to a single comparison"),
     ("!F[0,1] r1.x < 1", 1, 1, "'!' applies to one comparison or event, not to a formula"),
     ("F[0,1] r1.x = 1", 1, 13, "unexpected character '='; compare with <, <=, > or >="),
@@ -537,7 +563,7 @@ SEPARATED_ERRORS = [
     ("F[0,1] a.x < 1 & separated(0.3)", 1, 18, "F, G and U bind tighter than '&'"),
     ("F[0,1] separated(0.3) < 1", 1, 8, "separated(...) is a formula (every pair apart)"),
     ("G[0,1] !separated(0.3)", 1, 8, "'!' applies to a single comparison"),
-    ("G[0,1] (separated(a, b, 0.3) | a.x < 1)", 1, 9, "'|' cannot join comparisons"),
+    ("(separated(a, b, 0.3) | a.x < 1) U[0,1] a.x > 2", 1, 2, "one U per alternative"),
     ("F[0,1] dist(front, a) < 1", 1, 13, "group 'front' used where a robot is expected"),
     ("front: F[0,1] a.x < 1", 1, 1, "item name 'front' is also a robot group"),
 ]

@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "eventstl.cli.sweep",
     "eventstl.cli.calibrate",
     "eventstl.cli.fake_create",
+    "eventstl.cli.world",
     "eventstl.cli.console",
     "eventstl.cli.doctor",
     "eventstl.cli.bench",
@@ -40,13 +41,14 @@ COMMANDS_OF = {
     "eventstl.cli.sweep": ("sweep",),
     "eventstl.cli.calibrate": ("calibrate",),
     "eventstl.cli.fake_create": ("fake-create",),
+    "eventstl.cli.world": ("world",),
     "eventstl.cli.console": ("console",),
     "eventstl.cli.doctor": ("doctor",),
     "eventstl.cli.bench": ("bench",),
 }
 """The commands each module's add_parser() adds. A command names its module, so only that one
 (and what it imports) is loaded: every e2e test starts several `eventstl` processes, and
-importing all eleven costs about 0.3 s of CPU each time. `--help`, a name not listed here and
+importing all twelve costs about 0.3 s of CPU each time. `--help`, a name not listed here and
 shell completion load every module."""
 
 
@@ -87,6 +89,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    return run_command(args)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run the parsed command `args.run(args)`: its exit code, 2 for bad input (printed as
+    FILE:LINE:COL: error: ...), 130 for Ctrl-C."""
     try:
         return int(args.run(args))
     except MissionError as error:

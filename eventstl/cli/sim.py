@@ -14,8 +14,9 @@ from rich.table import Table
 
 from eventstl.cli.endpoints import LISTEN_ENDPOINT
 from eventstl.cli.interruptible import run_in_child
+from eventstl.cli.world import add_world_arguments, world_profile
 from eventstl.signals import EXIT_INTERRUPTED, Termination
-from eventstl.sim.profiles import IDEAL, resolve_profile
+from eventstl.sim.profiles import IDEAL
 from eventstl.sim.progress import RunProgress
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.ast import Mission, ScheduledEvent
@@ -72,16 +73,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "Foxglove (WebSocket) on HOST:PORT (HOST default 127.0.0.1)")
     add_world_arguments(parser)
     parser.set_defaults(run=run)
-
-
-def add_world_arguments(parser: argparse.ArgumentParser) -> None:
-    """--world and --seed, shared by `sim` and `sweep`."""
-    parser.add_argument("--world", metavar="PROFILE", default="ideal",
-                        help="world profile: ideal (default), realistic, harsh or FILE.yaml "
-                        "(wheel lag and slip, mocap latency and dropouts, network, clocks; "
-                        "see docs/world-profiles.md)")
-    parser.add_argument("--seed", metavar="N", type=int, default=None,
-                        help="seed of the world's random draws (default: the profile's)")
 
 
 def parse_schedule(args: argparse.Namespace, mission: Mission) -> tuple[ScheduledEvent, ...] | None:
@@ -163,9 +154,7 @@ def run(args: argparse.Namespace) -> int:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise MissionError(f"--out {out_dir}: cannot create the folder: {error.strerror}") from None
-    if args.seed is not None and not 0 <= args.seed < 2**32:
-        raise MissionError(f"--seed must be in [0, 2^32), got {args.seed}")
-    world = resolve_profile(args.world, args.seed)
+    world = world_profile(args)
     console = Console(stderr=True)
     if args.fast:
         from eventstl.base_station.core import compile_mission
@@ -195,6 +184,8 @@ def run(args: argparse.Namespace) -> int:
             robot_args += ("--sim-world", world_args[1], "--sim-seed", str(world.seed))
         if world.wheels.accel_limit_m_s2:
             robot_args += ("--wheel-accel", f"{world.wheels.accel_limit_m_s2:g}")
+        if world.wheels.motor_lag_s:
+            robot_args += ("--wheel-lag", f"{world.wheels.motor_lag_s:g}")
         outputs = run_stack(args.mission, mission, out_dir, schedule, speed=args.speed,
                             listen=args.listen, console=console, secure=args.secure,
                             foxglove=args.foxglove, world_args=world_args,

@@ -7,13 +7,23 @@ The rules, item by item (`p`, `q` are propositions, `e` an event expression):
 
     F[a,b] phi          -> F p             p: REACH, the conjunction phi
     G[a,b] (m1 & m2)    -> (G p1 & G p2)   one HOLD per predicate, so each separation is its own
+    G[a,b] (phi1 | phi2) -> (G.. | G..)    the holds of each alternative: one is kept all through
+                                           the window (stronger than the formula, so sound)
     phi1 U[a,b] phi2    -> (p1 U p2)       p1: HOLD for phi1, p2: REACH for phi2
     G[a,b] F[c,d] phi   -> G F p           p: REACH on [c,d] armed at every instant of [a,b]
-    F[a,b] G[c,d] phi   -> (F p & G q)     p: REACH on [a+c, b+c]; q: HOLD on [0, d-c] from the
+                                           (of [s+a, s+b] for every instant s the antecedent
+                                           holds, under G(cond -> ...))
+    F[a,b] G[c,d] phi   -> (F p & G q)     p: REACH on [a+c, b+c] (triggered like any REACH
+                                           under G(cond -> ...)); q: HOLD on [0, d-c] from each
                                            instant p is met (one q per predicate, as for G)
     G(e -> psi)         -> G(e -> psi')    events stay events
     G(phi -> psi)       -> G(c -> psi')    c: COND for phi (see below)
     psi1 & psi2, psi1 | psi2 -> & and |
+
+The top-level conjuncts of an item (`psi1 & psi2` not under `|`) are its `parts`: each is
+translated on its own (one planner component), since they share no proposition but COND ones;
+`G(c -> (psi1 & psi2))` is split as `G(c -> psi1) & G(c -> psi2)`; the operands of a `|` stay
+one part (docs/planner.md).
 
 A proposition is named after its item when the item makes exactly one (`reach1`, `psi3`), and
 `ITEM_1`, `ITEM_2`, ... in order of appearance otherwise (`apart_1` .. `apart_6`). Propositions
@@ -22,8 +32,11 @@ antecedent's onset which starts their window).
 
 The nested forms are planned with per-instant obligations (`base_station/obligations.py`):
 the patrol's REACH is armed at every instant s of [a,b] and due by s+d, like a trigger held on
-(`EveryInstant`); the reach-then-stay's HOLD starts when its REACH is first met, at the instant
-r = t+c of the t in [a,b] the run picked (`AfterReach`), and lasts until r-c+d.
+(`EveryInstant`); the reach-then-stay's HOLD starts when its REACH is met, at the instant
+r = t+c of the t in [a,b] the run picked (`AfterReach`), and lasts until r-c+d. Under
+`G(cond -> ...)` the patrol is armed on [s+a, s+b] after every instant s at which cond holds
+(`EveryInstant.after`), and the reach-then-stay's REACH re-arms with cond as any REACH does;
+each time it is met, its HOLD is armed again (the union of the holds is kept: never less).
 
 COND propositions are predicate antecedents. They are read, not steered: the planner evaluates
 them like events (true iff every predicate holds now, no window) and no CBF ever targets them,
@@ -39,6 +52,7 @@ from dataclasses import dataclass
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEither,
     AlwaysEventually,
     And,
     Conj,
@@ -64,10 +78,13 @@ COND = "cond"  # the predicate antecedent of G(phi -> psi): observed, never a CB
 
 @dataclass(frozen=True)
 class EveryInstant:
-    """The trigger of a patrol's REACH (`G[a,b] F[c,d] phi`): every instant of [a, b] (s)."""
+    """The trigger of a patrol's REACH (`G[a,b] F[c,d] phi`): every instant of [a, b] (s) at
+    the top of an item; under `G(after -> ...)`, every instant of [s+a, s+b] for each instant s
+    at which `after` holds."""
 
     a: float
     b: float
+    after: EventExpr | Conj | None = None
 
 
 @dataclass(frozen=True)
@@ -117,12 +134,24 @@ class Activation:
 
 
 @dataclass(frozen=True)
+class Part:
+    """A top-level conjunct of an item: its LTL and the propositions made for it (not the
+    COND of a condition it shares with other parts), translated by Spot on its own (one planner
+    component)."""
+
+    item: str
+    ltl: str
+    propositions: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class Abstraction:
     """The abstract LTL spec of a mission and what its propositions stand for.
 
     `ltl` is in Spot syntax over the proposition names and the mission's events: the
-    conjunction of `item_ltl`, each item's own formula (`(item name, LTL)` in spec order). Items
-    share no proposition, only events, so each can be translated on its own (the planner's
+    conjunction of the items' formulas. `parts` are the items' top-level conjuncts in spec
+    order; they share no proposition but the uncontrollable ones (events, and the COND of a
+    condition split over parts), so each can be translated on its own (the planner's
     components).
     `controllable` are the REACH/HOLD propositions (CBF targets); `uncontrollable` the inputs
     the planner reads but cannot steer: the events, then the COND propositions.
@@ -132,7 +161,7 @@ class Abstraction:
     """
 
     ltl: str
-    item_ltl: tuple[tuple[str, str], ...]
+    parts: tuple[Part, ...]
     propositions: tuple[Proposition, ...]
     predicates: tuple[CompiledPredicate, ...]
     events: tuple[str, ...]
@@ -154,11 +183,23 @@ class Abstraction:
         if trigger is None:
             return prop.a, prop.b
         if isinstance(trigger, EveryInstant):
+            if trigger.after is not None:
+                return None
             return trigger.a + prop.a, trigger.b + prop.b
         if isinstance(trigger, AfterReach):
-            reach = self.proposition(trigger.reach)
-            return reach.a + prop.a, reach.b + prop.b
+            reach = self.span(self.proposition(trigger.reach))
+            return None if reach is None else (reach[0] + prop.a, reach[1] + prop.b)
         return None
+
+    def antecedent(self, prop: Proposition) -> EventExpr | Conj | None:
+        """The condition whose instants open `prop`'s obligations (through a nested form's
+        trigger), None when the clock alone opens them."""
+        trigger = prop.trigger
+        if isinstance(trigger, EveryInstant):
+            return trigger.after
+        if isinstance(trigger, AfterReach):
+            return self.antecedent(self.proposition(trigger.reach))
+        return trigger
 
     def item_propositions(self, item: str) -> tuple[Proposition, ...]:
         return tuple(prop for prop in self.propositions if prop.item == item)
@@ -178,8 +219,7 @@ def abstract(mission: Mission) -> Abstraction:
     uncontrollable = mission.events + tuple(p.name for p in propositions if p.kind == COND)
     return Abstraction(
         ltl=ltl,
-        item_ltl=tuple(zip((item.name for item in mission.spec.items), item_formulas,
-                           strict=True)),
+        parts=tuple(builder.parts),
         propositions=propositions,
         predicates=tuple(builder.compiled),
         events=mission.events,
@@ -210,7 +250,8 @@ def condition_text(condition: Trigger) -> str:
     if isinstance(condition, Conj):
         return " & ".join(pred.text for pred in condition.preds)
     if isinstance(condition, EveryInstant):
-        return f"each instant of [{condition.a:g}, {condition.b:g}] s"
+        after = "" if condition.after is None else f" after {condition_text(condition.after)}"
+        return f"each instant of [{condition.a:g}, {condition.b:g}] s{after}"
     if isinstance(condition, AfterReach):
         return f"{condition.reach} is met"
     return _event_ltl(condition, quote=False)
@@ -226,6 +267,16 @@ def _event_ltl(expr: EventExpr, quote: bool = True) -> str:
     )
 
 
+def _implication(condition: str, body: Temporal, body_ltl: str) -> str:
+    """`G(condition -> body)` in LTL, but a patrol's `G F p` alone: its REACH carries the
+    condition (`EveryInstant.after`) and holds whenever nothing is due, so on the planner's
+    valuations the two are the same, and Spot's automaton of the implication guesses `G !c`
+    and strands the run if c then comes."""
+    if isinstance(body, AlwaysEventually):
+        return body_ltl
+    return f"G({condition} -> {body_ltl})"
+
+
 def predicate_key(pred: Predicate) -> tuple[object, ...]:
     """What makes two predicates the same h(x): not where they were written."""
     return (pred.lhs, pred.op, pred.rhs, pred.negated)
@@ -236,6 +287,8 @@ def _count_propositions(formula: Temporal) -> int:
         return 1
     if isinstance(formula, Always):
         return len(formula.phi.preds)
+    if isinstance(formula, AlwaysEither):
+        return sum(len(phi.preds) for phi in formula.alternatives)
     if isinstance(formula, Until):
         return 2
     if isinstance(formula, AlwaysEventually):
@@ -261,6 +314,7 @@ class _Builder:
         self._taken = set(mission.events)
         self._item_name = ""
         self._names: list[str] = []
+        self.parts: list[Part] = []
 
     def item(self, item: Item) -> str:
         count = _count_propositions(item.formula)
@@ -280,33 +334,55 @@ class _Builder:
             self._taken.add(name)
         self._names.reverse()  # popped in order of appearance
         self._item_name = item.name
-        return self._formula(item.formula, trigger=None)
+        return self._conjuncts(item.formula)
+
+    def _conjuncts(self, formula: Temporal, trigger: EventExpr | Conj | None = None,
+                   conditions: tuple[str, ...] = ()) -> str:
+        """The LTL of an item's top-level conjunction, each conjunct kept as a `Part`; a
+        conjunction under G(cond -> ...) is split too, G(c -> (A & B)) being
+        G(c -> A) & G(c -> B) (`conditions`: the LTL of the conditions around it, outermost
+        first; their COND propositions are shared by the parts, like events)."""
+        if isinstance(formula, And):
+            left = self._conjuncts(formula.left, trigger, conditions)
+            right = self._conjuncts(formula.right, trigger, conditions)
+            return f"({left} & {right})"
+        if isinstance(formula, Implies):
+            condition = self._condition(formula, trigger)
+            return self._conjuncts(formula.body, formula.cond, conditions + (condition,))
+        first = len(self.propositions)
+        ltl = self._formula(formula, trigger)
+        for condition in reversed(conditions):
+            ltl = _implication(condition, formula, ltl)
+        names = tuple(prop.name for prop in self.propositions[first:])
+        self.parts.append(Part(self._item_name, ltl, names))
+        return ltl
+
+    def _condition(self, formula: Implies, trigger: EventExpr | Conj | None) -> str:
+        """The LTL of an implication's condition: its COND proposition, or its events."""
+        if isinstance(formula.cond, Conj):
+            return self._add(COND, formula.cond.preds, 0.0, 0.0, trigger)
+        return _event_ltl(formula.cond)
 
     def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None) -> str:
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
-            if trigger is not None:
-                raise TypeError(f"nested windows under a condition are not planned: {formula!r}")
-            return self._nested(formula)
+            return self._nested(formula, trigger)
         if isinstance(formula, Eventually):
             name = self._add(REACH, formula.phi.preds, formula.a, formula.b, trigger)
             return f"F {name}"
         if isinstance(formula, Always):
-            names = [
-                self._add(HOLD, (pred,), formula.a, formula.b, trigger)
-                for pred in formula.phi.preds
-            ]
-            conjuncts = " & ".join(f"G {name}" for name in names)
-            return conjuncts if len(names) == 1 else f"({conjuncts})"
+            return self._holds(formula.phi, formula.a, formula.b, trigger)
+        if isinstance(formula, AlwaysEither):
+            alternatives = [self._holds(phi, formula.a, formula.b, trigger)
+                            for phi in formula.alternatives]
+            return "(" + " | ".join(alternatives) + ")"
         if isinstance(formula, Until):
             hold = self._add(HOLD, formula.hold.preds, formula.a, formula.b, trigger)
             goal = self._add(REACH, formula.goal.preds, formula.a, formula.b, trigger)
             return f"({hold} U {goal})"
         if isinstance(formula, Implies):
-            if isinstance(formula.cond, Conj):
-                condition = self._add(COND, formula.cond.preds, 0.0, 0.0, trigger)
-            else:
-                condition = _event_ltl(formula.cond)
-            return f"G({condition} -> {self._formula(formula.body, formula.cond)})"
+            condition = self._condition(formula, trigger)
+            return _implication(condition, formula.body,
+                                self._formula(formula.body, formula.cond))
         if isinstance(formula, (And, Or)):
             left = self._formula(formula.left, trigger)
             right = self._formula(formula.right, trigger)
@@ -314,12 +390,19 @@ class _Builder:
             return f"({left} {operator} {right})"
         raise TypeError(f"not a temporal formula: {formula!r}")
 
-    def _nested(self, formula: AlwaysEventually | EventuallyAlways) -> str:
+    def _holds(self, phi: Conj, a: float, b: float, trigger: EventExpr | Conj | None) -> str:
+        """`G[a,b] phi` as one HOLD per predicate."""
+        names = [self._add(HOLD, (pred,), a, b, trigger) for pred in phi.preds]
+        conjuncts = " & ".join(f"G {name}" for name in names)
+        return conjuncts if len(names) == 1 else f"({conjuncts})"
+
+    def _nested(self, formula: AlwaysEventually | EventuallyAlways,
+                trigger: EventExpr | Conj | None) -> str:
         if isinstance(formula, AlwaysEventually):
-            every = EveryInstant(formula.a, formula.b)
+            every = EveryInstant(formula.a, formula.b, trigger)
             return f"G F {self._add(REACH, formula.phi.preds, formula.c, formula.d, every)}"
         reach = self._add(REACH, formula.phi.preds, formula.a + formula.c,
-                          formula.b + formula.c, None)
+                          formula.b + formula.c, trigger)
         after = AfterReach(self.propositions[-1].name)
         holds = [self._add(HOLD, (pred,), 0.0, formula.d - formula.c, after)
                  for pred in formula.phi.preds]
@@ -359,7 +442,9 @@ def _spec_hash(
     def trigger_data(trigger: Trigger | None) -> object:
         if isinstance(trigger, Conj):
             return [repr(predicate_key(pred)) for pred in trigger.preds]
-        if isinstance(trigger, (EveryInstant, AfterReach)):
+        if isinstance(trigger, EveryInstant):
+            return [repr(trigger.a), repr(trigger.b), trigger_data(trigger.after)]
+        if isinstance(trigger, AfterReach):
             return repr(trigger)
         return None if trigger is None else _event_ltl(trigger)
 

@@ -2,20 +2,22 @@
 
 The spec language (README.md, "The spec language"):
 
-    psi   := F[a,b] phi | G[a,b] body | body U[a,b] body | G body
+    psi   := F[a,b] phi | G[a,b] phi | body U[a,b] phi | G phi
            | G[a,b] F[c,d] body | F[a,b] G[c,d] body
            | G(cond -> psi) | psi & psi | psi | psi | (psi)
-    body  := pred | !pred | separated(MEMBERS, d) | separated(d) | (conj)
+    body  := pred | !pred | separated(d) | separated(MEMBER, ..., d) | (conj)
     conj  := body | conj & conj
     phi   := body | (alts)
     alts  := conj | alts | alts | alts & alts | (alts)
     cond  := alpha | alts
     alpha := EVENT | !alpha | alpha & alpha | alpha | alpha | (alpha)
-    pred  := expr (< | <= | > | >=) expr
+    pred  := expr < expr | expr <= expr | expr > expr | expr >= expr
 
-F, G and U bind tighter than & and |. `F[a,b] (p | q)` becomes `F[a,b] p | F[a,b] q` and
-`G(p | q -> psi)` becomes `G(p -> psi) & G(q -> psi)` (both exact, robustness included), so
-every later stage sees conjunctions only.
+F, G and U bind tighter than & and |. `F[a,b] (p | q)` becomes `F[a,b] p | F[a,b] q`,
+`h U[a,b] (p | q)` becomes `h U[a,b] p | h U[a,b] q` and `G(p | q -> psi)` becomes
+`G(p -> psi) & G(q -> psi)` (all exact, robustness included); `G[a,b] (p | q)` is its own node,
+`AlwaysEither`, since G does not distribute over |. Later stages see conjunctions and those
+alternatives only.
 
 `separated(r1, r2, team_a, 0.3)` stands for `dist(a, b) > 0.3` for every pair a < b of the
 listed robots and groups' robots (in that order; every robot of the mission when only the
@@ -28,7 +30,7 @@ One item per line; `#` starts a comment; blank lines are skipped. `name: formula
 item; the k-th item (counting every item, named or not) is called `psik` when it has no
 name, so in `reach: ...` / `G(alarm -> ...)` the second item is `psi2`. At most two
 implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused
-but for the two nested forms, at the top of an item only.
+but for the two nested forms (at the top of an item or inside `G(cond -> ...)`).
 Interval bounds are non-negative number literals (seconds) with a <= b; `G phi` without an
 interval means [0, inf). `ROBOT.battery` (charge 0-1) may appear only in the condition of
 `G(cond -> ...)`: it is observed, never steered.
@@ -55,6 +57,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedTok
 
 from eventstl.spec.ast import (
     Always,
+    AlwaysEither,
     AlwaysEventually,
     And,
     Battery,
@@ -397,6 +400,19 @@ def _is_separated(node: Tree) -> bool:
     return node.data == "call" and str(node.children[0]) == SEPARATED
 
 
+def _has_patrol(formula: Temporal) -> bool:
+    if isinstance(formula, AlwaysEventually):
+        return True
+    if isinstance(formula, (And, Or)):
+        return _has_patrol(formula.left) or _has_patrol(formula.right)
+    return isinstance(formula, Implies) and _has_patrol(formula.body)
+
+
+def _first_disjunction(node: Tree) -> Tree | None:
+    """The outermost `|` in a formula's tree, if any."""
+    return next((sub for sub in node.iter_subtrees_topdown() if sub.data == "or_"), None)
+
+
 def _is_bare(node: Tree) -> bool:
     """A formula without a temporal operator: what a user may have meant to put under one."""
     if node.data == "and_":
@@ -456,7 +472,7 @@ class _Builder:
             a, b = self.interval(interval)
             operator = f"{self.src(keyword)}{self.src(interval)}"
             if _unwrap(body).data in ("always", "always_forever"):
-                c, d, phi = self.inner(node, _unwrap(body), operator, implication_depth)
+                c, d, phi = self.inner(_unwrap(body), operator)
                 return EventuallyAlways(phi, a, b, c, d, self.line.pos(keyword))
             # F distributes over |: F[a,b] (p | q) is F[a,b] p | F[a,b] q, robustness and all.
             pos = self.line.pos(keyword)
@@ -471,26 +487,31 @@ class _Builder:
                     "G(cond -> ...) and put the interval on the inner formula",
                 )
             a, b = self.interval(interval)
-            return self.always(keyword, body, a, b, f"{self.src(keyword)}{self.src(interval)}",
-                               implication_depth)
+            return self.always(keyword, body, a, b, f"{self.src(keyword)}{self.src(interval)}")
         if kind == "always_forever":
             keyword, body = node.children
             inner = _unwrap(body)
             if inner.data == "implies":
                 return self.implication(keyword, inner, implication_depth)
-            return self.always(keyword, body, 0.0, math.inf, self.src(keyword),
-                               implication_depth)
+            return self.always(keyword, body, 0.0, math.inf, self.src(keyword))
         if kind == "until":
             hold, keyword, interval, goal = node.children
             a, b = self.interval(interval)
             operator = f"{self.src(keyword)}{self.src(interval)}"
-            return Until(
-                self.conj(hold, f"before '{operator}'"),
-                self.conj(goal, f"after '{operator}'"),
-                a,
-                b,
-                self.line.pos(keyword),
-            )
+            choice = _first_disjunction(hold)
+            if choice is not None:
+                raise self.fail(
+                    choice,
+                    f"'|' in what must hold until the goal is not planned: the robots would "
+                    f"have to switch alternatives while holding; write one U per alternative, "
+                    f"as in (A {operator} goal) | (B {operator} goal), which keeps one of them "
+                    "until the goal",
+                )
+            kept = self.conj(hold, f"before '{operator}'")
+            # hold U (g1 | g2) is (hold U g1) | (hold U g2), robustness and all.
+            pos = self.line.pos(keyword)
+            terms = self.alternatives(goal, f"after '{operator}'")
+            return _balanced([Until(kept, phi, a, b, pos) for phi in terms], Or)
         if kind == "implies":
             raise self.fail(
                 node.children[1],
@@ -529,27 +550,23 @@ class _Builder:
         a: float,
         b: float,
         operator: str,
-        implication_depth: int,
-    ) -> Always | AlwaysEventually:
-        """`G[a,b] phi`, or the patrol `G[a,b] F[c,d] phi` when F is under the G."""
+    ) -> Always | AlwaysEither | AlwaysEventually:
+        """`G[a,b] phi`, `G[a,b] (phi1 | phi2)`, or the patrol `G[a,b] F[c,d] phi` when F is
+        under the G."""
         inner = _unwrap(body)
+        pos = self.line.pos(keyword)
         if inner.data == "eventually":
-            c, d, phi = self.inner(keyword, inner, operator, implication_depth)
-            return AlwaysEventually(phi, a, b, c, d, self.line.pos(keyword))
-        return Always(self.conj(body, f"after '{operator}'"), a, b, self.line.pos(keyword))
+            c, d, phi = self.inner(inner, operator)
+            return AlwaysEventually(phi, a, b, c, d, pos)
+        terms = self.alternatives(body, f"after '{operator}'")
+        if len(terms) > 1:
+            return AlwaysEither(tuple(terms), a, b, pos)
+        return Always(terms[0], a, b, pos)
 
-    def inner(
-        self, outer: Tree | Token, node: Tree, operator: str, implication_depth: int
-    ) -> tuple[float, float, Conj]:
+    def inner(self, node: Tree, operator: str) -> tuple[float, float, Conj]:
         """The interval (s) and phi of the F or G nested under `operator`: G[a,b] F[c,d] phi
-        and F[a,b] G[c,d] phi are planned and monitored; deeper nesting, G G, F F and nesting
-        inside G(cond -> ...) are refused here."""
-        if implication_depth > 0:
-            raise self.fail(
-                outer,
-                f"'{operator}' over another temporal operator is supported at the top of an "
-                "item only, not inside G(cond -> ...)",
-            )
+        and F[a,b] G[c,d] phi are planned and monitored, at the top of an item and inside
+        G(cond -> ...); deeper nesting, G G and F F are refused here."""
         if node.data == "always_forever":
             keyword, body = node.children
             c, d = 0.0, math.inf
@@ -565,7 +582,16 @@ class _Builder:
                 f"F[a,b] G[c,d] phi (reach, then stay); put comparisons after "
                 f"'{operator} {inner_operator}'",
             )
-        phi = self.conj(body, f"after '{operator} {inner_operator}'")
+        both = f"{operator} {inner_operator}"
+        choice = _first_disjunction(body)
+        if choice is not None:
+            raise self.fail(
+                choice,
+                f"'|' under '{both}' is not planned (the alternative that holds could change "
+                f"over time); write one formula per alternative, as in {both} A | {both} B, "
+                "which keeps to one of them",
+            )
+        phi = self.conj(body, f"after '{both}'")
         return c, d, phi
 
     def implication(self, keyword: Token, node: Tree, implication_depth: int) -> Temporal:
@@ -578,6 +604,12 @@ class _Builder:
             )
         condition, _arrow, body = node.children
         psi = self.temporal(body, implication_depth + 1)
+        if implication_depth > 0 and _has_patrol(psi):
+            raise self.fail(
+                keyword,
+                "a patrol G[a,b] F[c,d] phi is planned under one G(cond -> ...) only, not "
+                "two; write it under a single condition",
+            )
         pos = self.line.pos(keyword)
         return _balanced([Implies(cond, psi, pos) for cond in self.condition(condition)], And)
 
@@ -707,15 +739,15 @@ class _Builder:
             raise self.fail(
                 node,
                 f"'|' cannot join comparisons {context}: only '&' can here ('|' works under "
-                "F[a,b] and in the condition of G(cond -> ...)); write the alternatives as "
-                "whole formulas joined by '|'",
+                "F[a,b] and G[a,b], after U[a,b] and in the condition of G(cond -> ...)); "
+                "write the alternatives as whole formulas joined by '|'",
             )
         if kind in _TEMPORAL_NODES:
             raise self.fail(
                 node,
                 f"temporal operators cannot be nested {context}: F, G and U apply to "
                 "comparisons joined by '&' (the nestings supported are G[a,b] F[c,d] phi and "
-                "F[a,b] G[c,d] phi, at the top of an item)",
+                "F[a,b] G[c,d] phi, at the top of an item or inside G(cond -> ...))",
             )
         if kind == "name":
             name = str(node.children[0])
