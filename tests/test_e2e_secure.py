@@ -325,8 +325,12 @@ def test_an_observer_watches_status_but_cannot_command(fleet):
     assert fleet.stays_stopped()
     assert fleet.observer.go() is False
     fleet.drive()
-    refused = fleet.cli("estop", identity="watcher")  # sent, refused, so never confirmed
-    assert refused.returncode == 1 and "no base station confirmed it" in refused.stderr
+    # The router denies an observer's put; whether it also hides the base's subscriber from
+    # the observer (then the command is never put) is Zenoh's choice: either way, exit 1.
+    refused = fleet.cli("estop", identity="watcher")
+    assert refused.returncode == 1
+    assert ("no base station confirmed it" in refused.stderr
+            or "nothing subscribes to" in refused.stderr), refused.stderr
     assert fleet.keeps_moving(), f"an observer's estop stopped r1\n{fleet.logs()}"
 
 
