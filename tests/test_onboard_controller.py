@@ -603,14 +603,31 @@ def test_with_an_acceleration_limit_no_wheel_speed_changes_faster_than_it(accel)
         assert largest_change_m_s <= accel * 0.1 + 1e-6
 
 
-def test_a_robot_behind_schedule_turns_towards_its_goal_instead_of_reversing_at_it():
+def test_a_robot_behind_schedule_that_may_not_back_up_turns_towards_its_goal():
     """No command meets the goal row; the least-violating one was full reverse. The nominal
-    go-to-goal law within the safety rows turns on the spot and then drives forward."""
+    go-to-goal law of a robot told not to back up (`reverse=False`), within the safety rows,
+    turns on the spot and then drives forward."""
     mission = parse_mission_text(mission_text("  r1: {model: create2, start: [0, 0, 0]}",
                                               GOAL_BEHIND))
-    run, _ = _wheel_speeds(mission, ControllerSettings(wheel_accel_m_s2=1.0), duration_s=8.0)
+    settings = ControllerSettings(wheel_accel_m_s2=1.0, nominal=NominalSettings(reverse=False))
+    run, _ = _wheel_speeds(mission, settings, duration_s=8.0)
     assert STATUS_RELAXED in run["statuses"]
     commands = np.array(run["commands"])
     assert commands[:, 0].min() >= -1e-6, "never backwards"
     assert abs(run["trajectory"][20][2]) > 2.5, "turned around within 2 s"
     assert run["trajectory"][-1][0] < -1.2, "and drove towards the goal"
+
+
+def test_a_create2_backs_up_to_a_goal_behind_it_instead_of_turning_around():
+    """The same goal 2 m behind: by default the robot drives backwards at it, keeping its
+    heading, and gets there sooner than turning around would let it."""
+    mission = parse_mission_text(mission_text("  r1: {model: create2, start: [0, 0, 0]}",
+                                              GOAL_BEHIND))
+    run, _ = _wheel_speeds(mission, ControllerSettings(wheel_accel_m_s2=1.0), duration_s=8.0)
+    commands = np.array(run["commands"])
+    assert commands[:, 0].min() < -0.45, "backwards at nearly full speed"
+    headings = np.array([state[2] for state in run["trajectory"]])
+    assert np.abs(headings).max() < 0.2, "never turned around"
+    reached = next(k for k, state in enumerate(run["trajectory"])
+                   if math.hypot(state[0] + 2.0, state[1]) < 0.3)
+    assert reached * 0.1 < 5.5, "within 5.5 s: 1.7 m at 0.5 m/s and the 1 m/s^2 start"

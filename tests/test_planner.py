@@ -193,6 +193,33 @@ def test_a_goal_that_re_arms_waits_for_a_goal_the_robot_can_fit_in_first(planner
     assert "psi3" in props_of(planner.step(5.0, at_psi1, {"alarm": True}), "r1")
 
 
+ROUND_TRIP = (
+    "name: round-trip\nevents: [alarm]\nrobots:\n"
+    "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.7071, 0.7071, 1]}\n"
+    "spec: |\n"
+    "  goal: F[0,20] dist(r1, [-2, 0]) < 0.5\n"
+    "  exit: G(alarm -> F[0,3.5] dist(r1, [-0.5, 1.5]) < 0.5)\n"
+)
+
+
+def test_a_goal_that_re_arms_is_served_first_when_the_round_trip_leaves_more_to_spare(
+        planner_for) -> None:
+    """r1 starts farther from its goal (1.5 m to its edge) than the exit is (1.1 m), so the
+    goal and then the exit (about 2.9 s at 1 m/s) leave less of the exit's 3.5 s than the exit
+    first and the goal as a round trip back into it (about 2.7 s from leaving it). Both are
+    in time: the order is the one with more to spare, not merely one that fits."""
+    mission = parse_mission_text(ROUND_TRIP)
+    planner = planner_for(mission, disk_oracle)
+    x = state_of(mission)
+    planner.step(0.0, x, {"alarm": False})
+    assert "exit" in props_of(planner.step(0.1, x, {"alarm": True}), "r1")
+    # Due by 2.5 s, the goal cannot wait for the round trip (it would be reached at ~2.6 s).
+    tight = parse_mission_text(ROUND_TRIP.replace("F[0,20]", "F[0,2.5]"))
+    first = planner_for(tight, disk_oracle)
+    first.step(0.0, x, {"alarm": False})
+    assert "goal" in props_of(first.step(0.1, x, {"alarm": True}), "r1")
+
+
 def test_reach_met_before_its_window_does_not_advance_the_automaton(planner_for) -> None:
     mission = parse_mission_text(
         "name: window\nrobots:\n  r1: {model: holonomic, start: [3, 2, 0], max_speed: [1, 1, 1]}\n"

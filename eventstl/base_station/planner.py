@@ -590,10 +590,11 @@ class Planner:
 
     def _open_reach_bits_in_order(self, t: float, x: np.ndarray) -> list[int]:
         """Bits of the REACH propositions with an open obligation, earliest deadline first,
-        except that a goal which re-arms (its trigger is still on, so leaving it opens a new
-        obligation) waits for a robot's other goals when the robot can visit those first and
-        still reach it in time: served first, it would have to be left for them and reached
-        again within its window (the physical demo's alarm while r1 is on its way to psi1)."""
+        except around a goal which re-arms (its trigger is still on, so leaving it opens a new
+        obligation due `b` s after leaving). Such a goal is served in whichever of two orders
+        leaves more time to spare at its tightest deadline: the robot's later goals first and
+        then it, or it first and then the later goals as a round trip back into it within `b`
+        (the physical demo's alarm: psi1 then the exit, or the exit, psi1 and the exit)."""
         open_reach = []
         for index in self._reach:
             window = self._obligations[index].window()
@@ -608,8 +609,14 @@ class Planner:
             later = [other for other in order[position + 1:]
                      if (other_disk := self._goal_disks[other]) is not None
                      and other_disk.robot == disk.robot and not self._rearms[other]]
-            goals = [self._goal_of(other) for other in later] + [self._goal_of(index)]
-            if later and self._in_time_in_order(disk.robot, goals, t, x):
+            if not later:
+                continue
+            goals = [self._goal_of(other) for other in later]
+            rearming = self._goal_of(index)
+            others_first = self._spare_s(disk.robot, [*goals, rearming], t, x)
+            round_trip = self._round_trip_spare_s(disk.robot, rearming, goals,
+                                                  self._props[index].b, t, x)
+            if others_first >= round_trip:
                 order = [other for other in order if other not in later]
                 order[order.index(index):order.index(index)] = later
                 break
@@ -765,39 +772,59 @@ class Planner:
         x: np.ndarray,
     ) -> bool:
         """Whether some order of visiting the goal disks meets every deadline at top speed."""
-        return any(self._in_time_in_order(robot, list(order), t, x)
+        return any(self._spare_s(robot, list(order), t, x) >= 0.0
                    for order in itertools.permutations(goals[:MAX_GOALS_PER_ROBOT]))
 
-    def _in_time_in_order(
-        self,
-        robot: str,
-        goals: list[tuple[Disk, float, str]],
-        t: float,
-        x: np.ndarray,
-    ) -> bool:
-        """Whether visiting the goal disks in this order meets every deadline at top speed,
-        a Create 2 turning on the spot (at its top turn rate) to face each next goal."""
+    def _spare_s(self, robot: str, goals: list[tuple[Disk, float, str]], t: float,
+                 x: np.ndarray) -> float:
+        """Time to spare (s) at the tightest deadline when visiting the goal disks in this
+        order at top speed (negative: one is missed)."""
+        arrivals = self._arrivals(robot, [disk for disk, _, _ in goals], t, x)
+        return min((deadline - arrival
+                    for (_, deadline, _), arrival in zip(goals, arrivals, strict=True)),
+                   default=math.inf)
+
+    def _round_trip_spare_s(self, robot: str, rearming: tuple[Disk, float, str],
+                            goals: list[tuple[Disk, float, str]], within_s: float, t: float,
+                            x: np.ndarray) -> float:
+        """Time to spare (s) when the robot first reaches the re-arming goal, then visits the
+        other goals in order and is back in it within `within_s` of leaving it."""
+        disk, deadline, _ = rearming
+        arrivals = self._arrivals(robot, [disk, *(other for other, _, _ in goals), disk], t, x)
+        spares = [deadline - arrivals[0], arrivals[0] + within_s - arrivals[-1]]
+        spares += [other_deadline - arrival
+                   for (_, other_deadline, _), arrival in zip(goals, arrivals[1:-1], strict=True)]
+        return min(spares)
+
+    def _arrivals(self, robot: str, disks: list[Disk], t: float, x: np.ndarray) -> list[float]:
+        """Mission times (s) the robot reaches each disk in turn at top speed, a Create 2
+        turning on the spot (at its top turn rate) to face each next goal, or its back to it
+        (it backs up when that is the smaller turn)."""
         index = self._robot_index[robot]
         here = (float(x[3 * index]), float(x[3 * index + 1]))
         heading = float(x[3 * index + 2])
         speed, turn_rate = self._robot_speed[robot], self._robot_turn_rate[robot]
         now = t
-        for disk, deadline, _ in goals:
+        arrivals = []
+        for disk in disks:
             center = disk.center
             gap = math.dist(here, center)
             travel = disk_travel_m(here, disk)
             if travel > 0.0 and turn_rate:
                 bearing = math.atan2(center[1] - here[1], center[0] - here[0])
-                now += abs(math.remainder(bearing - heading, 2.0 * math.pi)) / turn_rate
+                turn = abs(math.remainder(bearing - heading, 2.0 * math.pi))
+                if turn > 0.5 * math.pi:  # backwards: the robot keeps its heading reversed
+                    turn = math.pi - turn
+                    bearing += math.pi
+                now += turn / turn_rate
                 heading = bearing
             now += travel / speed
-            if now > deadline:
-                return False
+            arrivals.append(now)
             if gap > 0.0:
                 keep = min(1.0, travel / gap)
                 here = (here[0] + (center[0] - here[0]) * keep,
                         here[1] + (center[1] - here[1]) * keep)
-        return True
+        return arrivals
 
     def snapshot(self) -> dict:
         """The run's planning state as plain JSON data (the base station's journal): the joint

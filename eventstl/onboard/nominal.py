@@ -8,7 +8,11 @@ the robot settles on into the goal point it was heading for. Goals come in two
 kinds: disks around a point (`dist(r, [x, y]) < r`), which give a goal point, and any other
 predicate, for which the robot follows the gradient of h until h clears its goal level.
 The result is a desired velocity of the control point (x, y, theta); the robot model turns it
-into a command within its bounds.
+into a command within its bounds. A Create 2 whose goal lies behind it backs up to it instead
+of turning around (a 180-degree turn costs it about 1.3 s, which a deadline such as the
+physical demo's 10 s round trip cannot spare: docs/world-profiles.md); `reverse=False` keeps
+it driving forwards, where a robot must not back up blind (no cliff sensors or bumper at the
+back).
 
 A CBF-QP alone deadlocks when two robots meet head-on: the separation row cancels exactly the
 part of the command that points at the other robot and nothing is left to go around it. So
@@ -24,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eventstl.onboard.models import RobotModel
+from eventstl.onboard.models import Create2Model, RobotModel
 
 
 @dataclass(frozen=True)
@@ -39,6 +43,10 @@ class NominalSettings:
     """Within this barrier value of a shared HOLD the robot starts steering to its right."""
     settle_radius_m: float = 0.05
     """A robot settling into the goal point it met stops settling this close to it."""
+    reverse: bool = True
+    """A Create 2 backs towards a goal behind it instead of turning around."""
+    reverse_hysteresis_rad: float = 0.3
+    """Bearing error beyond 90 deg + this: drive backwards; below 90 deg - this: forwards."""
 
 
 def disk_goal_point(
@@ -76,6 +84,7 @@ class NominalController:
         self._centers: list[tuple[float, float]] = []
         self._radii: list[float] = []
         self._neighbours: list[tuple[float, float, float]] = []
+        self._reversing = False
         self._settle_point: tuple[float, float] | None = None
         """The goal point of the last open disk goals, until settled there."""
 
@@ -162,4 +171,23 @@ class NominalController:
                 cos_d * velocity[0] + sin_d * velocity[1],
                 -sin_d * velocity[0] + cos_d * velocity[1],
             )
-        return self.model.command_from_velocity(state, velocity)
+        return self._drive(state, velocity)
+
+    def _drive(self, state: np.ndarray, velocity: list[float]) -> np.ndarray:
+        """The model's go-to-goal command; a Create 2 backs up to a goal behind it (beyond
+        90 deg plus the hysteresis) by driving "forwards" with its heading turned round."""
+        if not self.settings.reverse or not isinstance(self.model, Create2Model) or \
+                math.hypot(velocity[0], velocity[1]) < 1e-9:
+            return self.model.command_from_velocity(state, velocity)
+        bearing_error = abs(math.remainder(
+            math.atan2(velocity[1], velocity[0]) - float(state[2]), 2.0 * math.pi))
+        if bearing_error > 0.5 * math.pi + self.settings.reverse_hysteresis_rad:
+            self._reversing = True
+        elif bearing_error < 0.5 * math.pi - self.settings.reverse_hysteresis_rad:
+            self._reversing = False
+        if not self._reversing:
+            return self.model.command_from_velocity(state, velocity)
+        flipped = np.array([state[0], state[1], float(state[2]) + math.pi])
+        u = self.model.command_from_velocity(flipped, velocity)
+        u[0] = -u[0]
+        return u
