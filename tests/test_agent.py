@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -702,8 +701,9 @@ def test_a_tick_that_overruns_is_stopped_by_the_deadman_and_then_waits_for_a_fre
 def test_a_simulated_network_delays_the_plans_the_agent_hears_and_the_states_it_sends(
         start_stack, zenoh_client, wait_until):
     """`eventstl sim --world` puts the profile's network in each agent (DelayStage), judged by
-    effect: its states arrive a latency old, and plans a latency late read as a clock that is
-    ahead, which holds the wheels (as a real robot on such a network would)."""
+    effect: its states arrive a latency old, and plans a latency late. Plans alone would read
+    that as a clock 0.3 s ahead and hold the wheels; the plans echo the robot's states, so the
+    agent measures its clock over the round trip, finds it right, and drives."""
     latency_s = 0.3
     stage = DelayStage(NetworkProfile(latency_s=latency_s), np.random.default_rng(0))
     try:
@@ -716,16 +716,14 @@ def test_a_simulated_network_delays_the_plans_the_agent_hears_and_the_states_it_
         watcher = zenoh_client()
         declare_json_subscriber(watcher, KEYS.robot_state("r1"), "robot_state", on_state,
                                 DropCounter())
-        held = stack.feedback.first("clock_skew_hold", timeout_s=20.0)
-        ahead_ms = re.search(r"(\d+) ms ahead", held["message"])
-        assert ahead_ms and int(ahead_ms.group(1)) >= 1000 * latency_s - 5, held["message"]
         assert wait_until(lambda: len(lags) > 5)
         assert min(lags) >= latency_s - 0.01, "every state arrives a latency after it was sent"
-        stack.put(KEYS.event("alarm"), "event", event_payload(True))
-        assert wait_until(lambda: len(stack.agent.activations) > 1)  # the alarm's plan came
-        deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline:
-            assert stack.stopped()
-            time.sleep(0.01)
+        _driving(stack, wait_until)
+        # Once the agent has its estimate (a window of plans), it keeps driving.
+        assert wait_until(lambda: stack.agent._skew.skew_s is not None, timeout_s=20.0)
+        assert abs(stack.agent._skew.skew_s) < 0.05, "0.3 s each way is no skew"
+        time.sleep(0.5)  # a hold would follow the estimate within a control tick
+        assert stack.agent.mode in CONTROLLING and stack.moving()
+        assert not stack.feedback.of("clock_skew_hold")
     finally:
         stage.close()

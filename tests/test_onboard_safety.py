@@ -156,6 +156,43 @@ def test_clock_skew_is_the_lag_nearest_zero_over_a_full_window():
     assert skew.skew_s == pytest.approx(-0.12)
 
 
+def _round_trips(skew, offset_s, there_s, back_s, start_t=10.0):
+    """SKEW_WINDOW plans to a robot whose clock is `offset_s` ahead, each echoing the state the
+    robot sent 0.1 s before it: `there_s` and `back_s` are the delays (s) each way, per plan."""
+    for k in range(SKEW_WINDOW):
+        sent_t = start_t + k + offset_s  # on the robot's clock
+        received_t = start_t + k + there_s[k]  # on the base's
+        plan_t = received_t + 0.05
+        skew.add(plan_t + back_s[k] + offset_s, plan_t, echo=(sent_t, received_t))
+
+
+def test_a_slow_link_is_not_a_wrong_clock_when_plans_echo_the_robots_state():
+    """0.15 s each way reads as a clock 0.15 s ahead from the plans alone; the round trip
+    sees no skew. A real offset is still measured under the same latency."""
+    slow = [0.15] * SKEW_WINDOW
+    skew = ClockSkew()
+    _round_trips(skew, 0.0, slow, slow)
+    assert skew.skew_s == pytest.approx(0.0, abs=1e-9)
+    one_way = ClockSkew()
+    for k in range(SKEW_WINDOW):
+        one_way.add(10.15 + k, 10.0 + k)
+    assert one_way.skew_s == pytest.approx(0.15)
+    ahead = ClockSkew()
+    _round_trips(ahead, 0.2, slow, slow)
+    assert ahead.skew_s == pytest.approx(0.2)
+
+
+def test_the_round_trip_of_least_delay_bounds_the_skew_under_jitter():
+    """Uneven delays make each round trip's estimate off by half their difference; the one
+    with the least total delay is taken (here 0.02 s there and back: exact)."""
+    there = [0.02 + 0.03 * k for k in range(SKEW_WINDOW)]
+    back = [0.02 + 0.05 * (k % 3) for k in range(SKEW_WINDOW)]
+    skew = ClockSkew()
+    _round_trips(skew, -0.04, there, back)
+    assert skew.skew_s == pytest.approx(-0.04)
+    assert RobotSafety("r1").decide(_inputs({"skew_s": skew.skew_s})).may_drive
+
+
 def test_an_unknown_pose_holds_until_told_and_is_unknown_again_after_a_reconnect():
     safety = RobotSafety("r1")
     lost = safety.decide(_inputs({"pose_lost": "restarted into its run"}))

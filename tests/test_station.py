@@ -36,6 +36,8 @@ from eventstl.wire.messages import (
     DROP_KEYS_KEPT,
     OTHER_KEYS,
     DropCounter,
+    decode,
+    encode,
     estop_payload,
     event_payload,
     feedback_payload,
@@ -137,6 +139,18 @@ def test_the_core_keeps_each_robots_latest_pose_and_refuses_strangers(compiled):
     assert core.robot_state("r2", 2.0, 3.0, 0.5)
     assert not core.robot_state("r9", 7.0, 7.0, 7.0)
     assert core.poses.tolist() == [0.0, 0.0, 0.0, 2.0, 3.0, 0.5]
+
+
+def test_the_cores_plans_echo_each_robots_last_state_for_its_clock_skew(compiled):
+    """The echo (the state's t, when it arrived) is what turns an agent's plan lag into a
+    round trip; a state without a receipt time (a log replay) is not echoed."""
+    core = BaseStationCore(compiled, t0_ns=0)
+    assert "echo" not in core.tick(0.0).plan
+    core.robot_state("r1", 0.0, 0.0, 0.0, t_s=1.0, received_s=1.2)
+    core.robot_state("r2", 1.0, 0.0, 0.0, t_s=1.1)
+    plan = core.tick(1.3).plan
+    assert plan["echo"] == {"r1": [1.0, 1.2]}
+    assert decode("plan", encode("plan", plan)) == plan
 
 
 def _active_items(plan: dict, robot: str) -> set[str]:

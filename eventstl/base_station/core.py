@@ -129,6 +129,9 @@ class BaseStationCore:
                              for k, robot in enumerate(self.mission.robots)}
         self.pose_t: dict[str, float] = {}
         """Mission time (s) each robot's pose was taken, where its state said."""
+        self._echo: dict[str, tuple[float, float]] = {}
+        """Per robot, (t of its last state, mission time s it arrived here): echoed in plans
+        so each agent measures its clock skew over a round trip (`onboard.safety.ClockSkew`)."""
         self._events_changed = True
         self.held: frozenset[str] = frozenset()
         self._held_changed = False
@@ -154,15 +157,19 @@ class BaseStationCore:
         return True
 
     def robot_state(self, robot: str, x_m: float, y_m: float, theta_rad: float,
-                    t_s: float | None = None, battery: float | None = None) -> bool:
+                    t_s: float | None = None, battery: float | None = None,
+                    received_s: float | None = None) -> bool:
         """Record a robot's latest pose, taken at mission time `t_s` (s; None: now), and its
-        charge (fraction 0-1, None: unknown); False for a robot not in the mission."""
+        charge (fraction 0-1, None: unknown), received at mission time `received_s` on this
+        clock (None: not echoed); False for a robot not in the mission."""
         where = self._pose_slices.get(robot)
         if where is None:
             return False
         self.poses[where] = (x_m, y_m, theta_rad)
         if t_s is not None and math.isfinite(t_s):
             self.pose_t[robot] = t_s
+            if received_s is not None and math.isfinite(received_s):
+                self._echo[robot] = (t_s, received_s)
         self.battery[where.start // 3] = np.nan if battery is None else battery
         if battery is None and robot in self._battery_items:
             self._battery_unknown.setdefault(robot, False)
@@ -188,7 +195,7 @@ class BaseStationCore:
                 self._encoded_active = [activation_to_payload(a) for a in decision.active
                                         if a.robot not in self.held]
             plan = plan_payload(t, decision.seq, decision.state, decision.next, decision.active,
-                                encoded_active=self._encoded_active)
+                                encoded_active=self._encoded_active, echo=self._echo)
             self._last_plan_t, self._last_plan_seq = t, decision.seq
             self._held_changed = False
         events = None

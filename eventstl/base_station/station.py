@@ -292,12 +292,13 @@ class BaseStation:
 
     def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
         robot = self.keys.chunk_after(key, "robot")
-        lag_s = self.mission_time() - payload["t"]
+        received_s = self.mission_time()
+        lag_s = received_s - payload["t"]
         with self._lock:
             if not self._from_live_session(key, robot, payload):
                 return
             self.core.robot_state(robot, payload["x"], payload["y"], payload["theta"],
-                                  payload["t"], payload["battery"])
+                                  payload["t"], payload["battery"], received_s)
             self._check_skew(robot, lag_s)
             self._last_state_s[robot] = time.monotonic()
             self._check_gap(robot, payload["t"])

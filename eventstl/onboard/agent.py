@@ -357,7 +357,8 @@ class RobotAgent:
             self._plan_seq = payload["seq"]
             self._activations = activations
             self._plan_received_s = time.monotonic()
-            self._skew.add(received_t, payload["t"])
+            echo = payload.get("echo", {}).get(self.robot_id)
+            self._skew.add(received_t, payload["t"], None if echo is None else tuple(echo))
         if changed:
             self._ticker.wake()
 

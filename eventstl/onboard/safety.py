@@ -30,8 +30,7 @@ MOCAP_TIMEOUT_S = 0.5
 SKEW_WARN_S = 0.02
 """Above this the robot warns once (`clock_skew_warning` feedback) and keeps driving."""
 SKEW_WINDOW = 10
-"""Plans (2 s at the base's 5 Hz) over which the skew is taken: the sample nearest zero, since
-network delay only ever adds to one plan's apparent lag."""
+"""Plans (2 s at the base's 5 Hz) over which the skew is taken (`ClockSkew`)."""
 
 
 class Hold(Enum):
@@ -161,22 +160,41 @@ class SafetyDecision:
 
 
 class ClockSkew:
-    """This robot's mission clock against the base station's, from the plans' stamps."""
+    """This robot's mission clock against the base station's, from the plans' stamps.
+
+    A plan alone gives a lag, the skew plus the network delay, so a slow link would read as a
+    clock ahead. A plan that echoes this robot's last state (sent at t1 on this clock, received
+    at t2 on the base's), itself sent at t3 and received here at t4, is a round trip, as NTP
+    uses: skew = ((t1 - t2) + (t4 - t3)) / 2, exact when the two ways take as long, off by at
+    most half the round-trip delay (t4 - t1) - (t3 - t2); the window's round trip of least
+    delay is taken. Without echoes (an older base station) the lag nearest zero is.
+    """
 
     def __init__(self, window: int = SKEW_WINDOW) -> None:
         self._lags_s: deque[float] = deque(maxlen=window)
+        self._round_trips: deque[tuple[float, float]] = deque(maxlen=window)
+        """(round-trip delay s, skew s) per echoing plan."""
 
-    def add(self, local_t: float, plan_t: float) -> None:
+    def add(self, local_t: float, plan_t: float,
+            echo: tuple[float, float] | None = None) -> None:
         """One plan: stamped `plan_t` (base mission time s), received at local mission time
-        `local_t`."""
+        `local_t`, echoing (t of this robot's state, base mission time it arrived) if given."""
         self._lags_s.append(local_t - plan_t)
+        if echo is None:
+            return
+        sent_t, received_t = echo
+        delay_s = (local_t - sent_t) - (plan_t - received_t)
+        if delay_s >= 0.0:  # a negative delay is no round trip (a state of another t0)
+            self._round_trips.append((delay_s, 0.5 * ((sent_t - received_t)
+                                                      + (local_t - plan_t))))
 
     @property
     def skew_s(self) -> float | None:
-        """The lag nearest zero over the window (positive: this clock is ahead), None until
-        the window is full."""
+        """Positive: this clock is ahead; None until the window is full."""
         if len(self._lags_s) < self._lags_s.maxlen:
             return None
+        if self._round_trips:
+            return min(self._round_trips)[1]
         return min(self._lags_s, key=abs)
 
 

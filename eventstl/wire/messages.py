@@ -80,6 +80,8 @@ _ACTIVATION = _object(
 )
 
 MAX_COMPONENTS = 10_000
+MAX_ECHOED_ROBOTS = 1_000
+"""Robots a plan's `echo` may name (far above any team)."""
 """At most this many component automata (items) in a plan's joint state."""
 
 _POSE = {
@@ -112,6 +114,13 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                      "description": "per component, the destination of the edge aimed for"},
             "active": {"type": "array", "items": _ACTIVATION},
         },
+        optional={"echo": {
+            "type": "object", "maxProperties": MAX_ECHOED_ROBOTS,
+            "additionalProperties": {"type": "array", "items": _NUMBER,
+                                     "minItems": 2, "maxItems": 2},
+            "description": "per robot, [t of its last state (its clock), when the base "
+                           "received it (base clock)], mission s: a round trip for the "
+                           "robot's clock-skew estimate; absent from older base stations"}},
     ),
     "robot_state": _payload_schema(
         "robot_state",
@@ -298,6 +307,9 @@ def _problem(value: Any, schema: Mapping[str, Any], where: str | tuple = "") -> 
                 if problem:
                     return problem
     if isinstance(value, dict):
+        if "maxProperties" in schema and len(value) > schema["maxProperties"]:
+            return (f"{_field(where)} allows at most {schema['maxProperties']} fields, "
+                    f"got {len(value)}")
         for name in schema.get("required", ()):
             if name not in value:
                 return f"missing field {_path((*_parts(where), name))!r}"
@@ -333,7 +345,8 @@ def _compile(schema: Mapping[str, Any]) -> Callable[[Any], bool]:
     properties = {name: _compile(entry) for name, entry in schema.get("properties", {}).items()}
     extra = (_compile(schema["additionalProperties"])
              if isinstance(schema.get("additionalProperties"), Mapping) else None)
-    check_object = bool(required or properties or extra)
+    most_fields = schema.get("maxProperties", math.inf)
+    check_object = bool(required or properties or extra or "maxProperties" in schema)
 
     def check(value: Any) -> bool:
         if constant_type is not None and not (
@@ -354,6 +367,8 @@ def _compile(schema: Mapping[str, Any]) -> Callable[[Any], bool]:
                     if not items(entry):
                         return False
         elif check_object and isinstance(value, dict):
+            if len(value) > most_fields:
+                return False
             for name in required:
                 if name not in value:
                     return False
@@ -567,13 +582,15 @@ def activation_from_payload(entry: Mapping[str, Any]) -> Activation:
 def plan_payload(
     t_s: float, seq: int, state: Sequence[int], next_state: Sequence[int],
     active: Sequence[Activation], *, encoded_active: list[dict[str, Any]] | None = None,
+    echo: Mapping[str, tuple[float, float]] | None = None,
 ) -> dict[str, Any]:
     """The plan broadcast: the joint automaton `state`, the chosen `next_state` (one entry per
     component automaton), and the active CBFs. `encoded_active`, if given, is `active`
-    already encoded (a heartbeat re-sends the same hundreds of activations)."""
+    already encoded (a heartbeat re-sends the same hundreds of activations). `echo`: per
+    robot, (t of its last state, base mission time it arrived) in s."""
     if encoded_active is None:
         encoded_active = [activation_to_payload(activation) for activation in active]
-    return {
+    payload = {
         "v": WIRE_VERSION,
         "t": float(t_s),
         "seq": int(seq),
@@ -581,6 +598,10 @@ def plan_payload(
         "next": [int(value) for value in next_state],
         "active": encoded_active,
     }
+    if echo:
+        payload["echo"] = {robot: [float(sent), float(received)]
+                           for robot, (sent, received) in echo.items()}
+    return payload
 
 
 @dataclass(frozen=True)
