@@ -12,6 +12,8 @@ robots:
     pose: mocap                  # mocap (poses from the motion-capture bridge) or odometry
     # calibration: {right_scale: 1.0, left_scale: 1.0, wheelbase_m: 0.235}
     #                            # written by `eventstl calibrate r1 --fleet-file FILE`
+    # wheel_accel_m_s2: 1.0      # the wheels' largest acceleration, as you measured it: the
+    #                            # controller keeps its commands within it (--wheel-accel)
   r2:
     port: /dev/create2
     pose: mocap

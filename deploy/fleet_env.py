@@ -3,8 +3,10 @@
     python fleet_env.py FLEET_FILE ROBOT_ID > /etc/eventstl/robot-ROBOT_ID.env
 
 install.sh runs it; eventstl-robot@ROBOT_ID.service reads the result (EVENTSTL_FLEET,
-EVENTSTL_CONNECT, EVENTSTL_PORT, EVENTSTL_POSE). A robot missing from the file, a bad pose
-source or a missing base endpoint is an error (exit 2), not a silent default.
+EVENTSTL_CONNECT, EVENTSTL_PORT, EVENTSTL_POSE, EVENTSTL_WHEEL_CALIBRATION and
+EVENTSTL_WHEEL_ACCEL_ARGS: `--wheel-accel M_S2` from the robot's `wheel_accel_m_s2`, empty
+without one). A robot missing from the file, a bad pose source, calibration or acceleration,
+or a missing base endpoint is an error (exit 2), not a silent default.
 """
 
 from __future__ import annotations
@@ -26,6 +28,12 @@ def robot_env(fleet: dict, robot_id: str, path: str) -> str:
     if pose not in POSE_SOURCES:
         raise ValueError(f"{path}: error: robot {robot_id}: pose must be one of "
                          f"{', '.join(POSE_SOURCES)}, got {pose!r}")
+    accel = robot.get("wheel_accel_m_s2")
+    if accel is not None and (isinstance(accel, bool) or not isinstance(accel, (int, float))
+                              or not accel > 0.0):
+        raise ValueError(f"{path}: error: robot {robot_id}: wheel_accel_m_s2 must be a "
+                         f"positive number (m/s^2), got {accel!r}")
+    accel_args = "" if accel is None else f"--wheel-accel {float(accel):g}"
     endpoint = (fleet.get("base") or {}).get("endpoint")
     if not endpoint:
         raise ValueError(f"{path}: error: no base.endpoint (the base station's address the "
@@ -44,6 +52,7 @@ def robot_env(fleet: dict, robot_id: str, path: str) -> str:
         f"EVENTSTL_PORT={robot.get('port', '/dev/create2')}",
         f"EVENTSTL_POSE={pose}",
         f"EVENTSTL_WHEEL_CALIBRATION={wheels}",
+        f"EVENTSTL_WHEEL_ACCEL_ARGS={accel_args}",
     ]) + "\n"
 
 

@@ -352,18 +352,22 @@ def test_fleet_file_entries_become_robot_settings(tmp_path):
                     if not line.startswith("#"))
     assert settings == {"EVENTSTL_FLEET": "default", "EVENTSTL_CONNECT": "tls/192.168.50.1:7447",
                         "EVENTSTL_PORT": "/dev/create2", "EVENTSTL_POSE": "mocap",
-                        "EVENTSTL_WHEEL_CALIBRATION": "1 1 0.235"}
+                        "EVENTSTL_WHEEL_CALIBRATION": "1 1 0.235",
+                        "EVENTSTL_WHEEL_ACCEL_ARGS": ""}
     (tmp_path / "calibrated.yaml").write_text(
         "base: {endpoint: tls/192.168.50.1:7447}\n"
         "robots:\n  r1:\n    calibration: {right_scale: 1.02, left_scale: 0.97, "
-        "wheelbase_m: 0.251}\n")
+        "wheelbase_m: 0.251}\n    wheel_accel_m_s2: 0.8\n")
     calibrated = subprocess.run([sys.executable, str(DEPLOY / "fleet_env.py"),
                                  str(tmp_path / "calibrated.yaml"), "r1"],
                                 capture_output=True, text=True)
     assert "EVENTSTL_WHEEL_CALIBRATION=1.02 0.97 0.251\n" in calibrated.stdout
-    (tmp_path / "fleet.yaml").write_text("robots:\n  r1: {pose: gps}\n")
-    for robot, complaint in (("r7", "no robot 'r7' (robots: r1)"),
-                             ("r1", "pose must be one of odometry, mocap, got 'gps'")):
+    assert "EVENTSTL_WHEEL_ACCEL_ARGS=--wheel-accel 0.8\n" in calibrated.stdout
+    (tmp_path / "fleet.yaml").write_text("robots:\n  r1: {pose: gps}\n  r2: {pose: mocap, "
+                                         "wheel_accel_m_s2: fast}\n")
+    for robot, complaint in (("r7", "no robot 'r7' (robots: r1, r2)"),
+                             ("r1", "pose must be one of odometry, mocap, got 'gps'"),
+                             ("r2", "wheel_accel_m_s2 must be a positive number")):
         refused = subprocess.run([sys.executable, str(DEPLOY / "fleet_env.py"),
                                   str(tmp_path / "fleet.yaml"), robot],
                                  capture_output=True, text=True)
