@@ -31,6 +31,7 @@ from eventstl.sim.profiles import (
     ClockProfile,
     MocapProfile,
     NetworkProfile,
+    TimingProfile,
     WheelProfile,
     WorldProfile,
     parse_profile_text,
@@ -138,6 +139,27 @@ def test_the_same_seed_gives_the_same_run_and_another_seed_another(tmp_path) -> 
     assert not np.array_equal(first, other)
     assert report["judged_on"] == "truth" and report["world"] == "realistic"
     assert 0.0 < report["estimation_error"]["position_median_m"] < 0.02
+
+
+def test_control_ticks_that_overrun_apply_their_commands_late(tmp_path) -> None:
+    """A fifth of the ticks overrun by 1 s (a loaded robot computer): each robot drives on
+    with its last command meanwhile, so r2 reaches psi2 later than in the ideal world; the
+    overruns are drawn from the seed."""
+    def reached_psi2_s(states: np.ndarray) -> float:
+        inside = np.hypot(states[:, 3] - 2.0, states[:, 4] - 1.0) < 0.5
+        return 0.1 * int(np.argmax(inside))
+
+    compiled = compile_mission(load_mission(EXAMPLES / "paper_physical.yaml"))
+    ideal = run_fast(compiled, tmp_path / "ideal", world=IDEAL, plot=False)
+    on_time_s = reached_psi2_s(read_run(ideal.mcap_path).trace().states)
+    loaded = dataclasses.replace(IDEAL, name="loaded", timing=TimingProfile(
+        overrun_probability=0.2, overrun_s=1.0))
+    _, late = run(tmp_path, loaded, "late")
+    _, again = run(tmp_path, loaded, "again")
+    assert reached_psi2_s(late) > on_time_s + 0.5
+    assert np.array_equal(late, again)
+    assert parse_profile_text("timing: {overrun_probability: 0.1, overrun_s: 0.25}\n"
+                              ).timing == TimingProfile(0.1, 0.25)
 
 
 def test_a_long_mocap_outage_holds_the_robot_with_feedback(tmp_path) -> None:

@@ -132,6 +132,11 @@ def run_fast(
     relaxed_safety_steps = 0  # robot-steps whose QP gave way on a safety (HOLD) row
     next_event = 0
     interrupted = False
+    # Control ticks that overrun (`timing`): a robot's loop is busy until the step busy_until
+    # (-1: not busy), when its late command takes effect; last: (mode, command) it drives with.
+    busy_until = [-1] * len(mission.robots)
+    late_u = [np.zeros(model.input_size) for model in sim.models]
+    last = [(STATUS_IDLE, np.zeros(model.input_size)) for model in sim.models]
 
     def log_time(t: float) -> int:
         return t0_ns + int(round(t * 1e9))
@@ -168,7 +173,14 @@ def run_fast(
                     zip(mission.robots, controllers, strict=True)):
                 pose = estimates[index]
                 hold = sim.hold_reason(index, t)
-                if hold is None:
+                if hold is None and busy_until[index] >= step:
+                    # Its loop is still in a tick that overran: the last command goes on until
+                    # the late one takes effect; the next tick starts after that.
+                    mode, feedback = last[index][0], ()
+                    if step == busy_until[index]:
+                        last[index], busy_until[index] = (mode, late_u[index]), -1
+                    u = last[index][1]
+                elif hold is None:
                     view, plan = sim.view(index, t, pose), sim.plan_at(index, t)
                     started, cpu_started = time.perf_counter(), time.thread_time()
                     result = controller.step(sim.robot_time(index, t), view, plan)
@@ -178,9 +190,15 @@ def run_fast(
                     relaxed_steps += result.status not in (STATUS_OK, STATUS_IDLE)
                     relaxed_safety_steps += (result.safety_slack
                                              > controller.settings.slack_tolerance)
+                    overrun = sim.overrun_periods(dt)
+                    if overrun:  # the command takes effect `overrun` periods late
+                        busy_until[index], late_u[index] = step + overrun, u
+                        u = last[index][1]
+                    last[index] = (mode, u)
                 else:
                     mode, feedback = Hold.NO_POSE.value, ()
                     u = np.zeros(sim.models[index].input_size)
+                    last[index], busy_until[index] = (mode, u), -1
                 for record in sim.hold_feedback(index, t, hold):
                     recorder.write(FEEDBACK_TOPIC, record, log_time(t))
                 commands.append(u)

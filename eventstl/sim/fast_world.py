@@ -34,6 +34,9 @@ PHYSICS_STEP_S = 0.01
 frame per step at 100 Hz mocap)."""
 
 NO_FIX_YET = "no motion-capture fix yet"
+OVERRUN_STREAM = 0x0CE5
+"""Overrun draws come from their own stream of the seed, so turning them on leaves every other
+draw of a seed as it was."""
 
 
 class FastWorld:
@@ -59,6 +62,7 @@ class FastWorld:
         self._plans = [Latest(Link(world.network, next(rngs)), ()) for _ in range(count)]
         self._commands = [CommandHistory() for _ in range(count)]
         self._holding: list[str | None] = [None] * count
+        self._overruns = np.random.default_rng([world.seed, OVERRUN_STREAM])
         self._fix_t = [-math.inf] * count
         for stream, pose in zip(self.mocap, self.truth, strict=True):
             stream.capture(0.0, pose)
@@ -106,6 +110,15 @@ class FastWorld:
     def robot_time(self, index: int, t: float) -> float:
         """Mission time on robot `index`'s own clock."""
         return t + float(self.offsets_s[index])
+
+    def overrun_periods(self, dt: float) -> int:
+        """Control periods (dt s) a robot's tick that starts now takes past its own (0: on
+        time): `timing.overrun_s` rounded up to whole periods, with `overrun_probability`."""
+        timing = self.world.timing
+        if not (timing.overrun_probability and timing.overrun_s) or \
+                self._overruns.random() >= timing.overrun_probability:
+            return 0
+        return max(1, math.ceil(timing.overrun_s / dt - 1e-9))
 
     def hold_reason(self, index: int, t: float) -> str | None:
         """Why robot `index` must hold still now (its fix is missing or stale), or None."""

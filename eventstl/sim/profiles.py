@@ -4,7 +4,8 @@ A profile says how the Create 2 wheels respond (motor lag, acceleration limit, s
 speed quantisation), how the Create 2 differs from its nominal model as users measure it (turns
 over-counted by odometry, ground speed below the command, sensor-frame spacing), how motion
 capture behaves (rate, latency, noise, dropout bursts), the network (latency, jitter, loss on
-plan, event and state messages), per-robot clock offsets, and the seed of every random draw.
+plan, event and state messages), per-robot clock offsets, control ticks that overrun (`sim
+--fast`), and the seed of every random draw.
 `ideal` is the exact world (every knob off); `realistic` and `harsh` are built in, and a YAML
 file may start from one of them (`base: realistic`) and override single knobs. The values of
 `realistic` and where each comes from are in docs/world-profiles.md.
@@ -86,6 +87,16 @@ class ClockProfile:
 
 
 @dataclass(frozen=True)
+class TimingProfile:
+    """A robot computer's control loop under load (`sim --fast` only: the full stack's loop
+    overruns for real, on the machine it runs on)."""
+
+    overrun_probability: float = _knob(0.0, 0.0, 0.9, "chance a control tick overruns")
+    overrun_s: float = _knob(0.0, 0.0, 5.0, "how late an overrunning tick's command takes "
+                                            "effect, s (whole control periods, at least one)")
+
+
+@dataclass(frozen=True)
 class WorldProfile:
     """Every knob of the simulated world; the default is the ideal world."""
 
@@ -96,6 +107,7 @@ class WorldProfile:
     mocap: MocapProfile = field(default_factory=MocapProfile)
     network: NetworkProfile = field(default_factory=NetworkProfile)
     clocks: ClockProfile = field(default_factory=ClockProfile)
+    timing: TimingProfile = field(default_factory=TimingProfile)
 
     def with_seed(self, seed: int) -> WorldProfile:
         return dataclasses.replace(self, seed=seed)
@@ -126,8 +138,9 @@ class WorldProfile:
     def is_ideal(self) -> bool:
         """Every knob off (the seed and the mocap rate aside): the simulators run exactly."""
         ideal = WorldProfile()
-        return (self.wheels, self.create, self.network, self.clocks) == (
-            ideal.wheels, ideal.create, ideal.network, ideal.clocks) and dataclasses.replace(
+        return (self.wheels, self.create, self.network, self.clocks, self.timing) == (
+            ideal.wheels, ideal.create, ideal.network, ideal.clocks, ideal.timing
+        ) and dataclasses.replace(
             self.mocap, rate_hz=ideal.mocap.rate_hz) == ideal.mocap
 
     def to_dict(self) -> dict[str, Any]:
@@ -136,7 +149,7 @@ class WorldProfile:
 
 SECTIONS: dict[str, type] = {
     "wheels": WheelProfile, "create": CreateProfile, "mocap": MocapProfile,
-    "network": NetworkProfile, "clocks": ClockProfile,
+    "network": NetworkProfile, "clocks": ClockProfile, "timing": TimingProfile,
 }
 
 IDEAL = WorldProfile()
