@@ -409,6 +409,9 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
                         help="largest wheel acceleration, m/s^2: each command stays within "
                         "what the wheels reach from the last one (measure your robots; "
                         "default: no limit)")
+    parser.add_argument("--forward-only", action="store_true",
+                        help="never back up to a goal behind (turn round instead): the Create "
+                        "2's cliff sensors and bumper are at the front")
     parser.add_argument("--sim-world", metavar="PROFILE", default=None,
                         help="simulation only (`eventstl sim` passes it): plans and states "
                         "cross the profile's network, the clock is off by its offset")
@@ -531,6 +534,7 @@ def run_robot(args: argparse.Namespace) -> int:
                                    rate_hz=args.rate, pose_source=args.pose, deadman=deadman,
                                    journal=journal, skew_limit_s=args.skew_limit,
                                    pose_error=pose_error, wheel_accel_m_s2=args.wheel_accel,
+                                   reverse=not args.forward_only,
                                    network=None if stage is None else stage.delayed)
                 termination.on_request(agent.stop)
                 sys.stderr.write(

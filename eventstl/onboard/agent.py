@@ -86,6 +86,7 @@ from eventstl.onboard.limits import (
     POSE_SOURCES,
 )
 from eventstl.onboard.margins import PoseErrorBounds, template_settings
+from eventstl.onboard.nominal import NominalSettings
 from eventstl.onboard.prediction import CommandHistory
 from eventstl.onboard.safety import (
     WAITING_MODE,
@@ -190,6 +191,7 @@ class RobotAgent:
         on_feedback: Callable[[dict[str, Any]], None] | None = None,
         pose_error: PoseErrorBounds | None = None,
         wheel_accel_m_s2: float | None = None,
+        reverse: bool = True,
         network: Callable[[Callable[..., None]], Callable[..., None]] | None = None,
     ) -> None:
         if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
@@ -224,6 +226,7 @@ class RobotAgent:
         self.controller = RobotController(mission, abstraction, robot_id,
                                           settings=ControllerSettings(templates=template_settings(
                                               pose_error or PoseErrorBounds()),
+                                              nominal=NominalSettings(reverse=reverse),
                                               wheel_accel_m_s2=wheel_accel_m_s2))
         self._plan_bounds = PlanBounds.of(abstraction.propositions)
         self._own_props = {
