@@ -483,7 +483,8 @@ def test_separation_rows_left_out_change_no_command(model):
         for with_pruning, with_every_row in zip(pruned, full, strict=True):
             a = with_pruning.step(0.1 * trial, x, plan)
             b = with_every_row.step(0.1 * trial, x, plan)
-            assert a.u == pytest.approx(b.u, rel=1e-4, abs=1e-4)  # PIQP accuracy, < 1 mm/s
+            scale = with_pruning.model.input_scale  # in wheel-speed units (m/s) for a Create 2
+            assert a.u / scale == pytest.approx(b.u / scale, rel=1e-4, abs=1e-4)  # PIQP, 0.1 mm/s
             assert a.status == b.status
             rows_pruned += a.rows
             rows_full += b.rows
