@@ -498,7 +498,9 @@ def test_controllers_sharing_the_team_points_command_what_each_alone_would(model
     mission = crossing_mission(8, model)
     abstraction = abstract(mission)
     plan = every_activation(abstraction, state_of(mission))
-    settings = ControllerSettings(deadlock=None)  # nothing carried from tick to tick
+    # Nothing carried from tick to tick: no deadlock monitor, no hysteresis on backing up.
+    settings = ControllerSettings(deadlock=None,
+                                  nominal=NominalSettings(reverse_hysteresis_rad=0.0))
     team = team_points(mission, abstraction)
     shared = [RobotController(mission, abstraction, name, settings=settings, team=team)
               for name in mission.robot_names]
