@@ -18,10 +18,13 @@ PHYSICAL = str(EXAMPLES / "paper_physical.yaml")
 
 def test_a_sweep_summary_agrees_with_verify_on_its_runs(tmp_path, capsys) -> None:
     out = tmp_path / "sweep"
-    # In the realistic world an alarm at 0 s leaves r1 too little time for psi1 and psi3 (and
-    # it is told so); at 20 s both are met: both kinds of run.
+    # Creates that make 0.8 of their commanded speed (0.37 m/s on the ground): an alarm at 0 s
+    # leaves r1 too little time for psi1 and psi3's round trip (and it is told so); at 20 s
+    # both are met: both kinds of run.
+    slow = tmp_path / "slow.yaml"
+    slow.write_text("base: realistic\ncreate: {speed_scale: 0.8}\n")
     code = main(["sweep", PHYSICAL, "--seeds", "2", "--event", "alarm@0:20:20", "--world",
-                 "realistic", "--jobs", "2", "--out", str(out), "--json"])
+                 str(slow), "--jobs", "2", "--out", str(out), "--json"])
     printed = json.loads(capsys.readouterr().out)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"] == 4 and printed["runs"] == 4
