@@ -3,10 +3,10 @@
     python fleet_env.py FLEET_FILE ROBOT_ID > /etc/eventstl/robot-ROBOT_ID.env
 
 install.sh runs it; eventstl-robot@ROBOT_ID.service reads the result (EVENTSTL_FLEET,
-EVENTSTL_CONNECT, EVENTSTL_PORT, EVENTSTL_POSE, EVENTSTL_WHEEL_CALIBRATION and
+EVENTSTL_CONNECT, EVENTSTL_PORT, EVENTSTL_POSE, EVENTSTL_WHEEL_CALIBRATION, EVENTSTL_BRC and
 EVENTSTL_WHEEL_ACCEL_ARGS: `--wheel-accel M_S2` from the robot's `wheel_accel_m_s2`, empty
-without one). A robot missing from the file, a bad pose source, calibration or acceleration,
-or a missing base endpoint is an error (exit 2), not a silent default.
+without one). A robot missing from the file, a bad pose source, BRC line, calibration or
+acceleration, or a missing base endpoint is an error (exit 2), not a silent default.
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ import sys
 import yaml
 
 POSE_SOURCES = ("odometry", "mocap")
+BRC_LINES = ("none", "rts", "dtr")
+"""`eventstl robot --brc`: which modem line of the cable drives the Create's BRC pin."""
 
 
 def robot_env(fleet: dict, robot_id: str, path: str) -> str:
@@ -28,6 +30,10 @@ def robot_env(fleet: dict, robot_id: str, path: str) -> str:
     if pose not in POSE_SOURCES:
         raise ValueError(f"{path}: error: robot {robot_id}: pose must be one of "
                          f"{', '.join(POSE_SOURCES)}, got {pose!r}")
+    brc = robot.get("brc", "none")
+    if brc not in BRC_LINES:
+        raise ValueError(f"{path}: error: robot {robot_id}: brc must be one of "
+                         f"{', '.join(BRC_LINES)}, got {brc!r}")
     accel = robot.get("wheel_accel_m_s2")
     if accel is not None and (isinstance(accel, bool) or not isinstance(accel, (int, float))
                               or not accel > 0.0):
@@ -52,6 +58,7 @@ def robot_env(fleet: dict, robot_id: str, path: str) -> str:
         f"EVENTSTL_PORT={robot.get('port', '/dev/create2')}",
         f"EVENTSTL_POSE={pose}",
         f"EVENTSTL_WHEEL_CALIBRATION={wheels}",
+        f"EVENTSTL_BRC={brc}",
         f"EVENTSTL_WHEEL_ACCEL_ARGS={accel_args}",
     ]) + "\n"
 

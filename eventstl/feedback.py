@@ -31,6 +31,8 @@ class FeedbackKind(str, Enum):
     QP_INFEASIBLE = "qp_infeasible"
     CONTROLLER_STOPPED = "controller_stopped"
     # a robot's agent: its holds beginning and ending, and what it was told
+    ROBOT_ASLEEP = "robot_asleep"
+    ROBOT_AWAKE = "robot_awake"
     ROBOT_NOT_ANSWERING = "robot_not_answering"
     ROBOT_ANSWERING = "robot_answering"
     ROBOT_TRIPPED = "robot_tripped"
@@ -90,16 +92,6 @@ class FeedbackRecord:
     message: str
     robots: tuple[str, ...] = ()
     events: tuple[str, ...] = ()
-
-    def to_dict(self) -> dict[str, object]:
-        """The record as JSON data (the wire payload without its version; `events` only when
-        some are named)."""
-        record: dict[str, object] = {"t": float(self.t), "kind": self.kind.value,
-                                     "items": list(self.items), "robots": list(self.robots),
-                                     "message": self.message}
-        if self.events:
-            record["events"] = list(self.events)
-        return record
 
 
 class Severity(str, Enum):

@@ -15,10 +15,16 @@ Safety: the wheels are stopped (and feedback says why, once when it starts and o
 ends) while any reason of `safety.Hold` holds; the published `mode` is the first of them in
 this order (the rules themselves are in `safety.RobotSafety`, tested without Zenoh or ptys):
 
+- `asleep`: the Create 2 went silent after the OI's five minutes in Passive mode (a Safe-mode
+  trip by a wheel drop that lasted that long, with no BRC wired): it ignores the port until
+  its Clean button is pressed or BRC is pulsed; reconnect attempts every REPAIR_PERIOD_S.
 - `not_answering`: no sensor frame from the Create 2 (or the port failed); reconnect attempts
   every REPAIR_PERIOD_S.
-- `tripped`: the robot left the commanded OI mode (a Safe-mode trip to Passive); once its
-  sensors show no cliff and no wheel drop, re-entering the mode is tried every REPAIR_PERIOD_S.
+- `tripped`: the robot left the commanded OI mode (a Safe-mode trip to Passive); re-entering
+  the mode is tried every REPAIR_PERIOD_S unless a wheel drop is sensed (which the OI refuses
+  Safe mode for), also while a cliff is sensed: the OI trips on a cliff only while driving
+  toward it, the `hazard` hold keeps the wheels stopped, and Safe mode never sleeps, where
+  Passive sleeps after five minutes.
 - `hazard`: a bump, cliff or wheel drop is sensed; it lasts until the sensor clears.
 - `estop`: an operator's `estop` with stop=true latched it (the callback also stops the wheels
   at once, without waiting for the tick); a `resume` (stop=false) releases it. The base
@@ -63,6 +69,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+import msgspec
 import numpy as np
 import zenoh
 
@@ -70,6 +77,7 @@ from eventstl.drivers.create2 import (
     Create2Driver,
     Create2Error,
     Create2State,
+    RobotAsleep,
     RobotNotAnswering,
     RobotTripped,
 )
@@ -102,7 +110,15 @@ from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
     DropCounter,
+    EstopPayload,
+    EstopStatePayload,
+    FeedbackPayload,
+    MissionPayload,
+    MocapPayload,
     PlanBounds,
+    PlanPayload,
+    RobotStatePayload,
+    SetPosePayload,
     encode,
     feedback_from_record,
     feedback_payload,
@@ -131,7 +147,7 @@ OTHER_SESSIONS_KEPT = 8
 """Other live sessions claiming this robot id that are tracked: more are still a duplicate."""
 
 
-def robot_mission(payload: dict[str, Any], robot_id: str) -> Mission:
+def robot_mission(payload: MissionPayload, robot_id: str) -> Mission:
     """The mission of a mission payload, checked to be one this robot can run.
 
     Raises MissionError if the source does not parse, `robot_id` is not one of its robots,
@@ -188,7 +204,7 @@ class RobotAgent:
         deadman: Deadman | None = None,
         journal: RunJournal | None = None,
         skew_limit_s: float = DEFAULT_SKEW_LIMIT_S,
-        on_feedback: Callable[[dict[str, Any]], None] | None = None,
+        on_feedback: Callable[[FeedbackPayload], None] | None = None,
         pose_error: PoseErrorBounds | None = None,
         wheel_accel_m_s2: float | None = None,
         reverse: bool = True,
@@ -253,7 +269,7 @@ class RobotAgent:
         self._bases_gone = False  # every base token went away since the mission was fetched
         self._run_ended = False  # the base said it ended its run (FeedbackKind.RUN_ENDED)
         self._mission_check_due = False  # a base came back: which run does it serve?
-        self._base_run: dict[str, Any] | MissionError | None = None  # its answer
+        self._base_run: MissionPayload | MissionError | None = None  # its answer
         self._estop = EstopLatch()
         self._other_sessions: set[str] = set()  # other agents' Zenoh sessions running as robot_id
         # Sessions whose token went away: a session id is never reused, so a late reply to the
@@ -268,6 +284,7 @@ class RobotAgent:
         self._x = self._others.copy()
         self._pose = tuple(mission.robot(robot_id).start)
         self._battery: float | None = None
+        self._sensed: tuple[str, ...] = ()  # hazards of the last state the robot sent
         self._next_repair_s = -math.inf
         self._next_deadman_start_s = -math.inf
         self._deadman_lost = False  # its process died and is not restarted yet
@@ -343,7 +360,7 @@ class RobotAgent:
 
     # ---- Zenoh callbacks (Zenoh threads) --------------------------------------------------------
 
-    def _on_plan(self, key: str, payload: dict[str, Any]) -> None:
+    def _on_plan(self, key: str, payload: PlanPayload) -> None:
         if self.drops.refuse(key, self._plan_bounds.problem(payload)):
             return
         activations = plan_activations(payload)
@@ -356,29 +373,29 @@ class RobotAgent:
             return
         received_t = self.mission_time()
         with self._lock:
-            changed = payload["seq"] != self._plan_seq
-            self._plan_seq = payload["seq"]
+            changed = payload.seq != self._plan_seq
+            self._plan_seq = payload.seq
             self._activations = activations
             self._plan_received_s = time.monotonic()
-            echo = payload.get("echo", {}).get(self.robot_id)
-            self._skew.add(received_t, payload["t"], None if echo is None else tuple(echo))
+            echo = payload.echo.get(self.robot_id)
+            self._skew.add(received_t, payload.t, None if echo is None else tuple(echo))
         if changed:
             self._ticker.wake()
 
-    def _on_robot_state(self, key: str, payload: dict[str, Any]) -> None:
+    def _on_robot_state(self, key: str, payload: RobotStatePayload) -> None:
         where = self._slices[self.keys.chunk_after(key, "robot")]  # subscribed per robot
         with self._lock:
-            self._others[where] = (payload["x"], payload["y"], payload["theta"])
+            self._others[where] = (payload.x, payload.y, payload.theta)
 
-    def _on_estop(self, _key: str, payload: dict[str, Any]) -> None:
-        stop = payload["stop"]
+    def _on_estop(self, _key: str, payload: EstopPayload) -> None:
+        stop = payload.stop
         with self._lock:
             self._estop.command(stop, time.monotonic())
         self._stop_at_once(stop)
 
-    def _on_estop_state(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_estop_state(self, _key: str, payload: EstopStatePayload) -> None:
         with self._lock:
-            stop = self._estop.broadcast(payload["stop"], time.monotonic())
+            stop = self._estop.broadcast(payload.stop, time.monotonic())
         if stop:
             self._stop_at_once(True)
 
@@ -394,8 +411,8 @@ class RobotAgent:
                 self._driver_lock.release()
         self._ticker.wake()
 
-    def _on_fleet_feedback(self, _key: str, payload: dict[str, Any]) -> None:
-        if payload["kind"] == FeedbackKind.RUN_ENDED:
+    def _on_fleet_feedback(self, _key: str, payload: FeedbackPayload) -> None:
+        if payload.kind == FeedbackKind.RUN_ENDED:
             with self._lock:
                 self._run_ended = True
 
@@ -426,15 +443,15 @@ class RobotAgent:
                 self._other_sessions.add(session_id)
         self._ticker.wake()
 
-    def _on_mocap(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_mocap(self, _key: str, payload: MocapPayload) -> None:
         with self._lock:
-            self._mocap = (payload["x"], payload["y"], payload["theta"])
+            self._mocap = (payload.x, payload.y, payload.theta)
             self._mocap_received_s = time.monotonic()
-            self._mocap_t = payload["t"]
+            self._mocap_t = payload.t
 
-    def _on_told_pose(self, _key: str, payload: dict[str, Any]) -> None:
+    def _on_told_pose(self, _key: str, payload: SetPosePayload) -> None:
         with self._lock:
-            self._told_pose = (payload["x"], payload["y"], payload["theta"])
+            self._told_pose = (payload.x, payload.y, payload.theta)
         self._ticker.wake()
 
     # ---- the loop (one thread) -------------------------------------------------------------
@@ -461,12 +478,16 @@ class RobotAgent:
             pose_lost, self._pose_lost = self._pose_lost, None
             if state is not None:
                 self._battery = state.battery_fraction if state.capacity_mah else None
+                self._sensed = tuple(hazards(state))
+            elif Hold.TRIPPED in self.safety.holds:  # silent: not seen back in its mode yet
+                faults.setdefault(Hold.TRIPPED, self.safety.holds[Hold.TRIPPED])
             with self._lock:
                 inputs = SafetyInputs(
                     now_s=now_s, t=t,
+                    asleep=faults.get(Hold.ASLEEP),
                     not_answering=faults.get(Hold.NOT_ANSWERING),
                     tripped=faults.get(Hold.TRIPPED),
-                    hazards=tuple(hazards(state)) if state is not None else (),
+                    hazards=self._sensed,  # a silent robot's last ones: not cleared yet
                     estopped=self._estop.latched, base_present=bool(self._bases),
                     run_ended=self._run_ended,
                     base_problem=self._base_problem(checking_run),
@@ -520,9 +541,9 @@ class RobotAgent:
             self._put_state(encode("robot_state", robot_state_payload(
                 t, *self._pose, self.mode, self._battery, feedback, self._session_id)))
         for record in feedback:
-            self._feedback_publisher.put(encode("feedback", {**record,
-                                                             "session": self._session_id}))
-            log.info("feedback t=%.2f s [%s] %s", record["t"], record["kind"], record["message"])
+            self._feedback_publisher.put(encode("feedback", msgspec.structs.replace(
+                record, session=self._session_id)))
+            log.info("feedback t=%.2f s [%s] %s", record.t, record.kind, record.message)
             if self._on_feedback is not None:
                 self._on_feedback(record)
         self._drain_stray(now_s)
@@ -620,7 +641,7 @@ class RobotAgent:
 
     def _ask_base_run(self) -> None:
         """One mission query (worker thread); an answer is left for the loop."""
-        answer: dict[str, Any] | MissionError | None
+        answer: MissionPayload | MissionError | None
         try:
             answer = query_mission(self._session, self.keys)
         except MissionError as error:
@@ -632,18 +653,18 @@ class RobotAgent:
                 self._base_run = answer
         self._ticker.wake()
 
-    def _join_run(self, answer: dict[str, Any] | MissionError) -> None:
+    def _join_run(self, answer: MissionPayload | MissionError) -> None:
         """Take the t0 of the base station's run if it runs this agent's mission; otherwise
         note why the robot must stay stopped."""
         if isinstance(answer, MissionError):
             self._foreign_run = answer.message
             return
-        if answer["source"] != self.mission.source_text:
+        if answer.source != self.mission.source_text:
             self._foreign_run = (f"the base station now runs another mission "
-                                 f"({answer['name']!r}); restart this agent to join it")
+                                 f"({answer.name!r}); restart this agent to join it")
             return
         self._foreign_run = None
-        t0_ns = int(answer["t0"])
+        t0_ns = int(answer.t0)
         if t0_ns != self.t0_ns:
             with self._lock:
                 self._skew = ClockSkew()  # lags against the old t0 say nothing
@@ -664,10 +685,10 @@ class RobotAgent:
         except RobotTripped as trip:
             state, fault = trip.state, {Hold.TRIPPED: self._trip_message(trip)}
             repair = self.driver.recover
-            if hazards(state):
+            if state.any_wheel_drop:  # the OI refuses Safe mode while a wheel hangs
                 return state, fault
         except RobotNotAnswering as error:
-            state, fault = None, {Hold.NOT_ANSWERING: f"{self.robot_id}: {error}"}
+            state, fault = None, self._silent_fault(error)
             repair = self.driver.reconnect
         if not any(hold in self.safety.holds for hold in fault):
             self._next_repair_s = now_s + REPAIR_PERIOD_S
@@ -682,14 +703,25 @@ class RobotAgent:
         except RobotTripped as trip:
             return trip.state, {Hold.TRIPPED: self._trip_message(trip)}
         except RobotNotAnswering as error:
-            return None, {Hold.NOT_ANSWERING: f"{self.robot_id}: {error}"}
+            return None, self._silent_fault(error)
+
+    def _silent_fault(self, error: RobotNotAnswering) -> dict[Hold, str]:
+        """The hold for a silent robot, with the message it began with (so its feedback is
+        sent once, not at every tick's new count of silent seconds)."""
+        hold = Hold.ASLEEP if isinstance(error, RobotAsleep) else Hold.NOT_ANSWERING
+        return {hold: self.safety.holds.get(hold, f"{self.robot_id}: {error}")}
 
     def _trip_message(self, trip: RobotTripped) -> str:
+        if trip.state.any_wheel_drop:
+            return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
+                    "re-entering its mode once it stands on its wheels (a Create 2 refuses "
+                    "Safe mode while a wheel hangs, and in Passive mode it falls asleep after "
+                    "five minutes unless its BRC pin is pulsed)")
         return (f"{self.robot_id} dropped to {trip.state.oi_mode.name} ({trip.reason}); "
-                "re-entering its mode once the cause clears")
+                "re-entering its mode (the wheels stay stopped while a hazard is sensed)")
 
-    def _feedback(self, t: float, kind: FeedbackKind, message: str) -> dict[str, Any]:
-        return {**feedback_payload(t, kind, self._items, message), "robots": [self.robot_id]}
+    def _feedback(self, t: float, kind: FeedbackKind, message: str) -> FeedbackPayload:
+        return feedback_payload(t, kind, self._items, message, robots=[self.robot_id])
 
     # ---- shutdown ----------------------------------------------------------------------------
 
