@@ -135,9 +135,10 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
               clock_offset_s: float = 0.0,
               deadman_timeout_s: float = LOADED_DEADMAN_TIMEOUT_S,
               sleep_after_s: float = PASSIVE_SLEEP_S,
-              network: Callable | None = None) -> Stack:
+              network: Callable | None = None, reverse: bool = True) -> Stack:
         """`clock_offset_s` shifts the agent's t0: its mission clock runs that much behind the
-        base station's, as a robot computer's clock that is off does."""
+        base station's, as a robot computer's clock that is off does; `reverse=False`: the
+        agent never backs up (`eventstl robot --forward-only`)."""
         client = zenoh_client()
         feedback = Feedback(client)
         base_session = zenoh_client()
@@ -160,7 +161,8 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
         deadman = Deadman.start(fake.port_path, timeout_s=deadman_timeout_s)
         t0_ns = payload.t0 + round(clock_offset_s * 1e9)
         agent = RobotAgent(robot_session, mission, t0_ns, "r1", driver, keys=KEYS,
-                           pose_source=pose_source, deadman=deadman, network=network)
+                           pose_source=pose_source, deadman=deadman, network=network,
+                           reverse=reverse)
         agent_thread = threading.Thread(target=agent.run, daemon=True)
         agent_thread.start()
         cleanups.append(agent.close)
@@ -418,7 +420,9 @@ def test_an_idle_or_estopped_agent_keeps_its_create_awake_past_the_passive_sleep
 def test_a_robot_tripped_at_a_cliff_re_enters_safe_and_stays_awake_while_it_stands_there(
         start_stack, wait_until):
     sleep_s = 2.5  # the OI's five minutes, shortened (beyond the agent's 1 s repair period)
-    stack = start_stack(sleep_after_s=sleep_s)
+    # A cliff trips Safe mode only under a robot driving forwards (the OI), so r1 may not back
+    # up to the goal behind it here.
+    stack = start_stack(sleep_after_s=sleep_s, reverse=False)
     _driving(stack, wait_until)
     stack.fake.set_cliff(front_left=True)
     stack.feedback.first("robot_tripped")
