@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -136,9 +135,10 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
               clock_offset_s: float = 0.0,
               deadman_timeout_s: float = LOADED_DEADMAN_TIMEOUT_S,
               sleep_after_s: float = PASSIVE_SLEEP_S,
-              network: Callable | None = None) -> Stack:
+              network: Callable | None = None, reverse: bool = True) -> Stack:
         """`clock_offset_s` shifts the agent's t0: its mission clock runs that much behind the
-        base station's, as a robot computer's clock that is off does."""
+        base station's, as a robot computer's clock that is off does; `reverse=False`: the
+        agent never backs up (`eventstl robot --forward-only`)."""
         client = zenoh_client()
         feedback = Feedback(client)
         base_session = zenoh_client()
@@ -161,7 +161,8 @@ def start_stack(zenoh_client, compiled) -> Iterator[Callable[..., Stack]]:
         deadman = Deadman.start(fake.port_path, timeout_s=deadman_timeout_s)
         t0_ns = payload.t0 + round(clock_offset_s * 1e9)
         agent = RobotAgent(robot_session, mission, t0_ns, "r1", driver, keys=KEYS,
-                           pose_source=pose_source, deadman=deadman, network=network)
+                           pose_source=pose_source, deadman=deadman, network=network,
+                           reverse=reverse)
         agent_thread = threading.Thread(target=agent.run, daemon=True)
         agent_thread.start()
         cleanups.append(agent.close)
@@ -419,7 +420,9 @@ def test_an_idle_or_estopped_agent_keeps_its_create_awake_past_the_passive_sleep
 def test_a_robot_tripped_at_a_cliff_re_enters_safe_and_stays_awake_while_it_stands_there(
         start_stack, wait_until):
     sleep_s = 2.5  # the OI's five minutes, shortened (beyond the agent's 1 s repair period)
-    stack = start_stack(sleep_after_s=sleep_s)
+    # A cliff trips Safe mode only under a robot driving forwards (the OI), so r1 may not back
+    # up to the goal behind it here.
+    stack = start_stack(sleep_after_s=sleep_s, reverse=False)
     _driving(stack, wait_until)
     stack.fake.set_cliff(front_left=True)
     stack.feedback.first("robot_tripped")
@@ -745,8 +748,9 @@ def test_a_tick_that_overruns_is_stopped_by_the_deadman_and_then_waits_for_a_fre
 def test_a_simulated_network_delays_the_plans_the_agent_hears_and_the_states_it_sends(
         start_stack, zenoh_client, wait_until):
     """`eventstl sim --world` puts the profile's network in each agent (DelayStage), judged by
-    effect: its states arrive a latency old, and plans a latency late read as a clock that is
-    ahead, which holds the wheels (as a real robot on such a network would)."""
+    effect: its states arrive a latency old, and plans a latency late. Plans alone would read
+    that as a clock 0.3 s ahead and hold the wheels; the plans echo the robot's states, so the
+    agent measures its clock over the round trip, finds it right, and drives."""
     latency_s = 0.3
     stage = DelayStage(NetworkProfile(latency_s=latency_s), np.random.default_rng(0))
     try:
@@ -759,16 +763,14 @@ def test_a_simulated_network_delays_the_plans_the_agent_hears_and_the_states_it_
         watcher = zenoh_client()
         declare_json_subscriber(watcher, KEYS.robot_state("r1"), "robot_state", on_state,
                                 DropCounter())
-        held = stack.feedback.first("clock_skew_hold", timeout_s=20.0)
-        ahead_ms = re.search(r"(\d+) ms ahead", held.message)
-        assert ahead_ms and int(ahead_ms.group(1)) >= 1000 * latency_s - 5, held.message
         assert wait_until(lambda: len(lags) > 5)
         assert min(lags) >= latency_s - 0.01, "every state arrives a latency after it was sent"
-        stack.put(KEYS.event("alarm"), "event", event_payload(True))
-        assert wait_until(lambda: len(stack.agent.activations) > 1)  # the alarm's plan came
-        deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline:
-            assert stack.stopped()
-            time.sleep(0.01)
+        _driving(stack, wait_until)
+        # Once the agent has its estimate (a window of plans), it keeps driving.
+        assert wait_until(lambda: stack.agent._skew.skew_s is not None, timeout_s=20.0)
+        assert abs(stack.agent._skew.skew_s) < 0.05, "0.3 s each way is no skew"
+        time.sleep(0.5)  # a hold would follow the estimate within a control tick
+        assert stack.agent.mode in CONTROLLING and stack.moving()
+        assert not stack.feedback.of("clock_skew_hold")
     finally:
         stage.close()

@@ -483,7 +483,8 @@ def test_separation_rows_left_out_change_no_command(model):
         for with_pruning, with_every_row in zip(pruned, full, strict=True):
             a = with_pruning.step(0.1 * trial, x, plan)
             b = with_every_row.step(0.1 * trial, x, plan)
-            assert a.u == pytest.approx(b.u, rel=1e-4, abs=1e-4)  # PIQP accuracy, < 1 mm/s
+            scale = with_pruning.model.input_scale  # in wheel-speed units (m/s) for a Create 2
+            assert a.u / scale == pytest.approx(b.u / scale, rel=1e-4, abs=1e-4)  # PIQP, 0.1 mm/s
             assert a.status == b.status
             rows_pruned += a.rows
             rows_full += b.rows
@@ -497,7 +498,9 @@ def test_controllers_sharing_the_team_points_command_what_each_alone_would(model
     mission = crossing_mission(8, model)
     abstraction = abstract(mission)
     plan = every_activation(abstraction, state_of(mission))
-    settings = ControllerSettings(deadlock=None)  # nothing carried from tick to tick
+    # Nothing carried from tick to tick: no deadlock monitor, no hysteresis on backing up.
+    settings = ControllerSettings(deadlock=None,
+                                  nominal=NominalSettings(reverse_hysteresis_rad=0.0))
     team = team_points(mission, abstraction)
     shared = [RobotController(mission, abstraction, name, settings=settings, team=team)
               for name in mission.robot_names]
@@ -632,22 +635,43 @@ def _wheel_speeds(mission, settings, duration_s=4.0):
 def test_with_an_acceleration_limit_no_wheel_speed_changes_faster_than_it(accel):
     mission = parse_mission_text(mission_text("  r1: {model: create2, start: [0, 0, 0]}",
                                               GOAL_BEHIND))
-    _, wheels = _wheel_speeds(mission, ControllerSettings(wheel_accel_m_s2=accel))
-    largest_change_m_s = float(np.abs(np.diff(wheels, axis=0)).max())
+    run, wheels = _wheel_speeds(mission, ControllerSettings(wheel_accel_m_s2=accel))
+    # Until the goal is met: an idle robot (no CBF left) is told to stop at once, and its
+    # wheels brake as fast as they can.
+    chosen = 1 + next((k for k, status in enumerate(run["statuses"]) if status == STATUS_IDLE),
+                      len(run["statuses"]))
+    largest_change_m_s = float(np.abs(np.diff(wheels[:chosen], axis=0)).max())
     if accel is None:
         assert largest_change_m_s > 0.49, "unlimited, the wheels are asked to jump"
     else:
         assert largest_change_m_s <= accel * 0.1 + 1e-6
 
 
-def test_a_robot_behind_schedule_turns_towards_its_goal_instead_of_reversing_at_it():
+def test_a_robot_behind_schedule_that_may_not_back_up_turns_towards_its_goal():
     """No command meets the goal row; the least-violating one was full reverse. The nominal
-    go-to-goal law within the safety rows turns on the spot and then drives forward."""
+    go-to-goal law of a robot told not to back up (`reverse=False`), within the safety rows,
+    turns on the spot and then drives forward."""
     mission = parse_mission_text(mission_text("  r1: {model: create2, start: [0, 0, 0]}",
                                               GOAL_BEHIND))
-    run, _ = _wheel_speeds(mission, ControllerSettings(wheel_accel_m_s2=1.0), duration_s=8.0)
+    settings = ControllerSettings(wheel_accel_m_s2=1.0, nominal=NominalSettings(reverse=False))
+    run, _ = _wheel_speeds(mission, settings, duration_s=8.0)
     assert STATUS_RELAXED in run["statuses"]
     commands = np.array(run["commands"])
     assert commands[:, 0].min() >= -1e-6, "never backwards"
     assert abs(run["trajectory"][20][2]) > 2.5, "turned around within 2 s"
     assert run["trajectory"][-1][0] < -1.2, "and drove towards the goal"
+
+
+def test_a_create2_backs_up_to_a_goal_behind_it_instead_of_turning_around():
+    """The same goal 2 m behind: by default the robot drives backwards at it, keeping its
+    heading, and gets there sooner than turning around would let it."""
+    mission = parse_mission_text(mission_text("  r1: {model: create2, start: [0, 0, 0]}",
+                                              GOAL_BEHIND))
+    run, _ = _wheel_speeds(mission, ControllerSettings(wheel_accel_m_s2=1.0), duration_s=8.0)
+    commands = np.array(run["commands"])
+    assert commands[:, 0].min() < -0.45, "backwards at nearly full speed"
+    headings = np.array([state[2] for state in run["trajectory"]])
+    assert np.abs(headings).max() < 0.2, "never turned around"
+    reached = next(k for k, state in enumerate(run["trajectory"])
+                   if math.hypot(state[0] + 2.0, state[1]) < 0.3)
+    assert reached * 0.1 < 5.5, "within 5.5 s: 1.7 m at 0.5 m/s and the 1 m/s^2 start"

@@ -34,8 +34,12 @@ from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
 from eventstl.wire.messages import (
     DROP_KEYS_KEPT,
+    MAX_ECHOED_ROBOTS,
     OTHER_KEYS,
+    BadPayload,
     DropCounter,
+    decode,
+    encode,
     estop_payload,
     estop_state_payload,
     event_payload,
@@ -139,6 +143,22 @@ def test_the_core_keeps_each_robots_latest_pose_and_refuses_strangers(compiled):
     assert core.robot_state("r2", 2.0, 3.0, 0.5)
     assert not core.robot_state("r9", 7.0, 7.0, 7.0)
     assert core.poses.tolist() == [0.0, 0.0, 0.0, 2.0, 3.0, 0.5]
+
+
+def test_the_cores_plans_echo_each_robots_last_state_for_its_clock_skew(compiled):
+    """The echo (the state's t, when it arrived) is what turns an agent's plan lag into a
+    round trip; a state without a receipt time (a log replay) is not echoed."""
+    core = BaseStationCore(compiled, t0_ns=0)
+    assert b'"echo"' not in encode("plan", core.tick(0.0).plan)
+    core.robot_state("r1", 0.0, 0.0, 0.0, t_s=1.0, received_s=1.2)
+    core.robot_state("r2", 1.0, 0.0, 0.0, t_s=1.1)
+    plan = core.tick(1.3).plan
+    assert plan.echo == {"r1": (1.0, 1.2)}
+    assert decode("plan", encode("plan", plan)) == plan
+    too_many = msgspec.structs.replace(plan, echo={f"r{k}": (0.0, 0.0)
+                                                   for k in range(MAX_ECHOED_ROBOTS + 1)})
+    with pytest.raises(BadPayload, match="echo"):
+        decode("plan", msgspec.json.encode(too_many))
 
 
 def _active_items(plan: dict, robot: str) -> set[str]:

@@ -424,6 +424,9 @@ def _add_robot(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--wheel-lag", metavar="S", type=float, default=0.0,
                         help="the wheels' first-order motor time constant, s: a motion-capture "
                         "fix is predicted forward with the lagged wheel speeds (default 0)")
+    parser.add_argument("--forward-only", action="store_true",
+                        help="never back up to a goal behind (turn round instead): the Create "
+                        "2's cliff sensors and bumper are at the front")
     parser.add_argument("--sim-world", metavar="PROFILE", default=None,
                         help="simulation only (`eventstl sim` passes it): plans and states "
                         "cross the profile's network, the clock is off by its offset")
@@ -550,6 +553,7 @@ def run_robot(args: argparse.Namespace) -> int:
                                    journal=journal, skew_limit_s=args.skew_limit,
                                    pose_error=pose_error, wheel_accel_m_s2=args.wheel_accel,
                                    motor_lag_s=args.wheel_lag,
+                                   reverse=not args.forward_only,
                                    network=None if stage is None else stage.delayed)
                 termination.on_request(agent.stop)
                 sys.stderr.write(

@@ -94,6 +94,7 @@ from eventstl.onboard.limits import (
     POSE_SOURCES,
 )
 from eventstl.onboard.margins import PoseErrorBounds, template_settings
+from eventstl.onboard.nominal import NominalSettings
 from eventstl.onboard.prediction import CommandHistory
 from eventstl.onboard.safety import (
     WAITING_MODE,
@@ -207,6 +208,7 @@ class RobotAgent:
         pose_error: PoseErrorBounds | None = None,
         wheel_accel_m_s2: float | None = None,
         motor_lag_s: float = 0.0,
+        reverse: bool = True,
         network: Callable[[Callable[..., None]], Callable[..., None]] | None = None,
     ) -> None:
         if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
@@ -241,6 +243,7 @@ class RobotAgent:
         self.controller = RobotController(mission, abstraction, robot_id,
                                           settings=ControllerSettings(templates=template_settings(
                                               pose_error or PoseErrorBounds()),
+                                              nominal=NominalSettings(reverse=reverse),
                                               wheel_accel_m_s2=wheel_accel_m_s2))
         self._plan_bounds = PlanBounds.of(abstraction.propositions)
         self._own_props = {
@@ -375,7 +378,8 @@ class RobotAgent:
             self._plan_seq = payload.seq
             self._activations = activations
             self._plan_received_s = time.monotonic()
-            self._skew.add(received_t, payload.t)
+            echo = payload.echo.get(self.robot_id)
+            self._skew.add(received_t, payload.t, None if echo is None else tuple(echo))
         if changed:
             self._ticker.wake()
 

@@ -37,6 +37,8 @@ MAX_STATE_FEEDBACK = 64
 """At most this many feedback records ride on one robot state (an agent sends a few)."""
 MAX_COMPONENTS = 10_000
 """At most this many component automata (items) in a plan's joint state."""
+MAX_ECHOED_ROBOTS = 1_000
+"""At most this many robots in a plan's `echo` (far above any team)."""
 
 TimeS = Annotated[float, msgspec.Meta(description="mission time, s since t0")]
 EndS = Annotated[float | None,
@@ -93,6 +95,11 @@ class PlanPayload(_Payload):
         max_length=MAX_COMPONENTS,
         description="per component, the destination of the edge aimed for")]
     active: list[ActivationPayload]
+    echo: Annotated[dict[str, tuple[float, float]], msgspec.Meta(
+        max_length=MAX_ECHOED_ROBOTS,
+        description="per robot, [t of its last state (its clock), when the base received it "
+                    "(base clock)], mission s: a round trip for the robot's clock-skew "
+                    "estimate; absent from older base stations")] = {}
 
 
 class FeedbackEntry(msgspec.Struct, kw_only=True, omit_defaults=True):
@@ -403,15 +410,19 @@ def activation_from_payload(entry: ActivationPayload) -> Activation:
 def plan_payload(
     t_s: float, seq: int, state: Sequence[int], next_state: Sequence[int],
     active: Sequence[Activation], *, encoded_active: list[ActivationPayload] | None = None,
+    echo: Mapping[str, tuple[float, float]] | None = None,
 ) -> PlanPayload:
     """The plan broadcast: the joint automaton `state`, the chosen `next_state` (one entry per
     component automaton), and the active CBFs. `encoded_active`, if given, is `active`
-    already converted (a heartbeat re-sends the same hundreds of activations)."""
+    already converted (a heartbeat re-sends the same hundreds of activations). `echo`: per
+    robot, (t of its last state, base mission time it arrived) in s."""
     if encoded_active is None:
         encoded_active = [activation_to_payload(activation) for activation in active]
     return PlanPayload(v=WIRE_VERSION, t=float(t_s), seq=int(seq),
                        state=[int(value) for value in state],
-                       next=[int(value) for value in next_state], active=encoded_active)
+                       next=[int(value) for value in next_state], active=encoded_active,
+                       echo={robot: (float(sent), float(received))
+                             for robot, (sent, received) in (echo or {}).items()})
 
 
 @dataclass(frozen=True)
