@@ -66,9 +66,12 @@ def test_ctrl_c_ends_check_during_a_long_automaton_build(tmp_path):
 
 
 def test_ctrl_c_ends_base_during_a_long_automaton_build(tmp_path, free_port):
-    # One item of 15 timed stops joined by `&`: one automaton that Spot does not finish.
+    # One item of 15 timed stops joined by `&`, as one operand of a `|`: the operands of a
+    # `|` are one automaton (an item's top-level `&` alone would be split), which Spot does
+    # not finish.
     stops = " & ".join(f"F[{4 * k},{4 * k + 8}] dist(r1, [{k / 10:g}, 0]) < 0.2"
                        for k in range(1, 16))
+    stops = f"({stops}) | F[0,1] dist(r1, [9, 0]) < 0.2"
     mission = tmp_path / "one-tour.yaml"
     mission.write_text("name: one-tour\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\n"
                        f"spec: |\n  tour: {stops}\nsim: {{duration: 70, rate_hz: 10}}\n")
