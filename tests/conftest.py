@@ -100,8 +100,3 @@ def own_state_dir(tmp_path_factory, monkeypatch) -> None:
     """Every test's base stations keep their estop latch and run journal in a directory of
     their own (the default is under $XDG_STATE_HOME), so no test sees another's estop."""
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state")))
-
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """End-to-end tests first (a stable sort: otherwise in collection order)."""
-    items.sort(key=lambda item: item.get_closest_marker("e2e") is None)
