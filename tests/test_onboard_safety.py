@@ -112,6 +112,18 @@ def test_a_deadman_trip_holds_until_a_plan_arrives_after_it():
                                .ended_message)]
 
 
+def test_a_deadman_trip_is_held_and_said_even_when_a_plan_came_in_during_that_tick():
+    # After SIGCONT the agent's Zenoh thread may take a plan while the loop's first tick reads
+    # the robot: the trip is still held (and reported) on that tick, cleared on the next.
+    safety = RobotSafety("r1")
+    assert safety.decide(_inputs()).may_drive
+    tripped = safety.decide(_inputs({"now_s": 101.0, "plan_received_s": 101.01,
+                                     "deadman_tripped": True}))
+    assert tripped.mode() == "deadman" and tripped.feedback[0][0] == "deadman"
+    cleared = safety.decide(_inputs({"now_s": 101.05, "plan_received_s": 101.01}))
+    assert cleared.may_drive and cleared.feedback[0][0] == "deadman_cleared"
+
+
 def test_holds_give_feedback_once_when_they_begin_change_and_end():
     safety = RobotSafety("r1")
     estop = {"estopped": True}

@@ -473,6 +473,10 @@ class RobotAgent:
         checking_run = self._follow_base_run(now_s)
         t = self.mission_time()
         deadman = self._deadman_status(now_s)
+        if deadman.tripped:
+            # A loop frozen after reading the clock sees the trip only now: a plan that came
+            # before this (while it froze, or before) must not count as the fresh one.
+            now_s = time.monotonic()
         with self._driver_lock:
             state, faults = self._read_robot(now_s)
             told_pose = self._take_told_pose()

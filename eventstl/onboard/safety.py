@@ -283,10 +283,13 @@ class RobotSafety:
         if not inputs.deadman_alive:
             return f"{self.robot_id} stopped: the deadman watchdog is gone; restarting it"
         if inputs.deadman_tripped:
+            # Held (and said) at least on the tick that sees the trip: a plan that came in
+            # while this tick read the robot clears it on the next one.
             self._deadman_trip_s = inputs.now_s
-        if self._deadman_trip_s is None:
+        elif self._deadman_trip_s is None:
             return None
-        if inputs.plan_received_s is not None and inputs.plan_received_s > self._deadman_trip_s:
+        elif (inputs.plan_received_s is not None
+              and inputs.plan_received_s > self._deadman_trip_s):
             self._deadman_trip_s = None
             return None
         return (f"{self.robot_id} stopped by its deadman: the control loop was silent for too "
