@@ -39,15 +39,28 @@ def wait_for(condition, timeout_s: float = 90.0, poll_s: float = 0.1) -> None:
         time.sleep(poll_s)
 
 
+def _signal_state(pid: int) -> str:
+    """The process's run state and signal masks (pending, blocked, ignored, caught), to tell a
+    SIGINT that never arrived from one that was not acted on."""
+    try:
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    except OSError:
+        return "no /proc status"
+    fields = ("State", "SigPnd", "ShdPnd", "SigBlk", "SigIgn", "SigCgt")
+    return ", ".join(line.replace("\t", " ") for line in lines if line.startswith(fields))
+
+
 def interrupt(process: subprocess.Popen[str], react_s: float = REACT_S) -> tuple[str, str]:
     """SIGINT, then the output; asserts the exit code and that it came within `react_s`."""
     process.send_signal(signal.SIGINT)
     try:
         out, err = process.communicate(timeout=react_s)
     except subprocess.TimeoutExpired:
+        signals = _signal_state(process.pid)
         process.kill()
         out, err = process.communicate()
-        raise AssertionError(f"still running {react_s:g} s after SIGINT:\n{err}") from None
+        raise AssertionError(f"still running {react_s:g} s after SIGINT ({signals}):\n{err}"
+                             ) from None
     assert process.returncode == EXIT_INTERRUPTED, err
     assert "Traceback" not in err
     return out, err
