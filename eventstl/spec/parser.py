@@ -408,11 +408,6 @@ def _has_patrol(formula: Temporal) -> bool:
     return isinstance(formula, Implies) and _has_patrol(formula.body)
 
 
-def _first_disjunction(node: Tree) -> Tree | None:
-    """The outermost `|` in a formula's tree, if any."""
-    return next((sub for sub in node.iter_subtrees_topdown() if sub.data == "or_"), None)
-
-
 def _is_bare(node: Tree) -> bool:
     """A formula without a temporal operator: what a user may have meant to put under one."""
     if node.data == "and_":
@@ -442,6 +437,12 @@ class _Builder:
 
     def fail(self, node: Tree | Token, message: str) -> MissionError:
         return self.line.error(node, message)
+
+    def refuse_disjunction(self, node: Tree, message: str) -> None:
+        """Refuse (at its place) the outermost `|` in a formula's tree, if there is one."""
+        choice = next((sub for sub in node.iter_subtrees_topdown() if sub.data == "or_"), None)
+        if choice is not None:
+            raise self.fail(choice, message)
 
     def src(self, node: Tree | Token) -> str:
         return _shorten(self.line.source(node), 60)
@@ -498,15 +499,13 @@ class _Builder:
             hold, keyword, interval, goal = node.children
             a, b = self.interval(interval)
             operator = f"{self.src(keyword)}{self.src(interval)}"
-            choice = _first_disjunction(hold)
-            if choice is not None:
-                raise self.fail(
-                    choice,
-                    f"'|' in what must hold until the goal is not planned: the robots would "
-                    f"have to switch alternatives while holding; write one U per alternative, "
-                    f"as in (A {operator} goal) | (B {operator} goal), which keeps one of them "
-                    "until the goal",
-                )
+            self.refuse_disjunction(
+                hold,
+                f"'|' in what must hold until the goal is not planned: the robots would "
+                f"have to switch alternatives while holding; write one U per alternative, "
+                f"as in (A {operator} goal) | (B {operator} goal), which keeps one of them "
+                "until the goal",
+            )
             kept = self.conj(hold, f"before '{operator}'")
             # hold U (g1 | g2) is (hold U g1) | (hold U g2), robustness and all.
             pos = self.line.pos(keyword)
@@ -583,14 +582,12 @@ class _Builder:
                 f"'{operator} {inner_operator}'",
             )
         both = f"{operator} {inner_operator}"
-        choice = _first_disjunction(body)
-        if choice is not None:
-            raise self.fail(
-                choice,
-                f"'|' under '{both}' is not planned (the alternative that holds could change "
-                f"over time); write one formula per alternative, as in {both} A | {both} B, "
-                "which keeps to one of them",
-            )
+        self.refuse_disjunction(
+            body,
+            f"'|' under '{both}' is not planned (the alternative that holds could change "
+            f"over time); write one formula per alternative, as in {both} A | {both} B, "
+            "which keeps to one of them",
+        )
         phi = self.conj(body, f"after '{both}'")
         return c, d, phi
 
