@@ -12,6 +12,7 @@ others have nothing left to do.
 
 from __future__ import annotations
 
+import signal
 import socket
 import time
 from collections.abc import Callable, Iterator
@@ -100,3 +101,11 @@ def own_state_dir(tmp_path_factory, monkeypatch) -> None:
     """Every test's base stations keep their estop latch and run journal in a directory of
     their own (the default is under $XDG_STATE_HOME), so no test sees another's estop."""
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state")))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """A suite started in the background (`nohup make test &`, a non-interactive shell's `&`)
+    inherits SIGINT ignored, and so would every command it starts: the Ctrl-C tests send SIGINT
+    as a terminal does, to commands that must get Python's default handling of it."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
