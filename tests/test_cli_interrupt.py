@@ -66,16 +66,22 @@ def interrupt(process: subprocess.Popen[str], react_s: float = REACT_S) -> tuple
     return out, err
 
 
+def interrupt_during_build(process: subprocess.Popen[str]) -> None:
+    """Ctrl-C while the forked worker builds the automata: the command exits 130 in time and
+    its worker is gone."""
+    wait_for(lambda: children(process))
+    worker = children(process)[0]
+    time.sleep(2.0)  # well inside Spot's translation, which holds the worker's GIL
+    interrupt(process)
+    assert not Path(f"/proc/{worker}").exists()
+
+
 def test_ctrl_c_ends_check_during_a_long_automaton_build(tmp_path):
     mission = tmp_path / "tour.yaml"
     mission.write_text(tour_mission_text(15))  # one automaton of 15 stops: Spot never ends
     check = start("check", str(mission), "--monolithic",
                   env={"EVENTSTL_CACHE_DIR": str(tmp_path / "cache")})
-    wait_for(lambda: children(check))
-    worker = children(check)[0]
-    time.sleep(2.0)  # well inside Spot's translation, which holds the GIL
-    interrupt(check)
-    assert not Path(f"/proc/{worker}").exists()
+    interrupt_during_build(check)
 
 
 def test_ctrl_c_ends_base_during_a_long_automaton_build(tmp_path, free_port):
@@ -92,11 +98,7 @@ def test_ctrl_c_ends_base_during_a_long_automaton_build(tmp_path, free_port):
     base = start("base", str(mission), "--listen", f"tcp/127.0.0.1:{free_port}",
                  "--state-dir", str(state_dir), "--record", str(record),
                  env={"EVENTSTL_CACHE_DIR": str(tmp_path / "cache")})
-    wait_for(lambda: children(base))
-    worker = children(base)[0]
-    time.sleep(2.0)  # well inside Spot's translation, which holds the GIL
-    interrupt(base)
-    assert not Path(f"/proc/{worker}").exists()
+    interrupt_during_build(base)
     # Nothing was started, so nothing is half-written: no journal, no log, no cache entry.
     assert not state_dir.exists() and not record.exists()
     assert not list((tmp_path / "cache").glob("automaton-*"))
