@@ -87,7 +87,7 @@ from eventstl.wire.messages import (
     feedback_payload,
 )
 from eventstl.wire.ratelimit import RateLimit
-from eventstl.wire.session import declare_json_subscriber
+from eventstl.wire.session import declare_json_subscriber, declare_publisher
 
 log = logging.getLogger(__name__)
 
@@ -212,11 +212,11 @@ class BaseStation:
         if recorder is not None:
             recorder.write(MISSION_TOPIC, mission_payload, self.t0_ns)
         self._publishers = {
-            kind: session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
-                                            express=True)
-            for kind, key in (("plan", self.keys.plan), ("events", self.keys.events),
-                              ("feedback", self.keys.feedback),
-                              ("estop_state", self.keys.estop_state))
+            kind: declare_publisher(session, key, droppable=droppable)
+            for kind, key, droppable in (("plan", self.keys.plan, True),
+                                         ("events", self.keys.events, False),
+                                         ("feedback", self.keys.feedback, False),
+                                         ("estop_state", self.keys.estop_state, False))
         }
         event_keys = [self.keys.event(name) for name in self.mission.events]
         state_keys = [self.keys.robot_state(name) for name in self.mission.robot_names]

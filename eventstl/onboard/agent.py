@@ -127,7 +127,12 @@ from eventstl.wire.messages import (
     robot_state_payload,
 )
 from eventstl.wire.ratelimit import RateLimit
-from eventstl.wire.session import MISSION_QUERY_TIMEOUT_S, declare_json_subscriber, query_mission
+from eventstl.wire.session import (
+    MISSION_QUERY_TIMEOUT_S,
+    declare_json_subscriber,
+    declare_publisher,
+    query_mission,
+)
 from eventstl.wire.watch import declare_alive_subscriber
 
 log = logging.getLogger(__name__)
@@ -294,16 +299,14 @@ class RobotAgent:
         self._foreign_run: str | None = None  # why the base's run is not one this agent can join
         self._closed = False
         self._next_stray_drain_s = -math.inf
-        self._state_publisher = session.declare_publisher(
-            self.keys.robot_state(robot_id), encoding=zenoh.Encoding.APPLICATION_JSON,
-            express=True)
+        self._state_publisher = declare_publisher(session, self.keys.robot_state(robot_id),
+                                                  droppable=True)
         # Simulation only: the plans it hears and the states it sends cross a simulated
         # network (`eventstl.sim.disturbances.DelayStage.delayed`) on top of the real one.
         delayed = network or (lambda deliver: deliver)
         self._put_state = delayed(self._state_publisher.put)
-        self._feedback_publisher = session.declare_publisher(
-            self.keys.robot_feedback(robot_id), encoding=zenoh.Encoding.APPLICATION_JSON,
-            express=True)
+        self._feedback_publisher = declare_publisher(
+            session, self.keys.robot_feedback(robot_id), droppable=False)
         self._session_id = str(session.info.zid())
         liveliness = session.liveliness()
         other_states = [self.keys.robot_state(name) for name in mission.robot_names

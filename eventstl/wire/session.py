@@ -209,8 +209,28 @@ def open_client(
 
 
 def put_json(session: zenoh.Session, key: str, kind: str, payload: msgspec.Struct) -> None:
-    """Validate and put one payload of `kind` on `key` (raises BadPayload if it is wrong)."""
-    session.put(key, encode(kind, payload), encoding=zenoh.Encoding.APPLICATION_JSON)
+    """Validate and put one payload of `kind` on `key` (raises BadPayload if it is wrong).
+
+    Operator commands and one-off records: never dropped (see `declare_publisher`)."""
+    session.put(key, encode(kind, payload), encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=zenoh.CongestionControl.BLOCK)
+
+
+def declare_publisher(session: zenoh.Session, key: str, *, droppable: bool) -> zenoh.Publisher:
+    """A JSON publisher on `key`.
+
+    `droppable`: a stream whose next sample replaces this one (plans, states at 20-50 Hz):
+    sent at once, unbatched, and dropped rather than waited for when Zenoh's queue is full.
+    Otherwise a record somebody must see (feedback, the estop state): Zenoh's default drops a
+    put after 1 ms without a free batch, which a loaded robot computer reaches in a burst of
+    unbatched samples (a lost `base_back` on a 2-core machine under load); these are batched
+    and wait for room instead. They are rare, so waiting never holds a loop for long.
+    """
+    if droppable:
+        return session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
+                                         express=True)
+    return session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
+                                     congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def declare_json_subscriber(
