@@ -14,12 +14,12 @@ unexport PYTHONDONTWRITEBYTECODE
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	@# pip >= 21.3 installs a pyproject project in editable mode (PEP 660); the venv's own pip
-	@# is newer on any current Python, so nothing is downloaded for it.
-	$(BIN)/pip install --quiet --disable-pip-version-check 'pip>=21.3'
-	@# setuptools warns on every editable install of a flat layout (folders beside the package
-	@# could shadow it on import; eventstl has none): not something a user can act on.
-	PYTHONWARNINGS="ignore:Editable installation" $(BIN)/pip install --quiet --disable-pip-version-check -e '.[test]'
+	@# uv installs the dependencies in ~7 s where pip takes ~65 s of CPU (it byte-compiles every
+	@# installed package; the suite compiles only what it imports). --native-tls: the system's
+	@# CA certificates, as pip uses. A PIP_INDEX_URL mirror is honoured.
+	$(BIN)/pip install --quiet --disable-pip-version-check 'uv>=0.4'
+	$(BIN)/uv pip install --quiet --native-tls --python $(BIN)/python \
+		$(if $(PIP_INDEX_URL),--index-url $(PIP_INDEX_URL)) -e '.[test]'
 	touch $(STAMP)
 
 install: $(STAMP)
