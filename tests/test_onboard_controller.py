@@ -27,7 +27,7 @@ from eventstl.onboard.controller import (
 from eventstl.onboard.deadlock import DeadlockMonitor, DeadlockSettings
 from eventstl.onboard.models import Create2Model, make_model
 from eventstl.onboard.nominal import NominalSettings
-from eventstl.onboard.team import TeamPoints
+from eventstl.onboard.team import ControlPoints, TeamPoints
 from eventstl.sim.scenarios import crossing_mission
 from eventstl.spec.abstraction import HOLD, REACH, Activation, Proposition, abstract
 from eventstl.spec.ast import EventRef
@@ -492,6 +492,63 @@ def test_separation_rows_left_out_change_no_command(model):
 
 
 @pytest.mark.parametrize("model", ["holonomic", "create2"])
+def test_the_neighbour_screen_drops_no_robot_the_exact_test_keeps(model, monkeypatch):
+    """Each controller tests only the robots `neighbours_within` its screen; random crowds
+    (many pairs near the screen's edge) command bit for bit what testing every robot does."""
+    mission = crossing_mission(12, model)
+    abstraction = abstract(mission)
+    plan = every_activation(abstraction, state_of(mission))
+    rng = np.random.default_rng(21)
+    states = [np.column_stack([rng.uniform(-2, 2, 12), rng.uniform(-2, 2, 12),
+                               rng.uniform(-np.pi, np.pi, 12)]).ravel() for _ in range(20)]
+
+    def commands() -> list[tuple]:
+        settings = ControllerSettings(deadlock=None)
+        controllers = [RobotController(mission, abstraction, name, settings=settings)
+                       for name in mission.robot_names]
+        return [(tuple(result.u.tolist()), result.rows, result.status)
+                for trial, x in enumerate(states) for controller in controllers
+                for result in [controller.step(0.1 * trial, x, plan)]]
+
+    screened = commands()
+    every_robot = ControlPoints.neighbours_within
+    monkeypatch.setattr(ControlPoints, "neighbours_within",
+                        lambda points, radius_m: every_robot(points, math.inf))
+    assert screened == commands()
+    assert sum(rows for _, rows, _ in screened) > 0
+
+
+def test_a_neighbour_just_inside_the_keep_right_distance_still_steers():
+    """The screen's edge: a robot whose barrier is just below `pass_distance_m` bends the
+    nominal command, one just beyond it does not (as if it were not there)."""
+    spec = """
+go1: F[0,20] dist(r1, [3, 0]) < 0.3
+apart: G[0,25] dist(r1, r2) > 0.3
+"""
+    pass_m = NominalSettings().pass_distance_m
+    clearance_m = 0.3 + TemplateSettings().hold_margin
+
+    def command(barrier_m: float) -> np.ndarray:
+        gap = clearance_m + barrier_m
+        robots = (
+            "  r1: {model: holonomic, start: [0, 0, 0], max_speed: [0.5, 0.5, 0.5]}\n"
+            f"  r2: {{model: holonomic, start: [{gap * math.cos(0.4)}, {gap * math.sin(0.4)}, 0],"
+            " max_speed: [0.5, 0.5, 0.5]}"
+        )
+        mission = parse_mission_text(mission_text(robots, spec))
+        abstraction = abstract(mission)
+        x = state_of(mission)
+        controller = RobotController(mission, abstraction, "r1")
+        return controller.step(0.0, x, every_activation(abstraction, x)).u
+
+    far = command(5.0)
+    assert np.array_equal(command(pass_m + 1e-3), far)
+    inside = command(pass_m - 1e-3)
+    assert not np.array_equal(inside, far)
+    assert inside[1] < far[1]  # turned to its right, away from r2 on its left
+
+
+@pytest.mark.parametrize("model", ["holonomic", "create2"])
 def test_controllers_sharing_the_team_points_command_what_each_alone_would(model):
     """sim --fast hands one TeamPoints to every controller; each robot may also see its own
     state (a world with latency), which must not be mixed up with the state of another."""
@@ -520,21 +577,23 @@ def test_controllers_sharing_the_team_points_command_what_each_alone_would(model
         RobotController(mission, abstraction, "r1", team=TeamPoints(np.full(8, 0.05)))
 
 
-def test_team_points_give_every_pair_distance_once_per_state():
-    """The separations of all controllers read one (N, N) distance matrix of the control
-    points (a Create 2's lies ahead of its axle), worked out once per state."""
+def test_team_points_give_the_near_pairs_distances_once_per_state():
+    """The separations of all controllers read one set of near pairs of the control points
+    (a Create 2's lies ahead of its axle), worked out once per state and radius."""
     team = TeamPoints(np.array([0.1, 0.0, 0.1]))
     x = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 2.0, 0.0, 2.0, -np.pi / 2])
     points = team.at(x)
-    assert team.at(x.copy()) is points  # the same state: the same points, matrix and all
-    expected = [[0.0, 0.9, math.hypot(0.1, 1.9)], [0.9, 0.0, math.hypot(1.0, 1.9)],
-                [math.hypot(0.1, 1.9), math.hypot(1.0, 1.9), 0.0]]
-    assert points.gaps_m == pytest.approx(np.array(expected))
-    assert points.gap_rows_m == points.gaps_m.tolist()
+    assert team.at(x.copy()) is points  # the same state: the same points, pairs and all
+    far = math.hypot(1.0, 1.9)  # r2 to r3
+    near = points.neighbours_within(2.0)
+    assert [sorted(row) for row in near] == [[1, 2], [0], [0]]
+    assert near[0][1] == pytest.approx(0.9) and near[1][0] == pytest.approx(0.9)
+    assert near[0][2] == pytest.approx(math.hypot(0.1, 1.9)) == near[2][0]
+    assert [sorted(row) for row in points.neighbours_within(far + 1e-9)] == [[1, 2], [0, 2],
+                                                                             [0, 1]]
+    assert points.neighbours_within(2.0) is near
     xs, ys = points.coordinates_m
     assert xs == pytest.approx([0.1, 1.0, 0.0]) and ys == pytest.approx([0.0, 0.0, 1.9])
-    with pytest.raises(ValueError, match="read-only"):
-        points.gaps_m[0, 1] = 5.0
     assert team.at(x + 1.0) is not points
 
 

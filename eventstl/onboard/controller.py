@@ -12,6 +12,7 @@ import math
 from bisect import bisect_left, bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -61,6 +62,10 @@ FIRST_PERIOD_S = 0.1
 
 SEPARATION_SHARE = 0.5
 """Each robot of a pair takes half of a separation's CBF condition."""
+
+SCREEN_SLACK_M = 1e-6
+"""Added to a neighbour screen's radius (m) so float rounding cannot drop a robot the exact
+test keeps (`_Separations.screen_m`)."""
 
 KINK_PROBE = 1e-6
 """Where h has a kink the predicates report a zero subgradient (abs'(0) = 0: the paper's
@@ -122,6 +127,10 @@ class _Term:
     robot_slices: tuple[slice, ...]
     leads_m: tuple[float, ...]
     """Control-point lead of each robot of the predicate (0 for holonomic robots)."""
+    own_slots: tuple[int | None, int | None, int | None]
+    """Where this robot's x, y, theta are in the predicate's local gradient (None: not read)."""
+    lead_slots: tuple[tuple[float, int | None, int | None], ...]
+    """(lead m, local slot of x, of y) of each robot with a control-point lead."""
 
 
 @dataclass(frozen=True)
@@ -140,29 +149,42 @@ class _Separations:
     fall by at most (s_i + s_j) * dt per period, so it takes more than T to reach 0, and
     every tick before then re-tests it. The keep-right nominal rule still sees neighbours
     within `NominalSettings.pass_distance_m`.
+
+    Each tick only the robots within `screen_m` of this one (`ControlPoints.neighbours_within`,
+    one array pass per state for the whole team) are tested: a robot farther away has
+    b = gap - clearance_m >= screen_m - max(clearance_m) > the reach the test asks for, so
+    the test would drop it anyway; the screen changes no row.
     """
 
-    others: np.ndarray
-    """Robot index (mission order) of the other robot of each predicate."""
     other_indices: tuple[int, ...]
-    """The same as plain ints."""
-    clearance_m: np.ndarray
-    """d + hold_margin + lead_i + lead_j, so b = |c_i - c_j| - clearance_m (the leads because
+    """Robot index (mission order) of the other robot of each predicate."""
+    clearances_m: tuple[float, ...]
+    """d + hold_margin + lead_i + lead_j, so b = |c_i - c_j| - clearance (the leads because
     |p_i - p_j| >= |c_i - c_j| - lead_i - lead_j)."""
     terms: tuple[_Term, ...]
     """The same predicates as terms, for points so close that the direction is undefined."""
     items: tuple[str, ...]
     """The item each predicate belongs to."""
+    screen_m: float
+    """Robots at least this far (m) from this one's control point can neither bind nor steer."""
+
+    @cached_property
+    def by_other(self) -> dict[int, tuple[int, ...]]:
+        """Which predicates (their positions here) each other robot has with this one."""
+        found: dict[int, list[int]] = {}
+        for k, other in enumerate(self.other_indices):
+            found.setdefault(other, []).append(k)
+        return {other: tuple(ks) for other, ks in found.items()}
 
 
 def _join_separations(parts: Sequence[_Separations]) -> _Separations:
     """The separations of several HOLD propositions as one set of arrays."""
     return _Separations(
-        others=np.concatenate([part.others for part in parts]),
         other_indices=tuple(index for part in parts for index in part.other_indices),
-        clearance_m=np.concatenate([part.clearance_m for part in parts]),
+        clearances_m=tuple(clearance for part in parts for clearance in part.clearances_m),
         terms=tuple(term for part in parts for term in part.terms),
         items=tuple(item for part in parts for item in part.items),
+        screen_m=max(part.screen_m for part in parts),
     )
 
 
@@ -295,6 +317,11 @@ class RobotController:
         """The activations last passed to `step`, as they came (every robot's)."""
         self._plan = _PlanWindows(())
         self._kinds: dict[str, str] = {}
+        self._separation_row_reach = self._row_reach(SEPARATION_SHARE)
+        self._separation_reach = max(
+            self._separation_row_reach, self.settings.nominal.pass_distance_m
+        )
+        """Separations with b beyond this neither bind nor steer the nominal command (m)."""
         # Log-sum-exp mixes every CBF into one row, far ones too: nothing to leave out there.
         prune = self.settings.prune_neighbours and composition == "rows"
         for prop in abstraction.propositions:
@@ -306,13 +333,7 @@ class RobotController:
                 predicate = abstraction.predicates[index]
                 if robot_name not in predicate.robots:
                     continue
-                term = _Term(
-                    predicate=predicate,
-                    share=1.0 / len(predicate.robots),
-                    disk=_own_disk(predicate, robot_name),
-                    robot_slices=tuple(self._slices[r] for r in predicate.robots),
-                    leads_m=tuple(self._models[r].look_ahead_m for r in predicate.robots),
-                )
+                term = self._term(predicate)
                 is_separation = isinstance(predicate.shape, Separation)
                 if prop.kind == HOLD and is_separation and prune:
                     separations.append(term)
@@ -327,20 +348,17 @@ class RobotController:
         self._lse_rows = np.zeros((1, self.model.input_size))
         self._lse_lower = np.zeros(1)
         self._lse_penalty = np.zeros(1)
-        self._control_state = np.zeros(self._state_size)
-        """This tick's control points, stacked like the state (`ControlPoints.state`)."""
-        self._probe_state = np.zeros(self._state_size)
+        self._own_xy = (0.0, 0.0)
+        """This tick's axle position (m), as floats."""
+        self._control_list: list[float] = []
+        """This tick's control points, stacked like the state, as floats
+        (`ControlPoints.state_list`)."""
         self._zero = np.zeros(self.model.input_size)
         self._reported_deadlines: set[tuple[str, str]] = set()
         self._violated_items: tuple[str, ...] = ()
         self._stopped_reason: str | None = None
         self._count = 0
         self._robot_names = mission.robot_names
-        self._separation_row_reach = self._row_reach(SEPARATION_SHARE)
-        self._separation_reach = max(
-            self._separation_row_reach, self.settings.nominal.pass_distance_m
-        )
-        """Separations with b beyond this neither bind nor steer the nominal command (m)."""
         self._deadlock = (
             DeadlockMonitor(self.settings.deadlock) if self.settings.deadlock else None
         )
@@ -357,6 +375,22 @@ class RobotController:
         self._last_command = (-math.inf, self._zero)
         """(mission time s, command) of the previous tick, for the wheel rate limit."""
 
+    def _term(self, predicate: CompiledPredicate) -> _Term:
+        slots = {index: slot for slot, index in enumerate(predicate.state_indices)}
+        robot_slices = tuple(self._slices[r] for r in predicate.robots)
+        leads_m = tuple(self._models[r].look_ahead_m for r in predicate.robots)
+        start = self._slice.start
+        return _Term(
+            predicate=predicate,
+            share=1.0 / len(predicate.robots),
+            disk=_own_disk(predicate, self.robot_name),
+            robot_slices=robot_slices,
+            leads_m=leads_m,
+            own_slots=(slots.get(start), slots.get(start + 1), slots.get(start + 2)),
+            lead_slots=tuple((lead, slots.get(part.start), slots.get(part.start + 1))
+                             for lead, part in zip(leads_m, robot_slices, strict=True) if lead),
+        )
+
     def _separation_arrays(self, terms: list[_Term], item: str) -> _Separations:
         others, distances, margins = [], [], []
         hold_margin = self.settings.templates.hold_margin
@@ -367,12 +401,16 @@ class RobotController:
             others.append(self._slices[other].start // 3)
             distances.append(shape.distance)
             margins.append(hold_margin + sum(term.leads_m))
+        clearances = [distance + margin for distance, margin in zip(distances, margins,
+                                                                    strict=True)]
         return _Separations(
-            others=np.array(others, dtype=np.intp),
             other_indices=tuple(others),
-            clearance_m=np.array(distances) + np.array(margins),
+            clearances_m=tuple(clearances),
             terms=tuple(terms),
             items=(item,) * len(terms),
+            # Past the largest clearance plus the reach, with room for the rounding of gap -
+            # clearance.
+            screen_m=max(clearances) + self._separation_reach + SCREEN_SLACK_M,
         )
 
     def _grow(self, capacity: int) -> None:
@@ -431,8 +469,10 @@ class RobotController:
         points = self._team.at(x)
         if not points.finite:
             return self._stop(t, "state is not finite", feedback, ())
-        self._control_state = points.state
+        self._control_list = points.state_list
         own = x[self._slice]
+        own_x, own_y, _ = own.tolist()
+        self._own_xy = (own_x, own_y)
         model = self.model
         control_matrix = model.control_point_input_matrix(own)
         nominal = self._nominal
@@ -626,21 +666,26 @@ class RobotController:
         gain = self.settings.templates.class_k_gain_per_s
         return self._point_speed_m_s() / (share * gain)
 
-    def _evaluate(self, term: _Term) -> tuple[float, np.ndarray, np.ndarray, float]:
-        """(h, gradient over the stacked control points, this robot's part of it, margin
-        offset m) of one predicate at this tick's control points."""
-        control_state = self._control_state
-        h, gradient = term.predicate.value_and_gradient(control_state)
-        own_gradient = gradient[self._slice]
-        if not any(own_gradient.tolist()):  # plain floats: cheaper than numpy calls
-            gradient = self._probe_gradient(term.predicate, control_state)
-            own_gradient = gradient[self._slice]
+    def _evaluate(self, term: _Term) -> tuple[float, list[float], tuple[float, ...], float]:
+        """(h, gradient over the predicate's `state_indices`, this robot's part of it (x, y,
+        theta), margin offset m) of one predicate at this tick's control points, in plain
+        floats: numpy calls on three numbers cost more than the arithmetic."""
+        predicate = term.predicate
+        h, local = predicate.value_and_local_gradient(self._control_list)
+        x_slot, y_slot, theta_slot = term.own_slots  # None: a variable h does not read
+        own_gradient = (0.0 if x_slot is None else local[x_slot],
+                        0.0 if y_slot is None else local[y_slot],
+                        0.0 if theta_slot is None else local[theta_slot])
+        if not any(own_gradient):
+            local = predicate.value_and_local_gradient(self._probe_list())[1]
+            own_gradient = (0.0 if x_slot is None else local[x_slot],
+                            0.0 if y_slot is None else local[y_slot],
+                            0.0 if theta_slot is None else local[theta_slot])
         offset = 0.0
-        for lead, part in zip(term.leads_m, term.robot_slices, strict=True):
-            if lead:
-                start = part.start
-                offset += lead * math.hypot(gradient.item(start), gradient.item(start + 1))
-        return h, gradient, own_gradient, offset
+        for lead, lead_x, lead_y in term.lead_slots:
+            offset += lead * math.hypot(0.0 if lead_x is None else local[lead_x],
+                                        0.0 if lead_y is None else local[lead_y])
+        return h, local, own_gradient, offset
 
     def _add_reach_term(
         self,
@@ -652,7 +697,7 @@ class RobotController:
         feedback: list[FeedbackRecord],
     ) -> None:
         """One REACH predicate's row, its goal for the nominal command and its deadline check."""
-        h, gradient, own_gradient, offset = self._evaluate(term)
+        h, local, own_gradient, offset = self._evaluate(term)
         value, rate = reach_barrier(
             h,
             t,
@@ -663,14 +708,14 @@ class RobotController:
             offset,
             self.settings.templates,
         )
-        self._add_goal(term, h, tuple(own_gradient.tolist()), offset)
-        self._check_deadline(t, x, activation, term, h, gradient, offset, feedback)
+        self._add_goal(term, h, own_gradient, offset)
+        self._check_deadline(t, x, activation, term, h, local, offset, feedback)
         if h < REACH_MARGIN_M:
             self._goals.append((activation.item, activation.prop))
             self._progress += h
         self._add_row(
-            value, rate, term.share, REACH_SLACK_PENALTY, own_gradient @ control_matrix,
-            activation.item,
+            value, rate, term.share, REACH_SLACK_PENALTY,
+            np.array(own_gradient) @ control_matrix, activation.item,
         )
 
     def _add_hold_term(self, term: _Term, item: str, control_matrix: np.ndarray) -> None:
@@ -678,28 +723,35 @@ class RobotController:
         h, _, own_gradient, offset = self._evaluate(term)
         value, rate = hold_barrier(h, offset, self.settings.templates)
         if len(term.predicate.robots) > 1:
-            self._nominal.add_neighbour(value, tuple(own_gradient.tolist()))
+            self._nominal.add_neighbour(value, own_gradient)
             if value < self._row_reach(term.share):
                 self._blockers.update(
                     part.start // 3 for part in term.robot_slices if part != self._slice
                 )
         self._add_row(
-            value, rate, term.share, HOLD_SLACK_PENALTY, own_gradient @ control_matrix, item
+            value, rate, term.share, HOLD_SLACK_PENALTY, np.array(own_gradient) @ control_matrix,
+            item,
         )
 
     def _add_separations(
         self, points: ControlPoints, separations: _Separations, control_matrix: np.ndarray
     ) -> None:
-        """The separation rows that can bind (see `_Separations`): one array pass over the
-        team's distances (worked out once per state for every controller) finds the near
-        neighbours; the few near ones are handled as plain floats."""
+        """The separation rows that can bind (see `_Separations`): the team's near pairs
+        (worked out once per state for every controller) give the few neighbours to test, as
+        plain floats."""
         i = self._index
-        values = points.gaps_m[i][separations.others]
-        values -= separations.clearance_m
-        near = (values < self._separation_reach).nonzero()[0]
-        if not near.size:
+        gaps = points.neighbours_within(separations.screen_m)[i]
+        reach = self._separation_reach
+        clearances = separations.clearances_m
+        by_other = separations.by_other
+        near = sorted(
+            (k, value)
+            for other, gap in gaps.items()
+            for k in by_other.get(other, ())
+            if (value := gap - clearances[k]) < reach
+        )
+        if not near:
             return
-        gaps = points.gap_rows_m[i]
         xs, ys = points.coordinates_m
         own_x, own_y = xs[i], ys[i]
         others = separations.other_indices
@@ -707,7 +759,7 @@ class RobotController:
         add_neighbour = self._nominal.add_neighbour
         binding: list[tuple[int, float]] = []
         directions: list[tuple[float, float]] = []
-        for k, value in zip(near.tolist(), values[near].tolist(), strict=True):
+        for k, value in near:
             other = others[k]
             gap = gaps[other]
             if gap < 1e-9:
@@ -726,21 +778,21 @@ class RobotController:
         while end > self._capacity:
             self._grow(2 * self._capacity)
         self._input_gradients[start:end] = np.array(directions) @ control_matrix[:2]
+        self._values[start:end] = [value for _, value in binding]
+        self._rates[start:end] = 0.0
+        self._shares[start:end] = SEPARATION_SHARE
+        self._penalties[start:end] = HOLD_SLACK_PENALTY
         row_items = separations.items
-        for row, (k, value) in enumerate(binding, start):
-            self._values[row] = value
-            self._rates[row] = 0.0
-            self._shares[row] = SEPARATION_SHARE
-            self._penalties[row] = HOLD_SLACK_PENALTY
-            self._row_items[row] = row_items[k]
-            self._blockers.add(others[k])
+        self._row_items[start:end] = [row_items[k] for k, _ in binding]
+        self._blockers.update(others[k] for k, _ in binding)
         self._count = end
 
-    def _probe_gradient(self, predicate: CompiledPredicate, state: np.ndarray) -> np.ndarray:
-        probe = self._probe_state
-        probe[:] = state
-        probe[self._slice] += KINK_PROBE
-        return predicate.value_and_gradient(probe)[1]
+    def _probe_list(self) -> list[float]:
+        """This tick's control points with this robot's moved KINK_PROBE off (m, rad)."""
+        probe = list(self._control_list)
+        for index in range(self._slice.start, self._slice.stop):
+            probe[index] += KINK_PROBE
+        return probe
 
     def _compose(self, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         gain = self.settings.templates.class_k_gain_per_s
@@ -781,7 +833,7 @@ class RobotController:
         activation: Activation,
         term: _Term,
         h: float,
-        gradient: np.ndarray,
+        local_gradient: list[float],
         offset: float,
         feedback: list[FeedbackRecord],
     ) -> None:
@@ -796,13 +848,13 @@ class RobotController:
         if math.isinf(remaining):
             return
         if term.disk is not None:
-            own = x[self._slice]
-            travel_m = disk_travel_m((float(own[0]), float(own[1])), term.disk)
+            travel_m = disk_travel_m(self._own_xy, term.disk)
             needed = travel_m / self.model.max_speed_m_s
         else:
             shortfall = -(h + offset)
             if shortfall <= 0.0:
                 return
+            gradient = term.predicate.full_gradient(local_gradient, self._state_size)
             fastest = sum(
                 self._models[robot].max_rate(gradient[part], x[part])
                 for robot, part in zip(term.predicate.robots, term.robot_slices, strict=True)

@@ -8,7 +8,7 @@ once per distinct state. On a robot computer its one controller has its own.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -20,7 +20,7 @@ class ControlPoints:
 
     state: (3N,) the points (x m, y m, theta rad) stacked like the state, for predicates;
     xs, ys: (N,) their coordinates (m), for separations; finite: the state had no NaN or inf.
-    The pairwise offsets and distances are worked out on first use, once for every
+    The near pairs and their distances are worked out on first use, once for every
     controller that shares the points.
     """
 
@@ -28,19 +28,34 @@ class ControlPoints:
     xs: np.ndarray
     ys: np.ndarray
     finite: bool
+    _within: dict[float, list[dict[int, float]]] = field(default_factory=dict, compare=False,
+                                                         repr=False)
+    """`neighbours_within` per radius asked for."""
 
     @cached_property
-    def gaps_m(self) -> np.ndarray:
-        """(N, N) distance between robot i's point and robot j's (m), read-only."""
-        xs, ys = self.xs, self.ys
-        gaps = np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :])
-        gaps.flags.writeable = False
-        return gaps
+    def state_list(self) -> list[float]:
+        """`state` as plain floats, for the predicates' per-tick evaluation."""
+        return self.state.tolist()
 
-    @cached_property
-    def gap_rows_m(self) -> list[list[float]]:
-        """`gaps_m` as plain floats: a controller reads its few near neighbours' from here."""
-        return self.gaps_m.tolist()
+    def neighbours_within(self, radius_m: float) -> list[dict[int, float]]:
+        """For each robot i, {j: distance m between i's point and j's} for every other robot
+        j closer than radius_m, in mission order (a few more may come within float rounding
+        of radius_m: the callers test the distance). One array pass per state and radius,
+        shared by the controllers that share the points; distances only for the near pairs
+        (a 32-robot team has 992 ordered pairs and a handful near each robot)."""
+        found = self._within.get(radius_m)
+        if found is None:
+            xs, ys = self.xs, self.ys
+            dx, dy = xs[:, None] - xs[None, :], ys[:, None] - ys[None, :]
+            close = dx * dx + dy * dy < radius_m * radius_m
+            np.fill_diagonal(close, False)
+            rows, columns = close.nonzero()
+            gaps = np.hypot(dx[rows, columns], dy[rows, columns])
+            found = [{} for _ in range(len(xs))]
+            for i, j, gap in zip(rows.tolist(), columns.tolist(), gaps.tolist(), strict=True):
+                found[i][j] = gap
+            self._within[radius_m] = found
+        return found
 
     @cached_property
     def coordinates_m(self) -> tuple[list[float], list[float]]:

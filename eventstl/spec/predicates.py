@@ -121,9 +121,20 @@ class CompiledPredicate:
     def value_and_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         state = self._state_list(x)
         value, local = self._dual(state)
-        gradient = np.zeros(len(state))
+        return value, self.full_gradient(local, len(state))
+
+    def value_and_local_gradient(self, state: list[float]) -> tuple[float, list[float]]:
+        """(h, gradient over `state_indices` only) at a stacked state given as plain floats
+        (3N or 4N entries, not checked): a controller evaluating its few predicates every tick
+        converts the team's state once and widens a gradient only when it needs all of it.
+        The list is shared between calls: read it, never change it."""
+        return self._dual(state)
+
+    def full_gradient(self, local: Sequence[float], size: int) -> np.ndarray:
+        """A gradient over `state_indices` widened to the whole stacked state (size entries)."""
+        gradient = np.zeros(size)
         gradient[self._index_array] = local
-        return value, gradient
+        return gradient
 
     def values(self, trace: np.ndarray) -> np.ndarray:
         """h at every row of a (T, 3N) trace, or of a (T, 4N) observed one."""
