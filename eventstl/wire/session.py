@@ -224,7 +224,8 @@ def declare_publisher(session: zenoh.Session, key: str, *, droppable: bool) -> z
     Otherwise a record somebody must see (feedback, the estop state): Zenoh's default drops a
     put after 1 ms without a free batch, which a loaded robot computer reaches in a burst of
     unbatched samples (a lost `base_back` on a 2-core machine under load); these are batched
-    and wait for room instead. They are rare, so waiting never holds a loop for long.
+    and wait for room instead. They are rare; a link that stays stalled is closed by Zenoh
+    (`wait_before_close`), and an agent loop held that long is stopped by its deadman.
     """
     if droppable:
         return session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
