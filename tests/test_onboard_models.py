@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from eventstl.geometry import wrap_angle
@@ -38,6 +38,7 @@ def test_holonomic_integration_is_a_single_integrator_with_wrapped_heading():
     assert -math.pi < state[2] <= math.pi
 
 
+@settings(deadline=None)  # 2000 Euler steps per example: over 200 ms on a loaded machine
 @given(angles, speeds, turn_rates)
 def test_create2_integration_follows_the_arc(theta, v, omega):
     """Many small steps (Euler) converge to one exact arc step."""
