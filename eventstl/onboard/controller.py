@@ -221,6 +221,11 @@ class _PlanWindows:
         return bisect_right(self._starts, t), bisect_left(self._ends, t)
 
 
+def _entry(local_gradient: list[float], slot: int | None) -> float:
+    """One entry of a predicate's local gradient; 0.0 for a variable h does not read (None)."""
+    return 0.0 if slot is None else local_gradient[slot]
+
+
 def activations_by_robot(activations: Sequence[Activation]) -> dict[str, list[Activation]]:
     """A plan's activations grouped by robot: a simulator stepping every robot hands each its
     own instead of letting every controller scan the whole plan (N x the plan per tick)."""
@@ -376,6 +381,7 @@ class RobotController:
         """(mission time s, command) of the previous tick, for the wheel rate limit."""
 
     def _term(self, predicate: CompiledPredicate) -> _Term:
+        """`predicate` as this robot's controller evaluates it every tick."""
         slots = {index: slot for slot, index in enumerate(predicate.state_indices)}
         robot_slices = tuple(self._slices[r] for r in predicate.robots)
         leads_m = tuple(self._models[r].look_ahead_m for r in predicate.robots)
@@ -392,17 +398,14 @@ class RobotController:
         )
 
     def _separation_arrays(self, terms: list[_Term], item: str) -> _Separations:
-        others, distances, margins = [], [], []
+        others, clearances = [], []
         hold_margin = self.settings.templates.hold_margin
         for term in terms:
             shape = term.predicate.shape
             assert isinstance(shape, Separation)
             other = next(name for name in shape.robots if name != self.robot_name)
             others.append(self._slices[other].start // 3)
-            distances.append(shape.distance)
-            margins.append(hold_margin + sum(term.leads_m))
-        clearances = [distance + margin for distance, margin in zip(distances, margins,
-                                                                    strict=True)]
+            clearances.append(shape.distance + (hold_margin + sum(term.leads_m)))
         return _Separations(
             other_indices=tuple(others),
             clearances_m=tuple(clearances),
@@ -672,19 +675,15 @@ class RobotController:
         floats: numpy calls on three numbers cost more than the arithmetic."""
         predicate = term.predicate
         h, local = predicate.value_and_local_gradient(self._control_list)
-        x_slot, y_slot, theta_slot = term.own_slots  # None: a variable h does not read
-        own_gradient = (0.0 if x_slot is None else local[x_slot],
-                        0.0 if y_slot is None else local[y_slot],
-                        0.0 if theta_slot is None else local[theta_slot])
+        x_slot, y_slot, theta_slot = term.own_slots
+        own_gradient = (_entry(local, x_slot), _entry(local, y_slot), _entry(local, theta_slot))
         if not any(own_gradient):
             local = predicate.value_and_local_gradient(self._probe_list())[1]
-            own_gradient = (0.0 if x_slot is None else local[x_slot],
-                            0.0 if y_slot is None else local[y_slot],
-                            0.0 if theta_slot is None else local[theta_slot])
+            own_gradient = (_entry(local, x_slot), _entry(local, y_slot),
+                            _entry(local, theta_slot))
         offset = 0.0
         for lead, lead_x, lead_y in term.lead_slots:
-            offset += lead * math.hypot(0.0 if lead_x is None else local[lead_x],
-                                        0.0 if lead_y is None else local[lead_y])
+            offset += lead * math.hypot(_entry(local, lead_x), _entry(local, lead_y))
         return h, local, own_gradient, offset
 
     def _add_reach_term(
