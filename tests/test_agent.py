@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from eventstl.activation import Activation
 from eventstl.base_station.core import compile_mission
 from eventstl.base_station.station import BaseStation
 from eventstl.cli import main
@@ -31,7 +32,6 @@ from eventstl.onboard.agent import RobotAgent, robot_mission
 from eventstl.onboard.safety import WAITING_MODE, Hold
 from eventstl.sim.disturbances import DelayStage
 from eventstl.sim.profiles import NetworkProfile
-from eventstl.spec.abstraction import Activation
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
@@ -43,12 +43,12 @@ from eventstl.wire.messages import (
     estop_payload,
     estop_state_payload,
     event_payload,
-    mission_payload,
     mocap_payload,
     plan_payload,
     robot_state_payload,
     set_pose_payload,
 )
+from eventstl.wire.mission import mission_payload
 from eventstl.wire.session import declare_json_subscriber, fetch_mission, open_session, put_json
 
 KEYS = FleetKeys("agent-test")

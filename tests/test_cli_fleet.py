@@ -21,10 +21,10 @@ from pathlib import Path
 
 import pytest
 
+from eventstl.activation import Activation
 from eventstl.base_station.core import compile_mission
 from eventstl.base_station.station import BaseStation
 from eventstl.cli import fleet, main
-from eventstl.spec.abstraction import Activation
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys

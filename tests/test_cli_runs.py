@@ -16,6 +16,7 @@ import pytest
 from PIL import Image
 
 from eventstl import cli
+from eventstl.activation import Activation
 from eventstl.base_station.recorder import (
     EVENTS_TOPIC,
     FEEDBACK_TOPIC,
@@ -25,16 +26,16 @@ from eventstl.base_station.recorder import (
     robot_state_topic,
 )
 from eventstl.feedback import FeedbackKind
-from eventstl.spec.abstraction import Activation, abstract
+from eventstl.spec.abstraction import abstract
 from eventstl.spec.mission import load_mission
 from eventstl.spec.monitor import ROBUSTNESS_CAP
 from eventstl.wire.messages import (
     events_payload,
     feedback_payload,
-    mission_payload,
     plan_payload,
     robot_state_payload,
 )
+from eventstl.wire.mission import mission_payload
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paper_physical.yaml"
 T0_NS = 1_700_000_000_000_000_000

@@ -17,10 +17,10 @@ from eventstl.wire.messages import (
     EstopStatePayload,
     RobotStatePayload,
     estop_state_payload,
-    mission_payload,
     plan_payload,
     robot_state_payload,
 )
+from eventstl.wire.mission import mission_payload
 from eventstl.wire.session import open_session
 
 MISSION = mission_payload(parse_mission_text(

@@ -29,6 +29,7 @@ from conftest import free_tcp_port
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.feedback import FeedbackKind
 from eventstl.sim.stack import Stack
+from eventstl.wire.identity import Role
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, FleetKeys
 from eventstl.wire.messages import (
     DropCounter,
@@ -38,7 +39,7 @@ from eventstl.wire.messages import (
     event_payload,
     feedback_payload,
 )
-from eventstl.wire.pki import Role, init_lab, issue
+from eventstl.wire.pki import init_lab, issue
 from eventstl.wire.session import Security, declare_json_subscriber, open_client, put_json
 
 pytestmark = pytest.mark.e2e

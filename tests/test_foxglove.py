@@ -27,6 +27,7 @@ from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 from websockets.sync.client import connect
 
+from eventstl.activation import Activation
 from eventstl.base_station.core import compile_mission
 from eventstl.base_station.foxglove_out import FoxgloveLive, FoxgloveTee, parse_address
 from eventstl.base_station.recorder import (
@@ -48,7 +49,6 @@ from eventstl.cli import main
 from eventstl.feedback import FeedbackKind
 from eventstl.geometry import CREATE2_BODY_RADIUS_M
 from eventstl.sim.fast import run_fast
-from eventstl.spec.abstraction import Activation
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
 from eventstl.wire.messages import (

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from eventstl.activation import Activation
 from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.onboard.cbf import TemplateSettings
 from eventstl.onboard.controller import (
@@ -29,7 +30,7 @@ from eventstl.onboard.models import Create2Model, make_model
 from eventstl.onboard.nominal import NominalSettings
 from eventstl.onboard.team import TeamPoints
 from eventstl.sim.scenarios import crossing_mission
-from eventstl.spec.abstraction import HOLD, REACH, Activation, Proposition, abstract
+from eventstl.spec.abstraction import HOLD, REACH, Proposition, abstract
 from eventstl.spec.ast import EventRef
 from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.wire.messages import decode, encode, feedback_from_record

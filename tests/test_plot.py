@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from eventstl.activation import Activation
 from eventstl.feedback import FeedbackKind
 from eventstl.sim.plot import VERDICT_COLOURS, plot_run, run_figure
-from eventstl.spec.abstraction import Activation
 from eventstl.spec.mission import load_mission, parse_mission_text
 from eventstl.spec.monitor import VIOLATED, Trace, evaluate
 from eventstl.wire.messages import feedback_payload, plan_payload

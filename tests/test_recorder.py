@@ -13,6 +13,7 @@ from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import Writer
 
+from eventstl.activation import Activation
 from eventstl.base_station.recorder import (
     EVENTS_TOPIC,
     FEEDBACK_TOPIC,
@@ -26,7 +27,7 @@ from eventstl.base_station.recorder import (
     topic_kind,
 )
 from eventstl.feedback import FeedbackKind
-from eventstl.spec.abstraction import Activation, abstract
+from eventstl.spec.abstraction import abstract
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
 from eventstl.wire.messages import (
@@ -36,10 +37,10 @@ from eventstl.wire.messages import (
     event_payload,
     events_payload,
     feedback_payload,
-    mission_payload,
     plan_payload,
     robot_state_payload,
 )
+from eventstl.wire.mission import mission_payload
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paper_physical.yaml"
 T0_NS = 1_700_000_000_000_000_000

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from eventstl.activation import Activation
 from eventstl.cli import main
 from eventstl.sim.fast_world import FastWorld
 from eventstl.sim.profiles import IDEAL
 from eventstl.sim.scenarios import team_mission_text
-from eventstl.spec.abstraction import Activation
 from eventstl.spec.mission import parse_mission_text
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

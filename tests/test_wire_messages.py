@@ -16,8 +16,9 @@ import jsonschema
 import msgspec
 import pytest
 
+from eventstl.activation import Activation
 from eventstl.feedback import FeedbackKind
-from eventstl.spec.abstraction import HOLD, REACH, Activation, abstract
+from eventstl.spec.abstraction import HOLD, REACH, abstract
 from eventstl.spec.ast import (
     Always,
     Conj,
@@ -41,7 +42,6 @@ from eventstl.wire.messages import (
     SCHEMAS,
     BadPayload,
     DropCounter,
-    PlanBounds,
     activation_from_payload,
     activation_to_payload,
     decode,
@@ -51,8 +51,6 @@ from eventstl.wire.messages import (
     event_payload,
     events_payload,
     feedback_payload,
-    mission_from_payload,
-    mission_payload,
     mocap_payload,
     plan_activations,
     plan_payload,
@@ -60,6 +58,7 @@ from eventstl.wire.messages import (
     set_pose_payload,
     truth_payload,
 )
+from eventstl.wire.mission import PlanBounds, mission_from_payload, mission_payload
 
 SOURCE = "name: tiny\nrobots:\n  r1: {model: create2, start: [0, 0, 0]}\nspec: |\n  F[0,5] dist(r1, [1, 0]) < 0.5\n"  # noqa: E501
 

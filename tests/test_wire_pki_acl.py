@@ -11,8 +11,9 @@ import zenoh
 from eventstl.cli import main
 from eventstl.spec.errors import MissionError
 from eventstl.wire.acl import Flow, Message, access_control, allows, rights
+from eventstl.wire.identity import Role
 from eventstl.wire.keys import FleetKeys
-from eventstl.wire.pki import Role, identities, init_lab, issue, load_identity
+from eventstl.wire.pki import identities, init_lab, issue, load_identity
 from eventstl.wire.session import Security, session_config
 
 KEYS = FleetKeys("lab")

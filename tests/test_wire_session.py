@@ -18,9 +18,9 @@ from eventstl.wire.messages import (
     DropCounter,
     encode,
     estop_payload,
-    mission_payload,
     robot_state_payload,
 )
+from eventstl.wire.mission import mission_payload
 from eventstl.wire.session import (
     ZenohUnavailable,
     declare_json_subscriber,

@@ -23,7 +23,8 @@ from eventstl.sim.world import ROLE_WORLD, WORLD_ID, read_ports_file
 from eventstl.spec.abstraction import abstract
 from eventstl.spec.mission import parse_mission_text
 from eventstl.wire.keys import FleetKeys
-from eventstl.wire.messages import MocapPayload, decode, encode, mission_payload
+from eventstl.wire.messages import MocapPayload, decode, encode
+from eventstl.wire.mission import mission_payload
 
 FLEET = "worldtest"
 KEYS = FleetKeys(FLEET)

@@ -30,9 +30,9 @@ from eventstl.wire.messages import (
     estop_state_payload,
     events_payload,
     feedback_from_record,
-    mission_payload,
     plan_payload,
 )
+from eventstl.wire.mission import mission_payload
 
 PLAN_HEARTBEAT_S = 0.2
 """The plan is re-sent at least this often (5 Hz) so robots can tell the base is alive."""

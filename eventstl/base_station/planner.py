@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from eventstl.activation import Activation
 from eventstl.base_station.automaton import Automaton, Edge, ProductAutomaton, set_bits
 from eventstl.base_station.obligations import ArmedAfter, Obligations, Window
 from eventstl.feedback import FeedbackKind, FeedbackRecord
@@ -36,7 +37,6 @@ from eventstl.spec.abstraction import (
     HOLD,
     REACH,
     Abstraction,
-    Activation,
     AfterReach,
     EveryInstant,
     Proposition,

@@ -51,8 +51,8 @@ from eventstl.wire.messages import (
     TruthPayload,
     decode,
     encode,
-    mission_from_payload,
 )
+from eventstl.wire.mission import mission_from_payload
 
 MISSION_TOPIC = "/mission"
 EVENTS_TOPIC = "/events"

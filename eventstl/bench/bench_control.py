@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eventstl.activation import Activation
 from eventstl.onboard.cbf import TemplateSettings
 from eventstl.onboard.controller import (
     STATUS_RELAXED,
@@ -42,7 +43,7 @@ from eventstl.onboard.controller import (
 from eventstl.onboard.models import make_model
 from eventstl.onboard.nominal import NominalSettings
 from eventstl.sim.scenarios import crossing_mission
-from eventstl.spec.abstraction import HOLD, REACH, Activation, abstract
+from eventstl.spec.abstraction import HOLD, REACH, abstract
 from eventstl.spec.ast import EventRef
 from eventstl.spec.mission import load_mission, parse_mission_text
 

@@ -25,8 +25,8 @@ from typing import Any
 import msgspec
 
 from eventstl.cli.security import security_from_args
+from eventstl.wire.identity import OPERATOR_IDENTITY
 from eventstl.wire.messages import DropCounter
-from eventstl.wire.pki import OPERATOR_IDENTITY
 from eventstl.wire.session import declare_json_subscriber, open_client, put_json
 
 MATCH_POLL_S = 0.01

@@ -16,8 +16,8 @@ import sys
 
 from eventstl.cli.fleet import add_connect_option, add_fleet_option
 from eventstl.cli.security import add_security_options, operator_name, security_from_args
+from eventstl.wire.identity import OPERATOR_IDENTITY
 from eventstl.wire.keys import FleetKeys
-from eventstl.wire.pki import OPERATOR_IDENTITY
 
 CONNECT_TIMEOUT_S = 3.0
 

@@ -30,8 +30,8 @@ from eventstl import __version__
 from eventstl.cli.fleet import add_connect_option, add_fleet_option
 from eventstl.cli.ports import serial_device_problem
 from eventstl.cli.security import add_security_options, security_from_args
+from eventstl.wire.identity import OPERATOR_IDENTITY
 from eventstl.wire.keys import FleetKeys
-from eventstl.wire.pki import OPERATOR_IDENTITY
 
 if TYPE_CHECKING:
     from eventstl.wire.messages import PlanPayload

@@ -44,10 +44,10 @@ from eventstl.onboard.limits import (
     MIN_RATE_HZ,
     POSE_SOURCES,
 )
-from eventstl.onboard.margins import PoseErrorBounds
 from eventstl.signals import Termination
 from eventstl.spec.errors import MissionError
-from eventstl.spec.mission import MAX_SIM_RATE_HZ
+from eventstl.spec.limits import MAX_SIM_RATE_HZ
+from eventstl.wire.identity import BASE_IDENTITY, OPERATOR_IDENTITY
 from eventstl.wire.keys import (
     DEFAULT_ENDPOINT,
     DEFAULT_FLEET,
@@ -66,7 +66,6 @@ from eventstl.wire.messages import (
     event_payload,
     set_pose_payload,
 )
-from eventstl.wire.pki import BASE_IDENTITY, OPERATOR_IDENTITY
 from eventstl.wire.session import (
     Security,
     ZenohUnavailable,
@@ -477,6 +476,7 @@ def run_robot(args: argparse.Namespace) -> int:
     from eventstl.drivers.deadman import Deadman, DeadmanError, timeout_for_rate
     from eventstl.onboard.agent import RobotAgent, robot_mission
     from eventstl.onboard.journal import RunJournal, default_state_dir
+    from eventstl.onboard.margins import PoseErrorBounds
 
     robot_id = check_chunk(args.id, "robot id")
     calibration = wheel_calibration(args.wheel_calibration)

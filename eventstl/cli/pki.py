@@ -7,15 +7,8 @@ import sys
 
 from eventstl.spec.errors import MissionError
 from eventstl.spec.parser import is_identifier
-from eventstl.wire.pki import (
-    BASE_IDENTITY,
-    DEFAULT_BASE_HOSTS,
-    OPERATOR_IDENTITY,
-    Identity,
-    Role,
-    init_lab,
-    issue,
-)
+from eventstl.wire.identity import BASE_IDENTITY, OPERATOR_IDENTITY, Identity, Role
+from eventstl.wire.pki import DEFAULT_BASE_HOSTS, init_lab, issue
 
 _ISSUABLE = [role.value for role in Role if role is not Role.BASE]
 

@@ -12,16 +12,18 @@ import contextlib
 import dataclasses
 import getpass
 import socket
+from typing import TYPE_CHECKING
 
 import zenoh
 
 from eventstl.base_station.connections import ConnectionWatch
-from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.wire.acl import access_control
 from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_SECURE_ENDPOINT, FleetKeys
-from eventstl.wire.pki import identities
 from eventstl.wire.session import Security
+
+if TYPE_CHECKING:  # the mission parser is the base station's: the option parser needs none
+    from eventstl.spec.ast import Mission
 
 
 def add_security_options(parser: argparse.ArgumentParser, identity: str) -> None:
@@ -70,6 +72,8 @@ def router_security(security: Security, directory: str, keys: FleetKeys,
                     mission: Mission) -> Security:
     """The base station's `security` with the access control its router enforces: the
     rights of every identity whose certificate is in `directory`, for `mission`."""
+    from eventstl.wire.pki import identities  # X.509: only a secure base station reads it
+
     rules = access_control(identities(directory), keys,
                            [robot.name for robot in mission.robots], mission.events)
     return dataclasses.replace(security, access_control=rules)

@@ -73,6 +73,7 @@ import msgspec
 import numpy as np
 import zenoh
 
+from eventstl.activation import Activation
 from eventstl.drivers.create2 import (
     Create2Driver,
     Create2Error,
@@ -103,7 +104,7 @@ from eventstl.onboard.safety import (
     RobotSafety,
     SafetyInputs,
 )
-from eventstl.spec.abstraction import HOLD, REACH, Activation, abstract
+from eventstl.spec.abstraction import HOLD, REACH, abstract
 from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.ticker import Ticker
@@ -115,17 +116,16 @@ from eventstl.wire.messages import (
     FeedbackPayload,
     MissionPayload,
     MocapPayload,
-    PlanBounds,
     PlanPayload,
     RobotStatePayload,
     SetPosePayload,
     encode,
     feedback_from_record,
     feedback_payload,
-    mission_from_payload,
     plan_activations,
     robot_state_payload,
 )
+from eventstl.wire.mission import PlanBounds, mission_from_payload
 from eventstl.wire.ratelimit import RateLimit
 from eventstl.wire.session import (
     MISSION_QUERY_TIMEOUT_S,

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from eventstl.activation import Activation
 from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.geometry import REACH_MARGIN_M, Disk, disk_travel_m
 from eventstl.onboard.cbf import (
@@ -35,7 +36,7 @@ from eventstl.onboard.qp import (
     CbfQp,
 )
 from eventstl.onboard.team import ControlPoints, TeamPoints
-from eventstl.spec.abstraction import HOLD, REACH, Abstraction, Activation
+from eventstl.spec.abstraction import HOLD, REACH, Abstraction
 from eventstl.spec.ast import Mission
 from eventstl.spec.predicates import CompiledPredicate, Separation
 

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from eventstl.activation import Activation
 from eventstl.feedback import FeedbackKind
 from eventstl.onboard.controller import activations_by_robot
 from eventstl.onboard.models import make_model
@@ -27,7 +28,6 @@ from eventstl.onboard.prediction import CommandHistory
 from eventstl.onboard.safety import MOCAP_TIMEOUT_S
 from eventstl.sim.disturbances import Latest, Link, MocapStream, WheelPlant
 from eventstl.sim.profiles import WorldProfile
-from eventstl.spec.abstraction import Activation
 from eventstl.spec.ast import Mission
 from eventstl.wire.messages import feedback_payload
 

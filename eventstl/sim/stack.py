@@ -49,6 +49,7 @@ from eventstl.sim.progress import RunProgress
 from eventstl.sim.world import MOCAP_IDENTITY, ROLE_WORLD, check_create2_only, read_ports_file
 from eventstl.spec.ast import Mission, ScheduledEvent
 from eventstl.spec.errors import MissionError
+from eventstl.wire.identity import CA_NAME, OPERATOR_IDENTITY
 from eventstl.wire.keys import (
     DEFAULT_ENDPOINT,
     DEFAULT_FLEET,
@@ -58,7 +59,7 @@ from eventstl.wire.keys import (
     FleetKeys,
 )
 from eventstl.wire.messages import event_payload
-from eventstl.wire.pki import CA_NAME, OPERATOR_IDENTITY, init_lab
+from eventstl.wire.pki import init_lab
 from eventstl.wire.session import Security, open_client, put_json, query_mission
 from eventstl.wire.watch import declare_alive_subscriber
 

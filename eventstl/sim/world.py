@@ -34,7 +34,8 @@ from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.ticker import Ticker
 from eventstl.wire.keys import ROLE_WORLD, FleetKeys
-from eventstl.wire.messages import mission_from_payload, mocap_payload, truth_payload
+from eventstl.wire.messages import mocap_payload, truth_payload
+from eventstl.wire.mission import mission_from_payload
 from eventstl.wire.session import Security, fetch_mission, open_client, put_json
 
 WORLD_ID = "sim"

@@ -120,20 +120,6 @@ class Proposition:
 
 
 @dataclass(frozen=True)
-class Activation:
-    """One CBF a plan switches on for one robot: proposition `prop` of `item`, active on
-    [t_int + a, t_int + b] (s, mission time); h0 is the proposition's h at t_int."""
-
-    prop: str
-    item: str
-    robot: str
-    t_int: float
-    a: float
-    b: float
-    h0: float
-
-
-@dataclass(frozen=True)
 class Part:
     """A top-level conjunct of an item: its LTL and the propositions made for it (not the
     COND of a condition it shares with other parts), translated by Spot on its own (one planner

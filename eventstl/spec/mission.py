@@ -48,11 +48,11 @@ from eventstl.spec.ast import (
     Spec,
 )
 from eventstl.spec.errors import MissionError
+from eventstl.spec.limits import MAX_SIM_RATE_HZ
 from eventstl.spec.parser import RESERVED_NAMES, is_identifier, parse_spec, split_lines
 
 DEFAULT_SIM_DURATION_S = 30.0
 DEFAULT_SIM_RATE_HZ = 10.0
-MAX_SIM_RATE_HZ = 1000.0
 MODELS = ("create2", "holonomic")
 
 _TOP_KEYS = ("name", "events", "robots", "groups", "spec", "sim")

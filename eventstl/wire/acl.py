@@ -21,8 +21,8 @@ from typing import Any
 
 import zenoh
 
+from eventstl.wire.identity import Identity, Role
 from eventstl.wire.keys import ROLE_BASE, ROLE_ROBOT, ROLE_WORLD, FleetKeys
-from eventstl.wire.pki import Identity, Role
 
 
 class Message(enum.Enum):

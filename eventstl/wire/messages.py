@@ -9,6 +9,9 @@ dropped), so a newer sender can add fields without breaking older receivers; a d
 is refused. Integers are JSON integers (`7`, not `7.0`), numbers are finite.
 
 Infinite interval ends (plain `G phi` has b = inf) travel as `null`: JSON has no infinity.
+
+Nothing here needs the mission parser (wire/mission.py builds and reads the mission payload),
+so a process that only puts an estop loads no spec, numpy or lark.
 """
 
 from __future__ import annotations
@@ -23,10 +26,8 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+from eventstl.activation import Activation
 from eventstl.feedback import FeedbackKind, FeedbackRecord
-from eventstl.spec.abstraction import Abstraction, Activation, Proposition, abstract
-from eventstl.spec.ast import Mission
-from eventstl.spec.mission import parse_mission_text
 
 _log = logging.getLogger(__name__)
 
@@ -378,11 +379,12 @@ def encode(kind: str, payload: msgspec.Struct) -> bytes:
 # --- builders --------------------------------------------------------------------------------
 
 
-def _end_to_wire(value: float) -> float | None:
+def end_to_wire(value: float) -> float | None:
+    """An interval end (s) as the wire carries it: null for inf."""
     return None if math.isinf(value) else float(value)
 
 
-def _end_from_wire(value: float | None) -> float:
+def end_from_wire(value: float | None) -> float:
     return math.inf if value is None else float(value)
 
 
@@ -398,12 +400,12 @@ def events_payload(t_s: float, values: Mapping[str, bool]) -> EventsPayload:
 def activation_to_payload(activation: Activation) -> ActivationPayload:
     return ActivationPayload(prop=activation.prop, item=activation.item, robot=activation.robot,
                              t_int=float(activation.t_int), a=float(activation.a),
-                             b=_end_to_wire(activation.b), h0=float(activation.h0))
+                             b=end_to_wire(activation.b), h0=float(activation.h0))
 
 
 def activation_from_payload(entry: ActivationPayload) -> Activation:
     return Activation(prop=entry.prop, item=entry.item, robot=entry.robot,
-                      t_int=float(entry.t_int), a=float(entry.a), b=_end_from_wire(entry.b),
+                      t_int=float(entry.t_int), a=float(entry.a), b=end_from_wire(entry.b),
                       h0=float(entry.h0))
 
 
@@ -423,40 +425,6 @@ def plan_payload(
                        next=[int(value) for value in next_state], active=encoded_active,
                        echo={robot: (float(sent), float(received))
                              for robot, (sent, received) in (echo or {}).items()})
-
-
-@dataclass(frozen=True)
-class PlanBounds:
-    """What a plan of one mission may switch on: each (proposition, item, robot) of the
-    mission at most once, so at most propositions x robots activations.
-
-    A schema-valid plan can still carry thousands of activations (each one a QP row on the
-    robot); `problem` refuses it in O(1) by its length before looking at any entry.
-    """
-
-    pairs: frozenset[tuple[str, str, str]]
-
-    @classmethod
-    def of(cls, propositions: Sequence[Proposition]) -> PlanBounds:
-        return cls(frozenset((prop.name, prop.item, robot)
-                             for prop in propositions for robot in prop.robots))
-
-    def problem(self, payload: PlanPayload) -> str | None:
-        """Why a (decoded) plan is not a plan of this mission, or None."""
-        active = payload.active
-        if len(active) > len(self.pairs):
-            return (f"activates {len(active)} CBFs; the mission has at most "
-                    f"{len(self.pairs)} (propositions x robots)")
-        seen: set[tuple[str, str, str]] = set()
-        for entry in active:
-            pair = (entry.prop, entry.item, entry.robot)
-            if pair not in self.pairs:
-                return (f"activates {pair[0]} of {pair[1]} for {pair[2]}, which the mission "
-                        "does not have: is the base station running another mission?")
-            if pair in seen:
-                return f"activates {pair[0]} for {pair[2]} twice"
-            seen.add(pair)
-        return None
 
 
 def plan_activations(payload: PlanPayload) -> tuple[Activation, ...]:
@@ -531,52 +499,6 @@ def estop_state_payload(stop: bool, seq: int, since_ns: int | None,
     """The base station's broadcast of the fleet's estop latch."""
     return EstopStatePayload(v=WIRE_VERSION, stop=bool(stop), seq=int(seq),
                              since=None if since_ns is None else int(since_ns), by=by)
-
-
-def mission_payload(
-    mission: Mission,
-    propositions: Sequence[Proposition],
-    t0_ns: int,
-    rate_hz: float,
-    abstraction: Abstraction | None = None,
-) -> MissionPayload:
-    """The mission as the base station serves it; `t0_ns` is mission start (Unix ns).
-
-    Each proposition carries its predicates' text, looked up in `abstraction` (the one the
-    propositions come from); without it the mission is abstracted again (about 1 ms).
-    """
-    if abstraction is None and propositions:
-        abstraction = abstract(mission)
-    return MissionPayload(
-        v=WIRE_VERSION,
-        name=mission.name,
-        t0=int(t0_ns),
-        source=mission.source_text,
-        source_path=mission.source_path,
-        robots=[MissionRobot(id=robot.name, model=robot.model,
-                             start=tuple(float(value) for value in robot.start),
-                             max_speed=None if robot.max_speed is None
-                             else tuple(float(value) for value in robot.max_speed))
-                for robot in mission.robots],
-        events=list(mission.events),
-        items=[MissionItem(name=item.name, text=item.text) for item in mission.spec.items],
-        propositions=[MissionProposition(name=proposition.name, item=proposition.item,
-                                         kind=proposition.kind, a=float(proposition.a),
-                                         b=_end_to_wire(proposition.b),
-                                         robots=list(proposition.robots),
-                                         predicate=abstraction.predicate_text(proposition))
-                      for proposition in propositions],
-        rate_hz=float(rate_hz),
-    )
-
-
-def mission_from_payload(payload: MissionPayload) -> Mission:
-    """The Mission of a (decoded) mission payload, parsed from its source text.
-
-    Parsing the text, not trusting the structured fields, keeps one parser the authority;
-    errors point into `source_path` as the base station loaded it.
-    """
-    return parse_mission_text(payload.source, payload.source_path)
 
 
 # --- dropping bad payloads -------------------------------------------------------------------

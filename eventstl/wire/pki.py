@@ -4,17 +4,16 @@ A lab PKI directory holds `ca.pem` (the CA certificate everyone trusts), `ca.key
 only on the machine that made it), and for every identity `NAME.pem` and `NAME.key`. The
 certificate's common name is the identity (Zenoh's access control matches it), and its
 organisational unit is the identity's role, so the base station learns every identity and its
-role from the certificates alone. Keys are ECDSA P-256, written 0600.
+role from the certificates alone. Keys are ECDSA P-256, written 0600. The names and roles
+themselves are data in wire/identity.py, for everything that needs no X.509.
 """
 
 from __future__ import annotations
 
 import datetime
-import enum
 import ipaddress
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 from cryptography import x509
@@ -24,38 +23,15 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from eventstl.spec.errors import MissionError
+from eventstl.wire.identity import BASE_IDENTITY, CA_NAME, Identity, Role
 from eventstl.wire.keys import check_chunk
 
-CA_NAME = "ca"
-BASE_IDENTITY = "base"
-OPERATOR_IDENTITY = "operator"
-"""The identity the command-line tools (event, estop, resume, status) use by default."""
 DEFAULT_BASE_HOSTS = ("localhost", "127.0.0.1")
 CA_VALID_DAYS = 3650
 IDENTITY_VALID_DAYS = 825
 """Identity certificates last about two years and three months (the CA ten years)."""
 _BACKDATE = datetime.timedelta(minutes=5)
 """Certificates start 5 min in the past, so a robot whose clock lags a little accepts them."""
-
-
-class Role(enum.Enum):
-    """What an identity may do on the lab network (eventstl.wire.acl turns it into rules)."""
-
-    BASE = "base"
-    ROBOT = "robot"
-    OPERATOR = "operator"
-    OBSERVER = "observer"
-    MOCAP = "mocap"
-
-
-@dataclass(frozen=True)
-class Identity:
-    """One certificate of a lab PKI directory."""
-
-    name: str
-    role: Role
-    certificate: Path
-    key: Path
 
 
 def _now() -> datetime.datetime:

@@ -22,9 +22,9 @@ import msgspec
 import zenoh
 
 from eventstl.spec.errors import MissionError
+from eventstl.wire.identity import CA_NAME, Identity
 from eventstl.wire.keys import DEFAULT_ENDPOINT, DEFAULT_SECURE_ENDPOINT, FleetKeys
 from eventstl.wire.messages import BadPayload, DropCounter, MissionPayload, decode, encode
-from eventstl.wire.pki import CA_NAME, Identity, load_identity
 from eventstl.wire.ratelimit import RateLimit
 
 MODES = ("client", "peer", "router")
@@ -55,6 +55,9 @@ class Security:
     @classmethod
     def from_directory(cls, directory: str | Path, name: str) -> Security:
         """`name`'s identity in the lab PKI `directory`; a bad directory raises MissionError."""
+        # X.509 (cryptography) is loaded only here, when a secure session is asked for.
+        from eventstl.wire.pki import load_identity
+
         identity = load_identity(directory, name)
         return cls(Path(directory) / f"{CA_NAME}.pem", identity)
 
