@@ -23,7 +23,6 @@ import zenoh
 from eventstl.cli.confirm import Watch, send_and_confirm
 from eventstl.cli.console_state import estop_origin
 from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
-from eventstl.cli.interruptible import run_in_child
 from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, SEED, TIMEOUT_S, number_in
 from eventstl.cli.ports import check_serial_device
 from eventstl.cli.security import (
@@ -234,6 +233,7 @@ def run_base(args: argparse.Namespace) -> int:
     from eventstl.base_station.recorder import RunRecorder, next_segment_path
     from eventstl.base_station.scene import SceneFeed
     from eventstl.base_station.station import BaseStation
+    from eventstl.cli.interruptible import run_in_child  # multiprocessing: the base's only
     from eventstl.spec.abstraction import abstract
     from eventstl.spec.mission import load_mission
 
