@@ -15,10 +15,6 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
-from rich.table import Table
-from rich.text import Text
-
 from eventstl.cli.interruptible import run_in_child
 from eventstl.feedback import Feedback, FeedbackKind, Severity
 from eventstl.spec.abstraction import COND, Abstraction, Proposition, abstract, condition_text
@@ -27,6 +23,8 @@ from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
 
 if TYPE_CHECKING:
+    from rich.console import Console
+
     from eventstl.base_station.automaton import ProductAutomaton
 
 PROPOSITION_COLUMNS = ("name", "item", "kind", "window s", "trigger", "robots", "predicate")
@@ -72,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.write(json.dumps(report, indent=2) + "\n")
     elif sys.stdout.isatty():
+        from rich.console import Console  # rich for a terminal only: --json and pipes skip it
+
         print_rich(report, Console())
     else:
         sys.stdout.write(plain_text(report))
@@ -219,6 +219,9 @@ def plain_text(report: dict[str, Any]) -> str:
 
 def print_rich(report: dict[str, Any], console: Console) -> None:
     """The report with a table and colours, for a terminal."""
+    from rich.table import Table
+    from rich.text import Text
+
     headline = _headline(report)
     console.print(headline[0], highlight=False, markup=False)
     console.print(headline[1], highlight=False, markup=False)

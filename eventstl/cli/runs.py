@@ -9,10 +9,9 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from rich.console import Console
-from rich.table import Table
 
 from eventstl.base_station.recorder import RunLog, read_run
 from eventstl.sim.truth import JudgedTrace, judged_trace
@@ -20,6 +19,9 @@ from eventstl.spec.ast import Mission
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
 from eventstl.spec.monitor import SATISFIED, VIOLATED, MonitorReport, Trace, evaluate
+
+if TYPE_CHECKING:  # rich draws the verdicts on a terminal only: `verify --json` skips it
+    from rich.table import Table
 
 VERDICT_STYLES = {SATISFIED: "green", VIOLATED: "bold red"}
 
@@ -73,6 +75,8 @@ def run_verify(args: argparse.Namespace) -> int:
                     **report.to_dict(), **judged.to_dict()}
         print(json.dumps(document, indent=2))
     else:
+        from rich.console import Console
+
         console = Console()
         console.print(verdict_table(mission, report))
         console.print(judged_note(judged), markup=False, highlight=False)
@@ -99,6 +103,8 @@ def run_plot(args: argparse.Namespace) -> int:
 
 def verdict_table(mission: Mission, report: MonitorReport) -> Table:
     """One row per item: verdict, robustness, when it first failed, what is still open."""
+    from rich.table import Table
+
     verdict = report.verdict
     table = Table(
         title=f"{mission.name}: [{VERDICT_STYLES.get(verdict, 'yellow')}]{verdict}[/]",
