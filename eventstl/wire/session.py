@@ -211,30 +211,37 @@ def open_client(
         return None
 
 
+RECORD_PRIORITY = zenoh.Priority.INTERACTIVE_HIGH
+"""Zenoh priority of records somebody must see and of operator commands: a queue of their own,
+above the streams' (`zenoh.Priority.DATA`)."""
+
+
 def put_json(session: zenoh.Session, key: str, kind: str, payload: msgspec.Struct) -> None:
     """Validate and put one payload of `kind` on `key` (raises BadPayload if it is wrong).
 
-    Operator commands and one-off records: never dropped (see `declare_publisher`)."""
+    Operator commands and one-off records: at RECORD_PRIORITY (see `declare_publisher`)."""
     session.put(key, encode(kind, payload), encoding=zenoh.Encoding.APPLICATION_JSON,
-                congestion_control=zenoh.CongestionControl.BLOCK)
+                priority=RECORD_PRIORITY)
 
 
 def declare_publisher(session: zenoh.Session, key: str, *, droppable: bool) -> zenoh.Publisher:
     """A JSON publisher on `key`.
 
     `droppable`: a stream whose next sample replaces this one (plans, states at 20-50 Hz):
-    sent at once, unbatched, and dropped rather than waited for when Zenoh's queue is full.
-    Otherwise a record somebody must see (feedback, the estop state): Zenoh's default drops a
-    put after 1 ms without a free batch, which a loaded robot computer reaches in a burst of
-    unbatched samples (a lost `base_back` on a 2-core machine under load); these are batched
-    and wait for room instead. They are rare; a link that stays stalled is closed by Zenoh
-    (`wait_before_close`), and an agent loop held that long is stopped by its deadman.
+    sent at once, unbatched. Otherwise a record somebody must see (feedback, events, the estop
+    state): Zenoh drops a put that finds no free batch in its priority's queue within 1 ms,
+    and on a loaded 2-core machine a few unbatched states fill the data queue while the
+    sending thread waits for a core (a CI run lost an agent's `base_back` so). Records go in
+    their own, higher-priority queue, batched, so a burst of records shares one batch and the
+    streams never crowd them out, in the sender and in the router alike. They are not made
+    to block instead: a router pushing a blocking sample to a frozen subscriber stalls
+    everything else it receives from the same sender.
     """
     if droppable:
         return session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
                                          express=True)
     return session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
-                                     congestion_control=zenoh.CongestionControl.BLOCK)
+                                     priority=RECORD_PRIORITY)
 
 
 def declare_json_subscriber(
