@@ -104,18 +104,17 @@ def to_rtamt(node) -> str:
     if isinstance(node, Always):
         return f"always[{node.a:g}:{node.b:g}]({to_rtamt(node.phi)})"
     if isinstance(node, AlwaysEither):
-        either = " or ".join(f"({to_rtamt(phi)})" for phi in node.alternatives)
-        return f"always[{node.a:g}:{node.b:g}]({either})"
+        return f"always[{node.a:g}:{node.b:g}]({any_of(node.alternatives)})"
     if isinstance(node, Until):
-        hold, goal = to_rtamt(node.hold), to_rtamt(node.goal)
+        hold, goal = any_of(node.holds), to_rtamt(node.goal)
         span = round(node.b - node.a, 1)
         until = f"(({hold}) until[0:{span:g}] (({hold}) and ({goal})))"
         return f"eventually[{node.a:g}:{node.a:g}]{until}" if node.a > 0 else until
     if isinstance(node, AlwaysEventually):
-        inner = f"eventually[{node.c:g}:{node.d:g}]({to_rtamt(node.phi)})"
+        inner = f"eventually[{node.c:g}:{node.d:g}]({any_of(node.alternatives)})"
         return f"always[{node.a:g}:{node.b:g}]({inner})"
     if isinstance(node, EventuallyAlways):
-        inner = f"always[{node.c:g}:{node.d:g}]({to_rtamt(node.phi)})"
+        inner = f"always[{node.c:g}:{node.d:g}]({any_of(node.alternatives)})"
         return f"eventually[{node.a:g}:{node.b:g}]({inner})"
     if isinstance(node, Implies):
         return f"always(({to_rtamt(node.cond)}) -> ({to_rtamt(node.body)}))"
@@ -132,6 +131,10 @@ def to_rtamt(node) -> str:
     if isinstance(node, EventOr):
         return f"(({to_rtamt(node.left)}) or ({to_rtamt(node.right)}))"
     raise TypeError(node)
+
+
+def any_of(alternatives: tuple[Conj, ...]) -> str:
+    return " or ".join(f"({to_rtamt(phi)})" for phi in alternatives)
 
 
 def rtamt_robustness(formula, signals: dict[str, np.ndarray]) -> float:
@@ -221,11 +224,13 @@ def test_monitor_agrees_with_rtamt_on_served_and_missed_alarms():
 
 
 def random_nested(rng: np.random.Generator):
-    """A patrol G[a,b] F[c,d] or a reach-then-stay F[a,b] G[c,d] of one or two predicates."""
+    """A patrol G[a,b] F[c,d] or a reach-then-stay F[a,b] G[c,d] of one or two predicates,
+    a third of them over two alternatives (phi | goal)."""
     a, b = window(rng, 6.0)
     c, d = window(rng, 4.0)
     node = AlwaysEventually if rng.random() < 0.5 else EventuallyAlways
-    return node(random_conj(rng), a, b, c, d, HERE)
+    others = (Conj((PREDICATES["goal"],)),) if rng.random() < 1 / 3 else ()
+    return node(random_conj(rng), a, b, c, d, HERE, others)
 
 
 def test_monitor_agrees_with_rtamt_on_nested_windows():
@@ -264,6 +269,22 @@ def test_monitor_agrees_with_rtamt_on_nested_windows_under_a_condition():
             formula = Implies(random_condition(rng), formula, HERE)
         verdicts[compare(formula, values, events)] += 1
     assert verdicts[SATISFIED] >= 10 and verdicts[VIOLATED] >= 10, verdicts
+
+
+def test_monitor_agrees_with_rtamt_on_alternatives_in_what_a_u_holds():
+    """(phi1 | phi2) U[a,b] goal is judged on the disjunction at each instant of the hold,
+    alone and under a condition."""
+    rng = np.random.default_rng(37)
+    verdicts = collections.Counter()
+    for round_number in range(45):
+        values, events = random_signals(rng)
+        a, b = window(rng, 2.5)  # rtamt's timed until is cubic in the window
+        formula = Until(random_conj(rng), Conj((PREDICATES["goal"],)), a, b, HERE,
+                        (Conj((PREDICATES["hold"],)),))
+        if round_number % 3 == 0:
+            formula = Implies(random_condition(rng), formula, HERE)
+        verdicts[compare(formula, values, events)] += 1
+    assert verdicts[SATISFIED] >= 5 and verdicts[VIOLATED] >= 5, verdicts
 
 
 def test_monitor_agrees_with_rtamt_on_alternatives_under_g():

@@ -17,7 +17,7 @@ ROBOTS, EVENTS = ("r1", "r2"), ("alarm",)
 
 PLACEHOLDERS = {  # the README's letters, as comparisons the parser takes
     "a": "r1.x > 0", "b": "r1.y > 0", "A": "dist(r1, [1, 0]) < 0.3",
-    "B": "dist(r1, [0, 1]) < 0.3", "h": "r1.x < 2", "mu": "dist(r1, [1.5, 0]) < 0.3",
+    "B": "dist(r1, [0, 1]) < 0.3", "C": "dist(r1, [0, 0]) < 0.3", "h": "r1.x < 2", "mu": "dist(r1, [1.5, 0]) < 0.3",
     "psi": "F[0,5] r2.x > 0", "cond": "alarm",
 }
 NOT_SPEC_TEXT = {"G F p"}  # LTL, the abstraction's, not the spec language's
@@ -83,9 +83,9 @@ def test_each_formula_the_readme_shows_parses_or_is_refused_as_it_says(span: str
 
 
 @pytest.mark.parametrize(("formula", "message"), [
-    ("(r1.x < 1 | r1.y < 1) U[0,5] r2.x > 0", "write one U per alternative"),
-    ("G[0,40] F[0,12] (r1.x < 1 | r1.y < 1)", "write one formula per alternative"),
     ("G[0,9] F[0,1] G[0,1] r1.x < 1", "nest at most two deep"),
+    ("G(alarm -> G(alarm -> G(alarm -> F[0,1] r1.x < 1)))", "at most 2 nested G"),
+    ("G(alarm & r1.x > 1 -> F[0,1] r1.x < 1)", "a condition is either events"),
 ])
 def test_what_the_readme_says_is_refused_is_refused_with_a_hint(formula: str,
                                                                 message: str) -> None:

@@ -157,6 +157,36 @@ def test_nested_forms_parse_inside_a_condition():
     assert isinstance(stay.body.body, EventuallyAlways)
 
 
+def test_patrol_under_two_conditions_parses():
+    patrol = formula("G(r1.x > 0 -> G(alarm -> G[0,9] F[0,1] r1.x < 1))")
+    assert isinstance(patrol.body, Implies) and isinstance(patrol.body.body, AlwaysEventually)
+
+
+def test_alternatives_under_a_nested_form_are_kept_in_its_node():
+    patrol = formula("G[0,9] F[0,1] (r1.x < 1 | r1.y < 2 & r2.x > 0)")
+    assert isinstance(patrol, AlwaysEventually)
+    assert [conj_shape(phi) for phi in patrol.alternatives] == [
+        [(X1, "<", Num(1.0), False)], [(Y1, "<", Num(2.0), False), (X2, ">", Num(0.0), False)]]
+    stay = formula("G(alarm -> F[0,5] G (r1.x < 1 | r1.y < 2))")
+    assert isinstance(stay.body, EventuallyAlways) and stay.body.d == math.inf
+    assert [conj_shape(phi) for phi in stay.body.alternatives] == [
+        [(X1, "<", Num(1.0), False)], [(Y1, "<", Num(2.0), False)]]
+    assert [conj_shape(phi) for phi in formula("G[0,9] F[0,1] r1.x < 1").alternatives] == [
+        [(X1, "<", Num(1.0), False)]]
+
+
+def test_alternatives_in_what_a_u_holds_are_kept_and_its_goal_distributes():
+    until = formula("(r1.x < 1 | r1.y < 2) U[0,5] (r2.x > 0 | r2.y > 0)")
+    assert isinstance(until, Or) and isinstance(until.left, Until)
+    for side in (until.left, until.right):
+        assert [conj_shape(hold) for hold in side.holds] == [
+            [(X1, "<", Num(1.0), False)], [(Y1, "<", Num(2.0), False)]]
+    assert [conj_shape(side.goal) for side in (until.left, until.right)] == [
+        [(X2, ">", Num(0.0), False)], [(StateVar("r2", "y"), ">", Num(0.0), False)]]
+    assert [conj_shape(hold) for hold in formula("r1.x < 1 U[0,5] r2.x > 0").holds] == [
+        [(X1, "<", Num(1.0), False)]]
+
+
 def test_alternatives_under_g_are_kept_and_under_u_distribute_over_its_goal():
     zone = formula("G[0,30] (r1.x < 1 | r1.y < 2 & r2.x > 0)")
     assert isinstance(zone, AlwaysEither) and (zone.a, zone.b) == (0, 30)
@@ -377,15 +407,11 @@ ERRORS = [
     ("F[0,9] G[0,1] (F[0,1] r1.x < 1)", 1, 15, "nest at most two deep"),
     ("G(alarm -> G[0,9] F[0,1] G[0,1] r1.x < 1)", 1, 26, "nest at most two deep"),
     ("G(alarm -> F[0,9] G (F[0,1] r1.x < 1))", 1, 21, "nest at most two deep"),
-    ("G(r1.x > 0 -> G(alarm -> G[0,9] F[0,1] r1.x < 1))", 1, 15, "under one G(cond -> ...)"),
-    ("G[0,9] F[0,1] (r1.x < 1 | r1.y < 1)", 1, 16, "'|' under 'G[0,9] F[0,1]' is not planned"),
     ("G[0,9] F[0,1] r1.x < 1 & r1.y < 1", 1, 26, "F, G and U bind tighter than '&'"),
     ("G[0,9] F[3,1] r1.x < 1", 1, 9, "interval [3,1] is empty"),
-    ("(r1.x < 1 | r1.y < 1) U[0,1] r2.x < 1", 1, 2, "write one U per alternative, as in"),
     ("F[0,1] r1.x < 1 U[0,1] r1.y < 1", 1, 1, "temporal operators cannot be nested before"),
     ("G(F[0,1] r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "temporal operators cannot be nested"),
     ("G(alarm & r1.x < 1 -> F[0,1] r1.x < 1)", 1, 3, "either events (alarm & !door) or"),
-    ("F[0,5] G (r1.x < 1 | r1.y < 1)", 1, 11, "write one formula per alternative"),
     ("F[0,1] !(r1.x < 1 & r1.y < 1)", 1, 8, "'!' applies to a single comparison"),
     ("!F[0,1] r1.x < 1", 1, 1, "'!' applies to one comparison or event, not to a formula"),
     ("F[0,1] r1.x = 1", 1, 13, "unexpected character '='; compare with <, <=, > or >="),
@@ -563,7 +589,6 @@ SEPARATED_ERRORS = [
     ("F[0,1] a.x < 1 & separated(0.3)", 1, 18, "F, G and U bind tighter than '&'"),
     ("F[0,1] separated(0.3) < 1", 1, 8, "separated(...) is a formula (every pair apart)"),
     ("G[0,1] !separated(0.3)", 1, 8, "'!' applies to a single comparison"),
-    ("(separated(a, b, 0.3) | a.x < 1) U[0,1] a.x > 2", 1, 2, "one U per alternative"),
     ("F[0,1] dist(front, a) < 1", 1, 13, "group 'front' used where a robot is expected"),
     ("front: F[0,1] a.x < 1", 1, 1, "item name 'front' is also a robot group"),
 ]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from eventstl.spec.abstraction import HOLD, Proposition
@@ -91,16 +92,27 @@ class ArmedAfter:
 
     Kept as the runs [first, last] of instants at which cond held; a run that ended more than
     b ago can arm nothing again and is dropped, and with b = inf only the first run matters, so
-    it is bounded by the onsets of cond within b seconds.
+    it is bounded by the onsets of cond within b seconds. Under `G(c1 -> G(cond -> ...))`,
+    `outer` = 1: an instant counts only once c1 has held (at it or before), so `update` is told
+    c1 too and latches it (one latch per outer condition, outermost first).
+
+    `snapshot()`/`restore()` carry this history through a base station restart (the journal):
+    the instants at which cond rose are what the per-instant obligations after them need.
     """
 
-    def __init__(self, a: float, b: float, tolerance_s: float) -> None:
+    def __init__(self, a: float, b: float, tolerance_s: float, outer: int = 0) -> None:
         self.a, self.b, self.tolerance_s = a, b, tolerance_s
         self._runs: deque[list[float]] = deque()
         self._holding = False
+        self._seen = [False] * outer
 
-    def update(self, t: float, cond_holds: bool) -> bool:
-        """Advance to mission time t (s) with cond's value now; whether the patrol is armed."""
+    def update(self, t: float, cond_holds: bool, outer_holds: Sequence[bool] = ()) -> bool:
+        """Advance to mission time t (s) with cond's value now (and the outer conditions',
+        outermost first); whether the patrol is armed."""
+        for level, holds in enumerate(outer_holds):
+            self._seen[level] = self._seen[level] or (
+                holds and (level == 0 or self._seen[level - 1]))
+        cond_holds = cond_holds and all(self._seen)
         if cond_holds and self._holding:
             self._runs[-1][1] = t
         elif cond_holds and not (self._runs and math.isinf(self.b)):
@@ -109,3 +121,42 @@ class ArmedAfter:
         while self._runs and self._runs[0][1] + self.b < t - self.tolerance_s:
             self._runs.popleft()
         return bool(self._runs) and self._runs[0][0] + self.a <= t + self.tolerance_s
+
+    def snapshot(self) -> dict[str, object]:
+        """The history as JSON data: the runs (mission s), whether cond held at the last
+        update, the outer conditions' latches."""
+        return {"runs": [list(run) for run in self._runs], "holding": self._holding,
+                "seen": list(self._seen)}
+
+    def checked(self, snapshot: object) -> ArmingHistory:
+        """A `snapshot()` as an `ArmingHistory`; ValueError if it is not one of this patrol's."""
+        if not isinstance(snapshot, dict):
+            raise ValueError("an arming history is not an object")
+        runs, holding, seen = snapshot.get("runs"), snapshot.get("holding"), snapshot.get("seen")
+        if not (isinstance(runs, list) and isinstance(holding, bool) and isinstance(seen, list)
+                and len(seen) == len(self._seen) and all(isinstance(v, bool) for v in seen)
+                and all(isinstance(run, list) and len(run) == 2 and _finite_pair(run)
+                        and run[0] <= run[1] for run in runs)):
+            raise ValueError("not an arming history of this patrol")
+        return ArmingHistory(tuple((float(first), float(last)) for first, last in runs),
+                             holding, tuple(seen))
+
+    def restore(self, history: ArmingHistory) -> None:
+        """Continue from a `checked()` snapshot."""
+        self._runs = deque([first, last] for first, last in history.runs)
+        self._holding, self._seen = history.holding, list(history.seen)
+
+
+@dataclass(frozen=True)
+class ArmingHistory:
+    """What `ArmedAfter` keeps: the runs (first, last) of instants (s) its condition held,
+    whether it held at the last update, the outer conditions' latches."""
+
+    runs: tuple[tuple[float, float], ...]
+    holding: bool
+    seen: tuple[bool, ...]
+
+
+def _finite_pair(values: list[object]) -> bool:
+    return all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+               for v in values)

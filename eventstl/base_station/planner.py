@@ -47,6 +47,7 @@ from eventstl.spec.ast import (
     And,
     Conj,
     EventExpr,
+    EventuallyAlways,
     Implies,
     Mission,
     Or,
@@ -93,10 +94,12 @@ class Plan:
 
 
 def _has_disjunction(formula: Temporal) -> bool:
-    """Whether an item has a `|` of temporal formulas (or of the holds of `G (A | B)`): then
-    no single branch is required."""
+    """Whether an item has a `|` of temporal formulas (or of the holds of `G (A | B)`, or of
+    the stays of `F G (A | B)`): then no single branch is required."""
     if isinstance(formula, (Or, AlwaysEither)):
         return True
+    if isinstance(formula, EventuallyAlways):
+        return len(formula.alternatives) > 1
     if isinstance(formula, And):
         return _has_disjunction(formula.left) or _has_disjunction(formula.right)
     if isinstance(formula, Implies):
@@ -243,19 +246,29 @@ class Planner:
         self._reach = [index for index, prop in enumerate(self._props) if prop.kind == REACH]
         self._dynamic_mask = sum(1 << self._bits[index] for index, prop in enumerate(self._props)
                                  if index not in self._static.indices)
-        self._obligations = [Obligations(prop) for prop in self._props]
-        self._reached_now: set[int] = set()  # REACH propositions whose obligation met this tick
         index_of = {prop.name: index for index, prop in enumerate(self._props)}
+        self._leader = {index: index_of[prop.shares] for index, prop in enumerate(self._props)
+                        if prop.shares is not None}
+        """An alternative of a patrol over '|' -> its first alternative, whose obligations it
+        shares (one set of per-instant obligations, met by any alternative)."""
+        self._alternatives = {index: [index] for index in range(len(self._props))}
+        for follower, leader in self._leader.items():
+            self._alternatives[leader].append(follower)
+        self._obligations = self._shared_obligations()
+        self._reached_now: set[int] = set()  # REACH propositions whose obligation met this tick
         self._trigger_source = {index: index_of[prop.trigger.reach]
                                 for index, prop in enumerate(self._props)
                                 if isinstance(prop.trigger, AfterReach)}
-        self._judged = [Obligations(prop) for prop in self._props]
+        self._judged = self._shared_obligations()
         """The same obligations as `verify` judges them (mu is h >= 0, no arrival margin, at
         the time the poses are from): what `deadline_missed` is reported from, so feedback
         never contradicts the verdict."""
         self._judged_t = [-math.inf] * len(self._props)
         self._rearms = [False] * len(self._props)
         """Per proposition: its trigger held at the last step (a met obligation re-opens)."""
+        self._armed: dict[str, ArmedAfter] = {}
+        """Per triggered patrol (its first alternative's name): the instants its condition
+        held, which arm it (journaled: `snapshot`)."""
         self._triggers = [self._compile_trigger(prop) for prop in self._props]
         self._distance = []
         for automaton in self._automata:
@@ -304,6 +317,11 @@ class Planner:
         """The joint state: one state per component automaton."""
         return tuple(self._state)
 
+    def _shared_obligations(self) -> list[Obligations]:
+        """One `Obligations` per proposition, the alternatives of a patrol sharing one."""
+        own = [Obligations(prop) for prop in self._props]
+        return [own[self._leader.get(index, index)] for index in range(len(self._props))]
+
     def _compile_trigger(
         self, prop: Proposition
     ) -> Callable[[Mapping[str, bool], list, float], bool]:
@@ -312,9 +330,12 @@ class Planner:
         if trigger is None:
             return lambda events, h, t: False
         if isinstance(trigger, EveryInstant) and trigger.after is not None:
-            armed = ArmedAfter(trigger.a, trigger.b, TIME_TOLERANCE_S)
+            armed = self._armed.setdefault(prop.shares or prop.name, ArmedAfter(
+                trigger.a, trigger.b, TIME_TOLERANCE_S, outer=len(trigger.once)))
             after = self._condition(trigger.after)
-            return lambda events, h, t: armed.update(t, after(events, h))
+            outer = [self._condition(cond) for cond in trigger.once]
+            return lambda events, h, t: armed.update(
+                t, after(events, h), [holds(events, h) for holds in outer])
         if isinstance(trigger, EveryInstant):
             first, last = trigger.a - TIME_TOLERANCE_S, trigger.b + TIME_TOLERANCE_S
             return lambda events, h, t: first <= t <= last
@@ -430,9 +451,14 @@ class Planner:
         self._reached_now.clear()
         for index in self._tracked:  # a reach-then-stay's REACH comes before its HOLD
             prop = self._props[index]
+            leader = self._leader.get(index)
+            if leader is not None:  # its first alternative (before it) kept the obligations
+                self._rearms[index] = self._rearms[leader]
+                continue
+            alternatives = self._alternatives[index]
             trigger = self._triggers[index](events, h, t)
             self._rearms[index] = prop.trigger is not None and trigger
-            arrived = self._met(index, h)
+            arrived = any(self._met(alternative, h) for alternative in alternatives)
             self._obligations[index].update(t, trigger, arrived)
             if self._obligations[index].met_now:  # (re-)arms a reach-then-stay's hold
                 self._reached_now.add(index)
@@ -442,7 +468,8 @@ class Planner:
                                t - MAX_EVIDENCE_LAG_S, self._judged_t[index])
                 judged_t = min(judged_t, t)
             self._judged_t[index] = judged_t
-            met = all(h[i] >= 0.0 for i in prop.predicates)
+            met = any(all(h[i] >= 0.0 for i in self._props[alternative].predicates)
+                      for alternative in alternatives)
             missed = self._judged[index].update(judged_t, trigger, met)
             if missed and index not in self._missing and prop.item not in self._disjunctive_items:
                 # One record per run of missed instants, not one per tick of a held trigger
@@ -460,7 +487,8 @@ class Planner:
         if t - self._last_risk_check_t >= RISK_CHECK_PERIOD_S:
             self._last_risk_check_t = t
             feedback.extend(self._event_risks(t, x, events))
-        self._target = self._choose(valuation, tuple(self._open_reach_bits_in_order(t, x)))
+        self._target = self._choose(valuation,
+                                    tuple(self._open_reach_bits_in_order(t, x, h)))
         required = 0
         for target in self._target:
             if target is not None:
@@ -601,10 +629,12 @@ class Planner:
             by_state[(state, self._ended)] = cached
         return cached
 
-    def _open_reach_bits_in_order(self, t: float, x: np.ndarray) -> list[int]:
-        """Bits of the REACH propositions with an open obligation, earliest deadline first,
-        except around a goal which re-arms (its trigger is still on, so leaving it opens a new
-        obligation due `b` s after leaving). Such a goal is served in whichever of two orders
+    def _open_reach_bits_in_order(self, t: float, x: np.ndarray, h: list[float]) -> list[int]:
+        """Bits of the REACH propositions with an open obligation, earliest deadline first
+        (the alternatives of a patrol over '|' together, the one nearest to holding first, so
+        the robot keeps to the one it is going to or in), except around a goal which re-arms
+        (its trigger is still on, so leaving it opens a new obligation due `b` s after
+        leaving). Such a goal is served in whichever of two orders
         leaves more time to spare at its tightest deadline: the robot's later goals first and
         then it, or it first and then the later goals as a round trip back into it within `b`
         (the physical demo's alarm: psi1 then the exit, or the exit, psi1 and the exit)."""
@@ -612,9 +642,12 @@ class Planner:
         for index in self._reach:
             window = self._obligations[index].window()
             if window is not None:
-                open_reach.append((window.end, index))
+                leader = self._leader.get(index, index)
+                nearest = -min(h[i] for i in self._props[index].predicates) \
+                    if len(self._alternatives[leader]) > 1 else 0.0
+                open_reach.append((window.end, leader, nearest, index))
         open_reach.sort()
-        order = [index for _, index in open_reach]
+        order = [entry[-1] for entry in open_reach]
         for position, index in enumerate(order):
             disk = self._goal_disks[index]
             if disk is None or not self._rearms[index]:
@@ -721,9 +754,9 @@ class Planner:
         For every event that is off, each robot's open REACH obligations plus those the event
         would open are checked at maximum speed in every visiting order (paper Sec. VI: run-time
         feedback). An event is risky only if it is what breaks the schedule: a robot already
-        late without it is the controller's deadline feedback. Goals inside a disjunction are
-        left out (only one branch is needed). Only changes are reported: a newly risky event,
-        once.
+        late without it is the controller's deadline feedback. Goals inside a disjunction and
+        the alternatives of a patrol are left out (only one branch is needed). Only changes are
+        reported: a newly risky event, once.
         """
         open_goals = self._goals(t, lambda index: False)
         risky: dict[str, list[str]] = {}
@@ -764,7 +797,8 @@ class Planner:
         goals: dict[str, list[tuple[Disk, float, str]]] = {}
         for index, prop in enumerate(self._props):
             disk = self._goal_disks[index]
-            if disk is None or prop.item in self._disjunctive_items:
+            if (disk is None or prop.item in self._disjunctive_items
+                    or len(self._alternatives[self._leader.get(index, index)]) > 1):
                 continue
             window = self._obligations[index].window()
             if window is not None:
@@ -854,6 +888,7 @@ class Planner:
                               _end_to_json(on.window.end)]
                        for name, on in self._cbf_on.items()},
             "static_on": self._static.snapshot(),
+            "armed": {name: armed.snapshot() for name, armed in self._armed.items()},
             "missing": sorted(self._props[index].name for index in self._missing),
             "violated": sorted(self._violated),
         }
@@ -894,6 +929,11 @@ class Planner:
                                 math.inf if end is None else _finite(end))
                 cbf_on[name] = _CbfOn(_finite(t_on), _finite(h0), window)
             static_on = self._static.checked(snapshot["static_on"])
+            armed = snapshot["armed"]
+            if not (isinstance(armed, dict) and set(armed) == set(self._armed)):
+                raise ValueError("the arming histories are not of this mission's patrols")
+            histories = {name: self._armed[name].checked(history)
+                         for name, history in armed.items()}
             missing = {index_of[name] for name in snapshot["missing"]}
             violated = set(snapshot["violated"])
             if not all(_is_int(number) and 0 <= number < len(sizes) for number in violated):
@@ -909,6 +949,8 @@ class Planner:
                 kept._open.extend(instants[prop.name])
         self._cbf_on = cbf_on
         self._static.restore(static_on)
+        for name, history in histories.items():
+            self._armed[name].restore(history)
         self._missing = missing
         self._violated = violated
         self._last_key = None

@@ -10,12 +10,19 @@ The rules, item by item (`p`, `q` are propositions, `e` an event expression):
     G[a,b] (phi1 | phi2) -> (G.. | G..)    the holds of each alternative: one is kept all through
                                            the window (stronger than the formula, so sound)
     phi1 U[a,b] phi2    -> (p1 U p2)       p1: HOLD for phi1, p2: REACH for phi2
+    (h1 | h2) U[a,b] phi2 -> ((p1 U p) | (p2 U p))   one HOLD per alternative, one is kept
+                                           until the goal (stronger, so sound)
     G[a,b] F[c,d] phi   -> G F p           p: REACH on [c,d] armed at every instant of [a,b]
                                            (of [s+a, s+b] for every instant s the antecedent
                                            holds, under G(cond -> ...))
+    G[a,b] F[c,d] (phi1 | phi2) -> G F (p1 | p2)   one REACH per alternative, sharing one set
+                                           of per-instant obligations (`Proposition.shares`):
+                                           an instant is met by either, exactly
     F[a,b] G[c,d] phi   -> (F p & G q)     p: REACH on [a+c, b+c] (triggered like any REACH
                                            under G(cond -> ...)); q: HOLD on [0, d-c] from each
                                            instant p is met (one q per predicate, as for G)
+    F[a,b] G[c,d] (phi1 | phi2) -> ((F p1 & G q1) | (F p2 & G q2))   one kept for the stay
+                                           (stronger, so sound)
     G(e -> psi)         -> G(e -> psi')    events stay events
     G(phi -> psi)       -> G(c -> psi')    c: COND for phi (see below)
     psi1 & psi2, psi1 | psi2 -> & and |
@@ -37,6 +44,8 @@ r = t+c of the t in [a,b] the run picked (`AfterReach`), and lasts until r-c+d. 
 `G(cond -> ...)` the patrol is armed on [s+a, s+b] after every instant s at which cond holds
 (`EveryInstant.after`), and the reach-then-stay's REACH re-arms with cond as any REACH does;
 each time it is met, its HOLD is armed again (the union of the holds is kept: never less).
+Under two conditions, `G(c1 -> G(c2 -> G[a,b] F[c,d] phi))`, the instants s are those at which
+c2 holds once c1 has held (at s or before: `EveryInstant.once`), which is the formula exactly.
 
 COND propositions are predicate antecedents. They are read, not steered: the planner evaluates
 them like events (true iff every predicate holds now, no window) and no CBF ever targets them,
@@ -80,11 +89,13 @@ COND = "cond"  # the predicate antecedent of G(phi -> psi): observed, never a CB
 class EveryInstant:
     """The trigger of a patrol's REACH (`G[a,b] F[c,d] phi`): every instant of [a, b] (s) at
     the top of an item; under `G(after -> ...)`, every instant of [s+a, s+b] for each instant s
-    at which `after` holds."""
+    at which `after` holds; under `G(c1 -> G(after -> ...))` too, `once` is (c1,): only the
+    instants s at which after holds and c1 held at s or before count (outermost first)."""
 
     a: float
     b: float
     after: EventExpr | Conj | None = None
+    once: tuple[EventExpr | Conj, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -98,6 +109,14 @@ class AfterReach:
 Trigger = EventExpr | Conj | EveryInstant | AfterReach
 """What opens a proposition's obligations; None (no trigger) opens one at t = 0."""
 
+Conditions = tuple[EventExpr | Conj, ...]
+"""The antecedents of nested `G(cond -> ...)`, outermost first."""
+
+
+def _around(outer: Conditions, trigger: EventExpr | Conj | None) -> Conditions:
+    """The conditions around an implication's body: those around it and its own trigger."""
+    return outer if trigger is None else (*outer, trigger)
+
 
 @dataclass(frozen=True)
 class Proposition:
@@ -106,7 +125,9 @@ class Proposition:
     `predicates` index `Abstraction.predicates` and are conjoined. `a`, `b` (s) are relative to
     the activation time t_int: the item's start (0) for top-level items, the trigger's onset for
     items under `G(cond -> ...)` and for nested forms (`EveryInstant`, `AfterReach`). `trigger`
-    is that antecedent, None for top-level items.
+    is that antecedent, None for top-level items. `shares` names the first alternative of a
+    patrol over '|' whose per-instant obligations this REACH shares (an instant is met when
+    any alternative is), None otherwise.
     """
 
     name: str
@@ -117,6 +138,7 @@ class Proposition:
     predicates: tuple[int, ...]
     robots: tuple[str, ...]
     trigger: Trigger | None
+    shares: str | None = None
 
 
 @dataclass(frozen=True)
@@ -251,7 +273,8 @@ def condition_text(condition: Trigger) -> str:
         return " & ".join(pred.text for pred in condition.preds)
     if isinstance(condition, EveryInstant):
         after = "" if condition.after is None else f" after {condition_text(condition.after)}"
-        return f"each instant of [{condition.a:g}, {condition.b:g}] s{after}"
+        once = "".join(f" once {condition_text(outer)} has held" for outer in condition.once)
+        return f"each instant of [{condition.a:g}, {condition.b:g}] s{after}{once}"
     if isinstance(condition, AfterReach):
         return f"{condition.reach} is met"
     return _event_ltl(condition, quote=False)
@@ -268,10 +291,12 @@ def _event_ltl(expr: EventExpr, quote: bool = True) -> str:
 
 
 def _implication(condition: str, body: Temporal, body_ltl: str) -> str:
-    """`G(condition -> body)` in LTL, but a patrol's `G F p` alone: its REACH carries the
-    condition (`EveryInstant.after`) and holds whenever nothing is due, so on the planner's
-    valuations the two are the same, and Spot's automaton of the implication guesses `G !c`
-    and strands the run if c then comes."""
+    """`G(condition -> body)` in LTL, but a patrol's `G F p` alone (under one condition or
+    two): its REACH carries the conditions (`EveryInstant.after`, `.once`) and holds whenever
+    nothing is due, so on the planner's valuations the two are the same, and Spot's automaton
+    of the implication guesses `G !c` and strands the run if c then comes."""
+    while isinstance(body, Implies):
+        body = body.body
     if isinstance(body, AlwaysEventually):
         return body_ltl
     return f"G({condition} -> {body_ltl})"
@@ -290,11 +315,11 @@ def _count_propositions(formula: Temporal) -> int:
     if isinstance(formula, AlwaysEither):
         return sum(len(phi.preds) for phi in formula.alternatives)
     if isinstance(formula, Until):
-        return 2
+        return len(formula.holds) + 1
     if isinstance(formula, AlwaysEventually):
-        return 1
+        return len(formula.alternatives)
     if isinstance(formula, EventuallyAlways):
-        return 1 + len(formula.phi.preds)
+        return sum(1 + len(phi.preds) for phi in formula.alternatives)
     if isinstance(formula, Implies):
         own = 1 if isinstance(formula.cond, Conj) else 0
         return own + _count_propositions(formula.body)
@@ -337,20 +362,22 @@ class _Builder:
         return self._conjuncts(item.formula)
 
     def _conjuncts(self, formula: Temporal, trigger: EventExpr | Conj | None = None,
-                   conditions: tuple[str, ...] = ()) -> str:
+                   conditions: tuple[str, ...] = (), outer: Conditions = ()) -> str:
         """The LTL of an item's top-level conjunction, each conjunct kept as a `Part`; a
         conjunction under G(cond -> ...) is split too, G(c -> (A & B)) being
         G(c -> A) & G(c -> B) (`conditions`: the LTL of the conditions around it, outermost
-        first; their COND propositions are shared by the parts, like events)."""
+        first; their COND propositions are shared by the parts, like events; `outer`: the
+        conditions around `trigger`, outermost first)."""
         if isinstance(formula, And):
-            left = self._conjuncts(formula.left, trigger, conditions)
-            right = self._conjuncts(formula.right, trigger, conditions)
+            left = self._conjuncts(formula.left, trigger, conditions, outer)
+            right = self._conjuncts(formula.right, trigger, conditions, outer)
             return f"({left} & {right})"
         if isinstance(formula, Implies):
             condition = self._condition(formula, trigger)
-            return self._conjuncts(formula.body, formula.cond, conditions + (condition,))
+            return self._conjuncts(formula.body, formula.cond, conditions + (condition,),
+                                   _around(outer, trigger))
         first = len(self.propositions)
-        ltl = self._formula(formula, trigger)
+        ltl = self._formula(formula, trigger, outer)
         for condition in reversed(conditions):
             ltl = _implication(condition, formula, ltl)
         names = tuple(prop.name for prop in self.propositions[first:])
@@ -363,9 +390,10 @@ class _Builder:
             return self._add(COND, formula.cond.preds, 0.0, 0.0, trigger)
         return _event_ltl(formula.cond)
 
-    def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None) -> str:
+    def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None,
+                 outer: Conditions = ()) -> str:
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
-            return self._nested(formula, trigger)
+            return self._nested(formula, trigger, outer)
         if isinstance(formula, Eventually):
             name = self._add(REACH, formula.phi.preds, formula.a, formula.b, trigger)
             return f"F {name}"
@@ -376,16 +404,18 @@ class _Builder:
                             for phi in formula.alternatives]
             return "(" + " | ".join(alternatives) + ")"
         if isinstance(formula, Until):
-            hold = self._add(HOLD, formula.hold.preds, formula.a, formula.b, trigger)
+            holds = [self._add(HOLD, hold.preds, formula.a, formula.b, trigger)
+                     for hold in formula.holds]
             goal = self._add(REACH, formula.goal.preds, formula.a, formula.b, trigger)
-            return f"({hold} U {goal})"
+            untils = [f"({hold} U {goal})" for hold in holds]
+            return untils[0] if len(untils) == 1 else "(" + " | ".join(untils) + ")"
         if isinstance(formula, Implies):
             condition = self._condition(formula, trigger)
-            return _implication(condition, formula.body,
-                                self._formula(formula.body, formula.cond))
+            body = self._formula(formula.body, formula.cond, _around(outer, trigger))
+            return _implication(condition, formula.body, body)
         if isinstance(formula, (And, Or)):
-            left = self._formula(formula.left, trigger)
-            right = self._formula(formula.right, trigger)
+            left = self._formula(formula.left, trigger, outer)
+            right = self._formula(formula.right, trigger, outer)
             operator = "&" if isinstance(formula, And) else "|"
             return f"({left} {operator} {right})"
         raise TypeError(f"not a temporal formula: {formula!r}")
@@ -397,16 +427,24 @@ class _Builder:
         return conjuncts if len(names) == 1 else f"({conjuncts})"
 
     def _nested(self, formula: AlwaysEventually | EventuallyAlways,
-                trigger: EventExpr | Conj | None) -> str:
+                trigger: EventExpr | Conj | None, outer: Conditions) -> str:
         if isinstance(formula, AlwaysEventually):
-            every = EveryInstant(formula.a, formula.b, trigger)
-            return f"G F {self._add(REACH, formula.phi.preds, formula.c, formula.d, every)}"
-        reach = self._add(REACH, formula.phi.preds, formula.a + formula.c,
-                          formula.b + formula.c, trigger)
-        after = AfterReach(self.propositions[-1].name)
-        holds = [self._add(HOLD, (pred,), 0.0, formula.d - formula.c, after)
-                 for pred in formula.phi.preds]
-        return "(" + " & ".join([f"F {reach}"] + [f"G {hold}" for hold in holds]) + ")"
+            every = EveryInstant(formula.a, formula.b, trigger, outer)
+            first = len(self.propositions)
+            names = [self._add(REACH, phi.preds, formula.c, formula.d, every,
+                               self.propositions[first].name if number else None)
+                     for number, phi in enumerate(formula.alternatives)]
+            return "G F " + (names[0] if len(names) == 1 else f"({' | '.join(names)})")
+        stays = []
+        for phi in formula.alternatives:
+            reach = self._add(REACH, phi.preds, formula.a + formula.c, formula.b + formula.c,
+                              trigger)
+            after = AfterReach(self.propositions[-1].name)
+            holds = [self._add(HOLD, (pred,), 0.0, formula.d - formula.c, after)
+                     for pred in phi.preds]
+            stays.append("(" + " & ".join([f"F {reach}"] + [f"G {hold}" for hold in holds])
+                         + ")")
+        return stays[0] if len(stays) == 1 else "(" + " | ".join(stays) + ")"
 
     def _add(
         self,
@@ -415,14 +453,14 @@ class _Builder:
         a: float,
         b: float,
         trigger: Trigger | None,
+        shares: str | None = None,
     ) -> str:
         indices = tuple(self._predicate(pred) for pred in preds)
         mentioned = {robot for index in indices for robot in self.compiled[index].robots}
         robots = tuple(name for name in self.mission.robot_names if name in mentioned)
         name = self._names.pop()
-        self.propositions.append(
-            Proposition(name, self._item_name, kind, float(a), float(b), indices, robots, trigger)
-        )
+        self.propositions.append(Proposition(name, self._item_name, kind, float(a), float(b),
+                                             indices, robots, trigger, shares))
         return spot_ap(name)
 
     def _predicate(self, pred: Predicate) -> int:
@@ -443,7 +481,8 @@ def _spec_hash(
         if isinstance(trigger, Conj):
             return [repr(predicate_key(pred)) for pred in trigger.preds]
         if isinstance(trigger, EveryInstant):
-            return [repr(trigger.a), repr(trigger.b), trigger_data(trigger.after)]
+            return [repr(trigger.a), repr(trigger.b), trigger_data(trigger.after),
+                    [trigger_data(outer) for outer in trigger.once]]
         if isinstance(trigger, AfterReach):
             return repr(trigger)
         return None if trigger is None else _event_ltl(trigger)
@@ -461,6 +500,7 @@ def _spec_hash(
                 [repr(predicate_key(compiled[i].predicate)) for i in p.predicates],
                 list(p.robots),
                 trigger_data(p.trigger),
+                p.shares,
             ]
             for p in propositions
         ],

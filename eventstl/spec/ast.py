@@ -222,19 +222,26 @@ class AlwaysEither:
 
 @dataclass(frozen=True)
 class Until:
-    """`hold U[a,b] goal`."""
+    """`hold U[a,b] goal`; with `other_holds`, `(hold | other | ...) U[a,b] goal`: at each
+    instant before the goal one of `holds` holds (monitored so; planned keeping one of them)."""
 
     hold: Conj
     goal: Conj
     a: float
     b: float
     pos: Pos
+    other_holds: tuple[Conj, ...] = ()
+
+    @property
+    def holds(self) -> tuple[Conj, ...]:
+        """The alternatives of what must hold until the goal (one without '|')."""
+        return (self.hold, *self.other_holds)
 
 
 @dataclass(frozen=True)
 class AlwaysEventually:
-    """`G[a,b] F[c,d] phi` (a patrol): at every instant t of [a,b], phi holds at some instant of
-    [t+c, t+d]; a, b, c, d in s, b may be math.inf (`G F[c,d] phi`)."""
+    """`G[a,b] F[c,d] phi` (a patrol): at every instant t of [a,b], phi (or one of `others`)
+    holds at some instant of [t+c, t+d]; a, b, c, d in s, b may be math.inf (`G F[c,d] phi`)."""
 
     phi: Conj
     a: float
@@ -242,6 +249,12 @@ class AlwaysEventually:
     c: float
     d: float
     pos: Pos
+    others: tuple[Conj, ...] = ()
+
+    @property
+    def alternatives(self) -> tuple[Conj, ...]:
+        """`phi` and `others`: `G[a,b] F[c,d] (phi | other | ...)` asks for any of them."""
+        return (self.phi, *self.others)
 
 
 @dataclass(frozen=True)
@@ -255,6 +268,13 @@ class EventuallyAlways:
     c: float
     d: float
     pos: Pos
+    others: tuple[Conj, ...] = ()
+
+    @property
+    def alternatives(self) -> tuple[Conj, ...]:
+        """`phi` and `others`: `F[a,b] G[c,d] (phi | other | ...)` stays in any of them at
+        each instant of the stay."""
+        return (self.phi, *self.others)
 
 
 @dataclass(frozen=True)

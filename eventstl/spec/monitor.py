@@ -4,7 +4,8 @@ The semantics are the paper's table (Sec. III-C), per instant, in discrete time 
 samples (sample 0 is mission time 0):
 
 - a predicate has robustness h, `!pred` has -h (the compiled predicate carries the sign), a
-  conjunction the minimum, alternatives under G (`G[a,b] (phi1 | phi2)`) the maximum;
+  conjunction the minimum, alternatives (`G[a,b] (phi1 | phi2)`, what a U holds, the phi of a
+  nested form) the maximum, at each instant;
 - `F[a,b] phi` at t is the maximum of phi over the samples in [t+a, t+b], `G[a,b] phi` the
   minimum, `phi1 U[a,b] phi2` the maximum over t2 in [t+a, t+b] of
   min(phi2(t2), min of phi1 over [t+a, t2]); `G[a,b] F[c,d] phi` and `F[a,b] G[c,d] phi` are
@@ -450,16 +451,16 @@ class _Evaluator:
             return self._window(self.conj(formula.phi), first, last, maximising=False)
         if isinstance(formula, AlwaysEither):
             first, last = self._offsets(formula)
-            either = np.maximum.reduce([self.conj(phi) for phi in formula.alternatives])
-            return self._window(either, first, last, maximising=False)
+            return self._window(self.either(formula.alternatives), first, last,
+                                maximising=False)
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
             outer_max = isinstance(formula, EventuallyAlways)
-            inner = self._window(self.conj(formula.phi), *self._offsets(formula, inner=True),
-                                 maximising=not outer_max)
+            inner = self._window(self.either(formula.alternatives),
+                                 *self._offsets(formula, inner=True), maximising=not outer_max)
             return self._window(inner, *self._offsets(formula), maximising=outer_max)
         if isinstance(formula, Until):
             first, last = self._offsets(formula)
-            return self._until(self.conj(formula.hold), self.conj(formula.goal), first, last)
+            return self._until(self.either(formula.holds), self.conj(formula.goal), first, last)
         if isinstance(formula, Implies):
             instants = np.maximum(-self.condition(formula.cond), self.temporal(formula.body))
             return _suffix(instants, np.minimum)
@@ -496,6 +497,10 @@ class _Evaluator:
 
     def conj(self, conj: Conj, in_condition: bool = False) -> np.ndarray:
         return np.minimum.reduce([self._predicate(pred, in_condition) for pred in conj.preds])
+
+    def either(self, alternatives: tuple[Conj, ...]) -> np.ndarray:
+        """Alternatives joined by '|': the best of them at each instant."""
+        return np.maximum.reduce([self.conj(phi) for phi in alternatives])
 
     def _predicate(self, pred: Predicate, in_condition: bool) -> np.ndarray:
         values = self.signals.predicates[pred][: self.length]
@@ -609,12 +614,12 @@ def _tidy(seconds: float) -> float:
 
 
 def _conjunctions(formula: Temporal) -> Iterator[Conj]:
-    if isinstance(formula, (Eventually, Always, AlwaysEventually, EventuallyAlways)):
+    if isinstance(formula, (Eventually, Always)):
         yield formula.phi
-    elif isinstance(formula, AlwaysEither):
+    elif isinstance(formula, (AlwaysEither, AlwaysEventually, EventuallyAlways)):
         yield from formula.alternatives
     elif isinstance(formula, Until):
-        yield formula.hold
+        yield from formula.holds
         yield formula.goal
     elif isinstance(formula, Implies):
         if isinstance(formula.cond, Conj):

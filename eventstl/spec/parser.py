@@ -2,8 +2,8 @@
 
 The spec language (README.md, "The spec language"):
 
-    psi   := F[a,b] phi | G[a,b] phi | body U[a,b] phi | G phi
-           | G[a,b] F[c,d] body | F[a,b] G[c,d] body
+    psi   := F[a,b] phi | G[a,b] phi | phi U[a,b] phi | G phi
+           | G[a,b] F[c,d] phi | F[a,b] G[c,d] phi
            | G(cond -> psi) | psi & psi | psi | psi | (psi)
     body  := pred | !pred | separated(d) | separated(MEMBER, ..., d) | (conj)
     conj  := body | conj & conj
@@ -16,8 +16,9 @@ The spec language (README.md, "The spec language"):
 F, G and U bind tighter than & and |. `F[a,b] (p | q)` becomes `F[a,b] p | F[a,b] q`,
 `h U[a,b] (p | q)` becomes `h U[a,b] p | h U[a,b] q` and `G(p | q -> psi)` becomes
 `G(p -> psi) & G(q -> psi)` (all exact, robustness included); `G[a,b] (p | q)` is its own node,
-`AlwaysEither`, since G does not distribute over |. Later stages see conjunctions and those
-alternatives only.
+`AlwaysEither`, since G does not distribute over |, and the alternatives of what a U holds and
+of a nested form's phi are kept in their node (`Until.holds`, `AlwaysEventually.alternatives`,
+`EventuallyAlways.alternatives`). Later stages see conjunctions and those alternatives only.
 
 `separated(r1, r2, team_a, 0.3)` stands for `dist(a, b) > 0.3` for every pair a < b of the
 listed robots and groups' robots (in that order; every robot of the mission when only the
@@ -29,8 +30,9 @@ parentheses and arithmetic count towards the nesting limit.
 One item per line; `#` starts a comment; blank lines are skipped. `name: formula` names an
 item; the k-th item (counting every item, named or not) is called `psik` when it has no
 name, so in `reach: ...` / `G(alarm -> ...)` the second item is `psi2`. At most two
-implication levels, `G(c1 -> G(c2 -> psi))`, are accepted; F, G and U inside phi are refused
-but for the two nested forms (at the top of an item or inside `G(cond -> ...)`).
+implication levels, `G(c1 -> G(c2 -> psi))`, are accepted (any psi, patrols included); F, G
+and U inside phi are refused but for the two nested forms (at the top of an item or inside
+`G(cond -> ...)`).
 Interval bounds are non-negative number literals (seconds) with a <= b; `G phi` without an
 interval means [0, inf). `ROBOT.battery` (charge 0-1) may appear only in the condition of
 `G(cond -> ...)`: it is observed, never steered.
@@ -400,14 +402,6 @@ def _is_separated(node: Tree) -> bool:
     return node.data == "call" and str(node.children[0]) == SEPARATED
 
 
-def _has_patrol(formula: Temporal) -> bool:
-    if isinstance(formula, AlwaysEventually):
-        return True
-    if isinstance(formula, (And, Or)):
-        return _has_patrol(formula.left) or _has_patrol(formula.right)
-    return isinstance(formula, Implies) and _has_patrol(formula.body)
-
-
 def _is_bare(node: Tree) -> bool:
     """A formula without a temporal operator: what a user may have meant to put under one."""
     if node.data == "and_":
@@ -438,12 +432,6 @@ class _Builder:
     def fail(self, node: Tree | Token, message: str) -> MissionError:
         return self.line.error(node, message)
 
-    def refuse_disjunction(self, node: Tree, message: str) -> None:
-        """Refuse (at its place) the outermost `|` in a formula's tree, if there is one."""
-        choice = next((sub for sub in node.iter_subtrees_topdown() if sub.data == "or_"), None)
-        if choice is not None:
-            raise self.fail(choice, message)
-
     def src(self, node: Tree | Token) -> str:
         return _shorten(self.line.source(node), 60)
 
@@ -473,8 +461,8 @@ class _Builder:
             a, b = self.interval(interval)
             operator = f"{self.src(keyword)}{self.src(interval)}"
             if _unwrap(body).data in ("always", "always_forever"):
-                c, d, phi = self.inner(_unwrap(body), operator)
-                return EventuallyAlways(phi, a, b, c, d, self.line.pos(keyword))
+                c, d, (phi, *others) = self.inner(_unwrap(body), operator)
+                return EventuallyAlways(phi, a, b, c, d, self.line.pos(keyword), tuple(others))
             # F distributes over |: F[a,b] (p | q) is F[a,b] p | F[a,b] q, robustness and all.
             pos = self.line.pos(keyword)
             terms = self.alternatives(body, f"after '{operator}'")
@@ -499,18 +487,12 @@ class _Builder:
             hold, keyword, interval, goal = node.children
             a, b = self.interval(interval)
             operator = f"{self.src(keyword)}{self.src(interval)}"
-            self.refuse_disjunction(
-                hold,
-                f"'|' in what must hold until the goal is not planned: the robots would "
-                f"have to switch alternatives while holding; write one U per alternative, "
-                f"as in (A {operator} goal) | (B {operator} goal), which keeps one of them "
-                "until the goal",
-            )
-            kept = self.conj(hold, f"before '{operator}'")
-            # hold U (g1 | g2) is (hold U g1) | (hold U g2), robustness and all.
+            kept, *others = self.alternatives(hold, f"before '{operator}'")
+            # hold U (g1 | g2) is (hold U g1) | (hold U g2), robustness and all; a '|' in
+            # the hold is kept in the node (U does not distribute over it there).
             pos = self.line.pos(keyword)
             terms = self.alternatives(goal, f"after '{operator}'")
-            return _balanced([Until(kept, phi, a, b, pos) for phi in terms], Or)
+            return _balanced([Until(kept, phi, a, b, pos, tuple(others)) for phi in terms], Or)
         if kind == "implies":
             raise self.fail(
                 node.children[1],
@@ -555,17 +537,18 @@ class _Builder:
         inner = _unwrap(body)
         pos = self.line.pos(keyword)
         if inner.data == "eventually":
-            c, d, phi = self.inner(inner, operator)
-            return AlwaysEventually(phi, a, b, c, d, pos)
+            c, d, (phi, *others) = self.inner(inner, operator)
+            return AlwaysEventually(phi, a, b, c, d, pos, tuple(others))
         terms = self.alternatives(body, f"after '{operator}'")
         if len(terms) > 1:
             return AlwaysEither(tuple(terms), a, b, pos)
         return Always(terms[0], a, b, pos)
 
-    def inner(self, node: Tree, operator: str) -> tuple[float, float, Conj]:
-        """The interval (s) and phi of the F or G nested under `operator`: G[a,b] F[c,d] phi
-        and F[a,b] G[c,d] phi are planned and monitored, at the top of an item and inside
-        G(cond -> ...); deeper nesting, G G and F F are refused here."""
+    def inner(self, node: Tree, operator: str) -> tuple[float, float, list[Conj]]:
+        """The interval (s) and the alternatives of phi of the F or G nested under `operator`:
+        G[a,b] F[c,d] phi and F[a,b] G[c,d] phi are planned and monitored, at the top of an
+        item and inside G(cond -> ...), phi with '|' too; deeper nesting, G G and F F are
+        refused here."""
         if node.data == "always_forever":
             keyword, body = node.children
             c, d = 0.0, math.inf
@@ -581,15 +564,7 @@ class _Builder:
                 f"F[a,b] G[c,d] phi (reach, then stay); put comparisons after "
                 f"'{operator} {inner_operator}'",
             )
-        both = f"{operator} {inner_operator}"
-        self.refuse_disjunction(
-            body,
-            f"'|' under '{both}' is not planned (the alternative that holds could change "
-            f"over time); write one formula per alternative, as in {both} A | {both} B, "
-            "which keeps to one of them",
-        )
-        phi = self.conj(body, f"after '{both}'")
-        return c, d, phi
+        return c, d, self.alternatives(body, f"after '{operator} {inner_operator}'")
 
     def implication(self, keyword: Token, node: Tree, implication_depth: int) -> Temporal:
         """`G(cond -> psi)`; a condition with `|` between comparisons is one implication per
@@ -601,12 +576,6 @@ class _Builder:
             )
         condition, _arrow, body = node.children
         psi = self.temporal(body, implication_depth + 1)
-        if implication_depth > 0 and _has_patrol(psi):
-            raise self.fail(
-                keyword,
-                "a patrol G[a,b] F[c,d] phi is planned under one G(cond -> ...) only, not "
-                "two; write it under a single condition",
-            )
         pos = self.line.pos(keyword)
         return _balanced([Implies(cond, psi, pos) for cond in self.condition(condition)], And)
 
@@ -736,7 +705,7 @@ class _Builder:
             raise self.fail(
                 node,
                 f"'|' cannot join comparisons {context}: only '&' can here ('|' works under "
-                "F[a,b] and G[a,b], after U[a,b] and in the condition of G(cond -> ...)); "
+                "F[a,b] and G[a,b], around U[a,b] and in the condition of G(cond -> ...)); "
                 "write the alternatives as whole formulas joined by '|'",
             )
         if kind in _TEMPORAL_NODES:
