@@ -17,7 +17,8 @@ ROBOTS, EVENTS = ("r1", "r2"), ("alarm",)
 
 PLACEHOLDERS = {  # the README's letters, as comparisons the parser takes
     "a": "r1.x > 0", "b": "r1.y > 0", "A": "dist(r1, [1, 0]) < 0.3",
-    "B": "dist(r1, [0, 1]) < 0.3", "C": "dist(r1, [0, 0]) < 0.3", "h": "r1.x < 2", "mu": "dist(r1, [1.5, 0]) < 0.3",
+    "B": "dist(r1, [0, 1]) < 0.3", "C": "dist(r1, [0, 0]) < 0.3", "h": "r1.x < 2",
+    "mu": "dist(r1, [1.5, 0]) < 0.3",
     "psi": "F[0,5] r2.x > 0", "cond": "alarm",
 }
 NOT_SPEC_TEXT = {"G F p"}  # LTL, the abstraction's, not the spec language's

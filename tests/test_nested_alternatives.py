@@ -1,0 +1,191 @@
+"""'|' in what a U holds and under the nested forms, and a patrol under two conditions:
+`eventstl sim --fast` meets them as the monitor judges them and as a plain reading of the
+logged poses does; a triggered patrol's arming history survives a base station restart
+(the journal) and the latch of its outer condition is exact."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eventstl.base_station.core import BaseStationCore, compile_mission
+from eventstl.base_station.obligations import ArmedAfter
+from eventstl.base_station.recorder import read_run
+from eventstl.cli import main
+from eventstl.spec.mission import parse_mission_text
+
+STEP_S = 0.1
+
+
+def simulate(tmp_path: Path, text: str) -> tuple[int, dict, dict[str, np.ndarray]]:
+    """Exit code, report.json and each robot's logged (t, x, y) rows."""
+    mission = tmp_path / "mission.yaml"
+    mission.write_text(text)
+    out = tmp_path / "out"
+    code = main(["sim", str(mission), "--fast", "--out", str(out)])
+    report = json.loads((out / "report.json").read_text())
+    run = read_run(out / "run.mcap")
+    poses = {robot: np.array([[s.t, s.x, s.y] for s in states])
+             for robot, states in run.states.items()}
+    return code, report, poses
+
+
+def inside(poses: np.ndarray, center: tuple[float, float], radius: float = 0.3) -> np.ndarray:
+    return np.hypot(poses[:, 1] - center[0], poses[:, 2] - center[1]) < radius
+
+
+def when(poses: np.ndarray, first_s: float, last_s: float) -> np.ndarray:
+    return (poses[:, 0] >= first_s - 1e-6) & (poses[:, 0] <= last_s + 1e-6)
+
+
+def assert_satisfied(report: dict) -> None:
+    for name, item in report["items"].items():
+        assert item["verdict"] == "satisfied" and item["robustness"] > 0.0, (name, item)
+        assert not item["vacuous"], name
+    kinds = {record["kind"] for record in report["feedback"]}
+    assert not kinds & {"deadline_missed", "spec_violated"}, report["feedback"]
+
+
+EAST, WEST = (1.0, 0.0), (-1.0, 0.0)
+ALTERNATIVES = f"""\
+name: alternatives
+robots:
+  r1: {{model: create2, start: [0, 0, 0]}}
+  r2: {{model: create2, start: [-1.5, -1.5, 0]}}
+  r3: {{model: create2, start: [0, 1.5, 0]}}
+spec: |
+  watch: G[0,20] F[0,6] (dist(r1, {list(EAST)}) < 0.3 | dist(r1, {list(WEST)}) < 0.3)
+  away: F[8,14] dist(r1, [-1, 1]) < 0.3
+  lane: (r2.x > 1 | r2.y < -1) U[0,12] dist(r2, [1.5, -1.5]) < 0.3
+  dock: F[0,10] G[0,6] (dist(r3, [1.5, 1.5]) < 0.3 | dist(r3, [-1.5, 1.5]) < 0.3)
+  apart: G separated(0.4)
+sim: {{duration: 27, rate_hz: 10}}
+"""
+
+
+def test_alternatives_under_u_and_the_nested_forms_are_met(tmp_path) -> None:
+    """r1 keeps one of two stations in every 6 s window; after a trip to near the west one
+    it goes back to the nearer station, not to the one it patrolled before. r2 keeps to the
+    alternative of its lane that holds at the start (the second one written); r3 reaches one
+    of two docks and stays there."""
+    code, report, poses = simulate(tmp_path, ALTERNATIVES)
+    assert code == 0
+    assert_satisfied(report)
+    r1, r2, r3 = poses["r1"], poses["r2"], poses["r3"]
+    station = inside(r1, EAST) | inside(r1, WEST)
+    for s in np.arange(0.0, 20.0 + 1e-9, STEP_S):
+        assert np.any(station & when(r1, s, s + 6.0)), f"no station within 6 s of {s:.1f} s"
+    assert np.any(inside(r1, EAST) & when(r1, 0.0, 8.0)), "the east one first"
+    back = r1[inside(r1, (-1.0, 1.0)), 0].min()
+    assert np.any(inside(r1, WEST) & when(r1, back, back + 6.0)), "then the west one"
+    arrived = r2[inside(r2, (1.5, -1.5)), 0].min()
+    assert arrived <= 12.0 and np.all(r2[when(r2, 0.0, arrived), 2] < -1.0)
+    docked = inside(r3, (1.5, 1.5)) | inside(r3, (-1.5, 1.5))
+    first = r3[docked, 0].min()
+    assert first <= 10.0 and np.all(docked[when(r3, first, first + 6.0)])
+
+
+TWO_CONDITIONS = """\
+name: two-conditions
+events: [alarm]
+robots:
+  r1: {model: create2, start: [0, 0, 0]}
+  r2: {model: create2, start: [0, -1, 0]}
+spec: |
+  go: F[0,6] dist(r1, [1.2, 0]) < 0.3
+  back: F[10,16] dist(r1, [0, 0.8]) < 0.3
+  watch: G(alarm -> G(r1.x > 1 -> G[0,6] F[0,4] (dist(r2, [1, -1]) < 0.3 | r2.x < -0.7)))
+  apart: G dist(r1, r2) > 0.4
+sim:
+  duration: 27
+  rate_hz: 10
+  events: [{t: 5, alarm: true}, {t: 6, alarm: false}]
+"""
+
+
+def test_a_patrol_under_two_conditions_is_armed_once_both_have_held(tmp_path) -> None:
+    """r1 is past x = 1 from about 2 s, the alarm comes at 5 s: r2 stays put until then, and
+    patrols one of its stations from then on, for as long as the patrol is armed."""
+    code, report, poses = simulate(tmp_path, TWO_CONDITIONS)
+    assert code == 0
+    assert_satisfied(report)
+    r1, r2 = poses["r1"], poses["r2"]
+    east = r1[:, 1] > 1.0
+    assert r1[east, 0].min() < 4.0 and r1[east, 0].max() > 9.0, "the condition spans the alarm"
+    assert np.allclose(r2[when(r2, 0.0, 5.0), 1:], [0.0, -1.0], atol=0.02), "r2 waits"
+    station = inside(r2, (1.0, -1.0)) | (r2[:, 1] < -0.7)
+    for s in np.arange(5.0, r1[east, 0].max() + 6.0, STEP_S):
+        assert np.any(station & when(r2, s, s + 4.0)), f"no station within 4 s of {s:.1f} s"
+
+
+def test_an_outer_condition_latches_from_the_first_instant_it_holds() -> None:
+    armed = ArmedAfter(0.0, 2.0, 1e-9, outer=1)
+    assert not armed.update(0.0, True, [False]), "the inner condition alone arms nothing"
+    assert armed.update(1.0, True, [True]), "both at one instant arm it"
+    assert armed.update(2.0, False, [False]) and armed.update(3.0, False, [False])
+    assert not armed.update(3.5, False, [False]), "2 s after the last instant it held"
+    assert armed.update(9.0, True, [False]), "the outer one held before: latched"
+
+
+RESTART_MISSION = """\
+name: patrol-restart
+events: [alarm]
+robots:
+  r1: {model: create2, start: [1.0, 0.0, 0.0]}
+spec: |
+  watch: G(alarm -> G[0,15] F[0,4] (dist(r1, [1, 0]) < 0.3 | dist(r1, [-1, 0]) < 0.3))
+sim: {duration: 30, rate_hz: 10}
+"""
+RATE_HZ = 10.0
+
+
+@pytest.fixture(scope="module")
+def restart_mission():
+    return compile_mission(parse_mission_text(RESTART_MISSION, "patrol-restart.yaml"))
+
+
+def _drive(core: BaseStationCore, ticks: range) -> list[tuple]:
+    """An alarm from 1 s to 2 s; r1 in its station for 3 s, then away for 3 s, in turn."""
+    plans = []
+    for k in ticks:
+        core.set_event("alarm", 10 <= k < 20)
+        core.poses[:] = (1.0 if (k // 30) % 2 == 0 else 0.0, 0.0, 0.0)
+        decision = core.tick(k / RATE_HZ).decision
+        plans.append((decision.state, decision.next, decision.active))
+    return plans
+
+
+def test_a_restored_base_continues_a_triggered_patrol_after_its_alarm_ended(
+        restart_mission) -> None:
+    expected = _drive(BaseStationCore(restart_mission, t0_ns=1), range(0, 200))
+    before = BaseStationCore(restart_mission, t0_ns=1)
+    _drive(before, range(0, 70))  # the alarm ended 5 s ago, the patrol is armed till 17 s
+    snapshot = json.loads(json.dumps(before.snapshot()))  # as the journal stores it
+    assert snapshot["planner"]["armed"]["watch_1"]["runs"] == [[1.0, 1.9]]
+    after = BaseStationCore(restart_mission, t0_ns=1)
+    after.restore(snapshot)
+    continued = _drive(after, range(70, 200))
+    assert continued == expected[70:]
+    patrolled = [k for k, (_, _, active) in zip(range(70, 200), continued, strict=True)
+                 if any(a.item == "watch" for a in active)]
+    assert patrolled and min(patrolled) < 100 and max(patrolled) > 150, \
+        "the patrol still asks for the station while r1 is away, until it is disarmed"
+
+
+def test_a_damaged_arming_history_is_refused_and_changes_nothing(restart_mission) -> None:
+    core = BaseStationCore(restart_mission, t0_ns=1)
+    _drive(core, range(0, 40))
+    snapshot = json.loads(json.dumps(core.snapshot()))
+    snapshot["planner"]["armed"]["watch_1"]["runs"] = [[2.0, 1.0]]
+    fresh = BaseStationCore(restart_mission, t0_ns=1)
+    untouched = fresh.snapshot()
+    with pytest.raises(ValueError, match="arming history"):
+        fresh.restore(snapshot)
+    assert fresh.snapshot() == untouched
+    del snapshot["planner"]["armed"]
+    with pytest.raises(ValueError):
+        fresh.restore(snapshot)
+    assert fresh.snapshot() == untouched
