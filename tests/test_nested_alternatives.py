@@ -49,29 +49,16 @@ def assert_satisfied(report: dict) -> None:
     assert not kinds & {"deadline_missed", "spec_violated"}, report["feedback"]
 
 
-EAST, WEST = (1.0, 0.0), (-1.0, 0.0)
-ALTERNATIVES = f"""\
-name: alternatives
-robots:
-  r1: {{model: create2, start: [0, 0, 0]}}
-  r2: {{model: create2, start: [-1.5, -1.5, 0]}}
-  r3: {{model: create2, start: [0, 1.5, 0]}}
-spec: |
-  watch: G[0,20] F[0,6] (dist(r1, {list(EAST)}) < 0.3 | dist(r1, {list(WEST)}) < 0.3)
-  away: F[8,14] dist(r1, [-1, 1]) < 0.3
-  lane: (r2.x > 1 | r2.y < -1) U[0,12] dist(r2, [1.5, -1.5]) < 0.3
-  dock: F[0,10] G[0,6] (dist(r3, [1.5, 1.5]) < 0.3 | dist(r3, [-1.5, 1.5]) < 0.3)
-  apart: G separated(0.4)
-sim: {{duration: 27, rate_hz: 10}}
-"""
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+EAST, WEST = (1.0, 0.0), (-1.0, 0.0)  # r1's stations in examples/either.yaml
 
 
-def test_alternatives_under_u_and_the_nested_forms_are_met(tmp_path) -> None:
-    """r1 keeps one of two stations in every 6 s window; after a trip to near the west one
-    it goes back to the nearer station, not to the one it patrolled before. r2 keeps to the
-    alternative of its lane that holds at the start (the second one written); r3 reaches one
-    of two docks and stays there."""
-    code, report, poses = simulate(tmp_path, ALTERNATIVES)
+def test_the_either_example_is_met_as_the_poses_show(tmp_path) -> None:
+    """examples/either.yaml: r1 keeps one of two stations in every 6 s window; after a trip
+    to near the west one it goes back to the nearer station, not to the one it patrolled
+    before. r2 keeps to the alternative of its lane that holds at the start (the second one
+    written); r3 reaches one of two docks and stays there."""
+    code, report, poses = simulate(tmp_path, (EXAMPLES / "either.yaml").read_text())
     assert code == 0
     assert_satisfied(report)
     r1, r2, r3 = poses["r1"], poses["r2"], poses["r3"]
