@@ -83,7 +83,7 @@ robots:
   r2: {model: create2, start: [0, -1, 0]}
 spec: |
   go: F[0,6] dist(r1, [1.2, 0]) < 0.3
-  back: F[10,16] dist(r1, [0, 0.8]) < 0.3
+  back: G(alarm -> F[5,12] G[0,3] (dist(r1, [0, 0.8]) < 0.3 | dist(r1, [-0.8, 0]) < 0.3))
   watch: G(alarm -> G(r1.x > 1 -> G[0,6] F[0,4] (dist(r2, [1, -1]) < 0.3 | r2.x < -0.7)))
   apart: G dist(r1, r2) > 0.4
 sim:
@@ -95,7 +95,9 @@ sim:
 
 def test_a_patrol_under_two_conditions_is_armed_once_both_have_held(tmp_path) -> None:
     """r1 is past x = 1 from about 2 s, the alarm comes at 5 s: r2 stays put until then, and
-    patrols one of its stations from then on, for as long as the patrol is armed."""
+    patrols one of its stations from then on, for as long as the patrol is armed. After the
+    alarm r1 also reaches one of two spots and stays there 3 s (F G over '|' under a
+    condition)."""
     code, report, poses = simulate(tmp_path, TWO_CONDITIONS)
     assert code == 0
     assert_satisfied(report)
@@ -106,6 +108,9 @@ def test_a_patrol_under_two_conditions_is_armed_once_both_have_held(tmp_path) ->
     station = inside(r2, (1.0, -1.0)) | (r2[:, 1] < -0.7)
     for s in np.arange(5.0, r1[east, 0].max() + 6.0, STEP_S):
         assert np.any(station & when(r2, s, s + 4.0)), f"no station within 4 s of {s:.1f} s"
+    spot = inside(r1, (0.0, 0.8)) | inside(r1, (-0.8, 0.0))
+    arrived = r1[spot & (r1[:, 0] >= 10.0), 0].min()
+    assert arrived <= 18.0 and np.all(spot[when(r1, arrived, arrived + 3.0)])
 
 
 def test_an_outer_condition_latches_from_the_first_instant_it_holds() -> None:
