@@ -10,43 +10,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_sim_nested import STEP_S, assert_satisfied, inside, when
+from test_sim_nested import simulate as simulate_file
 
 from eventstl.base_station.core import BaseStationCore, compile_mission
 from eventstl.base_station.obligations import ArmedAfter
-from eventstl.base_station.recorder import read_run
-from eventstl.cli import main
 from eventstl.spec.mission import parse_mission_text
-
-STEP_S = 0.1
 
 
 def simulate(tmp_path: Path, text: str) -> tuple[int, dict, dict[str, np.ndarray]]:
-    """Exit code, report.json and each robot's logged (t, x, y) rows."""
+    """test_sim_nested's `simulate` of a mission given as text."""
     mission = tmp_path / "mission.yaml"
     mission.write_text(text)
-    out = tmp_path / "out"
-    code = main(["sim", str(mission), "--fast", "--out", str(out)])
-    report = json.loads((out / "report.json").read_text())
-    run = read_run(out / "run.mcap")
-    poses = {robot: np.array([[s.t, s.x, s.y] for s in states])
-             for robot, states in run.states.items()}
-    return code, report, poses
-
-
-def inside(poses: np.ndarray, center: tuple[float, float], radius: float = 0.3) -> np.ndarray:
-    return np.hypot(poses[:, 1] - center[0], poses[:, 2] - center[1]) < radius
-
-
-def when(poses: np.ndarray, first_s: float, last_s: float) -> np.ndarray:
-    return (poses[:, 0] >= first_s - 1e-6) & (poses[:, 0] <= last_s + 1e-6)
-
-
-def assert_satisfied(report: dict) -> None:
-    for name, item in report["items"].items():
-        assert item["verdict"] == "satisfied" and item["robustness"] > 0.0, (name, item)
-        assert not item["vacuous"], name
-    kinds = {record["kind"] for record in report["feedback"]}
-    assert not kinds & {"deadline_missed", "spec_violated"}, report["feedback"]
+    return simulate_file(tmp_path, mission)
 
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -62,15 +38,15 @@ def test_the_either_example_is_met_as_the_poses_show(tmp_path) -> None:
     assert code == 0
     assert_satisfied(report)
     r1, r2, r3 = poses["r1"], poses["r2"], poses["r3"]
-    station = inside(r1, EAST) | inside(r1, WEST)
+    station = inside(r1, EAST, 0.3) | inside(r1, WEST, 0.3)
     for s in np.arange(0.0, 20.0 + 1e-9, STEP_S):
         assert np.any(station & when(r1, s, s + 6.0)), f"no station within 6 s of {s:.1f} s"
-    assert np.any(inside(r1, EAST) & when(r1, 0.0, 8.0)), "the east one first"
-    back = r1[inside(r1, (-1.0, 1.0)), 0].min()
-    assert np.any(inside(r1, WEST) & when(r1, back, back + 6.0)), "then the west one"
-    arrived = r2[inside(r2, (1.5, -1.5)), 0].min()
+    assert np.any(inside(r1, EAST, 0.3) & when(r1, 0.0, 8.0)), "the east one first"
+    back = r1[inside(r1, (-1.0, 1.0), 0.3), 0].min()
+    assert np.any(inside(r1, WEST, 0.3) & when(r1, back, back + 6.0)), "then the west one"
+    arrived = r2[inside(r2, (1.5, -1.5), 0.3), 0].min()
     assert arrived <= 12.0 and np.all(r2[when(r2, 0.0, arrived), 2] < -1.0)
-    docked = inside(r3, (1.5, 1.5)) | inside(r3, (-1.5, 1.5))
+    docked = inside(r3, (1.5, 1.5), 0.3) | inside(r3, (-1.5, 1.5), 0.3)
     first = r3[docked, 0].min()
     assert first <= 10.0 and np.all(docked[when(r3, first, first + 6.0)])
 
@@ -105,10 +81,10 @@ def test_a_patrol_under_two_conditions_is_armed_once_both_have_held(tmp_path) ->
     east = r1[:, 1] > 1.0
     assert r1[east, 0].min() < 4.0 and r1[east, 0].max() > 9.0, "the condition spans the alarm"
     assert np.allclose(r2[when(r2, 0.0, 5.0), 1:], [0.0, -1.0], atol=0.02), "r2 waits"
-    station = inside(r2, (1.0, -1.0)) | (r2[:, 1] < -0.7)
+    station = inside(r2, (1.0, -1.0), 0.3) | (r2[:, 1] < -0.7)
     for s in np.arange(5.0, r1[east, 0].max() + 6.0, STEP_S):
         assert np.any(station & when(r2, s, s + 4.0)), f"no station within 4 s of {s:.1f} s"
-    spot = inside(r1, (0.0, 0.8)) | inside(r1, (-0.8, 0.0))
+    spot = inside(r1, (0.0, 0.8), 0.3) | inside(r1, (-0.8, 0.0), 0.3)
     arrived = r1[spot & (r1[:, 0] >= 10.0), 0].min()
     assert arrived <= 18.0 and np.all(spot[when(r1, arrived, arrived + 3.0)])
 
