@@ -271,32 +271,28 @@ def test_monitor_agrees_with_rtamt_on_nested_windows_under_a_condition():
     assert verdicts[SATISFIED] >= 10 and verdicts[VIOLATED] >= 10, verdicts
 
 
-def test_monitor_agrees_with_rtamt_on_alternatives_in_what_a_u_holds():
-    """(phi1 | phi2) U[a,b] goal is judged on the disjunction at each instant of the hold,
+def alternatives_under_g(rng: np.random.Generator):
+    a, b = window(rng, 8.0)
+    return AlwaysEither((random_conj(rng), Conj((PREDICATES["goal"],))), a, b, HERE)
+
+
+def alternatives_held_until(rng: np.random.Generator):
+    a, b = window(rng, 2.5)  # rtamt's timed until is cubic in the window
+    return Until(random_conj(rng), Conj((PREDICATES["goal"],)), a, b, HERE,
+                 (Conj((PREDICATES["hold"],)),))
+
+
+@pytest.mark.parametrize(("make", "seed", "rounds"), [
+    (alternatives_under_g, 31, 60), (alternatives_held_until, 37, 45)])
+def test_monitor_agrees_with_rtamt_on_alternatives(make, seed: int, rounds: int):
+    """G[a,b] (phi1 | phi2) and (phi1 | phi2) U[a,b] goal are judged on the disjunction at each
+    instant, not on one alternative kept all through (that is only how they are planned),
     alone and under a condition."""
-    rng = np.random.default_rng(37)
+    rng = np.random.default_rng(seed)
     verdicts = collections.Counter()
-    for round_number in range(45):
+    for round_number in range(rounds):
         values, events = random_signals(rng)
-        a, b = window(rng, 2.5)  # rtamt's timed until is cubic in the window
-        formula = Until(random_conj(rng), Conj((PREDICATES["goal"],)), a, b, HERE,
-                        (Conj((PREDICATES["hold"],)),))
-        if round_number % 3 == 0:
-            formula = Implies(random_condition(rng), formula, HERE)
-        verdicts[compare(formula, values, events)] += 1
-    assert verdicts[SATISFIED] >= 5 and verdicts[VIOLATED] >= 5, verdicts
-
-
-def test_monitor_agrees_with_rtamt_on_alternatives_under_g():
-    """G[a,b] (phi1 | phi2) is judged on the disjunction at each instant, not on one
-    alternative kept all through (that is only how it is planned), alone and under a
-    condition."""
-    rng = np.random.default_rng(31)
-    verdicts = collections.Counter()
-    for round_number in range(60):
-        values, events = random_signals(rng)
-        a, b = window(rng, 8.0)
-        formula = AlwaysEither((random_conj(rng), Conj((PREDICATES["goal"],))), a, b, HERE)
+        formula = make(rng)
         if round_number % 3 == 0:
             formula = Implies(random_condition(rng), formula, HERE)
         verdicts[compare(formula, values, events)] += 1
