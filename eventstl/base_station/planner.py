@@ -254,6 +254,9 @@ class Planner:
         self._alternatives = {index: [index] for index in range(len(self._props))}
         for follower, leader in self._leader.items():
             self._alternatives[leader].append(follower)
+        self._either = frozenset(index for group in self._alternatives.values()
+                                 if len(group) > 1 for index in group)
+        """The alternatives of every patrol over '|'."""
         self._obligations = self._shared_obligations()
         self._reached_now: set[int] = set()  # REACH propositions whose obligation met this tick
         self._trigger_source = {index: index_of[prop.trigger.reach]
@@ -634,18 +637,17 @@ class Planner:
         (the alternatives of a patrol over '|' together, the one nearest to holding first, so
         the robot keeps to the one it is going to or in), except around a goal which re-arms
         (its trigger is still on, so leaving it opens a new obligation due `b` s after
-        leaving). Such a goal is served in whichever of two orders
-        leaves more time to spare at its tightest deadline: the robot's later goals first and
-        then it, or it first and then the later goals as a round trip back into it within `b`
-        (the physical demo's alarm: psi1 then the exit, or the exit, psi1 and the exit)."""
+        leaving). Such a goal is served in whichever of two orders leaves more time to spare
+        at its tightest deadline: the robot's later goals first and then it, or it first and
+        then the later goals as a round trip back into it within `b` (the physical demo's
+        alarm: psi1 then the exit, or the exit, psi1 and the exit)."""
         open_reach = []
         for index in self._reach:
             window = self._obligations[index].window()
             if window is not None:
-                leader = self._leader.get(index, index)
-                nearest = -min(h[i] for i in self._props[index].predicates) \
-                    if len(self._alternatives[leader]) > 1 else 0.0
-                open_reach.append((window.end, leader, nearest, index))
+                nearest = (-min(h[i] for i in self._props[index].predicates)
+                           if index in self._either else 0.0)
+                open_reach.append((window.end, self._leader.get(index, index), nearest, index))
         open_reach.sort()
         order = [entry[-1] for entry in open_reach]
         for position, index in enumerate(order):
@@ -797,8 +799,7 @@ class Planner:
         goals: dict[str, list[tuple[Disk, float, str]]] = {}
         for index, prop in enumerate(self._props):
             disk = self._goal_disks[index]
-            if (disk is None or prop.item in self._disjunctive_items
-                    or len(self._alternatives[self._leader.get(index, index)]) > 1):
+            if disk is None or prop.item in self._disjunctive_items or index in self._either:
                 continue
             window = self._obligations[index].window()
             if window is not None:
