@@ -16,6 +16,7 @@ from eventstl.spec.abstraction import (
     REACH,
     AfterReach,
     EveryInstant,
+    Once,
     abstract,
     spot_ap,
 )
@@ -118,8 +119,8 @@ def test_until_condition_nesting_disjunction_and_event_expressions() -> None:
     ]
     condition = abstraction.proposition("c_2").trigger
     assert isinstance(condition, Conj) and condition.preds[0].text == "dist(r1, r2) < 1"
-    # the innermost antecedent starts the window of a nested item
-    assert abstraction.proposition("n_1").trigger == EventRef("door")
+    # the innermost antecedent starts the window of a nested item, once the outer one held
+    assert abstraction.proposition("n_1").trigger == Once(EventRef("door"), (EventRef("alarm"),))
     assert abstraction.proposition("e").trigger == EventAnd(
         EventRef("alarm"), EventNot(EventRef("door"))
     )

@@ -14,7 +14,7 @@ from test_sim_nested import STEP_S, assert_satisfied, inside, when
 from test_sim_nested import simulate as simulate_file
 
 from eventstl.base_station.core import BaseStationCore, compile_mission
-from eventstl.base_station.obligations import ArmedAfter
+from eventstl.base_station.obligations import Latch
 from eventstl.spec.mission import parse_mission_text
 
 
@@ -89,13 +89,44 @@ def test_a_patrol_under_two_conditions_is_armed_once_both_have_held(tmp_path) ->
     assert arrived <= 18.0 and np.all(spot[when(r1, arrived, arrived + 3.0)])
 
 
-def test_an_outer_condition_latches_from_the_first_instant_it_holds() -> None:
-    armed = ArmedAfter(0.0, 2.0, 1e-9, outer=1)
-    assert not armed.update(0.0, True, [False]), "the inner condition alone arms nothing"
-    assert armed.update(1.0, True, [True]), "both at one instant arm it"
-    assert armed.update(2.0, False, [False]) and armed.update(3.0, False, [False])
-    assert not armed.update(3.5, False, [False]), "2 s after the last instant it held"
-    assert armed.update(9.0, True, [False]), "the outer one held before: latched"
+def test_outer_conditions_latch_in_turn_from_the_first_instant_they_hold() -> None:
+    latch = Latch(2)
+    assert not latch.update([False, True]), "the second counts only after the first"
+    assert not latch.update([True, False])
+    assert latch.update([False, True]) and latch.update([False, False]), "latched for good"
+    assert Latch(1).update([True]), "at the same instant"
+
+
+TWO_CONDITIONS_REACH = """\
+name: two-conditions-reach
+events: [alarm]
+robots:
+  r1: {model: create2, start: [1.5, 0, 0]}
+  r2: {model: create2, start: [0, -1, 0]}
+spec: |
+  answer: G(alarm -> G(r1.x > 1 -> F[0,5] dist(r2, [1, -1]) < 0.3))
+"""
+
+
+def test_a_reach_under_two_conditions_opens_obligations_only_once_both_have_held() -> None:
+    """r1.x > 1 from the start, the alarm at 10 s: nothing is asked of r2 before, no deadline
+    is reported missed, and the goal's window opens with the alarm."""
+    compiled = compile_mission(parse_mission_text(TWO_CONDITIONS_REACH, "reach.yaml"))
+    core = BaseStationCore(compiled, t0_ns=1)
+    missed, first_active = [], None
+    for k in range(0, 160):
+        core.set_event("alarm", 100 <= k < 110)
+        decision = core.tick(k / 10.0).decision
+        missed += [record.t for record in decision.feedback
+                   if record.kind.value == "deadline_missed"]
+        if decision.active and first_active is None:
+            first_active = (k, decision.active[0])
+    k, active = first_active
+    assert k == 100 and active.robot == "r2" and active.t_int == pytest.approx(10.0)
+    assert active.t_int + active.b == pytest.approx(15.0)
+    assert missed and min(missed) > 15.0, "r2 never moves here: missed after the alarm only"
+    snapshot = core.snapshot()["planner"]
+    assert snapshot["latched"] == {"answer_2": [True]}
 
 
 RESTART_MISSION = """\

@@ -69,6 +69,8 @@ from eventstl.spec.abstraction import (
     HOLD,
     REACH,
     Abstraction,
+    Antecedent,
+    Once,
     Proposition,
     condition_text,
     spot_ap,
@@ -397,7 +399,7 @@ def _when_it_arises(abstraction: Abstraction, props: list[Proposition],
     return "this arises whenever their windows overlap"
 
 
-def _trigger_phrase(trigger: EventExpr | Conj | None) -> str:
+def _trigger_phrase(trigger: Antecedent | None) -> str:
     if isinstance(trigger, Conj):
         return f"{condition_text(trigger)} holds"
     if isinstance(trigger, EventRef):
@@ -409,8 +411,11 @@ def _trigger_events(abstraction: Abstraction, props: list[Proposition]) -> tuple
     names: list[str] = []
     for prop in props:
         antecedent = abstraction.antecedent(prop)
-        if isinstance(antecedent, EventExpr):
-            names += event_names(antecedent)
+        conditions = ((*antecedent.outer, antecedent.cond) if isinstance(antecedent, Once)
+                      else (antecedent,))
+        for condition in conditions:
+            if isinstance(condition, EventExpr):
+                names += event_names(condition)
     return tuple(dict.fromkeys(names))
 
 

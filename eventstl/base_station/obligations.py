@@ -92,27 +92,19 @@ class ArmedAfter:
 
     Kept as the runs [first, last] of instants at which cond held; a run that ended more than
     b ago can arm nothing again and is dropped, and with b = inf only the first run matters, so
-    it is bounded by the onsets of cond within b seconds. Under `G(c1 -> G(cond -> ...))`,
-    `outer` = 1: an instant counts only once c1 has held (at it or before), so `update` is told
-    c1 too and latches it (one latch per outer condition, outermost first).
+    it is bounded by the onsets of cond within b seconds.
 
     `snapshot()`/`restore()` carry this history through a base station restart (the journal):
     the instants at which cond rose are what the per-instant obligations after them need.
     """
 
-    def __init__(self, a: float, b: float, tolerance_s: float, outer: int = 0) -> None:
+    def __init__(self, a: float, b: float, tolerance_s: float) -> None:
         self.a, self.b, self.tolerance_s = a, b, tolerance_s
         self._runs: deque[list[float]] = deque()
         self._holding = False
-        self._seen = [False] * outer
 
-    def update(self, t: float, cond_holds: bool, outer_holds: Sequence[bool] = ()) -> bool:
-        """Advance to mission time t (s) with cond's value now (and the outer conditions',
-        outermost first); whether the patrol is armed."""
-        for level, holds in enumerate(outer_holds):
-            self._seen[level] = self._seen[level] or (
-                holds and (level == 0 or self._seen[level - 1]))
-        cond_holds = cond_holds and all(self._seen)
+    def update(self, t: float, cond_holds: bool) -> bool:
+        """Advance to mission time t (s) with cond's value now; whether the patrol is armed."""
         if cond_holds and self._holding:
             self._runs[-1][1] = t
         elif cond_holds and not (self._runs and math.isinf(self.b)):
@@ -124,37 +116,64 @@ class ArmedAfter:
 
     def snapshot(self) -> dict[str, object]:
         """The history as JSON data: the runs (mission s), whether cond held at the last
-        update, the outer conditions' latches."""
-        return {"runs": [list(run) for run in self._runs], "holding": self._holding,
-                "seen": list(self._seen)}
+        update."""
+        return {"runs": [list(run) for run in self._runs], "holding": self._holding}
 
     def checked(self, snapshot: object) -> ArmingHistory:
         """A `snapshot()` as an `ArmingHistory`; ValueError if it is not one of this patrol's."""
         if not isinstance(snapshot, dict):
             raise ValueError("an arming history is not an object")
-        runs, holding, seen = snapshot.get("runs"), snapshot.get("holding"), snapshot.get("seen")
-        if not (isinstance(runs, list) and isinstance(holding, bool) and isinstance(seen, list)
-                and len(seen) == len(self._seen) and all(isinstance(v, bool) for v in seen)
+        runs, holding = snapshot.get("runs"), snapshot.get("holding")
+        if not (isinstance(runs, list) and isinstance(holding, bool)
                 and all(isinstance(run, list) and len(run) == 2 and _finite_pair(run)
                         and run[0] <= run[1] for run in runs)):
             raise ValueError("not an arming history of this patrol")
         return ArmingHistory(tuple((float(first), float(last)) for first, last in runs),
-                             holding, tuple(seen))
+                             holding)
 
     def restore(self, history: ArmingHistory) -> None:
         """Continue from a `checked()` snapshot."""
         self._runs = deque([first, last] for first, last in history.runs)
-        self._holding, self._seen = history.holding, list(history.seen)
+        self._holding = history.holding
 
 
 @dataclass(frozen=True)
 class ArmingHistory:
     """What `ArmedAfter` keeps: the runs (first, last) of instants (s) its condition held,
-    whether it held at the last update, the outer conditions' latches."""
+    and whether it held at the last update."""
 
     runs: tuple[tuple[float, float], ...]
     holding: bool
-    seen: tuple[bool, ...]
+
+
+class Latch:
+    """Whether the outer conditions of `G(c1 -> G(c2 -> ...))` (c1, ...; outermost first) have
+    held in turn: c1 at some sampled instant, each next one at that instant or after, so that
+    c2 opens obligations only from then on (`spec.abstraction.Once`). Journaled with the
+    planner (`snapshot()`: one bool per condition)."""
+
+    def __init__(self, levels: int) -> None:
+        self._seen = [False] * levels
+
+    def update(self, holds: Sequence[bool]) -> bool:
+        """The outer conditions' values now, outermost first; whether all have held."""
+        for level, now in enumerate(holds):
+            self._seen[level] = self._seen[level] or (
+                now and (level == 0 or self._seen[level - 1]))
+        return all(self._seen)
+
+    def snapshot(self) -> list[bool]:
+        return list(self._seen)
+
+    def checked(self, snapshot: object) -> tuple[bool, ...]:
+        """A `snapshot()` as a tuple; ValueError if it is not one of this latch's."""
+        if not (isinstance(snapshot, list) and len(snapshot) == len(self._seen)
+                and all(isinstance(value, bool) for value in snapshot)):
+            raise ValueError("not a latch of this condition")
+        return tuple(snapshot)
+
+    def restore(self, seen: tuple[bool, ...]) -> None:
+        self._seen = list(seen)
 
 
 def _finite_pair(values: list[object]) -> bool:

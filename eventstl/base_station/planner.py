@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eventstl.base_station.automaton import Automaton, Edge, ProductAutomaton, set_bits
-from eventstl.base_station.obligations import ArmedAfter, Obligations, Window
+from eventstl.base_station.obligations import ArmedAfter, Latch, Obligations, Window
 from eventstl.feedback import FeedbackKind, FeedbackRecord
 from eventstl.geometry import REACH_MARGIN_M, Disk, arrival_margin_m, disk_travel_m
 from eventstl.spec.abstraction import (
@@ -38,7 +38,9 @@ from eventstl.spec.abstraction import (
     Abstraction,
     Activation,
     AfterReach,
+    Antecedent,
     EveryInstant,
+    Once,
     Proposition,
     predicate_key,
 )
@@ -272,6 +274,9 @@ class Planner:
         self._armed: dict[str, ArmedAfter] = {}
         """Per triggered patrol (its first alternative's name): the instants its condition
         held, which arm it (journaled: `snapshot`)."""
+        self._latches: dict[str, Latch] = {}
+        """Per proposition under two conditions (a patrol's: its first alternative's name):
+        whether its outer condition has held (journaled)."""
         self._triggers = [self._compile_trigger(prop) for prop in self._props]
         self._distance = []
         for automaton in self._automata:
@@ -330,23 +335,34 @@ class Planner:
     ) -> Callable[[Mapping[str, bool], list, float], bool]:
         """Whether prop's trigger holds, given the events, the predicates' h and the time (s)."""
         trigger = prop.trigger
-        if trigger is None:
+        if trigger is None or prop.kind == COND:  # a COND is valued, never triggered
             return lambda events, h, t: False
+        key = prop.shares or prop.name
         if isinstance(trigger, EveryInstant) and trigger.after is not None:
-            armed = self._armed.setdefault(prop.shares or prop.name, ArmedAfter(
-                trigger.a, trigger.b, TIME_TOLERANCE_S, outer=len(trigger.once)))
-            after = self._condition(trigger.after)
-            outer = [self._condition(cond) for cond in trigger.once]
-            return lambda events, h, t: armed.update(
-                t, after(events, h), [holds(events, h) for holds in outer])
+            armed = self._armed.setdefault(key, ArmedAfter(trigger.a, trigger.b,
+                                                           TIME_TOLERANCE_S))
+            after = self._antecedent(trigger.after, key)
+            return lambda events, h, t: armed.update(t, after(events, h))
         if isinstance(trigger, EveryInstant):
             first, last = trigger.a - TIME_TOLERANCE_S, trigger.b + TIME_TOLERANCE_S
             return lambda events, h, t: first <= t <= last
         if isinstance(trigger, AfterReach):
             reach = self._trigger_source[self._props.index(prop)]
             return lambda events, h, t: reach in self._reached_now
-        condition = self._condition(trigger)
+        condition = self._antecedent(trigger, key)
         return lambda events, h, t: condition(events, h)
+
+    def _antecedent(self, cond: Antecedent, key: str
+                    ) -> Callable[[Mapping[str, bool], list], bool]:
+        """Whether a trigger's condition holds now; under two conditions (`Once`) a stateful
+        test, to be asked once per tick (its latch, `self._latches[key]`, is journaled)."""
+        if not isinstance(cond, Once):
+            return self._condition(cond)
+        latch = self._latches.setdefault(key, Latch(len(cond.outer)))
+        inner = self._condition(cond.cond)
+        outer = [self._condition(condition) for condition in cond.outer]
+        return lambda events, h: (latch.update([holds(events, h) for holds in outer])
+                                  and inner(events, h))
 
     def _condition(self, cond: EventExpr | Conj) -> Callable[[Mapping[str, bool], list], bool]:
         """Whether an antecedent holds, given the events and the predicates' h."""
@@ -890,6 +906,7 @@ class Planner:
                        for name, on in self._cbf_on.items()},
             "static_on": self._static.snapshot(),
             "armed": {name: armed.snapshot() for name, armed in self._armed.items()},
+            "latched": {name: latch.snapshot() for name, latch in self._latches.items()},
             "missing": sorted(self._props[index].name for index in self._missing),
             "violated": sorted(self._violated),
         }
@@ -935,6 +952,10 @@ class Planner:
                 raise ValueError("the arming histories are not of this mission's patrols")
             histories = {name: self._armed[name].checked(history)
                          for name, history in armed.items()}
+            latched = snapshot["latched"]
+            if not (isinstance(latched, dict) and set(latched) == set(self._latches)):
+                raise ValueError("the latches are not of this mission's conditions")
+            latches = {name: self._latches[name].checked(seen) for name, seen in latched.items()}
             missing = {index_of[name] for name in snapshot["missing"]}
             violated = set(snapshot["violated"])
             if not all(_is_int(number) and 0 <= number < len(sizes) for number in violated):
@@ -952,6 +973,8 @@ class Planner:
         self._static.restore(static_on)
         for name, history in histories.items():
             self._armed[name].restore(history)
+        for name, seen in latches.items():
+            self._latches[name].restore(seen)
         self._missing = missing
         self._violated = violated
         self._last_key = None

@@ -34,8 +34,8 @@ one part (docs/planner.md).
 
 A proposition is named after its item when the item makes exactly one (`reach1`, `psi3`), and
 `ITEM_1`, `ITEM_2`, ... in order of appearance otherwise (`apart_1` .. `apart_6`). Propositions
-inside `G(cond -> ...)` carry `trigger=cond` (the innermost one when nested: it is that
-antecedent's onset which starts their window).
+inside `G(cond -> ...)` carry `trigger=cond` (the innermost one when nested, as `Once` with
+the outer ones: it is that antecedent's onset which starts their window).
 
 The nested forms are planned with per-instant obligations (`base_station/obligations.py`):
 the patrol's REACH is armed at every instant s of [a,b] and due by s+d, like a trigger held on
@@ -44,8 +44,9 @@ r = t+c of the t in [a,b] the run picked (`AfterReach`), and lasts until r-c+d. 
 `G(cond -> ...)` the patrol is armed on [s+a, s+b] after every instant s at which cond holds
 (`EveryInstant.after`), and the reach-then-stay's REACH re-arms with cond as any REACH does;
 each time it is met, its HOLD is armed again (the union of the holds is kept: never less).
-Under two conditions, `G(c1 -> G(c2 -> G[a,b] F[c,d] phi))`, the instants s are those at which
-c2 holds once c1 has held (at s or before: `EveryInstant.once`), which is the formula exactly.
+Under two conditions, `G(c1 -> G(c2 -> psi))`, psi's propositions are triggered by c2 at the
+instants once c1 has held (at that instant or before: `Once`), which is the formula exactly
+(c2 alone would open obligations the formula does not ask for); the patrol's instants s too.
 
 COND propositions are predicate antecedents. They are read, not steered: the planner evaluates
 them like events (true iff every predicate holds now, no window) and no CBF ever targets them,
@@ -86,16 +87,28 @@ COND = "cond"  # the predicate antecedent of G(phi -> psi): observed, never a CB
 
 
 @dataclass(frozen=True)
+class Once:
+    """The antecedent of psi in `G(c1 -> G(cond -> psi))`: `cond` at the instants once every
+    condition of `outer` (c1; outermost first, each after the one before it) has held, at that
+    instant or before."""
+
+    cond: EventExpr | Conj
+    outer: tuple[EventExpr | Conj, ...]
+
+
+Antecedent = EventExpr | Conj | Once
+"""The condition of a `G(cond -> ...)` as it opens obligations."""
+
+
+@dataclass(frozen=True)
 class EveryInstant:
     """The trigger of a patrol's REACH (`G[a,b] F[c,d] phi`): every instant of [a, b] (s) at
     the top of an item; under `G(after -> ...)`, every instant of [s+a, s+b] for each instant s
-    at which `after` holds; under `G(c1 -> G(after -> ...))` too, `once` is (c1,): only the
-    instants s at which after holds and c1 held at s or before count (outermost first)."""
+    at which `after` holds."""
 
     a: float
     b: float
-    after: EventExpr | Conj | None = None
-    once: tuple[EventExpr | Conj, ...] = ()
+    after: Antecedent | None = None
 
 
 @dataclass(frozen=True)
@@ -106,16 +119,16 @@ class AfterReach:
     reach: str
 
 
-Trigger = EventExpr | Conj | EveryInstant | AfterReach
+Trigger = Antecedent | EveryInstant | AfterReach
 """What opens a proposition's obligations; None (no trigger) opens one at t = 0."""
 
-Conditions = tuple[EventExpr | Conj, ...]
-"""The antecedents of nested `G(cond -> ...)`, outermost first."""
 
-
-def _around(outer: Conditions, trigger: EventExpr | Conj | None) -> Conditions:
-    """The conditions around an implication's body: those around it and its own trigger."""
-    return outer if trigger is None else (*outer, trigger)
+def _inside(trigger: Antecedent | None, cond: EventExpr | Conj) -> Antecedent:
+    """The trigger of the body of `G(cond -> ...)` found where `trigger` holds."""
+    if trigger is None:
+        return cond
+    outer = (*trigger.outer, trigger.cond) if isinstance(trigger, Once) else (trigger,)
+    return Once(cond, outer)
 
 
 @dataclass(frozen=True)
@@ -213,7 +226,7 @@ class Abstraction:
             return None if reach is None else (reach[0] + prop.a, reach[1] + prop.b)
         return None
 
-    def antecedent(self, prop: Proposition) -> EventExpr | Conj | None:
+    def antecedent(self, prop: Proposition) -> Antecedent | None:
         """The condition whose instants open `prop`'s obligations (through a nested form's
         trigger), None when the clock alone opens them."""
         trigger = prop.trigger
@@ -273,8 +286,10 @@ def condition_text(condition: Trigger) -> str:
         return " & ".join(pred.text for pred in condition.preds)
     if isinstance(condition, EveryInstant):
         after = "" if condition.after is None else f" after {condition_text(condition.after)}"
-        once = "".join(f" once {condition_text(outer)} has held" for outer in condition.once)
-        return f"each instant of [{condition.a:g}, {condition.b:g}] s{after}{once}"
+        return f"each instant of [{condition.a:g}, {condition.b:g}] s{after}"
+    if isinstance(condition, Once):
+        once = " and ".join(condition_text(outer) for outer in condition.outer)
+        return f"{condition_text(condition.cond)} (once {once} has held)"
     if isinstance(condition, AfterReach):
         return f"{condition.reach} is met"
     return _event_ltl(condition, quote=False)
@@ -292,7 +307,7 @@ def _event_ltl(expr: EventExpr, quote: bool = True) -> str:
 
 def _implication(condition: str, body: Temporal, body_ltl: str) -> str:
     """`G(condition -> body)` in LTL, but a patrol's `G F p` alone (under one condition or
-    two): its REACH carries the conditions (`EveryInstant.after`, `.once`) and holds whenever
+    two): its REACH carries the conditions (`EveryInstant.after`) and holds whenever
     nothing is due, so on the planner's valuations the two are the same, and Spot's automaton
     of the implication guesses `G !c` and strands the run if c then comes."""
     while isinstance(body, Implies):
@@ -361,39 +376,37 @@ class _Builder:
         self._item_name = item.name
         return self._conjuncts(item.formula)
 
-    def _conjuncts(self, formula: Temporal, trigger: EventExpr | Conj | None = None,
-                   conditions: tuple[str, ...] = (), outer: Conditions = ()) -> str:
+    def _conjuncts(self, formula: Temporal, trigger: Antecedent | None = None,
+                   conditions: tuple[str, ...] = ()) -> str:
         """The LTL of an item's top-level conjunction, each conjunct kept as a `Part`; a
         conjunction under G(cond -> ...) is split too, G(c -> (A & B)) being
         G(c -> A) & G(c -> B) (`conditions`: the LTL of the conditions around it, outermost
-        first; their COND propositions are shared by the parts, like events; `outer`: the
-        conditions around `trigger`, outermost first)."""
+        first; their COND propositions are shared by the parts, like events)."""
         if isinstance(formula, And):
-            left = self._conjuncts(formula.left, trigger, conditions, outer)
-            right = self._conjuncts(formula.right, trigger, conditions, outer)
+            left = self._conjuncts(formula.left, trigger, conditions)
+            right = self._conjuncts(formula.right, trigger, conditions)
             return f"({left} & {right})"
         if isinstance(formula, Implies):
             condition = self._condition(formula, trigger)
-            return self._conjuncts(formula.body, formula.cond, conditions + (condition,),
-                                   _around(outer, trigger))
+            return self._conjuncts(formula.body, _inside(trigger, formula.cond),
+                                   conditions + (condition,))
         first = len(self.propositions)
-        ltl = self._formula(formula, trigger, outer)
+        ltl = self._formula(formula, trigger)
         for condition in reversed(conditions):
             ltl = _implication(condition, formula, ltl)
         names = tuple(prop.name for prop in self.propositions[first:])
         self.parts.append(Part(self._item_name, ltl, names))
         return ltl
 
-    def _condition(self, formula: Implies, trigger: EventExpr | Conj | None) -> str:
+    def _condition(self, formula: Implies, trigger: Antecedent | None) -> str:
         """The LTL of an implication's condition: its COND proposition, or its events."""
         if isinstance(formula.cond, Conj):
             return self._add(COND, formula.cond.preds, 0.0, 0.0, trigger)
         return _event_ltl(formula.cond)
 
-    def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None,
-                 outer: Conditions = ()) -> str:
+    def _formula(self, formula: Temporal, trigger: Antecedent | None) -> str:
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
-            return self._nested(formula, trigger, outer)
+            return self._nested(formula, trigger)
         if isinstance(formula, Eventually):
             name = self._add(REACH, formula.phi.preds, formula.a, formula.b, trigger)
             return f"F {name}"
@@ -411,25 +424,25 @@ class _Builder:
             return untils[0] if len(untils) == 1 else "(" + " | ".join(untils) + ")"
         if isinstance(formula, Implies):
             condition = self._condition(formula, trigger)
-            body = self._formula(formula.body, formula.cond, _around(outer, trigger))
+            body = self._formula(formula.body, _inside(trigger, formula.cond))
             return _implication(condition, formula.body, body)
         if isinstance(formula, (And, Or)):
-            left = self._formula(formula.left, trigger, outer)
-            right = self._formula(formula.right, trigger, outer)
+            left = self._formula(formula.left, trigger)
+            right = self._formula(formula.right, trigger)
             operator = "&" if isinstance(formula, And) else "|"
             return f"({left} {operator} {right})"
         raise TypeError(f"not a temporal formula: {formula!r}")
 
-    def _holds(self, phi: Conj, a: float, b: float, trigger: EventExpr | Conj | None) -> str:
+    def _holds(self, phi: Conj, a: float, b: float, trigger: Antecedent | None) -> str:
         """`G[a,b] phi` as one HOLD per predicate."""
         names = [self._add(HOLD, (pred,), a, b, trigger) for pred in phi.preds]
         conjuncts = " & ".join(f"G {name}" for name in names)
         return conjuncts if len(names) == 1 else f"({conjuncts})"
 
     def _nested(self, formula: AlwaysEventually | EventuallyAlways,
-                trigger: EventExpr | Conj | None, outer: Conditions) -> str:
+                trigger: Antecedent | None) -> str:
         if isinstance(formula, AlwaysEventually):
-            every = EveryInstant(formula.a, formula.b, trigger, outer)
+            every = EveryInstant(formula.a, formula.b, trigger)
             first = len(self.propositions)
             names = [self._add(REACH, phi.preds, formula.c, formula.d, every,
                                self.propositions[first].name if number else None)
@@ -481,8 +494,9 @@ def _spec_hash(
         if isinstance(trigger, Conj):
             return [repr(predicate_key(pred)) for pred in trigger.preds]
         if isinstance(trigger, EveryInstant):
-            return [repr(trigger.a), repr(trigger.b), trigger_data(trigger.after),
-                    [trigger_data(outer) for outer in trigger.once]]
+            return [repr(trigger.a), repr(trigger.b), trigger_data(trigger.after)]
+        if isinstance(trigger, Once):
+            return [trigger_data(trigger.cond), [trigger_data(outer) for outer in trigger.outer]]
         if isinstance(trigger, AfterReach):
             return repr(trigger)
         return None if trigger is None else _event_ltl(trigger)
