@@ -23,7 +23,6 @@ import zenoh
 from eventstl.cli.confirm import Watch, send_and_confirm
 from eventstl.cli.console_state import estop_origin
 from eventstl.cli.endpoints import CONNECT_ENDPOINT, LISTEN_ENDPOINT
-from eventstl.cli.interruptible import run_in_child
 from eventstl.cli.numbers import ANGLE_RAD, POSITION_M, SEED, TIMEOUT_S, number_in
 from eventstl.cli.ports import check_serial_device
 from eventstl.cli.security import (
@@ -44,10 +43,10 @@ from eventstl.onboard.limits import (
     MIN_RATE_HZ,
     POSE_SOURCES,
 )
-from eventstl.onboard.margins import PoseErrorBounds
 from eventstl.signals import Termination
 from eventstl.spec.errors import MissionError
-from eventstl.spec.mission import MAX_SIM_RATE_HZ
+from eventstl.spec.limits import MAX_SIM_RATE_HZ
+from eventstl.wire.identity import BASE_IDENTITY, OPERATOR_IDENTITY
 from eventstl.wire.keys import (
     DEFAULT_ENDPOINT,
     DEFAULT_FLEET,
@@ -66,7 +65,6 @@ from eventstl.wire.messages import (
     event_payload,
     set_pose_payload,
 )
-from eventstl.wire.pki import BASE_IDENTITY, OPERATOR_IDENTITY
 from eventstl.wire.session import (
     Security,
     ZenohUnavailable,
@@ -235,6 +233,7 @@ def run_base(args: argparse.Namespace) -> int:
     from eventstl.base_station.recorder import RunRecorder, next_segment_path
     from eventstl.base_station.scene import SceneFeed
     from eventstl.base_station.station import BaseStation
+    from eventstl.cli.interruptible import run_in_child  # multiprocessing: the base's only
     from eventstl.spec.abstraction import abstract
     from eventstl.spec.mission import load_mission
 
@@ -477,6 +476,7 @@ def run_robot(args: argparse.Namespace) -> int:
     from eventstl.drivers.deadman import Deadman, DeadmanError, timeout_for_rate
     from eventstl.onboard.agent import RobotAgent, robot_mission
     from eventstl.onboard.journal import RunJournal, default_state_dir
+    from eventstl.onboard.margins import PoseErrorBounds
 
     robot_id = check_chunk(args.id, "robot id")
     calibration = wheel_calibration(args.wheel_calibration)
