@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from eventstl.spec.abstraction import HOLD, Proposition
@@ -92,6 +93,9 @@ class ArmedAfter:
     Kept as the runs [first, last] of instants at which cond held; a run that ended more than
     b ago can arm nothing again and is dropped, and with b = inf only the first run matters, so
     it is bounded by the onsets of cond within b seconds.
+
+    `snapshot()`/`restore()` carry this history through a base station restart (the journal):
+    the instants at which cond rose are what the per-instant obligations after them need.
     """
 
     def __init__(self, a: float, b: float, tolerance_s: float) -> None:
@@ -109,3 +113,69 @@ class ArmedAfter:
         while self._runs and self._runs[0][1] + self.b < t - self.tolerance_s:
             self._runs.popleft()
         return bool(self._runs) and self._runs[0][0] + self.a <= t + self.tolerance_s
+
+    def snapshot(self) -> dict[str, object]:
+        """The history as JSON data: the runs (mission s), whether cond held at the last
+        update."""
+        return {"runs": [list(run) for run in self._runs], "holding": self._holding}
+
+    def checked(self, snapshot: object) -> ArmingHistory:
+        """A `snapshot()` as an `ArmingHistory`; ValueError if it is not one of this patrol's."""
+        if not isinstance(snapshot, dict):
+            raise ValueError("an arming history is not an object")
+        runs, holding = snapshot.get("runs"), snapshot.get("holding")
+        if not (isinstance(runs, list) and isinstance(holding, bool)
+                and all(isinstance(run, list) and len(run) == 2 and _finite_pair(run)
+                        and run[0] <= run[1] for run in runs)):
+            raise ValueError("not an arming history of this patrol")
+        return ArmingHistory(tuple((float(first), float(last)) for first, last in runs),
+                             holding)
+
+    def restore(self, history: ArmingHistory) -> None:
+        """Continue from a `checked()` snapshot."""
+        self._runs = deque([first, last] for first, last in history.runs)
+        self._holding = history.holding
+
+
+@dataclass(frozen=True)
+class ArmingHistory:
+    """What `ArmedAfter` keeps: the runs (first, last) of instants (s) its condition held,
+    and whether it held at the last update."""
+
+    runs: tuple[tuple[float, float], ...]
+    holding: bool
+
+
+class Latch:
+    """Whether the outer conditions of `G(c1 -> G(c2 -> ...))` (c1, ...; outermost first) have
+    held in turn: c1 at some sampled instant, each next one at that instant or after, so that
+    c2 opens obligations only from then on (`spec.abstraction.Once`). Journaled with the
+    planner (`snapshot()`: one bool per condition)."""
+
+    def __init__(self, levels: int) -> None:
+        self._seen = [False] * levels
+
+    def update(self, holds: Sequence[bool]) -> bool:
+        """The outer conditions' values now, outermost first; whether all have held."""
+        for level, now in enumerate(holds):
+            self._seen[level] = self._seen[level] or (
+                now and (level == 0 or self._seen[level - 1]))
+        return all(self._seen)
+
+    def snapshot(self) -> list[bool]:
+        return list(self._seen)
+
+    def checked(self, snapshot: object) -> tuple[bool, ...]:
+        """A `snapshot()` as a tuple; ValueError if it is not one of this latch's."""
+        if not (isinstance(snapshot, list) and len(snapshot) == len(self._seen)
+                and all(isinstance(value, bool) for value in snapshot)):
+            raise ValueError("not a latch of this condition")
+        return tuple(snapshot)
+
+    def restore(self, seen: tuple[bool, ...]) -> None:
+        self._seen = list(seen)
+
+
+def _finite_pair(values: list[object]) -> bool:
+    return all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+               for v in values)
