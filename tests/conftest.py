@@ -78,7 +78,7 @@ def zenoh_client(zenoh_router: Router) -> Iterator[Callable[[], zenoh.Session]]:
             session.close()
 
 
-def _wait_until(condition: Callable[[], object], timeout_s: float = 10.0,
+def poll_until(condition: Callable[[], object], timeout_s: float = 10.0,
                 poll_s: float = 0.01) -> bool:
     """True as soon as `condition()` is truthy, False if it is not within `timeout_s`."""
     deadline = time.monotonic() + timeout_s
@@ -93,7 +93,7 @@ def _wait_until(condition: Callable[[], object], timeout_s: float = 10.0,
 @pytest.fixture
 def wait_until() -> Callable[..., bool]:
     """`wait_until(condition, timeout_s=10.0)`: poll until condition() is truthy."""
-    return _wait_until
+    return poll_until
 
 
 @pytest.fixture(autouse=True)

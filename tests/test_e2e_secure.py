@@ -5,8 +5,9 @@
 are real Zenoh clients in this process: one with no certificate, one with a certificate of
 another CA, and robot r2's real identity (a robot computer taken over). Each attack is judged
 by its effect: the true wheel speeds of the simulated Create, and what an honest observer
-hears from the base station, never by log lines. The paper's physical demo on the secure
-stack is checked in tests/test_stack.py, on the one full-stack demo run the suite makes.
+hears from the base station, never by log lines. One base station and r1 serve the whole
+module, its tests in their order (see `fleet`). The paper's physical demo on the secure stack
+is checked in tests/test_stack.py, on the one full-stack demo run the suite makes.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from typing import Any
 import msgspec
 import pytest
 import zenoh
-from conftest import free_tcp_port
+from conftest import free_tcp_port, poll_until
 
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.feedback import FeedbackKind
@@ -41,8 +42,6 @@ from eventstl.wire.messages import (
 from eventstl.wire.pki import Role, init_lab, issue
 from eventstl.wire.session import Security, declare_json_subscriber, open_client, put_json
 
-pytestmark = pytest.mark.e2e
-
 KEYS = FleetKeys()
 MISSION_TEXT = """\
 name: e2e-secure
@@ -51,15 +50,20 @@ robots:
   r1: {model: create2, start: [0.0, 0.0, 0.0]}
   r2: {model: create2, start: [0.0, 5.0, 0.0]}
 spec: |
-  answer: G(go -> F[0,120] dist(r1, [30, 0]) < 0.3)
-  apart: G[0,120] dist(r1, r2) > 0.3
-sim: {duration: 120, rate_hz: 10}
+  answer: G(go -> F[0,900] dist(r1, [300, 0]) < 0.3)
+  apart: G[0,900] dist(r1, r2) > 0.3
+sim: {duration: 900, rate_hz: 10}
 """
-"""r1 waits idle until `go`, then drives straight ahead (+x); r2's agent is not running (its
-identity is the attacker's)."""
+"""r1 waits idle until `go`, then drives straight ahead (+x), far enough to be still driving
+when the module's last test ends on a loaded machine; r2's agent is not running (its identity
+is the attacker's)."""
 STARTUP_TIMEOUT_S = 60.0
 CLI_TIMEOUT_S = 60.0
 CLI_ZENOH_TIMEOUT_S = "20"
+REFUSED_TIMEOUT_S = "5"
+"""The --timeout of a command the router refuses: it waits that long for a confirmation that
+never comes. Whether the refused put had an effect is judged on the wheels and on what the
+observer hears, not on this timeout."""
 CONNECT_TIMEOUT_S = 3.0
 CONTROLLING = ("ok", "idle", "relaxed")
 """The modes of an agent whose controller is in charge (no safety stop)."""
@@ -179,10 +183,11 @@ class SecureFleet:
         base.log_file.flush()
         return base.log_path.read_text(errors="replace")
 
-    def cli(self, *argv: str, identity: str = "operator") -> subprocess.CompletedProcess:
+    def cli(self, *argv: str, identity: str = "operator",
+            timeout_s: str = CLI_ZENOH_TIMEOUT_S) -> subprocess.CompletedProcess:
         return subprocess.run(
             [sys.executable, "-m", "eventstl", *argv, "--connect", self.endpoint,
-             "--timeout", CLI_ZENOH_TIMEOUT_S, "--secure", str(self.pki),
+             "--timeout", timeout_s, "--secure", str(self.pki),
              "--identity", identity],
             capture_output=True, text=True, timeout=CLI_TIMEOUT_S,
             env={**os.environ, "COLUMNS": "200"})
@@ -218,15 +223,31 @@ class SecureFleet:
         self.fake.close()
 
 
-@pytest.fixture
-def fleet(tmp_path: Path, wait_until) -> Iterator[SecureFleet]:
+@pytest.fixture(scope="module")
+def secure_fleet(tmp_path_factory) -> Iterator[SecureFleet]:
+    """One base station and robot r1 for the module: starting the two TLS processes costs
+    ~2.5 s of CPU, and no test here needs a run of its own."""
     started = None
     try:
-        started = SecureFleet(tmp_path, wait_until)
+        started = SecureFleet(tmp_path_factory.mktemp("secure-fleet"), poll_until)
         yield started
     finally:
         if started is not None:
             started.close()
+
+
+@pytest.fixture
+def fleet(secure_fleet: SecureFleet) -> SecureFleet:
+    """The module's fleet, its processes still up. The tests run in the module's order: first
+    those that need r1 standing still with `go` never set, then those that set it (r1 then
+    drives toward a goal 30 m ahead for the rest of the module) and leave it driving."""
+    assert not secure_fleet.dead(), secure_fleet.logs()
+    return secure_fleet
+
+
+SECURE_FLEET = pytest.mark.xdist_group("secure-fleet")
+"""The module's tests share one xdist worker (`--dist loadgroup`), so the fleet starts once."""
+pytestmark = [pytest.mark.e2e, SECURE_FLEET]
 
 
 def test_no_certificate_a_foreign_ca_and_plain_tcp_cannot_connect(fleet, tmp_path):
@@ -272,6 +293,49 @@ def test_robot_r2_cannot_set_events_forge_plans_or_states_or_serve_the_mission(f
     token.undeclare()
 
 
+def test_an_operator_tells_r1_its_pose_and_r1_confirms_on_its_own_feedback_key(fleet):
+    told = fleet.cli("pose", "r1", "0.5", "0", "0")
+    assert told.returncode == 0, (told.stdout, told.stderr, fleet.logs())
+    assert any(record.kind == "pose_set" and record.robots == ["r1"]
+               for record in fleet.observer.feedback)
+    refused = fleet.cli("pose", "r1", "9", "9", "0", identity="watcher",
+                        timeout_s=REFUSED_TIMEOUT_S)
+    assert refused.returncode == 1  # an observer may not, so r1 never confirms
+    assert not any("9.000 m" in record.message for record in fleet.observer.feedback)
+
+
+def test_an_identity_with_no_rights_is_reported_once_by_the_base(fleet):
+    issue(fleet.pki, "r7", Role.ROBOT)  # a certificate of the lab CA, for no robot of the mission
+    for _ in range(2):  # connecting again within the minute is not reported again
+        stranger = fleet.connect(fleet.security("r7"), STARTUP_TIMEOUT_S)
+        assert stranger is not None
+        put_json(stranger, KEYS.estop, "estop", estop_payload(True))
+        fleet.wait_for(lambda: "'r7' connected" in fleet.base_log(),
+                       "the base reporting r7", 10.0)
+        stranger.close()
+    time.sleep(2 * SETTLE_S)
+    assert fleet.base_log().count("'r7' connected but has no rights") == 1, fleet.base_log()
+    assert fleet.observer.latest(fleet.observer.states).mode != "estop"  # r7's was refused
+
+
+def test_an_observer_watches_status_but_cannot_command(fleet):
+    status = fleet.cli("status", "--once", identity="watcher")
+    assert status.returncode == 0, (status.stdout, status.stderr)
+    assert "r1" in status.stdout and "none seen" not in status.stdout
+    event = fleet.cli("event", "set", "go", identity="watcher", timeout_s=REFUSED_TIMEOUT_S)
+    assert event.returncode == 1
+    assert fleet.stays_stopped()
+    assert fleet.observer.go() is False
+    fleet.drive()
+    # The router denies an observer's put; whether it also hides the base's subscriber from
+    # the observer (then the command is never put) is Zenoh's choice: either way, exit 1.
+    refused = fleet.cli("estop", identity="watcher", timeout_s=REFUSED_TIMEOUT_S)
+    assert refused.returncode == 1
+    assert ("no base station confirmed it" in refused.stderr
+            or "nothing subscribes to" in refused.stderr), refused.stderr
+    assert fleet.keeps_moving(), f"an observer's estop stopped r1\n{fleet.logs()}"
+
+
 def test_robot_r2_cannot_release_an_operators_estop(fleet):
     fleet.drive()
     estop = fleet.cli("estop")
@@ -304,45 +368,3 @@ def test_robot_r2_cannot_broadcast_an_estop_nor_speak_for_r1_or_the_base(fleet):
     assert fleet.keeps_moving(), f"r2's estop broadcast stopped r1\n{fleet.logs()}"
     assert all(heard.by != "r2" for heard in fleet.observer.estops)
     assert all(record.message != "forged" for record in fleet.observer.feedback)
-
-
-def test_an_operator_tells_r1_its_pose_and_r1_confirms_on_its_own_feedback_key(fleet):
-    told = fleet.cli("pose", "r1", "0.5", "0", "0")
-    assert told.returncode == 0, (told.stdout, told.stderr, fleet.logs())
-    assert any(record.kind == "pose_set" and record.robots == ["r1"]
-               for record in fleet.observer.feedback)
-    refused = fleet.cli("pose", "r1", "9", "9", "0", identity="watcher")
-    assert refused.returncode == 1  # an observer may not, so r1 never confirms
-    assert not any("9.000 m" in record.message for record in fleet.observer.feedback)
-
-
-def test_an_observer_watches_status_but_cannot_command(fleet):
-    status = fleet.cli("status", "--once", identity="watcher")
-    assert status.returncode == 0, (status.stdout, status.stderr)
-    assert "r1" in status.stdout and "none seen" not in status.stdout
-    event = fleet.cli("event", "set", "go", identity="watcher")
-    assert event.returncode == 1
-    assert fleet.stays_stopped()
-    assert fleet.observer.go() is False
-    fleet.drive()
-    # The router denies an observer's put; whether it also hides the base's subscriber from
-    # the observer (then the command is never put) is Zenoh's choice: either way, exit 1.
-    refused = fleet.cli("estop", identity="watcher")
-    assert refused.returncode == 1
-    assert ("no base station confirmed it" in refused.stderr
-            or "nothing subscribes to" in refused.stderr), refused.stderr
-    assert fleet.keeps_moving(), f"an observer's estop stopped r1\n{fleet.logs()}"
-
-
-def test_an_identity_with_no_rights_is_reported_once_by_the_base(fleet):
-    issue(fleet.pki, "r7", Role.ROBOT)  # a certificate of the lab CA, for no robot of the mission
-    for _ in range(2):  # connecting again within the minute is not reported again
-        stranger = fleet.connect(fleet.security("r7"), STARTUP_TIMEOUT_S)
-        assert stranger is not None
-        put_json(stranger, KEYS.estop, "estop", estop_payload(True))
-        fleet.wait_for(lambda: "'r7' connected" in fleet.base_log(),
-                       "the base reporting r7", 10.0)
-        stranger.close()
-    time.sleep(2 * SETTLE_S)
-    assert fleet.base_log().count("'r7' connected but has no rights") == 1, fleet.base_log()
-    assert fleet.observer.latest(fleet.observer.states).mode != "estop"  # r7's was refused
