@@ -47,6 +47,11 @@ def multi(tmp_path_factory: pytest.TempPathFactory) -> Automaton:
     return build_automaton(example("multi"), cache_dir=tmp_path_factory.mktemp("cache"))
 
 
+MULTI = pytest.mark.xdist_group("automaton-multi")
+"""The tests of `multi` share one xdist worker (`--dist loadgroup`): Spot builds it once."""
+
+
+@MULTI
 def test_four_robot_automaton_is_the_papers_size(multi: Automaton) -> None:
     # the paper's "281 states, 21,121 transitions" counts Spot's 280 / 21,120 plus one
     assert (multi.num_states, multi.num_edges) == (280, 21120)
@@ -228,6 +233,7 @@ def test_accepting_cycles_and_distances_on_a_hand_made_graph() -> None:
     )
 
 
+@MULTI
 def test_every_state_of_the_four_robot_automaton_can_still_accept(multi: Automaton) -> None:
     distances = multi.distance_to_accepting_cycle()
     assert all(d is not None for d in distances)

@@ -23,6 +23,9 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paper_physical.yam
 CHUNK = 0x06
 DATA_END = 0x0F
 
+pytestmark = pytest.mark.xdist_group("damaged-logs")
+"""The tests share `fast_log`: on one xdist worker (`--dist loadgroup`) it is run once."""
+
 
 def eventstl(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "eventstl", *args], capture_output=True,

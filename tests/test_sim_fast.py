@@ -7,6 +7,7 @@ demo (both robots freeze with infeasible QPs); these are the outcomes to beat.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -29,12 +30,34 @@ def run_sim(tmp_path: Path, mission: str, *extra: str) -> tuple[int, dict]:
     return code, json.loads((out / "report.json").read_text())
 
 
+@pytest.fixture(scope="module")
+def example_run(tmp_path_factory) -> Callable[..., tuple[int, dict, Path]]:
+    """`example_run(mission, *flags)`: exit code, report and output folder of `eventstl sim
+    --fast` on an example, run once per module for each mission and flags (several tests read
+    the same run)."""
+    runs: dict[tuple[str, ...], tuple[int, dict, Path]] = {}
+
+    def run(mission: str, *extra: str) -> tuple[int, dict, Path]:
+        if (mission, *extra) not in runs:
+            directory = tmp_path_factory.mktemp("example")
+            runs[(mission, *extra)] = (*run_sim(directory, mission, *extra), directory / "out")
+        return runs[(mission, *extra)]
+
+    return run
+
+
+EXAMPLE_RUNS = pytest.mark.xdist_group("sim-fast-examples")
+"""The tests of `example_run` share one xdist worker (`--dist loadgroup`), so each example run
+is made once."""
+
+
 def assert_every_item_robustly_satisfied(report: dict) -> None:
     assert report["satisfied"], report["items"]
     for name, item in report["items"].items():
         assert item["satisfied"] and item["robustness"] > 0.0, (name, item)
 
 
+@EXAMPLE_RUNS
 @pytest.mark.parametrize(
     ("mission", "extra"),
     [
@@ -46,23 +69,24 @@ def assert_every_item_robustly_satisfied(report: dict) -> None:
     ids=["single-alarm-at-5", "multi-approach-12-align-14", "physical-alarm-at-17",
          "physical-no-alarm"],
 )
-def test_paper_examples_are_satisfied(tmp_path, mission, extra) -> None:
-    code, report = run_sim(tmp_path, mission, *extra)
+def test_paper_examples_are_satisfied(example_run, mission, extra) -> None:
+    code, report, _ = example_run(mission, *extra)
     assert code == 0
     assert_every_item_robustly_satisfied(report)
     assert report["relaxed_robot_steps"] == 0, "no QP needed its slack"
 
 
-def test_scheduled_events_reach_the_log_and_the_report(tmp_path) -> None:
-    code, report = run_sim(tmp_path, "paper_physical.yaml")
+@EXAMPLE_RUNS
+def test_scheduled_events_reach_the_log_and_the_report(example_run) -> None:
+    code, report, out = example_run("paper_physical.yaml")
     assert code == 0
     assert report["events"] == [{"t": 17.0, "alarm": True}]
     assert report["items"]["psi3"]["vacuous"] is False
-    with (tmp_path / "out" / "run.mcap").open("rb") as stream:
+    with (out / "run.mcap").open("rb") as stream:
         topics = {channel.topic for channel in make_reader(stream).get_summary().channels.values()}
     assert topics == {"/mission", "/plan", "/events", "/robots/r1/state", "/robots/r2/state",
                       "/scene", "/tf", "/status"} | ({"/feedback", "/log"} & topics)
-    assert (tmp_path / "out" / "trajectory.png").stat().st_size > 10_000
+    assert (out / "trajectory.png").stat().st_size > 10_000
 
 
 def test_an_early_alarm_is_sequenced_not_frozen(tmp_path) -> None:
@@ -71,12 +95,12 @@ def test_an_early_alarm_is_sequenced_not_frozen(tmp_path) -> None:
     assert_every_item_robustly_satisfied(report)
 
 
-def test_verify_reads_the_same_verdicts_back_from_the_log(tmp_path, capsys) -> None:
-    run_sim(tmp_path, "paper_multi.yaml")
+@EXAMPLE_RUNS
+def test_verify_reads_the_same_verdicts_back_from_the_log(example_run, capsys) -> None:
+    _, report, out = example_run("paper_multi.yaml")
     capsys.readouterr()
-    assert main(["verify", str(tmp_path / "out" / "run.mcap"), "--json"]) == 0
+    assert main(["verify", str(out / "run.mcap"), "--json"]) == 0
     verified = json.loads(capsys.readouterr().out)
-    report = json.loads((tmp_path / "out" / "report.json").read_text())
     for name, item in report["items"].items():
         assert verified["items"][name]["robustness"] == pytest.approx(item["robustness"])
 
