@@ -26,10 +26,12 @@ import pytest
 import zenoh
 from conftest import free_tcp_port
 
+from eventstl.base_station.core import compile_mission
 from eventstl.base_station.recorder import read_run
 from eventstl.cli import fleet
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.sim import stack as stack_module
+from eventstl.sim.fast import run_fast
 from eventstl.sim.stack import (
     Stack,
     StackFailed,
@@ -411,11 +413,10 @@ def physical_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("physical")
     full = _eventstl("sim", str(PHYSICAL), "--secure", str(out / "pki"), "--out", str(out / "full"),
                      "--listen", f"tls/127.0.0.1:{free_tcp_port()}")
-    fast = _eventstl("sim", str(PHYSICAL), "--fast", "--out", str(out / "fast"))
-    reports = {name: json.loads((out / name / "report.json").read_text())
-               for name in ("full", "fast")}
-    return {"full": full, "fast": fast, "out": out, **{f"{k}_report": v
-                                                        for k, v in reports.items()}}
+    # The fast run's verdicts only (the `sim --fast` command is tested in test_sim_fast.py).
+    fast = run_fast(compile_mission(load_mission(PHYSICAL)), out / "fast", plot=False)
+    return {"full": full, "out": out, "fast_report": fast.report,
+            "full_report": json.loads((out / "full" / "report.json").read_text())}
 
 
 PHYSICAL_RUNS = pytest.mark.xdist_group("physical-demo")
