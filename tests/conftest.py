@@ -5,9 +5,10 @@
 - `zenoh_client`: call it to open a client session on that router; all are closed afterwards.
 - `wait_until`: poll a condition instead of sleeping a fixed time (no wall-clock asserts).
 
-End-to-end tests (marked e2e: real processes, the longest) run first, each module's in its
-order: under pytest-xdist a long one collected last would leave one worker busy while the
-others have nothing left to do.
+Tests run in collection order (`make test`: `-n 4 --dist loadgroup`); tests that share a
+module fixture carry one `xdist_group`, so the fixture is made on one worker, once. Running
+every end-to-end test first was tried: four workers' real processes on two cores at once
+starve their real-time bounds (docs/test-cost.md).
 """
 
 from __future__ import annotations
