@@ -115,7 +115,7 @@ def entity(scene, entity_id: str):
 
 def test_a_fast_run_records_the_foxglove_channels_beside_the_wire_ones(tmp_path) -> None:
     compiled = compile_mission(load_mission(EXAMPLES / "paper_physical.yaml"))
-    outputs = run_fast(compiled, tmp_path / "out")
+    outputs = run_fast(compiled, tmp_path / "out", plot=False)  # the log is read, not the figure
     messages = decoded_messages(outputs.mcap_path)
     schemas = {topic: {name for name, _ in entries} for topic, entries in messages.items()}
     assert schemas["/scene"] == {"foxglove.SceneUpdate"}
