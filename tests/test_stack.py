@@ -330,7 +330,7 @@ def test_systemd_units_run_the_commands_with_their_real_flags():
              ("robot", DEPLOY / "eventstl-robot@.service"),
              ("base", DEPLOY / "open-network-base.conf"),
              ("robot", DEPLOY / "open-network-robot.conf")]
-    commands = set()
+    help_texts: dict[str, str] = {}  # one `--help` per command (each is a process to start)
     for command, unit in units:
         text = unit.read_text().replace("\\\n", " ")
         exec_lines = [line for line in text.splitlines()
@@ -339,11 +339,12 @@ def test_systemd_units_run_the_commands_with_their_real_flags():
         assert f"/opt/eventstl/venv/bin/eventstl {command} " in exec_lines[0]
         for exec_line in exec_lines:
             run = re.search(r"/opt/eventstl/venv/bin/eventstl ([a-z-]+) ", exec_line)[1]
-            commands.add(run)
-            help_text = _eventstl(run, "--help").stdout
+            if run not in help_texts:
+                help_texts[run] = _eventstl(run, "--help").stdout
+            help_text = help_texts[run]
             for flag in re.findall(r"(--[a-z-]+)", exec_line):
                 assert f"{flag} " in help_text, (unit.name, flag)
-    assert "robot-stop" in commands
+    assert "robot-stop" in help_texts
 
 
 def test_fleet_file_entries_become_robot_settings(tmp_path):
