@@ -3,8 +3,9 @@ Zenoh on a free port, the robot driving a simulated Create 2 on a pty served by 
 the fleet commands (`event`, `estop`, `resume`, `status`) run as the user runs them.
 
 Wheel speeds are always read from the simulated Create 2, never from the agent. Each test gets
-a fresh base station and robot: the tests set events and leave obligations open, so sharing
-one run would make each test's starting state depend on the others.
+a fresh base station and robot (the tests set events and leave obligations open, so sharing
+one run would make each test's starting state depend on the others), but for two that only
+need an idle r1 and share one (`idle_fleet`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import free_tcp_port
+from conftest import free_tcp_port, poll_until
 
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.drivers.oi import Opcode
@@ -445,42 +446,26 @@ def test_a_killed_robot_is_reported_lost_and_a_restarted_one_rejoins_and_drives(
     assert abs(state.x - x_m) < 0.3 and abs(state.y - y_m) < 0.3  # not the start (0, 0)
 
 
-def test_garbage_on_every_fleet_key_kills_no_process_and_the_robot_still_answers(fleet):
-    keys = [KEYS.event("go"), KEYS.event("nonexistent"), KEYS.estop, KEYS.plan,
-            KEYS.robot_state("r1"), KEYS.mocap("r1"), KEYS.events, KEYS.robot_feedback("r1"),
-            KEYS.mission]
-    garbage = [b"\x00\xff{garbage", b"", b"[]", b'{"v": 1}', b'{"v": 2, "value": true}',
-               b'{"v": 1, "stop": "yes", "value": 1, "t": "now", "seq": -1}',
-               json.dumps({"v": 1, "t": 1.0, "x": float("nan"), "y": 0, "theta": 0}).encode()]
-    for key in keys:
-        for data in garbage:
-            fleet.wire.session.put(key, data)
-
-    def reported_by_base() -> set[str]:
-        messages = " ".join(record.message for record in fleet.wire.feedback("bad_payload"))
-        return {key for key in keys if f"on {key} " in messages}
-
-    base_listens = {KEYS.event("go"), KEYS.event("nonexistent"), KEYS.robot_state("r1"),
-                    KEYS.robot_feedback("r1"), KEYS.estop}
-    fleet.wait_for(lambda: base_listens <= reported_by_base(), "bad_payload feedback")
-
-    def logged_by_robot() -> set[str]:
-        robot_log = fleet.log_text(fleet.robot)
-        return {key for key in keys if f"dropping malformed payload on {key}:" in robot_log}
-
-    # (an agent takes only the other mission robots' states, key by key: r1 has none to read)
-    robot_listens = {KEYS.estop, KEYS.plan}
-    fleet.wait_for(lambda: robot_listens <= logged_by_robot(), "the robot's drop warnings")
-    garbage_done_ns = time.time_ns()
-    fleet.wait_for(lambda: fleet.wire.states(garbage_done_ns), "r1 still publishing its state")
-    assert fleet.wire.mode() == "idle"
-    assert fleet.stays_stopped(0.5)  # a garbage estop or event did nothing
-    fleet.drive()
-    assert fleet.dead() is None
+@pytest.fixture(scope="module")
+def idle_fleet(tmp_path_factory) -> Iterator[Fleet]:
+    """One base station and r1 for the two tests that start from an idle r1 and leave no
+    obligation open but their last: the status table, then the garbage (which drives at its
+    end). A fleet costs ~2 s of CPU to start."""
+    started = Fleet(tmp_path_factory.mktemp("idle-fleet"), poll_until)
+    try:
+        started.start()
+        yield started
+    finally:
+        started.close()
 
 
-def test_status_once_lists_r1_with_its_mode(fleet):
-    stdout = fleet.cli_ok("status", "--once", "--window", "2")
+IDLE_FLEET = pytest.mark.xdist_group("idle-fleet")
+"""The tests of `idle_fleet`, in this order, on one xdist worker (`--dist loadgroup`)."""
+
+
+@IDLE_FLEET
+def test_status_once_lists_r1_with_its_mode(idle_fleet):
+    stdout = idle_fleet.cli_ok("status", "--once", "--window", "2")
     rows = [[cell.strip() for cell in re.split(r"[│┃|]", line) if cell.strip()]
             for line in stdout.splitlines()]
     r1_rows = [row for row in rows if row and row[0] == "r1"]
@@ -490,6 +475,42 @@ def test_status_once_lists_r1_with_its_mode(fleet):
     assert (float(x_m), float(y_m), float(theta_rad)) == (0.0, 0.0, 0.0)
     assert battery.endswith("%")
     assert "go=off" in stdout
+
+
+@IDLE_FLEET
+def test_garbage_on_every_fleet_key_kills_no_process_and_the_robot_still_answers(idle_fleet):
+    keys = [KEYS.event("go"), KEYS.event("nonexistent"), KEYS.estop, KEYS.plan,
+            KEYS.robot_state("r1"), KEYS.mocap("r1"), KEYS.events, KEYS.robot_feedback("r1"),
+            KEYS.mission]
+    garbage = [b"\x00\xff{garbage", b"", b"[]", b'{"v": 1}', b'{"v": 2, "value": true}',
+               b'{"v": 1, "stop": "yes", "value": 1, "t": "now", "seq": -1}',
+               json.dumps({"v": 1, "t": 1.0, "x": float("nan"), "y": 0, "theta": 0}).encode()]
+    for key in keys:
+        for data in garbage:
+            idle_fleet.wire.session.put(key, data)
+
+    def reported_by_base() -> set[str]:
+        messages = " ".join(record.message for record in idle_fleet.wire.feedback("bad_payload"))
+        return {key for key in keys if f"on {key} " in messages}
+
+    base_listens = {KEYS.event("go"), KEYS.event("nonexistent"), KEYS.robot_state("r1"),
+                    KEYS.robot_feedback("r1"), KEYS.estop}
+    idle_fleet.wait_for(lambda: base_listens <= reported_by_base(), "bad_payload feedback")
+
+    def logged_by_robot() -> set[str]:
+        robot_log = idle_fleet.log_text(idle_fleet.robot)
+        return {key for key in keys if f"dropping malformed payload on {key}:" in robot_log}
+
+    # (an agent takes only the other mission robots' states, key by key: r1 has none to read)
+    robot_listens = {KEYS.estop, KEYS.plan}
+    idle_fleet.wait_for(lambda: robot_listens <= logged_by_robot(), "the robot's drop warnings")
+    garbage_done_ns = time.time_ns()
+    idle_fleet.wait_for(lambda: idle_fleet.wire.states(garbage_done_ns),
+                        "r1 still publishing its state")
+    assert idle_fleet.wire.mode() == "idle"
+    assert idle_fleet.stays_stopped(0.5)  # a garbage estop or event did nothing
+    idle_fleet.drive()
+    assert idle_fleet.dead() is None
 
 
 def test_a_robot_restarted_during_an_estop_stays_stopped_until_resume(fleet):
