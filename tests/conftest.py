@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
+import hypothesis
 import pytest
 import zenoh
 
@@ -105,8 +106,16 @@ def own_state_dir(tmp_path_factory, monkeypatch) -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """A suite started in the background (`nohup make test &`, a non-interactive shell's `&`)
+    """Two things a loaded or backgrounded run must not trip over.
+
+    Hypothesis's default deadline (200 ms per example) is a wall-clock assert: on a loaded
+    2-core machine one example of test_onboard_models took 262 ms and failed the suite. The
+    properties are what the tests check; how long they take is for the benchmarks.
+
+    A suite started in the background (`nohup make test &`, a non-interactive shell's `&`)
     inherits SIGINT ignored, and so would every command it starts: the Ctrl-C tests send SIGINT
     as a terminal does, to commands that must get Python's default handling of it."""
+    hypothesis.settings.register_profile("suite", deadline=None)
+    hypothesis.settings.load_profile("suite")
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
