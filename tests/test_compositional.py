@@ -25,6 +25,10 @@ from eventstl.spec.mission import load_mission, parse_mission_text
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
+pytestmark = pytest.mark.xdist_group("compositional")
+"""One xdist worker for the module (`--dist loadgroup`), so `cache_dir` is one cache: spread
+over four workers, each rebuilt the automata the others had."""
+
 
 @pytest.fixture(scope="module")
 def cache_dir(tmp_path_factory) -> str:
