@@ -60,10 +60,6 @@ is the attacker's)."""
 STARTUP_TIMEOUT_S = 60.0
 CLI_TIMEOUT_S = 60.0
 CLI_ZENOH_TIMEOUT_S = "20"
-REFUSED_TIMEOUT_S = "5"
-"""The --timeout of a command the router refuses: it waits that long for a confirmation that
-never comes. Whether the refused put had an effect is judged on the wheels and on what the
-observer hears, not on this timeout."""
 CONNECT_TIMEOUT_S = 3.0
 CONTROLLING = ("ok", "idle", "relaxed")
 """The modes of an agent whose controller is in charge (no safety stop)."""
@@ -183,11 +179,10 @@ class SecureFleet:
         base.log_file.flush()
         return base.log_path.read_text(errors="replace")
 
-    def cli(self, *argv: str, identity: str = "operator",
-            timeout_s: str = CLI_ZENOH_TIMEOUT_S) -> subprocess.CompletedProcess:
+    def cli(self, *argv: str, identity: str = "operator") -> subprocess.CompletedProcess:
         return subprocess.run(
             [sys.executable, "-m", "eventstl", *argv, "--connect", self.endpoint,
-             "--timeout", timeout_s, "--secure", str(self.pki),
+             "--timeout", CLI_ZENOH_TIMEOUT_S, "--secure", str(self.pki),
              "--identity", identity],
             capture_output=True, text=True, timeout=CLI_TIMEOUT_S,
             env={**os.environ, "COLUMNS": "200"})
@@ -298,8 +293,7 @@ def test_an_operator_tells_r1_its_pose_and_r1_confirms_on_its_own_feedback_key(f
     assert told.returncode == 0, (told.stdout, told.stderr, fleet.logs())
     assert any(record.kind == "pose_set" and record.robots == ["r1"]
                for record in fleet.observer.feedback)
-    refused = fleet.cli("pose", "r1", "9", "9", "0", identity="watcher",
-                        timeout_s=REFUSED_TIMEOUT_S)
+    refused = fleet.cli("pose", "r1", "9", "9", "0", identity="watcher")
     assert refused.returncode == 1  # an observer may not, so r1 never confirms
     assert not any("9.000 m" in record.message for record in fleet.observer.feedback)
 
@@ -322,14 +316,14 @@ def test_an_observer_watches_status_but_cannot_command(fleet):
     status = fleet.cli("status", "--once", identity="watcher")
     assert status.returncode == 0, (status.stdout, status.stderr)
     assert "r1" in status.stdout and "none seen" not in status.stdout
-    event = fleet.cli("event", "set", "go", identity="watcher", timeout_s=REFUSED_TIMEOUT_S)
+    event = fleet.cli("event", "set", "go", identity="watcher")
     assert event.returncode == 1
     assert fleet.stays_stopped()
     assert fleet.observer.go() is False
     fleet.drive()
     # The router denies an observer's put; whether it also hides the base's subscriber from
     # the observer (then the command is never put) is Zenoh's choice: either way, exit 1.
-    refused = fleet.cli("estop", identity="watcher", timeout_s=REFUSED_TIMEOUT_S)
+    refused = fleet.cli("estop", identity="watcher")
     assert refused.returncode == 1
     assert ("no base station confirmed it" in refused.stderr
             or "nothing subscribes to" in refused.stderr), refused.stderr
