@@ -26,10 +26,12 @@ import pytest
 import zenoh
 from conftest import free_tcp_port
 
+from eventstl.base_station.core import compile_mission
 from eventstl.base_station.recorder import read_run
 from eventstl.cli import fleet
 from eventstl.drivers.fake_create import FakeCreate2
 from eventstl.sim import stack as stack_module
+from eventstl.sim.fast import run_fast
 from eventstl.sim.stack import (
     Stack,
     StackFailed,
@@ -328,7 +330,7 @@ def test_systemd_units_run_the_commands_with_their_real_flags():
              ("robot", DEPLOY / "eventstl-robot@.service"),
              ("base", DEPLOY / "open-network-base.conf"),
              ("robot", DEPLOY / "open-network-robot.conf")]
-    commands = set()
+    help_texts: dict[str, str] = {}  # one `--help` per command (each is a process to start)
     for command, unit in units:
         text = unit.read_text().replace("\\\n", " ")
         exec_lines = [line for line in text.splitlines()
@@ -337,11 +339,12 @@ def test_systemd_units_run_the_commands_with_their_real_flags():
         assert f"/opt/eventstl/venv/bin/eventstl {command} " in exec_lines[0]
         for exec_line in exec_lines:
             run = re.search(r"/opt/eventstl/venv/bin/eventstl ([a-z-]+) ", exec_line)[1]
-            commands.add(run)
-            help_text = _eventstl(run, "--help").stdout
+            if run not in help_texts:
+                help_texts[run] = _eventstl(run, "--help").stdout
+            help_text = help_texts[run]
             for flag in re.findall(r"(--[a-z-]+)", exec_line):
                 assert f"{flag} " in help_text, (unit.name, flag)
-    assert "robot-stop" in commands
+    assert "robot-stop" in help_texts
 
 
 def test_fleet_file_entries_become_robot_settings(tmp_path):
@@ -411,11 +414,10 @@ def physical_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("physical")
     full = _eventstl("sim", str(PHYSICAL), "--secure", str(out / "pki"), "--out", str(out / "full"),
                      "--listen", f"tls/127.0.0.1:{free_tcp_port()}")
-    fast = _eventstl("sim", str(PHYSICAL), "--fast", "--out", str(out / "fast"))
-    reports = {name: json.loads((out / name / "report.json").read_text())
-               for name in ("full", "fast")}
-    return {"full": full, "fast": fast, "out": out, **{f"{k}_report": v
-                                                        for k, v in reports.items()}}
+    # The fast run's verdicts only (the `sim --fast` command is tested in test_sim_fast.py).
+    fast = run_fast(compile_mission(load_mission(PHYSICAL)), out / "fast", plot=False)
+    return {"full": full, "out": out, "fast_report": fast.report,
+            "full_report": json.loads((out / "full" / "report.json").read_text())}
 
 
 PHYSICAL_RUNS = pytest.mark.xdist_group("physical-demo")
