@@ -13,8 +13,11 @@ starve their real-time bounds (docs/test-cost.md).
 
 from __future__ import annotations
 
+import os
+import shutil
 import signal
 import socket
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -105,8 +108,15 @@ def own_state_dir(tmp_path_factory, monkeypatch) -> None:
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state")))
 
 
+CACHE_DIR_KEY = pytest.StashKey[str]()
+
+
 def pytest_configure(config: pytest.Config) -> None:
-    """Two things a loaded or backgrounded run must not trip over.
+    """Three things a loaded, backgrounded or fresh run must not trip over.
+
+    The automata cache: the suite gets a fresh one of its own, shared by its xdist workers
+    (they inherit the environment), so it pays for Spot as a fresh CI machine does and never
+    reads or fills the user's ~/.cache/eventstl. An EVENTSTL_CACHE_DIR already set is kept.
 
     Hypothesis's default deadline (200 ms per example) is a wall-clock assert: on a loaded
     2-core machine one example of test_onboard_models took 262 ms and failed the suite. The
@@ -115,7 +125,16 @@ def pytest_configure(config: pytest.Config) -> None:
     A suite started in the background (`nohup make test &`, a non-interactive shell's `&`)
     inherits SIGINT ignored, and so would every command it starts: the Ctrl-C tests send SIGINT
     as a terminal does, to commands that must get Python's default handling of it."""
+    if "EVENTSTL_CACHE_DIR" not in os.environ:
+        config.stash[CACHE_DIR_KEY] = tempfile.mkdtemp(prefix="eventstl-test-cache-")
+        os.environ["EVENTSTL_CACHE_DIR"] = config.stash[CACHE_DIR_KEY]
     hypothesis.settings.register_profile("suite", deadline=None)
     hypothesis.settings.load_profile("suite")
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Remove the suite's automata cache (in the process that made it)."""
+    if CACHE_DIR_KEY in config.stash:
+        shutil.rmtree(config.stash[CACHE_DIR_KEY], ignore_errors=True)
