@@ -5,19 +5,24 @@
 - `zenoh_client`: call it to open a client session on that router; all are closed afterwards.
 - `wait_until`: poll a condition instead of sleeping a fixed time (no wall-clock asserts).
 
-End-to-end tests (marked e2e: real processes, the longest) run first, each module's in its
-order: under pytest-xdist a long one collected last would leave one worker busy while the
-others have nothing left to do.
+Tests run in collection order (`make test`: `-n 4 --dist loadgroup`); tests that share a
+module fixture carry one `xdist_group`, so the fixture is made on one worker, once. Running
+every end-to-end test first was tried: four workers' real processes on two cores at once
+starve their real-time bounds (docs/test-cost.md).
 """
 
 from __future__ import annotations
 
+import os
+import shutil
 import signal
 import socket
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
+import hypothesis
 import pytest
 import zenoh
 
@@ -78,7 +83,7 @@ def zenoh_client(zenoh_router: Router) -> Iterator[Callable[[], zenoh.Session]]:
             session.close()
 
 
-def _wait_until(condition: Callable[[], object], timeout_s: float = 10.0,
+def poll_until(condition: Callable[[], object], timeout_s: float = 10.0,
                 poll_s: float = 0.01) -> bool:
     """True as soon as `condition()` is truthy, False if it is not within `timeout_s`."""
     deadline = time.monotonic() + timeout_s
@@ -93,7 +98,7 @@ def _wait_until(condition: Callable[[], object], timeout_s: float = 10.0,
 @pytest.fixture
 def wait_until() -> Callable[..., bool]:
     """`wait_until(condition, timeout_s=10.0)`: poll until condition() is truthy."""
-    return _wait_until
+    return poll_until
 
 
 @pytest.fixture(autouse=True)
@@ -103,9 +108,33 @@ def own_state_dir(tmp_path_factory, monkeypatch) -> None:
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state")))
 
 
+CACHE_DIR_KEY = pytest.StashKey[str]()
+
+
 def pytest_configure(config: pytest.Config) -> None:
-    """A suite started in the background (`nohup make test &`, a non-interactive shell's `&`)
+    """Three things a loaded, backgrounded or fresh run must not trip over.
+
+    The automata cache: the suite gets a fresh one of its own, shared by its xdist workers
+    (they inherit the environment), so it pays for Spot as a fresh CI machine does and never
+    reads or fills the user's ~/.cache/eventstl. An EVENTSTL_CACHE_DIR already set is kept.
+
+    Hypothesis's default deadline (200 ms per example) is a wall-clock assert: on a loaded
+    2-core machine one example of test_onboard_models took 262 ms and failed the suite. The
+    properties are what the tests check; how long they take is for the benchmarks.
+
+    A suite started in the background (`nohup make test &`, a non-interactive shell's `&`)
     inherits SIGINT ignored, and so would every command it starts: the Ctrl-C tests send SIGINT
     as a terminal does, to commands that must get Python's default handling of it."""
+    if "EVENTSTL_CACHE_DIR" not in os.environ:
+        config.stash[CACHE_DIR_KEY] = tempfile.mkdtemp(prefix="eventstl-test-cache-")
+        os.environ["EVENTSTL_CACHE_DIR"] = config.stash[CACHE_DIR_KEY]
+    hypothesis.settings.register_profile("suite", deadline=None)
+    hypothesis.settings.load_profile("suite")
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Remove the suite's automata cache (in the process that made it)."""
+    if CACHE_DIR_KEY in config.stash:
+        shutil.rmtree(config.stash[CACHE_DIR_KEY], ignore_errors=True)

@@ -27,6 +27,7 @@ from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 from websockets.sync.client import connect
 
+from eventstl.activation import Activation
 from eventstl.base_station.core import compile_mission
 from eventstl.base_station.foxglove_out import FoxgloveLive, FoxgloveTee, parse_address
 from eventstl.base_station.recorder import (
@@ -48,7 +49,6 @@ from eventstl.cli import main
 from eventstl.feedback import FeedbackKind
 from eventstl.geometry import CREATE2_BODY_RADIUS_M
 from eventstl.sim.fast import run_fast
-from eventstl.spec.abstraction import Activation
 from eventstl.spec.errors import MissionError
 from eventstl.spec.mission import load_mission
 from eventstl.wire.messages import (
@@ -115,7 +115,7 @@ def entity(scene, entity_id: str):
 
 def test_a_fast_run_records_the_foxglove_channels_beside_the_wire_ones(tmp_path) -> None:
     compiled = compile_mission(load_mission(EXAMPLES / "paper_physical.yaml"))
-    outputs = run_fast(compiled, tmp_path / "out")
+    outputs = run_fast(compiled, tmp_path / "out", plot=False)  # the log is read, not the figure
     messages = decoded_messages(outputs.mcap_path)
     schemas = {topic: {name for name, _ in entries} for topic, entries in messages.items()}
     assert schemas["/scene"] == {"foxglove.SceneUpdate"}

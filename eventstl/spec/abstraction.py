@@ -10,12 +10,19 @@ The rules, item by item (`p`, `q` are propositions, `e` an event expression):
     G[a,b] (phi1 | phi2) -> (G.. | G..)    the holds of each alternative: one is kept all through
                                            the window (stronger than the formula, so sound)
     phi1 U[a,b] phi2    -> (p1 U p2)       p1: HOLD for phi1, p2: REACH for phi2
+    (h1 | h2) U[a,b] phi2 -> ((p1 U p) | (p2 U p))   one HOLD per alternative, one is kept
+                                           until the goal (stronger, so sound)
     G[a,b] F[c,d] phi   -> G F p           p: REACH on [c,d] armed at every instant of [a,b]
                                            (of [s+a, s+b] for every instant s the antecedent
                                            holds, under G(cond -> ...))
+    G[a,b] F[c,d] (phi1 | phi2) -> G F (p1 | p2)   one REACH per alternative, sharing one set
+                                           of per-instant obligations (`Proposition.shares`):
+                                           an instant is met by either, exactly
     F[a,b] G[c,d] phi   -> (F p & G q)     p: REACH on [a+c, b+c] (triggered like any REACH
                                            under G(cond -> ...)); q: HOLD on [0, d-c] from each
                                            instant p is met (one q per predicate, as for G)
+    F[a,b] G[c,d] (phi1 | phi2) -> ((F p1 & G q1) | (F p2 & G q2))   one kept for the stay
+                                           (stronger, so sound)
     G(e -> psi)         -> G(e -> psi')    events stay events
     G(phi -> psi)       -> G(c -> psi')    c: COND for phi (see below)
     psi1 & psi2, psi1 | psi2 -> & and |
@@ -27,8 +34,8 @@ one part (docs/planner.md).
 
 A proposition is named after its item when the item makes exactly one (`reach1`, `psi3`), and
 `ITEM_1`, `ITEM_2`, ... in order of appearance otherwise (`apart_1` .. `apart_6`). Propositions
-inside `G(cond -> ...)` carry `trigger=cond` (the innermost one when nested: it is that
-antecedent's onset which starts their window).
+inside `G(cond -> ...)` carry `trigger=cond` (the innermost one when nested, as `Once` with
+the outer ones: it is that antecedent's onset which starts their window).
 
 The nested forms are planned with per-instant obligations (`base_station/obligations.py`):
 the patrol's REACH is armed at every instant s of [a,b] and due by s+d, like a trigger held on
@@ -37,6 +44,9 @@ r = t+c of the t in [a,b] the run picked (`AfterReach`), and lasts until r-c+d. 
 `G(cond -> ...)` the patrol is armed on [s+a, s+b] after every instant s at which cond holds
 (`EveryInstant.after`), and the reach-then-stay's REACH re-arms with cond as any REACH does;
 each time it is met, its HOLD is armed again (the union of the holds is kept: never less).
+Under two conditions, `G(c1 -> G(c2 -> psi))`, psi's propositions are triggered by c2 at the
+instants once c1 has held (at that instant or before: `Once`), which is the formula exactly
+(c2 alone would open obligations the formula does not ask for); the patrol's instants s too.
 
 COND propositions are predicate antecedents. They are read, not steered: the planner evaluates
 them like events (true iff every predicate holds now, no window) and no CBF ever targets them,
@@ -77,6 +87,20 @@ COND = "cond"  # the predicate antecedent of G(phi -> psi): observed, never a CB
 
 
 @dataclass(frozen=True)
+class Once:
+    """The antecedent of psi in `G(c1 -> G(cond -> psi))`: `cond` at the instants once every
+    condition of `outer` (c1; outermost first, each after the one before it) has held, at that
+    instant or before."""
+
+    cond: EventExpr | Conj
+    outer: tuple[EventExpr | Conj, ...]
+
+
+Antecedent = EventExpr | Conj | Once
+"""The condition of a `G(cond -> ...)` as it opens obligations."""
+
+
+@dataclass(frozen=True)
 class EveryInstant:
     """The trigger of a patrol's REACH (`G[a,b] F[c,d] phi`): every instant of [a, b] (s) at
     the top of an item; under `G(after -> ...)`, every instant of [s+a, s+b] for each instant s
@@ -84,7 +108,7 @@ class EveryInstant:
 
     a: float
     b: float
-    after: EventExpr | Conj | None = None
+    after: Antecedent | None = None
 
 
 @dataclass(frozen=True)
@@ -95,8 +119,16 @@ class AfterReach:
     reach: str
 
 
-Trigger = EventExpr | Conj | EveryInstant | AfterReach
+Trigger = Antecedent | EveryInstant | AfterReach
 """What opens a proposition's obligations; None (no trigger) opens one at t = 0."""
+
+
+def _inside(trigger: Antecedent | None, cond: EventExpr | Conj) -> Antecedent:
+    """The trigger of the body of `G(cond -> ...)` found where `trigger` holds."""
+    if trigger is None:
+        return cond
+    outer = (*trigger.outer, trigger.cond) if isinstance(trigger, Once) else (trigger,)
+    return Once(cond, outer)
 
 
 @dataclass(frozen=True)
@@ -106,7 +138,9 @@ class Proposition:
     `predicates` index `Abstraction.predicates` and are conjoined. `a`, `b` (s) are relative to
     the activation time t_int: the item's start (0) for top-level items, the trigger's onset for
     items under `G(cond -> ...)` and for nested forms (`EveryInstant`, `AfterReach`). `trigger`
-    is that antecedent, None for top-level items.
+    is that antecedent, None for top-level items. `shares` names the first alternative of a
+    patrol over '|' whose per-instant obligations this REACH shares (an instant is met when
+    any alternative is), None otherwise.
     """
 
     name: str
@@ -117,20 +151,7 @@ class Proposition:
     predicates: tuple[int, ...]
     robots: tuple[str, ...]
     trigger: Trigger | None
-
-
-@dataclass(frozen=True)
-class Activation:
-    """One CBF a plan switches on for one robot: proposition `prop` of `item`, active on
-    [t_int + a, t_int + b] (s, mission time); h0 is the proposition's h at t_int."""
-
-    prop: str
-    item: str
-    robot: str
-    t_int: float
-    a: float
-    b: float
-    h0: float
+    shares: str | None = None
 
 
 @dataclass(frozen=True)
@@ -191,7 +212,7 @@ class Abstraction:
             return None if reach is None else (reach[0] + prop.a, reach[1] + prop.b)
         return None
 
-    def antecedent(self, prop: Proposition) -> EventExpr | Conj | None:
+    def antecedent(self, prop: Proposition) -> Antecedent | None:
         """The condition whose instants open `prop`'s obligations (through a nested form's
         trigger), None when the clock alone opens them."""
         trigger = prop.trigger
@@ -252,6 +273,9 @@ def condition_text(condition: Trigger) -> str:
     if isinstance(condition, EveryInstant):
         after = "" if condition.after is None else f" after {condition_text(condition.after)}"
         return f"each instant of [{condition.a:g}, {condition.b:g}] s{after}"
+    if isinstance(condition, Once):
+        once = " and ".join(condition_text(outer) for outer in condition.outer)
+        return f"{condition_text(condition.cond)} (once {once} has held)"
     if isinstance(condition, AfterReach):
         return f"{condition.reach} is met"
     return _event_ltl(condition, quote=False)
@@ -268,10 +292,12 @@ def _event_ltl(expr: EventExpr, quote: bool = True) -> str:
 
 
 def _implication(condition: str, body: Temporal, body_ltl: str) -> str:
-    """`G(condition -> body)` in LTL, but a patrol's `G F p` alone: its REACH carries the
-    condition (`EveryInstant.after`) and holds whenever nothing is due, so on the planner's
-    valuations the two are the same, and Spot's automaton of the implication guesses `G !c`
-    and strands the run if c then comes."""
+    """`G(condition -> body)` in LTL, but a patrol's `G F p` alone (under one condition or
+    two): its REACH carries the conditions (`EveryInstant.after`) and holds whenever
+    nothing is due, so on the planner's valuations the two are the same, and Spot's automaton
+    of the implication guesses `G !c` and strands the run if c then comes."""
+    while isinstance(body, Implies):
+        body = body.body
     if isinstance(body, AlwaysEventually):
         return body_ltl
     return f"G({condition} -> {body_ltl})"
@@ -290,11 +316,11 @@ def _count_propositions(formula: Temporal) -> int:
     if isinstance(formula, AlwaysEither):
         return sum(len(phi.preds) for phi in formula.alternatives)
     if isinstance(formula, Until):
-        return 2
+        return len(formula.holds) + 1
     if isinstance(formula, AlwaysEventually):
-        return 1
+        return len(formula.alternatives)
     if isinstance(formula, EventuallyAlways):
-        return 1 + len(formula.phi.preds)
+        return sum(1 + len(phi.preds) for phi in formula.alternatives)
     if isinstance(formula, Implies):
         own = 1 if isinstance(formula.cond, Conj) else 0
         return own + _count_propositions(formula.body)
@@ -336,7 +362,7 @@ class _Builder:
         self._item_name = item.name
         return self._conjuncts(item.formula)
 
-    def _conjuncts(self, formula: Temporal, trigger: EventExpr | Conj | None = None,
+    def _conjuncts(self, formula: Temporal, trigger: Antecedent | None = None,
                    conditions: tuple[str, ...] = ()) -> str:
         """The LTL of an item's top-level conjunction, each conjunct kept as a `Part`; a
         conjunction under G(cond -> ...) is split too, G(c -> (A & B)) being
@@ -348,7 +374,8 @@ class _Builder:
             return f"({left} & {right})"
         if isinstance(formula, Implies):
             condition = self._condition(formula, trigger)
-            return self._conjuncts(formula.body, formula.cond, conditions + (condition,))
+            return self._conjuncts(formula.body, _inside(trigger, formula.cond),
+                                   conditions + (condition,))
         first = len(self.propositions)
         ltl = self._formula(formula, trigger)
         for condition in reversed(conditions):
@@ -357,13 +384,13 @@ class _Builder:
         self.parts.append(Part(self._item_name, ltl, names))
         return ltl
 
-    def _condition(self, formula: Implies, trigger: EventExpr | Conj | None) -> str:
+    def _condition(self, formula: Implies, trigger: Antecedent | None) -> str:
         """The LTL of an implication's condition: its COND proposition, or its events."""
         if isinstance(formula.cond, Conj):
             return self._add(COND, formula.cond.preds, 0.0, 0.0, trigger)
         return _event_ltl(formula.cond)
 
-    def _formula(self, formula: Temporal, trigger: EventExpr | Conj | None) -> str:
+    def _formula(self, formula: Temporal, trigger: Antecedent | None) -> str:
         if isinstance(formula, (AlwaysEventually, EventuallyAlways)):
             return self._nested(formula, trigger)
         if isinstance(formula, Eventually):
@@ -376,13 +403,15 @@ class _Builder:
                             for phi in formula.alternatives]
             return "(" + " | ".join(alternatives) + ")"
         if isinstance(formula, Until):
-            hold = self._add(HOLD, formula.hold.preds, formula.a, formula.b, trigger)
+            holds = [self._add(HOLD, hold.preds, formula.a, formula.b, trigger)
+                     for hold in formula.holds]
             goal = self._add(REACH, formula.goal.preds, formula.a, formula.b, trigger)
-            return f"({hold} U {goal})"
+            untils = [f"({hold} U {goal})" for hold in holds]
+            return untils[0] if len(untils) == 1 else "(" + " | ".join(untils) + ")"
         if isinstance(formula, Implies):
             condition = self._condition(formula, trigger)
-            return _implication(condition, formula.body,
-                                self._formula(formula.body, formula.cond))
+            body = self._formula(formula.body, _inside(trigger, formula.cond))
+            return _implication(condition, formula.body, body)
         if isinstance(formula, (And, Or)):
             left = self._formula(formula.left, trigger)
             right = self._formula(formula.right, trigger)
@@ -390,23 +419,31 @@ class _Builder:
             return f"({left} {operator} {right})"
         raise TypeError(f"not a temporal formula: {formula!r}")
 
-    def _holds(self, phi: Conj, a: float, b: float, trigger: EventExpr | Conj | None) -> str:
+    def _holds(self, phi: Conj, a: float, b: float, trigger: Antecedent | None) -> str:
         """`G[a,b] phi` as one HOLD per predicate."""
         names = [self._add(HOLD, (pred,), a, b, trigger) for pred in phi.preds]
         conjuncts = " & ".join(f"G {name}" for name in names)
         return conjuncts if len(names) == 1 else f"({conjuncts})"
 
     def _nested(self, formula: AlwaysEventually | EventuallyAlways,
-                trigger: EventExpr | Conj | None) -> str:
+                trigger: Antecedent | None) -> str:
         if isinstance(formula, AlwaysEventually):
             every = EveryInstant(formula.a, formula.b, trigger)
-            return f"G F {self._add(REACH, formula.phi.preds, formula.c, formula.d, every)}"
-        reach = self._add(REACH, formula.phi.preds, formula.a + formula.c,
-                          formula.b + formula.c, trigger)
-        after = AfterReach(self.propositions[-1].name)
-        holds = [self._add(HOLD, (pred,), 0.0, formula.d - formula.c, after)
-                 for pred in formula.phi.preds]
-        return "(" + " & ".join([f"F {reach}"] + [f"G {hold}" for hold in holds]) + ")"
+            first = len(self.propositions)
+            names = [self._add(REACH, phi.preds, formula.c, formula.d, every,
+                               self.propositions[first].name if number else None)
+                     for number, phi in enumerate(formula.alternatives)]
+            return "G F " + (names[0] if len(names) == 1 else f"({' | '.join(names)})")
+        stays = []
+        for phi in formula.alternatives:
+            reach = self._add(REACH, phi.preds, formula.a + formula.c, formula.b + formula.c,
+                              trigger)
+            after = AfterReach(self.propositions[-1].name)
+            holds = [self._add(HOLD, (pred,), 0.0, formula.d - formula.c, after)
+                     for pred in phi.preds]
+            stays.append("(" + " & ".join([f"F {reach}"] + [f"G {hold}" for hold in holds])
+                         + ")")
+        return stays[0] if len(stays) == 1 else "(" + " | ".join(stays) + ")"
 
     def _add(
         self,
@@ -415,14 +452,14 @@ class _Builder:
         a: float,
         b: float,
         trigger: Trigger | None,
+        shares: str | None = None,
     ) -> str:
         indices = tuple(self._predicate(pred) for pred in preds)
         mentioned = {robot for index in indices for robot in self.compiled[index].robots}
         robots = tuple(name for name in self.mission.robot_names if name in mentioned)
         name = self._names.pop()
-        self.propositions.append(
-            Proposition(name, self._item_name, kind, float(a), float(b), indices, robots, trigger)
-        )
+        self.propositions.append(Proposition(name, self._item_name, kind, float(a), float(b),
+                                             indices, robots, trigger, shares))
         return spot_ap(name)
 
     def _predicate(self, pred: Predicate) -> int:
@@ -444,6 +481,8 @@ def _spec_hash(
             return [repr(predicate_key(pred)) for pred in trigger.preds]
         if isinstance(trigger, EveryInstant):
             return [repr(trigger.a), repr(trigger.b), trigger_data(trigger.after)]
+        if isinstance(trigger, Once):
+            return [trigger_data(trigger.cond), [trigger_data(outer) for outer in trigger.outer]]
         if isinstance(trigger, AfterReach):
             return repr(trigger)
         return None if trigger is None else _event_ltl(trigger)
@@ -461,6 +500,7 @@ def _spec_hash(
                 [repr(predicate_key(compiled[i].predicate)) for i in p.predicates],
                 list(p.robots),
                 trigger_data(p.trigger),
+                p.shares,
             ]
             for p in propositions
         ],
