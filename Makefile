@@ -14,11 +14,12 @@ unexport PYTHONDONTWRITEBYTECODE
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	@# uv installs the dependencies in ~7 s where pip takes ~65 s of CPU (it byte-compiles every
-	@# installed package; the suite compiles only what it imports). --native-tls: the system's
-	@# CA certificates, as pip uses. A PIP_INDEX_URL mirror is honoured.
+	@# uv installs the dependencies in ~20 s where pip takes ~65 s of CPU. --compile-bytecode:
+	@# with PYTHONDONTWRITEBYTECODE set (as in many shells) every `eventstl` process would
+	@# otherwise compile numpy and the rest again (~1.7 s each). --native-tls: the system's CA
+	@# certificates, as pip uses. A PIP_INDEX_URL mirror is honoured.
 	$(BIN)/pip install --quiet --disable-pip-version-check 'uv>=0.4'
-	$(BIN)/uv pip install --quiet --native-tls --python $(BIN)/python \
+	$(BIN)/uv pip install --quiet --compile-bytecode --native-tls --python $(BIN)/python \
 		$(if $(PIP_INDEX_URL),--index-url $(PIP_INDEX_URL)) -e '.[test]'
 	touch $(STAMP)
 
