@@ -26,6 +26,7 @@ import hypothesis
 import pytest
 import zenoh
 
+from eventstl.cli import BLAS_THREADS
 from eventstl.wire.session import ZenohUnavailable, open_session
 
 ROUTER_OPEN_ATTEMPTS = 5
@@ -112,7 +113,10 @@ CACHE_DIR_KEY = pytest.StashKey[str]()
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Three things a loaded, backgrounded or fresh run must not trip over.
+    """Four things a loaded, backgrounded or fresh run must not trip over.
+
+    One BLAS thread in the workers and what they start, as every `eventstl` process has
+    (eventstl.cli.BLAS_THREADS; numpy is not imported yet here).
 
     The automata cache: the suite gets a fresh one of its own, shared by its xdist workers
     (they inherit the environment), so it pays for Spot as a fresh CI machine does and never
@@ -125,6 +129,7 @@ def pytest_configure(config: pytest.Config) -> None:
     A suite started in the background (`nohup make test &`, a non-interactive shell's `&`)
     inherits SIGINT ignored, and so would every command it starts: the Ctrl-C tests send SIGINT
     as a terminal does, to commands that must get Python's default handling of it."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)  # as `eventstl` sets it
     if "EVENTSTL_CACHE_DIR" not in os.environ:
         config.stash[CACHE_DIR_KEY] = tempfile.mkdtemp(prefix="eventstl-test-cache-")
         os.environ["EVENTSTL_CACHE_DIR"] = config.stash[CACHE_DIR_KEY]

@@ -76,7 +76,15 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+BLAS_THREADS = "1"
+"""OpenBLAS threads per process, unless the environment says otherwise. eventstl's linear
+algebra is on 2- to 100-entry arrays, where BLAS threads only cost: starting them is a third of
+numpy's import, and a fleet's processes on a 2-core computer (agent, deadman, base, world) are
+each better off with one. Set before any command module imports numpy."""
+
+
 def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)
     words = sys.argv[1:] if argv is None else argv
     completing = "_ARGCOMPLETE" in os.environ
     parser = build_parser(words[0] if words and not completing else None)
