@@ -115,3 +115,14 @@ def test_row_bounds_hold_for_one_solve_and_the_wheel_limits_come_back():
     # The nominal command is the answer only when it is within the narrowed rows too.
     assert not np.allclose(qp.solve(np.array([0.5, 0.0]), np.zeros((0, 2)), np.zeros(0),
                                     np.zeros(0), narrow).u, [0.5, 0.0])
+
+
+def test_a_row_no_input_moves_is_met_by_its_slack_alone():
+    """g = 0 with a bound above 0 (found by hypothesis: PIQP ran out of iterations on it)."""
+    qp = CbfQp(HolonomicModel((0.7, 0.6, 0.5)))
+    solution = qp.solve(np.array([0.2, -0.1, 0.0]), np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),
+                        np.array([3.1299209108446742e-09, 0.3]), np.full(2, 1e4))
+    assert solution.status == SOLVED
+    assert solution.u == pytest.approx([0.3, -0.1, 0.0], abs=1e-6)
+    assert solution.slack[0] == pytest.approx(3.1299209108446742e-09, abs=1e-12)
+    assert solution.slack[1] == pytest.approx(0.0, abs=1e-7)

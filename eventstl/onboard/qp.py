@@ -152,10 +152,22 @@ class CbfQp:
         if problem is None:
             problem = _Problem(self.model, m, self.max_iterations)
             self._problems[m] = problem
-        status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties, row_bounds)
+        # A row no input moves (all-zero gradient) is met by its slack alone, max(lower, 0),
+        # whatever u is: PIQP gets it as met and its slack is set after, the same optimum
+        # without the degenerate row (g = 0, lower 3e-9 ran PIQP out of iterations).
+        unmovable = ~cbf_rows.any(axis=1)
+        any_unmovable = bool(unmovable.any())
+        if any_unmovable:
+            status = problem.solve(u_nominal, cbf_rows,
+                                   np.where(unmovable, np.minimum(cbf_lower, 0.0), cbf_lower),
+                                   penalties, row_bounds)
+        else:
+            status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties, row_bounds)
         solution = problem.solver.result.x
         n_u = self.model.input_size
         slack = solution[n_u:]
+        if any_unmovable:
+            slack = np.where(unmovable, np.maximum(cbf_lower, slack), slack)
         return QpSolution(u=solution[:n_u], slack=slack, status=status,
                           largest_slack=float(slack.max()) if m else 0.0)
 
