@@ -156,18 +156,12 @@ class CbfQp:
         # whatever u is: PIQP gets it as met and its slack is set after, the same optimum
         # without the degenerate row (g = 0, lower 3e-9 ran PIQP out of iterations).
         unmovable = ~cbf_rows.any(axis=1)
-        any_unmovable = bool(unmovable.any())
-        if any_unmovable:
-            status = problem.solve(u_nominal, cbf_rows,
-                                   np.where(unmovable, np.minimum(cbf_lower, 0.0), cbf_lower),
-                                   penalties, row_bounds)
-        else:
-            status = problem.solve(u_nominal, cbf_rows, cbf_lower, penalties, row_bounds)
+        status = problem.solve(u_nominal, cbf_rows,
+                               np.where(unmovable, np.minimum(cbf_lower, 0.0), cbf_lower),
+                               penalties, row_bounds)
         solution = problem.solver.result.x
         n_u = self.model.input_size
-        slack = solution[n_u:]
-        if any_unmovable:
-            slack = np.where(unmovable, np.maximum(cbf_lower, slack), slack)
+        slack = np.where(unmovable, np.maximum(cbf_lower, solution[n_u:]), solution[n_u:])
         return QpSolution(u=solution[:n_u], slack=slack, status=status,
                           largest_slack=float(slack.max()) if m else 0.0)
 
