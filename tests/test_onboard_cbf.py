@@ -69,14 +69,8 @@ def test_hold_template_is_h_minus_margin():
     assert rate == 0.0
 
 
-def test_rows_are_the_cbf_condition_with_shares():
-    values = np.array([0.2, -0.1])
-    rates = np.array([0.0, -0.3])
-    gradients = np.array([[1.0, 0.0], [0.0, 2.0]])
-    shares = np.array([0.5, 1.0])
-    rows, lower = np.zeros((2, 2)), np.zeros(2)
-    compose_rows(values, rates, gradients, shares, 2.0, rows, lower)
-    assert rows.tolist() == gradients.tolist()
+def test_row_bounds_are_the_cbf_condition_with_shares():
+    lower = compose_rows([0.2, -0.1], [0.0, -0.3], [0.5, 1.0], 2.0)
     assert lower == pytest.approx([0.5 * (-2.0 * 0.2), 1.0 * (0.3 + 2.0 * 0.1)])
 
 

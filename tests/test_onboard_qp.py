@@ -34,6 +34,24 @@ def test_holonomic_solution_meets_rows_and_box(rows, nx, ny, ntheta):
     assert np.all(g @ u + solution.slack >= lower - TOLERANCE)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(unit, unit, st.floats(-0.3, 0.3)), min_size=0, max_size=4), unit,
+       unit)
+def test_rows_as_plain_floats_give_what_arrays_give(rows, v, omega):
+    """The controller hands its rows over as tuples of floats; tests and tools as arrays."""
+    model = Create2Model()
+    u_nominal = np.array([0.5 * v, 4.0 * omega])
+    gradients = [row[:2] for row in rows]
+    lower = [row[2] for row in rows]
+    penalties = [1e4] * len(rows)
+    as_floats = CbfQp(model).solve(u_nominal, gradients, lower, penalties)
+    as_arrays = CbfQp(model).solve(u_nominal, np.array(gradients).reshape(len(rows), 2),
+                                   np.array(lower), np.array(penalties))
+    assert as_floats.status == as_arrays.status == SOLVED
+    assert as_floats.u.tolist() == as_arrays.u.tolist()
+    assert as_floats.slack.tolist() == as_arrays.slack.tolist()
+
+
 def test_feasible_rows_use_no_slack_and_project_the_nominal():
     qp = CbfQp(HolonomicModel((1.0, 1.0, 1.0)))
     # u_x >= 0.2 with nominal u_x = -0.5: the answer moves only u_x, to the boundary.

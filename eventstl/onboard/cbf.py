@@ -20,6 +20,7 @@ Both add `offset` to their margin: l * |grad_position h| for a Create 2's contro
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,23 +86,16 @@ def hold_barrier(h: float, offset: float, settings: TemplateSettings) -> tuple[f
 
 
 def compose_rows(
-    values: np.ndarray,
-    time_derivatives: np.ndarray,
-    input_gradients: np.ndarray,
-    shares: np.ndarray,
+    values: Sequence[float],
+    time_derivatives: Sequence[float],
+    shares: Sequence[float],
     gain: float,
-    out_rows: np.ndarray,
-    out_lower: np.ndarray,
-) -> None:
-    """One QP row per barrier: out_rows[k] . u >= out_lower[k].
-
-    input_gradients[k] is grad_i b_k . B_i (how robot i's command moves b_k).
-    """
-    out_rows[:] = input_gradients
-    # shares * (-db/dt - gain * b), in place: these run every tick on a handful of rows.
-    np.multiply(values, -gain, out=out_lower)
-    out_lower -= time_derivatives
-    out_lower *= shares
+) -> list[float]:
+    """The lower bound of one QP row per barrier, grad_i b_k . B_i u >= lower[k]: the rows
+    themselves are the barriers' input gradients. Plain floats: a robot has a handful of rows
+    a tick."""
+    return [(value * -gain - rate) * share
+            for value, rate, share in zip(values, time_derivatives, shares, strict=True)]
 
 
 def compose_lse(

@@ -9,6 +9,7 @@ positions but not their commands (paper Sec. IV).
 from __future__ import annotations
 
 import math
+import operator
 from bisect import bisect_left, bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -60,6 +61,10 @@ COMMAND_GAP_S = 0.5
 FIRST_PERIOD_S = 0.1
 """The control period assumed for the first command from a standstill (s): the default
 10 Hz; at a higher rate the wheels catch up with it in the next periods."""
+
+InputColumns = tuple[tuple[float, ...], ...]
+"""How each input of a robot moves its control point's (x, y, theta), as plain floats
+(`RobotModel.control_point_input_columns`)."""
 
 SEPARATION_SHARE = 0.5
 """Each robot of a pair takes half of a separation's CBF condition."""
@@ -201,6 +206,59 @@ class _Open:
     terms: tuple[tuple[Activation, tuple[_Term, ...], bool], ...]
     separations: _Separations | None
     has_reach: bool
+
+
+class _Rows:
+    """This tick's CBF rows as plain floats, one entry per row.
+
+    A robot has a handful of rows a tick, where a numpy call costs more than the arithmetic
+    it does; the QP turns them into arrays only when it calls PIQP (`CbfQp.solve`).
+    values: b; rates: db/dt; shares: the robot's part of the condition; penalties: the
+    slack's price; gradients: grad_i b . B_i (how this robot's command moves b); items: the
+    item each row belongs to.
+    """
+
+    def __init__(self) -> None:
+        self.values: list[float] = []
+        self.rates: list[float] = []
+        self.shares: list[float] = []
+        self.penalties: list[float] = []
+        self.gradients: list[tuple[float, ...]] = []
+        self.items: list[str] = []
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def clear(self) -> None:
+        for column in (self.values, self.rates, self.shares, self.penalties, self.gradients,
+                       self.items):
+            column.clear()
+
+    def add(self, value: float, rate: float, share: float, penalty: float,
+            gradient: tuple[float, ...], item: str) -> None:
+        self.values.append(value)
+        self.rates.append(rate)
+        self.shares.append(share)
+        self.penalties.append(penalty)
+        self.gradients.append(gradient)
+        self.items.append(item)
+
+
+def _input_gradient(gradient: Sequence[float], input_columns: InputColumns
+                    ) -> tuple[float, ...]:
+    """How each input moves a function with this gradient over the control point's (x, y,
+    theta), or over (x, y) only: gradient . B in plain floats, summed in order as numpy's own
+    loop does."""
+    return tuple([sum(map(operator.mul, gradient, column)) for column in input_columns])
+
+
+def _point_speed(input_columns: InputColumns, u: np.ndarray) -> float:
+    """How fast command u moves the control point (m/s)."""
+    vx = vy = 0.0
+    for (column_x, column_y, _), command in zip(input_columns, u.tolist(), strict=True):
+        vx += column_x * command
+        vy += column_y * command
+    return math.hypot(vx, vy)
 
 
 class _PlanWindows:
@@ -349,13 +407,13 @@ class RobotController:
             if separations:
                 self._separations[prop.name] = self._separation_arrays(separations, prop.item)
             self._kinds[prop.name] = prop.kind
-        self._capacity = 0
-        self._grow(max(sum(len(terms) for terms in self._terms.values()), 1))
+        self._rows = _Rows()
         self._lse_rows = np.zeros((1, self.model.input_size))
         self._lse_lower = np.zeros(1)
-        self._lse_penalty = np.zeros(1)
         self._own_xy = (0.0, 0.0)
         """This tick's axle position (m), as floats."""
+        self._point_xy = (0.0, 0.0)
+        """This tick's control-point position (m), as floats."""
         self._control_list: list[float] = []
         """This tick's control points, stacked like the state, as floats
         (`ControlPoints.state_list`)."""
@@ -363,7 +421,6 @@ class RobotController:
         self._reported_deadlines: set[tuple[str, str]] = set()
         self._violated_items: tuple[str, ...] = ()
         self._stopped_reason: str | None = None
-        self._count = 0
         self._robot_names = mission.robot_names
         self._deadlock = (
             DeadlockMonitor(self.settings.deadlock) if self.settings.deadlock else None
@@ -417,44 +474,6 @@ class RobotController:
             screen_m=max(clearances) + self._separation_reach + SCREEN_SLACK_M,
         )
 
-    def _grow(self, capacity: int) -> None:
-        """(Re)allocate the per-row buffers, keeping rows already filled this tick."""
-        kept = self._capacity
-        n_u = self.model.input_size
-        values, rates = np.zeros(capacity), np.zeros(capacity)
-        shares, penalties = np.zeros(capacity), np.zeros(capacity)
-        gradients = np.zeros((capacity, n_u))
-        if kept:
-            values[:kept] = self._values
-            rates[:kept] = self._rates
-            shares[:kept] = self._shares
-            penalties[:kept] = self._penalties
-            gradients[:kept] = self._input_gradients
-            self._row_items.extend([""] * (capacity - kept))
-        else:
-            self._row_items = [""] * capacity
-        self._values, self._rates = values, rates
-        self._shares, self._penalties = shares, penalties
-        self._input_gradients = gradients
-        self._rows = np.zeros((capacity, n_u))
-        self._lower = np.zeros(capacity)
-        self._capacity = capacity
-
-    def _add_row(
-        self, value: float, rate: float, share: float, penalty: float,
-        input_gradient: np.ndarray, item: str,
-    ) -> None:
-        count = self._count
-        if count == self._capacity:
-            self._grow(2 * self._capacity)
-        self._values[count] = value
-        self._rates[count] = rate
-        self._shares[count] = share
-        self._penalties[count] = penalty
-        self._input_gradients[count] = input_gradient
-        self._row_items[count] = item
-        self._count = count + 1
-
     def _point_speed_m_s(self) -> float:
         """The fastest this robot's control point moves within its input bounds (m/s)."""
         model = self.model
@@ -474,14 +493,16 @@ class RobotController:
         if not points.finite:
             return self._stop(t, "state is not finite", feedback, ())
         self._control_list = points.state_list
+        self._point_xy = (self._control_list[self._slice.start],
+                          self._control_list[self._slice.start + 1])
         own = x[self._slice]
-        own_x, own_y, _ = own.tolist()
+        own_x, own_y, own_theta = own.tolist()
         self._own_xy = (own_x, own_y)
         model = self.model
-        control_matrix = model.control_point_input_matrix(own)
+        input_columns = model.control_point_input_columns(own_theta)
         nominal = self._nominal
         nominal.begin()
-        self._count = 0
+        self._rows.clear()
         self._goals.clear()
         self._progress = 0.0
         self._spare_s = math.inf
@@ -490,14 +511,14 @@ class RobotController:
         for activation, terms, is_reach in opened.terms:
             if is_reach:
                 for term in terms:
-                    self._add_reach_term(t, x, activation, term, control_matrix, feedback)
+                    self._add_reach_term(t, x, activation, term, input_columns, feedback)
             else:
                 for term in terms:
-                    self._add_hold_term(term, activation.item, control_matrix)
+                    self._add_hold_term(term, activation.item, input_columns)
         if opened.separations is not None:
-            self._add_separations(points, opened.separations, control_matrix)
+            self._add_separations(points, opened.separations, input_columns)
         items = opened.items
-        count = self._count
+        count = len(self._rows)
         # With no reach open the robot settles into the goal it met (`NominalController`),
         # while its plan still has CBFs for it (a separation) to keep that safe.
         settle = not opened.has_reach and bool(items)
@@ -510,8 +531,7 @@ class RobotController:
             self._stopped_reason = None
             u = self._settle_command(t, own, settle) if nominal.settling else self._zero
             self._last_command = (t, u)
-            velocity = control_matrix @ u
-            self._speed_m_s = math.hypot(velocity[0], velocity[1])
+            self._speed_m_s = _point_speed(input_columns, u)
             return ControlResult(
                 u=u.copy(),
                 wheel_mm_s=model.wheel_mm_s(u),
@@ -522,11 +542,11 @@ class RobotController:
             )
         verdict = self._deadlock_verdict(t, feedback)
         detour_rad = self.settings.deadlock.detour_rad if verdict.detour else 0.0
-        u_nominal = nominal.command(own, detour_rad, settle=settle)
-        rows, lower, penalties = self._compose(count)
-        # One sum per array instead of an isfinite pass each: NaN and inf propagate into it
-        # (a sum past 1.8e308 also counts, rows no solver could use either).
-        if not math.isfinite(rows.sum() + lower.sum()):
+        u_nominal = nominal.command(own, self._point_xy, detour_rad, settle=settle)
+        rows, lower, penalties = self._compose()
+        # One sum instead of an isfinite test each: NaN and inf propagate into it (a sum past
+        # 1.8e308 also counts, rows no solver could use either).
+        if not math.isfinite(sum(lower) + sum(map(sum, rows))):
             return self._stop(t, "a CBF row is not finite", feedback, items)
         solution = self.qp.solve(u_nominal, rows, lower, penalties, self._wheel_bounds(t))
         if solution.status != SOLVED or not all(map(math.isfinite, solution.u.tolist())):
@@ -538,15 +558,16 @@ class RobotController:
         status = STATUS_OK
         if slack > self.settings.slack_tolerance:
             status = STATUS_RELAXED
-            safety_slack = float(solution.slack[penalties == HOLD_SLACK_PENALTY].max(initial=0))
-            self._report_violation(t, solution.slack, count, feedback)
+            safety_slack = max((slack for slack, penalty in
+                                zip(solution.slack.tolist(), penalties, strict=True)
+                                if penalty == HOLD_SLACK_PENALTY), default=0.0)
+            self._report_violation(t, solution.slack, feedback)
             if safety_slack <= self.settings.slack_tolerance:
                 u = self._late_command(u, u_nominal, rows, lower, penalties, t)
         else:
             self._violated_items = ()
         self._last_command = (t, u)
-        velocity = (control_matrix @ u).tolist()
-        self._speed_m_s = math.hypot(velocity[0], velocity[1])
+        self._speed_m_s = _point_speed(input_columns, u)
         return ControlResult(
             u=u,
             wheel_mm_s=model.wheel_mm_s(u),
@@ -562,9 +583,8 @@ class RobotController:
     def _settle_command(self, t: float, own: np.ndarray, settle: bool) -> np.ndarray:
         """Towards the goal point met (`NominalController`) within this tick's wheel bounds;
         no CBF row can bind (every command the input bounds allow meets them)."""
-        u_nominal = self._nominal.command(own, settle=settle)
-        solution = self.qp.solve(u_nominal, self._rows[:0], self._lower[:0],
-                                 self._penalties[:0], self._wheel_bounds(t))
+        u_nominal = self._nominal.command(own, self._point_xy, settle=settle)
+        solution = self.qp.solve(u_nominal, (), (), (), self._wheel_bounds(t))
         if solution.status != SOLVED or not np.isfinite(solution.u).all():
             return self._zero
         return solution.u.copy()
@@ -615,8 +635,9 @@ class RobotController:
         has_reach = any(is_reach for _, _, is_reach in terms)
         return _Open(tuple(items), tuple(terms), separations, has_reach)
 
-    def _late_command(self, u: np.ndarray, u_nominal: np.ndarray, rows: np.ndarray,
-                      lower: np.ndarray, penalties: np.ndarray, t: float) -> np.ndarray:
+    def _late_command(self, u: np.ndarray, u_nominal: np.ndarray,
+                      rows: Sequence[tuple[float, ...]], lower: Sequence[float],
+                      penalties: Sequence[float], t: float) -> np.ndarray:
         """The command of a robot behind schedule: only goal (REACH) rows gave way, so no
         command meets them; the least-violating one is a corner of the input bounds chosen one
         tick at a time (full reverse, then a full spin, then full ahead) that a unicycle pays
@@ -624,8 +645,9 @@ class RobotController:
         gets there sooner, so it is kept as close as the safety rows allow."""
         if self.composition != "rows":
             return u
-        safety = penalties == HOLD_SLACK_PENALTY
-        solution = self.qp.solve(u_nominal, rows[safety], lower[safety], penalties[safety],
+        safety = [k for k, penalty in enumerate(penalties) if penalty == HOLD_SLACK_PENALTY]
+        solution = self.qp.solve(u_nominal, [rows[k] for k in safety],
+                                 [lower[k] for k in safety], [penalties[k] for k in safety],
                                  self._wheel_bounds(t))
         if solution.status != SOLVED or not np.isfinite(solution.u).all() or \
                 float(solution.slack.max(initial=0.0)) > self.settings.slack_tolerance:
@@ -693,7 +715,7 @@ class RobotController:
         x: np.ndarray,
         activation: Activation,
         term: _Term,
-        control_matrix: np.ndarray,
+        input_columns: InputColumns,
         feedback: list[FeedbackRecord],
     ) -> None:
         """One REACH predicate's row, its goal for the nominal command and its deadline check."""
@@ -713,12 +735,11 @@ class RobotController:
         if h < REACH_MARGIN_M:
             self._goals.append((activation.item, activation.prop))
             self._progress += h
-        self._add_row(
-            value, rate, term.share, REACH_SLACK_PENALTY,
-            np.array(own_gradient) @ control_matrix, activation.item,
-        )
+        self._rows.add(value, rate, term.share, REACH_SLACK_PENALTY,
+                       _input_gradient(own_gradient, input_columns), activation.item)
 
-    def _add_hold_term(self, term: _Term, item: str, control_matrix: np.ndarray) -> None:
+    def _add_hold_term(self, term: _Term, item: str,
+                       input_columns: InputColumns) -> None:
         """One HOLD predicate's row; a shared one also steers the nominal command (keep right)."""
         h, _, own_gradient, offset = self._evaluate(term)
         value, rate = hold_barrier(h, offset, self.settings.templates)
@@ -728,13 +749,12 @@ class RobotController:
                 self._blockers.update(
                     part.start // 3 for part in term.robot_slices if part != self._slice
                 )
-        self._add_row(
-            value, rate, term.share, HOLD_SLACK_PENALTY, np.array(own_gradient) @ control_matrix,
-            item,
-        )
+        self._rows.add(value, rate, term.share, HOLD_SLACK_PENALTY,
+                       _input_gradient(own_gradient, input_columns), item)
 
     def _add_separations(
-        self, points: ControlPoints, separations: _Separations, control_matrix: np.ndarray
+        self, points: ControlPoints, separations: _Separations,
+        input_columns: InputColumns,
     ) -> None:
         """The separation rows that can bind (see `_Separations`): the team's near pairs
         (worked out once per state for every controller) give the few neighbours to test, as
@@ -744,12 +764,12 @@ class RobotController:
         reach = self._separation_reach
         clearances = separations.clearances_m
         by_other = separations.by_other
-        near = sorted(
+        near = sorted([
             (k, value)
             for other, gap in gaps.items()
             for k in by_other.get(other, ())
             if (value := gap - clearances[k]) < reach
-        )
+        ])
         if not near:
             return
         xs, ys = points.coordinates_m
@@ -757,35 +777,20 @@ class RobotController:
         others = separations.other_indices
         row_reach = self._separation_row_reach
         add_neighbour = self._nominal.add_neighbour
-        binding: list[tuple[int, float]] = []
-        directions: list[tuple[float, float]] = []
+        rows = self._rows
         for k, value in near:
             other = others[k]
             gap = gaps[other]
             if gap < 1e-9:
                 # The direction is undefined: the predicate's own (probed) subgradient.
-                self._add_hold_term(separations.terms[k], separations.items[k], control_matrix)
+                self._add_hold_term(separations.terms[k], separations.items[k], input_columns)
                 continue
             direction = ((own_x - xs[other]) / gap, (own_y - ys[other]) / gap)
             add_neighbour(value, (*direction, 0.0))
             if value < row_reach:
-                binding.append((k, value))
-                directions.append(direction)
-        if not binding:
-            return
-        start = self._count
-        end = start + len(binding)
-        while end > self._capacity:
-            self._grow(2 * self._capacity)
-        self._input_gradients[start:end] = np.array(directions) @ control_matrix[:2]
-        self._values[start:end] = [value for _, value in binding]
-        self._rates[start:end] = 0.0
-        self._shares[start:end] = SEPARATION_SHARE
-        self._penalties[start:end] = HOLD_SLACK_PENALTY
-        row_items = separations.items
-        self._row_items[start:end] = [row_items[k] for k, _ in binding]
-        self._blockers.update(others[k] for k, _ in binding)
-        self._count = end
+                rows.add(value, 0.0, SEPARATION_SHARE, HOLD_SLACK_PENALTY,
+                         _input_gradient(direction, input_columns), separations.items[k])
+                self._blockers.add(other)
 
     def _probe_list(self) -> list[float]:
         """This tick's control points with this robot's moved KINK_PROBE off (m, rad)."""
@@ -794,28 +799,24 @@ class RobotController:
             probe[index] += KINK_PROBE
         return probe
 
-    def _compose(self, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _compose(self) -> tuple[Sequence[tuple[float, ...]], list[float], list[float]]:
+        """The QP's rows, lower bounds and slack penalties from this tick's CBF rows."""
         gain = self.settings.templates.class_k_gain_per_s
-        values = self._values[:count]
-        rates = self._rates[:count]
-        gradients = self._input_gradients[:count]
-        shares = self._shares[:count]
+        rows = self._rows
         if self.composition == "rows":
-            rows, lower = self._rows[:count], self._lower[:count]
-            compose_rows(values, rates, gradients, shares, gain, rows, lower)
-            return rows, lower, self._penalties[:count]
+            return rows.gradients, compose_rows(rows.values, rows.rates, rows.shares, gain), \
+                rows.penalties
         compose_lse(
-            values,
-            rates,
-            gradients,
-            shares,
+            np.array(rows.values),
+            np.array(rows.rates),
+            np.array(rows.gradients),
+            np.array(rows.shares),
             gain,
             self.settings.lse_sharpness,
             self._lse_rows,
             self._lse_lower,
         )
-        self._lse_penalty[0] = self._penalties[:count].max()
-        return self._lse_rows, self._lse_lower, self._lse_penalty
+        return self._lse_rows.tolist(), self._lse_lower.tolist(), [max(rows.penalties)]
 
     def _add_goal(
         self, term: _Term, h: float, own_gradient: tuple[float, float, float], offset: float
@@ -877,13 +878,16 @@ class RobotController:
         ))
 
     def _report_violation(
-        self, t: float, slack: np.ndarray, count: int, feedback: list[FeedbackRecord]
+        self, t: float, slack: np.ndarray, feedback: list[FeedbackRecord]
     ) -> None:
         tolerance = self.settings.slack_tolerance
+        row_items = self._rows.items
         if self.composition == "rows":
-            violated = sorted({self._row_items[k] for k in range(count) if slack[k] > tolerance})
+            violated = sorted({item for item, row_slack in
+                               zip(row_items, slack.tolist(), strict=True)
+                               if row_slack > tolerance})
         else:
-            violated = sorted(set(self._row_items[:count]))
+            violated = sorted(set(row_items))
         violated_items = tuple(violated)
         if violated_items == self._violated_items:
             return

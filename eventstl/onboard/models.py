@@ -36,6 +36,8 @@ step (omega = lateral speed / l); larger costs goal margin. 0.1 m is inside the 
 HEADING_GAIN_PER_S = 3.0
 """Create 2 go-to-goal law: turn rate per rad of bearing error, 1/s."""
 
+_IDENTITY_COLUMNS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
 
 class HolonomicModel:
     """Single integrator in (x, y, theta): d/dt state = u, |u_k| <= max_speed_k."""
@@ -73,6 +75,11 @@ class HolonomicModel:
 
     def control_point_input_matrix(self, state: np.ndarray) -> np.ndarray:
         return self._identity
+
+    def control_point_input_columns(self, theta_rad: float) -> tuple[tuple[float, ...], ...]:
+        """The columns of `control_point_input_matrix` as plain floats: column k is how
+        input k moves the control point's (x, y, theta)."""
+        return _IDENTITY_COLUMNS
 
     def command_from_velocity(self, state: np.ndarray, velocity: Sequence[float]) -> np.ndarray:
         """The command closest in direction to a desired control-point velocity, within bounds.
@@ -147,10 +154,15 @@ class Create2Model:
 
     def control_point_input_matrix(self, state: np.ndarray) -> np.ndarray:
         """B with d/dt control_point = B (v, omega)."""
-        theta = state[2]
-        cos_t, sin_t = math.cos(theta), math.sin(theta)
+        return np.array(self.control_point_input_columns(float(state[2]))).T
+
+    def control_point_input_columns(self, theta_rad: float) -> tuple[tuple[float, ...], ...]:
+        """The columns of `control_point_input_matrix` at heading theta_rad as plain floats:
+        how v and omega move the control point's (x, y, theta). The controller's per-tick
+        form: a numpy array of six numbers costs more than they do."""
+        cos_t, sin_t = math.cos(theta_rad), math.sin(theta_rad)
         lead = self.look_ahead_m
-        return np.array([[cos_t, -lead * sin_t], [sin_t, lead * cos_t], [0.0, 1.0]])
+        return (cos_t, sin_t, 0.0), (-lead * sin_t, lead * cos_t, 1.0)
 
     def command_from_velocity(self, state: np.ndarray, velocity: Sequence[float]) -> np.ndarray:
         """Go-to-goal unicycle law for the control point, scaled into the wheel limits.

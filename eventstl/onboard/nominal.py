@@ -141,9 +141,11 @@ class NominalController:
                                  gradient[1] / norm, barrier))
 
     def command(
-        self, state: np.ndarray, detour_rad: float = 0.0, settle: bool = False
+        self, state: np.ndarray, point_xy: tuple[float, float], detour_rad: float = 0.0,
+        settle: bool = False,
     ) -> np.ndarray:
-        """The nominal command for the robot at `state` (axle pose); zero with no goals.
+        """The nominal command for the robot at `state` (axle pose) whose control point is at
+        `point_xy` (m); zero with no goals.
 
         `detour_rad` turns the planar velocity that far clockwise (to the robot's right): the
         deadlock detour (see `eventstl.onboard.deadlock`). `settle`: no reach is open, so head
@@ -165,8 +167,7 @@ class NominalController:
             self._settle_point = None
         if goal is not None:
             goal_x, goal_y = goal
-            point = self.model.control_point(state)
-            dx, dy = goal_x - float(point[0]), goal_y - float(point[1])
+            dx, dy = goal_x - point_xy[0], goal_y - point_xy[1]
             distance = math.hypot(dx, dy)
             if not self._centers and distance < self.settings.settle_radius_m:
                 self._settle_point = None  # settled

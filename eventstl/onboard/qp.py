@@ -15,6 +15,8 @@ called (most ticks of a robot with no neighbour close).
 
 from __future__ import annotations
 
+import operator
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,25 +122,28 @@ class CbfQp:
                                     strict=True))
         self._row_box = tuple(zip(model.input_rows_lower.tolist(),
                                   model.input_rows_upper.tolist(), strict=True))
+        self._input_rows = model.input_rows.tolist()
         self._no_slack: dict[int, np.ndarray] = {}
 
     def solve(
         self,
         u_nominal: np.ndarray,
-        cbf_rows: np.ndarray,
-        cbf_lower: np.ndarray,
-        penalties: np.ndarray,
+        cbf_rows: Sequence[Sequence[float]] | np.ndarray,
+        cbf_lower: Sequence[float] | np.ndarray,
+        penalties: Sequence[float] | np.ndarray,
         row_bounds: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> QpSolution:
         """Solve for rows `cbf_rows` (m, input_size) . u >= `cbf_lower` (m,).
 
         penalties (m,) price each row's slack; `row_bounds` (lower, upper) replace the bounds
         of the model's linear input rows for this solve (a Create 2's wheel rate limit).
+        The rows may be plain floats (the controller's) or arrays.
         status is "solved" or PIQP's status name; on anything but "solved" u and slack are
         whatever the solver left and must not be used.
         """
-        m = cbf_rows.shape[0]
-        if self._admissible(u_nominal, cbf_rows, cbf_lower, row_bounds):
+        m = len(cbf_lower)
+        if self._admissible(u_nominal.tolist(), _floats(cbf_rows), _floats(cbf_lower),
+                            row_bounds):
             # The unconstrained minimiser is feasible with zero slack, so it is the optimum.
             slack = self._no_slack.get(m)
             if slack is None:
@@ -152,30 +157,39 @@ class CbfQp:
         if problem is None:
             problem = _Problem(self.model, m, self.max_iterations)
             self._problems[m] = problem
+        n_u = model.input_size
+        rows = np.array(cbf_rows, dtype=float).reshape(m, n_u)
+        lower = np.array(cbf_lower, dtype=float)
         # A row no input moves (all-zero gradient) is met by its slack alone, max(lower, 0),
         # whatever u is: PIQP gets it as met and its slack is set after, the same optimum
         # without the degenerate row (g = 0, lower 3e-9 ran PIQP out of iterations).
-        unmovable = ~cbf_rows.any(axis=1)
-        status = problem.solve(u_nominal, cbf_rows,
-                               np.where(unmovable, np.minimum(cbf_lower, 0.0), cbf_lower),
-                               penalties, row_bounds)
+        unmovable = ~rows.any(axis=1)
+        status = problem.solve(u_nominal, rows, np.where(unmovable, np.minimum(lower, 0.0), lower),
+                               np.asarray(penalties, dtype=float), row_bounds)
         solution = problem.solver.result.x
-        n_u = self.model.input_size
-        slack = np.where(unmovable, np.maximum(cbf_lower, solution[n_u:]), solution[n_u:])
+        slack = np.where(unmovable, np.maximum(lower, solution[n_u:]), solution[n_u:])
         return QpSolution(u=solution[:n_u], slack=slack, status=status,
                           largest_slack=float(slack.max()) if m else 0.0)
 
-    def _admissible(self, u: np.ndarray, cbf_rows: np.ndarray, cbf_lower: np.ndarray,
+    def _admissible(self, u: list[float], cbf_rows: Sequence[Sequence[float]],
+                    cbf_lower: Sequence[float],
                     row_bounds: tuple[np.ndarray, np.ndarray] | None) -> bool:
         """Whether u meets every CBF row and the input bounds (never for NaN: every
-        comparison with NaN is false). The products are numpy's, as PIQP's rows see them."""
-        for value, (low, high) in zip(u.tolist(), self._input_box, strict=True):
+        comparison with NaN is false), in plain floats."""
+        for value, (low, high) in zip(u, self._input_box, strict=True):
             if not low <= value <= high:
                 return False
-        for value, low in zip((cbf_rows @ u).tolist(), cbf_lower.tolist(), strict=True):
-            if not value >= low:
+        for row, low in zip(cbf_rows, cbf_lower, strict=True):
+            if not sum(map(operator.mul, row, u)) >= low:
                 return False
         box = self._row_box if row_bounds is None else zip(
             row_bounds[0].tolist(), row_bounds[1].tolist(), strict=True)
-        return all(low <= value <= high for value, (low, high) in
-                   zip((self.model.input_rows @ u).tolist(), box, strict=True))
+        for row, (low, high) in zip(self._input_rows, box, strict=True):
+            if not low <= sum(map(operator.mul, row, u)) <= high:
+                return False
+        return True
+
+
+def _floats(values: Sequence | np.ndarray) -> Sequence:
+    """Rows or bounds as plain floats (numpy element access costs more than the test)."""
+    return values.tolist() if isinstance(values, np.ndarray) else values
