@@ -9,7 +9,6 @@ positions but not their commands (paper Sec. IV).
 from __future__ import annotations
 
 import math
-import operator
 from bisect import bisect_left, bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -244,12 +243,12 @@ class _Rows:
         self.items.append(item)
 
 
-def _input_gradient(gradient: Sequence[float], input_columns: InputColumns
+def _input_gradient(gradient: tuple[float, float, float], input_columns: InputColumns
                     ) -> tuple[float, ...]:
     """How each input moves a function with this gradient over the control point's (x, y,
-    theta), or over (x, y) only: gradient . B in plain floats, summed in order as numpy's own
-    loop does."""
-    return tuple([sum(map(operator.mul, gradient, column)) for column in input_columns])
+    theta): gradient . B in plain floats, summed in order as numpy's own loop does."""
+    gx, gy, gtheta = gradient
+    return tuple([gx * cx + gy * cy + gtheta * ctheta for cx, cy, ctheta in input_columns])
 
 
 def _point_speed(input_columns: InputColumns, u: np.ndarray) -> float:
@@ -785,11 +784,11 @@ class RobotController:
                 # The direction is undefined: the predicate's own (probed) subgradient.
                 self._add_hold_term(separations.terms[k], separations.items[k], input_columns)
                 continue
-            direction = ((own_x - xs[other]) / gap, (own_y - ys[other]) / gap)
-            add_neighbour(value, (*direction, 0.0))
+            gradient = ((own_x - xs[other]) / gap, (own_y - ys[other]) / gap, 0.0)
+            add_neighbour(value, gradient)
             if value < row_reach:
                 rows.add(value, 0.0, SEPARATION_SHARE, HOLD_SLACK_PENALTY,
-                         _input_gradient(direction, input_columns), separations.items[k])
+                         _input_gradient(gradient, input_columns), separations.items[k])
                 self._blockers.add(other)
 
     def _probe_list(self) -> list[float]:
