@@ -251,7 +251,7 @@ def _input_gradient(gradient: tuple[float, float, float], input_columns: InputCo
     return tuple([gx * cx + gy * cy + gtheta * ctheta for cx, cy, ctheta in input_columns])
 
 
-def _point_speed(input_columns: InputColumns, u: np.ndarray) -> float:
+def _commanded_point_speed_m_s(input_columns: InputColumns, u: np.ndarray) -> float:
     """How fast command u moves the control point (m/s)."""
     vx = vy = 0.0
     for (column_x, column_y, _), command in zip(input_columns, u.tolist(), strict=True):
@@ -530,7 +530,7 @@ class RobotController:
             self._stopped_reason = None
             u = self._settle_command(t, own, settle) if nominal.settling else self._zero
             self._last_command = (t, u)
-            self._speed_m_s = _point_speed(input_columns, u)
+            self._speed_m_s = _commanded_point_speed_m_s(input_columns, u)
             return ControlResult(
                 u=u.copy(),
                 wheel_mm_s=model.wheel_mm_s(u),
@@ -566,7 +566,7 @@ class RobotController:
         else:
             self._violated_items = ()
         self._last_command = (t, u)
-        self._speed_m_s = _point_speed(input_columns, u)
+        self._speed_m_s = _commanded_point_speed_m_s(input_columns, u)
         return ControlResult(
             u=u,
             wheel_mm_s=model.wheel_mm_s(u),
