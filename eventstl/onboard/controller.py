@@ -174,12 +174,13 @@ class _Separations:
     """Robots at least this far (m) from this one's control point can neither bind nor steer."""
 
     @cached_property
-    def by_other(self) -> dict[int, tuple[int, ...]]:
-        """Which predicates (their positions here) each other robot has with this one."""
-        found: dict[int, list[int]] = {}
-        for k, other in enumerate(self.other_indices):
-            found.setdefault(other, []).append(k)
-        return {other: tuple(ks) for other, ks in found.items()}
+    def by_other(self) -> dict[int, tuple[tuple[int, float], ...]]:
+        """The predicates each other robot has with this one: (position here, clearance m)."""
+        found: dict[int, list[tuple[int, float]]] = {}
+        for k, (other, clearance) in enumerate(zip(self.other_indices, self.clearances_m,
+                                                   strict=True)):
+            found.setdefault(other, []).append((k, clearance))
+        return {other: tuple(pairs) for other, pairs in found.items()}
 
 
 def _join_separations(parts: Sequence[_Separations]) -> _Separations:
@@ -229,9 +230,12 @@ class _Rows:
         return len(self.values)
 
     def clear(self) -> None:
-        for column in (self.values, self.rates, self.shares, self.penalties, self.gradients,
-                       self.items):
-            column.clear()
+        self.values.clear()
+        self.rates.clear()
+        self.shares.clear()
+        self.penalties.clear()
+        self.gradients.clear()
+        self.items.clear()
 
     def add(self, value: float, rate: float, share: float, penalty: float,
             gradient: tuple[float, ...], item: str) -> None:
@@ -761,13 +765,12 @@ class RobotController:
         i = self._index
         gaps = points.neighbours_within(separations.screen_m)[i]
         reach = self._separation_reach
-        clearances = separations.clearances_m
         by_other = separations.by_other
         near = sorted([
             (k, value)
             for other, gap in gaps.items()
-            for k in by_other.get(other, ())
-            if (value := gap - clearances[k]) < reach
+            for k, clearance in by_other.get(other, ())
+            if (value := gap - clearance) < reach
         ])
         if not near:
             return

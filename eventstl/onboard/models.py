@@ -208,7 +208,8 @@ class Create2Model:
     def wheel_mm_s(self, u: np.ndarray) -> tuple[int, int]:
         """(right, left) wheel speeds, integer mm/s within +-500, in Drive Direct's order,
         saturated as the driver does (geometry.wheel_speeds_mm_s: the curvature is kept)."""
-        right, left = wheel_speeds_mm_s(float(u[0]), float(u[1]))
+        v, omega = u.tolist()
+        right, left = wheel_speeds_mm_s(v, omega)
         return round(right), round(left)
 
 
