@@ -27,7 +27,7 @@ from eventstl.onboard.controller import (
 )
 from eventstl.onboard.deadlock import DeadlockMonitor, DeadlockSettings
 from eventstl.onboard.models import Create2Model, make_model
-from eventstl.onboard.nominal import NominalSettings
+from eventstl.onboard.nominal import NominalController, NominalSettings
 from eventstl.onboard.team import ControlPoints, TeamPoints
 from eventstl.sim.scenarios import crossing_mission
 from eventstl.spec.abstraction import HOLD, REACH, Proposition, abstract
@@ -735,3 +735,20 @@ def test_a_create2_backs_up_to_a_goal_behind_it_instead_of_turning_around():
     reached = next(k for k, state in enumerate(run["trajectory"])
                    if math.hypot(state[0] + 2.0, state[1]) < 0.3)
     assert reached * 0.1 < 5.5, "within 5.5 s: 1.7 m at 0.5 m/s and the 1 m/s^2 start"
+
+
+@pytest.mark.parametrize("neighbour_barrier_m", [None, 0.8, 0.2])
+def test_a_create2_backs_up_in_the_open_but_turns_on_the_spot_in_a_crowd(neighbour_barrier_m):
+    """Backing up leads with the robot's blind side into its neighbours, and in the 32-Create
+    crossing 28 of 32 robots arrived instead of 31: with a separation barrier below
+    `reverse_clearance_m` (0.5 m) the robot turns towards a goal behind it instead."""
+    nominal = NominalController(Create2Model(), NominalSettings())
+    nominal.begin()
+    nominal.add_disk((-2.0, 0.0), 0.25)
+    if neighbour_barrier_m is not None:
+        nominal.add_neighbour(neighbour_barrier_m, (0.0, -1.0, 0.0))  # a robot on its left
+    v, omega = nominal.command(np.zeros(3), (0.1, 0.0)).tolist()
+    if neighbour_barrier_m is None or neighbour_barrier_m >= 0.5:
+        assert v < -0.3 and abs(omega) < 0.1, "straight back"
+    else:
+        assert v == 0.0 and abs(omega) > 1.0, "turns on the spot"

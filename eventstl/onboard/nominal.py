@@ -10,9 +10,10 @@ predicate, for which the robot follows the gradient of h until h clears its goal
 The result is a desired velocity of the control point (x, y, theta); the robot model turns it
 into a command within its bounds. A Create 2 whose goal lies behind it backs up to it instead
 of turning around (a 180-degree turn costs it about 1.3 s, which a deadline such as the
-physical demo's 10 s round trip cannot spare: docs/world-profiles.md); `reverse=False` keeps
-it driving forwards, where a robot must not back up blind (no cliff sensors or bumper at the
-back).
+physical demo's 10 s round trip cannot spare: docs/world-profiles.md), but not in a crowd
+(a separation barrier below `reverse_clearance_m`), where it would lead with its blind side
+into its neighbours; `reverse=False` keeps it driving forwards, where a robot must not back up
+blind (no cliff sensors or bumper at the back).
 
 A CBF-QP alone deadlocks when two robots meet head-on: the separation row cancels exactly the
 part of the command that points at the other robot and nothing is left to go around it. So
@@ -56,6 +57,9 @@ class NominalSettings:
     """A Create 2 backs towards a goal behind it instead of turning around."""
     reverse_hysteresis_rad: float = 0.3
     """Bearing error beyond 90 deg + this: drive backwards; below 90 deg - this: forwards."""
+    reverse_clearance_m: float = 0.5
+    """A Create 2 backs up only while every shared HOLD barrier (a separation) is at least this
+    (m): in a crowd it turns on the spot instead."""
 
 
 def disk_goal_point(
@@ -207,6 +211,10 @@ class NominalController:
         90 deg plus the hysteresis) by driving "forwards" with its heading turned round."""
         if not self.settings.reverse or not isinstance(self.model, Create2Model) or \
                 math.hypot(velocity[0], velocity[1]) < 1e-9:
+            return self.model.command_from_velocity(state, velocity)
+        clearance_m = self.settings.reverse_clearance_m
+        if any(barrier < clearance_m for *_, barrier in self._neighbours):
+            self._reversing = False
             return self.model.command_from_velocity(state, velocity)
         bearing_error = abs(math.remainder(
             math.atan2(velocity[1], velocity[0]) - float(state[2]), 2.0 * math.pi))
