@@ -212,16 +212,15 @@ class NominalController:
         if not self.settings.reverse or not isinstance(self.model, Create2Model) or \
                 math.hypot(velocity[0], velocity[1]) < 1e-9:
             return self.model.command_from_velocity(state, velocity)
-        clearance_m = self.settings.reverse_clearance_m
-        if any(barrier < clearance_m for *_, barrier in self._neighbours):
-            self._reversing = False
-            return self.model.command_from_velocity(state, velocity)
         bearing_error = abs(math.remainder(
             math.atan2(velocity[1], velocity[0]) - float(state[2]), 2.0 * math.pi))
         if bearing_error > 0.5 * math.pi + self.settings.reverse_hysteresis_rad:
             self._reversing = True
         elif bearing_error < 0.5 * math.pi - self.settings.reverse_hysteresis_rad:
             self._reversing = False
+        if self._reversing:  # but not in a crowd
+            clearance_m = self.settings.reverse_clearance_m
+            self._reversing = not any(barrier < clearance_m for *_, barrier in self._neighbours)
         if not self._reversing:
             return self.model.command_from_velocity(state, velocity)
         flipped = np.array([state[0], state[1], float(state[2]) + math.pi])

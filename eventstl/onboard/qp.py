@@ -128,22 +128,21 @@ class CbfQp:
     def solve(
         self,
         u_nominal: np.ndarray,
-        cbf_rows: Sequence[Sequence[float]] | np.ndarray,
-        cbf_lower: Sequence[float] | np.ndarray,
-        penalties: Sequence[float] | np.ndarray,
+        cbf_rows: Sequence[Sequence[float]],
+        cbf_lower: Sequence[float],
+        penalties: Sequence[float],
         row_bounds: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> QpSolution:
         """Solve for rows `cbf_rows` (m, input_size) . u >= `cbf_lower` (m,).
 
         penalties (m,) price each row's slack; `row_bounds` (lower, upper) replace the bounds
         of the model's linear input rows for this solve (a Create 2's wheel rate limit).
-        The rows may be plain floats (the controller's) or arrays.
+        The rows are plain floats (the controller's); arrays work too.
         status is "solved" or PIQP's status name; on anything but "solved" u and slack are
         whatever the solver left and must not be used.
         """
         m = len(cbf_lower)
-        if self._admissible(u_nominal.tolist(), _floats(cbf_rows), _floats(cbf_lower),
-                            row_bounds):
+        if self._admissible(u_nominal.tolist(), cbf_rows, cbf_lower, row_bounds):
             # The unconstrained minimiser is feasible with zero slack, so it is the optimum.
             slack = self._no_slack.get(m)
             if slack is None:
@@ -189,7 +188,3 @@ class CbfQp:
                 return False
         return True
 
-
-def _floats(values: Sequence | np.ndarray) -> Sequence:
-    """Rows or bounds as plain floats (numpy element access costs more than the test)."""
-    return values.tolist() if isinstance(values, np.ndarray) else values
